@@ -1,0 +1,187 @@
+"""Self-contained HTML report of a calibration Result (figures inline as PNG).
+
+Figures: parameter estimates with 2-sigma bars, correlation heat map,
+per-sample whitened residuals with outliers marked, singular values, and the
+predicted position/orientation uncertainty over the workspace. Units mm, deg.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from factors.robust import OUTLIER_NORM_6D
+from kinematics.bound import expected_validation_errors
+from kinematics.geometry import PARAMETER_NAMES, Geometry, workspace_for
+from kinematics.simulate import latin_hypercube_poses
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def _figure_parameters(values: np.ndarray, std: np.ndarray) -> str:
+    fig, ax = plt.subplots(figsize=(11, 3.2))
+    x = np.arange(values.size)
+    ax.errorbar(x, values, yerr=2 * std, fmt="o", ms=3, capsize=2)
+    ax.axhline(0, color="0.6", lw=0.8)
+    ax.set_xticks(x, PARAMETER_NAMES, rotation=90, fontsize=7)
+    ax.set_ylabel("estimate +- 2 sigma (mm)")
+    ax.set_title("Parameter estimates")
+    return _png(fig)
+
+
+def _figure_correlation(cov: np.ndarray) -> str:
+    s = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr = cov / np.outer(s, s)
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    im = ax.imshow(corr, cmap="RdBu_r", vmin=-1, vmax=1)
+    ax.set_xticks(range(0, 42, 7), [PARAMETER_NAMES[i] for i in range(0, 42, 7)], rotation=90, fontsize=7)
+    ax.set_yticks(range(0, 42, 7), [PARAMETER_NAMES[i] for i in range(0, 42, 7)], fontsize=7)
+    fig.colorbar(im, ax=ax, label="correlation")
+    ax.set_title("Parameter correlation")
+    return _png(fig)
+
+
+def _figure_residuals(samples: list[dict[str, Any]]) -> str:
+    norms = np.array([s.get("whitened_norm", np.nan) for s in samples], dtype=float)
+    outlier = np.array([s["outlier"] for s in samples], dtype=bool)
+    fig, ax = plt.subplots(figsize=(11, 3))
+    idx = np.arange(norms.size)
+    ax.bar(idx[~outlier], norms[~outlier], color="tab:blue", label="inlier")
+    ax.bar(idx[outlier], norms[outlier], color="tab:red", label="outlier")
+    ax.axhline(OUTLIER_NORM_6D, color="tab:red", ls="--", lw=0.8, label="99.9 % chi(6)")
+    if np.nanmax(norms) > 20 * OUTLIER_NORM_6D:
+        ax.set_yscale("log")
+    ax.set_xlabel("sample")
+    ax.set_ylabel("whitened residual norm")
+    ax.legend(fontsize=8)
+    ax.set_title("Per-sample residuals")
+    return _png(fig)
+
+
+def _figure_singular_values(sv: list[float]) -> str:
+    fig, ax = plt.subplots(figsize=(5.5, 3))
+    ax.semilogy(np.arange(1, len(sv) + 1), np.clip(np.asarray(sv, dtype=float), 1e-17, None), "o-", ms=3)
+    ax.set_xlabel("index")
+    ax.set_ylabel("relative singular value")
+    ax.set_title("Identifiability (column-scaled Jacobian)")
+    return _png(fig)
+
+
+def _figure_uncertainty(model: Geometry, cov: np.ndarray) -> str:
+    ws = workspace_for(model)
+    poses = latin_hypercube_poses(ws, model.home_pose, 300, 1.0, np.random.default_rng(0))
+    pos, ang = expected_validation_errors(model, poses, cov, n_draws=1000)
+    dist = np.linalg.norm(poses[:, :3] - model.home_pose[:3], axis=1)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
+    axes[0].scatter(dist, pos * 1e3, s=8)
+    axes[0].set_ylabel("expected position error (um)")
+    axes[1].scatter(dist, np.rad2deg(ang) * 1e3, s=8, color="tab:orange")
+    axes[1].set_ylabel("expected orientation error (mdeg)")
+    for ax in axes:
+        ax.set_xlabel("distance of the pose from home (mm)")
+    fig.suptitle("Predicted command accuracy over the workspace (from the covariance)")
+    return _png(fig)
+
+
+def _fmt(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return html.escape(str(value))
+
+
+def render_report(result: dict[str, Any]) -> str:
+    """HTML text of the report of a Result document (SPEC section 2)."""
+    values = np.array([p["value"] for p in result["parameters"]], dtype=float)
+    std = np.array([p["std"] if p["std"] is not None else np.nan for p in result["parameters"]], dtype=float)
+    cov = np.array(result["covariance"], dtype=float)
+    model = Geometry.from_dict(result["model"], "model")
+    ident = result.get("identifiability", {})
+    figures = [
+        ("Parameters", _figure_parameters(values, std)),
+        ("Residuals", _figure_residuals(result.get("samples", []))),
+    ]
+    if np.all(np.isfinite(cov)):
+        figures.append(("Correlation", _figure_correlation(cov)))
+        figures.append(("Predicted uncertainty", _figure_uncertainty(model, cov)))
+    if ident.get("singular_values"):
+        figures.append(("Singular values", _figure_singular_values(ident["singular_values"])))
+
+    val = result.get("validation") or {}
+    rows = [
+        ("method", result.get("method")),
+        ("converged", result.get("converged")),
+        ("LM iterations", result.get("iterations")),
+        ("final error", result.get("final_error")),
+        ("variance factor", result.get("variance_factor")),
+        ("samples", len(result.get("samples", []))),
+        ("outlier samples", sum(1 for s in result.get("samples", []) if s["outlier"])),
+        ("rank", ident.get("rank")),
+        ("condition number", ident.get("condition_number")),
+    ]
+    if val:
+        basis = val.get("basis", "")
+        nominal = val.get("nominal", {})
+        rows += [
+            (
+                f"validation position mean / max (mm, {basis})",
+                f"{_fmt(val['position_mm']['mean'])} / {_fmt(val['position_mm']['max'])}",
+            ),
+            (
+                f"validation orientation mean / max (deg, {basis})",
+                f"{_fmt(val['orientation_deg']['mean'])} / {_fmt(val['orientation_deg']['max'])}",
+            ),
+        ]
+        if nominal.get("position_mm"):
+            rows.append(("nominal model position mean (mm)", _fmt(nominal["position_mm"]["mean"])))
+    summary = "".join(f"<tr><th>{html.escape(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in rows)
+    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.get("warnings", []))
+    corr = "".join(
+        f"<li>{html.escape(c['a'])} / {html.escape(c['b'])}: r = {c['r']:+.3f}</li>"
+        for c in result.get("correlation_warnings", [])
+    )
+    params = "".join(
+        f"<tr><td>{html.escape(p['name'])}</td><td>{_fmt(p['value'])}</td><td>{_fmt(p['std'])}</td></tr>"
+        for p in result["parameters"]
+    )
+    weak = "".join(
+        "<li>"
+        + html.escape(" ".join(f"{t['coefficient']:+.2f} {t['name']}" for t in d["combination"]))
+        + f" (relative singular value {d['singular_value']:.2e})</li>"
+        for d in ident.get("weak_directions", [])
+    )
+    figs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" src="{src}">' for t, src in figures)
+    software = result.get("software", {})
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>subcal calibration report</title>
+<style>
+body {{ font-family: system-ui, sans-serif; margin: 2em; max-width: 1100px; color: #222; }}
+table {{ border-collapse: collapse; margin-bottom: 1em; }}
+th, td {{ border: 1px solid #ccc; padding: 3px 8px; text-align: left; font-size: 14px; }}
+img {{ max-width: 100%; }}
+.warn {{ color: #a33; }}
+</style></head><body>
+<h1>Calibration report</h1>
+<p>subcal {html.escape(str(software.get("version", "")))}: 42 kinematic parameters (mm), angles in degrees.</p>
+<table>{summary}</table>
+<h2>Warnings</h2><ul class="warn">{warnings or "<li>none</li>"}</ul>
+<h2>Strong correlations (|r| &gt; 0.9)</h2><ul>{corr or "<li>none</li>"}</ul>
+<h2>Weakest parameter combinations</h2><ul>{weak or "<li>none</li>"}</ul>
+{figs}
+<h2>Parameter table</h2><table><tr><th>name</th><th>value (mm)</th><th>std (mm)</th></tr>{params}</table>
+</body></html>
+"""

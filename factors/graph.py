@@ -1,0 +1,117 @@
+"""The calibration factor graph of a Session: leg-length factors and priors.
+
+Six variables, one per leg: ``theta_i = [dp_i (3), dl_i, db_i (3)]`` in mm
+(SPEC section 1 order), relative to the session's nominal geometry. Priors
+``theta ~ N(0, prior_sigma_mm^2 I)`` stand in for the paper's L2
+regularisation: our cost is ``1/2 sum |e|^2 + |theta|^2 / (2 sigma_p^2)`` with
+``e`` whitened by the pose sigma ``s``; multiplied by ``s^2`` it is the paper's
+``1/2 sum r^2 + lambda/2 |theta|^2`` (its update ``(J'WJ + lambda I)^-1
+(J'Wr + lambda dC)``) with ``lambda = s^2 / sigma_p^2``. The paper's
+``lambda = 1e-5`` at ``s = 0.0167 mm`` is ``sigma_p = 5.3 mm``; our default
+10 mm is weaker (``lambda = 2.8e-6``).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from factors.leg_factor import LEG_KEYS, leg_length_factor
+from kinematics.geometry import N_LEGS, N_PARAMS, PARAMS_PER_LEG
+from kinematics.leg_noise import whitening_matrices
+from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
+from kinematics.session import Session
+
+
+class CalibrationGraph:
+    """A Session's factor graph plus the arrays behind its factors.
+
+    Attributes:
+        session: the measurements.
+        arrays: per-sample constants.
+        W: (N, 6, 6) whitening matrices.
+        M: (N, 6, 6) ``diag(sqrt(w)) W``, the matrices the factors read.
+        graph: the ``gtsam.NonlinearFactorGraph``.
+    """
+
+    def __init__(
+        self,
+        session: Session,
+        prior_sigma_mm: float | None = 10.0,
+        noise_model: gtsam.noiseModel.Base | None = None,
+    ):
+        self.session = session
+        self.arrays = SampleArrays.build(session.geometry, session.leg_lengths, session.poses)
+        self.W = whitening_matrices(session.geometry, session.poses, session.noise)
+        self.M = self.W.copy()
+        self.prior_sigma_mm = prior_sigma_mm
+        model = noise_model if noise_model is not None else gtsam.noiseModel.Unit.Create(N_LEGS)
+        self.graph = gtsam.NonlinearFactorGraph()
+        a = self.arrays
+        for n in range(session.n_samples):
+            self.graph.add(
+                leg_length_factor(
+                    a.R[n], a.offset_vectors[n], a.length_offsets, a.measured_lengths[n], self.M[n], model
+                )
+            )
+        if prior_sigma_mm is not None:
+            prior = gtsam.noiseModel.Isotropic.Sigma(PARAMS_PER_LEG, prior_sigma_mm)
+            for key in LEG_KEYS:
+                self.graph.add(gtsam.PriorFactorVector(key, np.zeros(PARAMS_PER_LEG), prior))
+
+    def set_weights(self, weights: np.ndarray) -> None:
+        """Set per-component robust weights, (N, 6) in [0, 1], in every factor."""
+        self.M[...] = np.sqrt(weights)[:, :, None] * self.W
+
+    def linearize(self, theta: np.ndarray, want_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Unweighted whitened residuals and Jacobian of all samples (vectorised).
+
+        Args:
+            theta: (42,) parameters, mm.
+            want_jacobian: also return the Jacobian.
+
+        Returns:
+            ((N, 6) whitened residuals ``W r``, (N, 6, 42) ``d(W r)/dtheta`` or None).
+        """
+        a = self.arrays
+        r, G = leg_residual_and_jacobian(
+            a.R,
+            a.offset_vectors,
+            a.length_offsets,
+            a.measured_lengths,
+            theta.reshape(N_LEGS, PARAMS_PER_LEG),
+            want_jacobian,
+        )
+        e = np.einsum("nij,nj->ni", self.W, r)
+        if G is None:
+            return e, None
+        return e, self.W @ stacked_jacobian(G)
+
+    def leg_residuals(self, theta: np.ndarray) -> np.ndarray:
+        """(N, 6) leg-length residuals ``l - l_model`` at ``theta`` (42,), mm."""
+        a = self.arrays
+        r, _ = leg_residual_and_jacobian(
+            a.R, a.offset_vectors, a.length_offsets, a.measured_lengths, theta.reshape(N_LEGS, PARAMS_PER_LEG), False
+        )
+        return r
+
+    @property
+    def prior_information(self) -> np.ndarray:
+        """(42, 42) information of the priors, 1/mm^2 (zero when priors are off)."""
+        if self.prior_sigma_mm is None:
+            return np.zeros((N_PARAMS, N_PARAMS))
+        return np.eye(N_PARAMS) / self.prior_sigma_mm**2
+
+
+def values_from_theta(theta: np.ndarray) -> gtsam.Values:
+    """GTSAM Values holding the six leg variables of ``theta`` (42,), mm."""
+    values = gtsam.Values()
+    blocks = np.asarray(theta, dtype=float).reshape(N_LEGS, PARAMS_PER_LEG)
+    for key, block in zip(LEG_KEYS, blocks, strict=True):
+        values.insert(key, block.copy())
+    return values
+
+
+def theta_from_values(values: gtsam.Values) -> np.ndarray:
+    """(42,) parameters from GTSAM Values, mm."""
+    return np.concatenate([values.atVector(k) for k in LEG_KEYS])

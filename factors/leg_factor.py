@@ -1,0 +1,67 @@
+"""The leg-length factor: one GTSAM custom factor per measured sample.
+
+A sample is six commanded leg lengths ``l`` (mm) and a measured pose ``q``
+(mm, rad) in the base frame. The factor connects only the six per-leg
+parameter variables ``theta_i = [dp_i (3), dl_i, db_i (3)]`` (mm; no pose
+variables, so the graph keeps 6 variables whatever the sample count: GTSAM's
+Python custom factors copy the Values on every call).
+
+Error (6,): ``e = M r`` with ``r = l - l_model(q; theta)`` from
+:func:`kinematics.leg_residual.leg_residual_and_jacobian` and ``M`` a 6x6
+matrix per sample, ``diag(sqrt(w)) W``: ``W`` whitens leg residuals into the
+measured-pose error over its sigmas (:mod:`kinematics.leg_noise`) and ``w`` are
+per-component robust weights (ones for plain least squares). ``M`` is a view
+into an array the solver updates in place when it reweights.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gtsam
+import numpy as np
+
+from kinematics.geometry import N_LEGS
+from kinematics.leg_residual import leg_residual_and_jacobian
+
+LEG_KEYS: tuple[int, ...] = tuple(gtsam.symbol("l", i) for i in range(N_LEGS))
+
+
+def _error(
+    R: np.ndarray,
+    offsets: np.ndarray,
+    length_offsets: np.ndarray,
+    measured: np.ndarray,
+    M: np.ndarray,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    H: list | None,
+) -> np.ndarray:
+    theta = np.stack([values.atVector(k) for k in LEG_KEYS])
+    residual, G = leg_residual_and_jacobian(R, offsets, length_offsets, measured, theta, H is not None)
+    if H is not None:
+        # Leg i's residual depends only on theta_i: column i of M times row i of G.
+        for i in range(N_LEGS):
+            H[i] = np.outer(M[:, i], G[i])
+    return M @ residual
+
+
+def leg_length_factor(
+    R: np.ndarray,
+    offsets: np.ndarray,
+    length_offsets: np.ndarray,
+    measured: np.ndarray,
+    M: np.ndarray,
+    noise_model: gtsam.noiseModel.Base,
+) -> gtsam.CustomFactor:
+    """A 6-D custom factor on the six leg variables for one sample.
+
+    Args:
+        R: (3, 3) measured rotation.
+        offsets: (6, 3) ``t + R p_i - b_i`` at the nominal joints, mm.
+        length_offsets: (6,) nominal length offsets, mm.
+        measured: (6,) commanded leg lengths, mm.
+        M: (6, 6) residual matrix, read at every call (a view the solver may update).
+        noise_model: 6-D model applied to ``M r`` (Unit, or Robust(Huber, Unit)).
+    """
+    return gtsam.CustomFactor(noise_model, list(LEG_KEYS), partial(_error, R, offsets, length_offsets, measured, M))

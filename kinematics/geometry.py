@@ -1,0 +1,248 @@
+"""Stewart-platform geometry, presets and the 42-parameter error layout.
+
+Conventions (SPEC section 1): lengths in mm. Platform joints ``p_i`` are in the
+platform frame, base joints ``b_i`` in the base frame. The commanded (encoder)
+leg length of a model is ``l_i = |t + R p_i - b_i| - length_offset_i``.
+
+The 42 error parameters, leg by leg: ``dp{i}x, dp{i}y, dp{i}z, dl{i}, db{i}x,
+db{i}y, db{i}z`` (mm). Applying a parameter vector to a nominal geometry adds
+``dp_i`` to the platform joint, ``db_i`` to the base joint and ``dl_i`` to the
+length offset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kinematics.errors import InputError
+
+N_LEGS = 6
+PARAMS_PER_LEG = 7
+N_PARAMS = N_LEGS * PARAMS_PER_LEG
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(
+    f"{kind}{i}{axis}"
+    for i in range(1, N_LEGS + 1)
+    for kind, axis in (
+        ("dp", "x"),
+        ("dp", "y"),
+        ("dp", "z"),
+        ("dl", ""),
+        ("db", "x"),
+        ("db", "y"),
+        ("db", "z"),
+    )
+)
+
+
+def _as_array(value: Any, shape: tuple[int, ...], field_name: str, unit: str) -> np.ndarray:
+    """Convert ``value`` to a finite float array of ``shape`` or raise InputError."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(field_name, f"expected numbers of shape {list(shape)} in {unit}") from None
+    if arr.shape != shape:
+        raise InputError(field_name, f"expected shape {list(shape)} in {unit}, got {list(arr.shape)}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(field_name, f"values must be finite numbers in {unit} (found NaN or inf)")
+    return arr
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """A nominal or calibrated Stewart-platform model.
+
+    Attributes:
+        platform_joints: (6, 3) joint positions in the platform frame, mm.
+        base_joints: (6, 3) joint positions in the base frame, mm.
+        length_offsets: (6,) ``|L_i| - commanded length``, mm.
+        home_height: z of the platform origin at home, mm.
+    """
+
+    platform_joints: np.ndarray
+    base_joints: np.ndarray
+    length_offsets: np.ndarray = field(default_factory=lambda: np.zeros(N_LEGS))
+    home_height: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "platform_joints",
+            _as_array(self.platform_joints, (N_LEGS, 3), "platform_joints", "mm"),
+        )
+        object.__setattr__(self, "base_joints", _as_array(self.base_joints, (N_LEGS, 3), "base_joints", "mm"))
+        object.__setattr__(
+            self,
+            "length_offsets",
+            _as_array(self.length_offsets, (N_LEGS,), "length_offsets", "mm"),
+        )
+        h = _as_array(self.home_height, (), "home_height", "mm")
+        object.__setattr__(self, "home_height", float(h))
+        for arr in (self.platform_joints, self.base_joints, self.length_offsets):
+            arr.setflags(write=False)
+
+    @property
+    def home_pose(self) -> np.ndarray:
+        """(6,) home pose [0, 0, home_height, 0, 0, 0] (mm, rad)."""
+        return np.array([0.0, 0.0, self.home_height, 0.0, 0.0, 0.0])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The SPEC section 2 Geometry document (mm)."""
+        return {
+            "platform_joints": self.platform_joints.tolist(),
+            "base_joints": self.base_joints.tolist(),
+            "length_offsets": self.length_offsets.tolist(),
+            "home_height": self.home_height,
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, field_name: str = "geometry") -> Geometry:
+        """Parse a Geometry document, ``{"preset": name}`` or a preset name string.
+
+        Raises:
+            InputError: naming the field on a wrong shape, non-finite value,
+                unknown key or unknown preset.
+        """
+        if isinstance(doc, str):
+            return get_preset(doc, field_name).geometry
+        if not isinstance(doc, dict):
+            raise InputError(field_name, "expected a Geometry object or a preset name")
+        if "preset" in doc:
+            extra = set(doc) - {"preset"}
+            if extra:
+                raise InputError(field_name, f"unknown fields beside 'preset': {sorted(extra)}")
+            return get_preset(doc["preset"], f"{field_name}.preset").geometry
+        allowed = {"platform_joints", "base_joints", "length_offsets", "home_height"}
+        extra = set(doc) - allowed
+        if extra:
+            raise InputError(field_name, f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+        for key in ("platform_joints", "base_joints"):
+            if key not in doc:
+                raise InputError(f"{field_name}.{key}", "required field is missing (mm)")
+        try:
+            return cls(
+                platform_joints=doc["platform_joints"],
+                base_joints=doc["base_joints"],
+                length_offsets=doc.get("length_offsets", np.zeros(N_LEGS)),
+                home_height=doc.get("home_height", 0.0),
+            )
+        except InputError as exc:
+            raise InputError(f"{field_name}.{exc.field}", exc.message) from None
+
+    def with_parameters(self, theta: np.ndarray) -> Geometry:
+        """The geometry with the 42 error parameters applied.
+
+        Args:
+            theta: (42,) parameters in SPEC order, mm.
+
+        Returns:
+            A new Geometry: ``p_i + dp_i``, ``b_i + db_i``, ``offset_i + dl_i``.
+        """
+        blocks = parameters_to_blocks(theta)
+        return Geometry(
+            platform_joints=self.platform_joints + blocks[:, 0:3],
+            base_joints=self.base_joints + blocks[:, 4:7],
+            length_offsets=self.length_offsets + blocks[:, 3],
+            home_height=self.home_height,
+        )
+
+    def parameters_relative_to(self, nominal: Geometry) -> np.ndarray:
+        """(42,) parameter vector that maps ``nominal`` to this geometry, mm."""
+        blocks = np.empty((N_LEGS, PARAMS_PER_LEG))
+        blocks[:, 0:3] = self.platform_joints - nominal.platform_joints
+        blocks[:, 3] = self.length_offsets - nominal.length_offsets
+        blocks[:, 4:7] = self.base_joints - nominal.base_joints
+        return blocks.reshape(N_PARAMS)
+
+
+def parameters_to_blocks(theta: np.ndarray) -> np.ndarray:
+    """Reshape (42,) parameters into (6, 7) per-leg blocks [dpx, dpy, dpz, dl, dbx, dby, dbz]."""
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (N_PARAMS,):
+        raise InputError("parameters", f"expected shape [{N_PARAMS}] in mm, got {list(theta.shape)}")
+    return theta.reshape(N_LEGS, PARAMS_PER_LEG)
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Box of poses about home: ``home +- half_range`` (mm for xyz, deg for angles)."""
+
+    half_range_mm: tuple[float, float, float]
+    half_range_deg: tuple[float, float, float]
+
+    def bounds(self, home_pose: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper (6,) pose bounds (mm, rad) of the box scaled by ``scale``."""
+        half = np.concatenate([self.half_range_mm, np.deg2rad(self.half_range_deg)]) * scale
+        return home_pose - half, home_pose + half
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """JSON form: half ranges in mm and deg."""
+        return {"half_range_mm": list(self.half_range_mm), "half_range_deg": list(self.half_range_deg)}
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named nominal geometry with its workspace and a description."""
+
+    name: str
+    geometry: Geometry
+    workspace: Workspace
+    description: str
+
+
+def _paper_preset() -> Preset:
+    # Table 1 of Kazezkhan et al. 2025: all joints at z = 0, h = 564.124 mm.
+    platform = [
+        [242.6900, -60.0000, 0.0],
+        [242.6900, 60.0000, 0.0],
+        [-69.3850, 240.0000, 0.0],
+        [-173.3080, 180.1790, 0.0],
+        [-173.3080, -180.1790, 0.0],
+        [-69.3850, -240.0000, 0.0],
+    ]
+    base = [
+        [312.2660, -390.5000, 0.0],
+        [312.2660, 390.5000, 0.0],
+        [182.0500, 465.6800, 0.0],
+        [-494.3160, 75.1800, 0.0],
+        [-494.3160, -75.1800, 0.0],
+        [182.0500, -465.6800, 0.0],
+    ]
+    return Preset(
+        name="paper",
+        geometry=Geometry(platform, base, np.zeros(N_LEGS), 564.124),
+        workspace=Workspace((50.0, 50.0, 50.0), (5.0, 5.0, 5.0)),
+        description="Kazezkhan et al. 2025, Table 1 geometry and Table 2 workspace (+-50 mm, +-5 deg about home)",
+    )
+
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (_paper_preset(),)}
+
+
+def get_preset(name: Any, field_name: str = "preset") -> Preset:
+    """Look up a preset by name.
+
+    Raises:
+        InputError: for an unknown name, listing the known ones.
+    """
+    if not isinstance(name, str) or name not in PRESETS:
+        raise InputError(field_name, f"unknown preset {name!r}; known: {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def workspace_for(geometry: Geometry) -> Workspace:
+    """The workspace of the preset this geometry derives from, or the paper's box.
+
+    Calibrated models keep the joint layout of their nominal, so the nominal
+    preset's workspace is the natural default.
+    """
+    for preset in PRESETS.values():
+        if math.isclose(preset.geometry.home_height, geometry.home_height) and np.allclose(
+            preset.geometry.platform_joints, geometry.platform_joints, atol=20.0
+        ):
+            return preset.workspace
+    return PRESETS["paper"].workspace

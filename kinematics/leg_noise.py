@@ -1,0 +1,54 @@
+"""Measurement noise propagated into leg space, and its whitening (pure numpy).
+
+With measured pose ``q_m = q + delta``, ``delta ~ N(0, S_pose)`` and leg readings
+with noise ``s_leg``, the leg residual ``r = l - l_model(q_m)`` has covariance
+``C = J_q S_pose J_q^T + s_leg^2 I`` (full 6x6: the legs of one sample share the
+pose error). We whiten with ``W = S_eff^{-1/2} J_q^{-1}`` where
+``S_eff = S_pose + s_leg^2 J_q^{-1} J_q^{-T}`` (symmetric square root), which
+satisfies ``W C W^T = I``. When ``s_leg = 0``, ``W r`` is exactly the measured
+pose error divided by its sigmas, component by component: that is what lets the
+robust stage down-weight a single corrupted pose component (the paper's
+impulses) instead of the whole sample.
+
+``J_q`` is evaluated at the nominal geometry and the measured pose; the
+parameters move the legs by ~1 mm in ~600 mm, which changes ``W`` by ~0.2 %.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinematics.geometry import Geometry
+from kinematics.jacobians import dl_dq
+from kinematics.session import Noise
+
+
+def whitening_matrices(geometry: Geometry, poses: np.ndarray, noise: Noise) -> np.ndarray:
+    """Per-sample whitening matrices of the leg residuals.
+
+    Args:
+        geometry: model at which ``J_q`` is evaluated (the nominal).
+        poses: (N, 6) measured poses (mm, rad).
+        noise: 1-sigma noise.
+
+    Returns:
+        (N, 6, 6) matrices ``W`` with ``W C W^T = I``.
+    """
+    J = dl_dq(geometry, poses)
+    J_inv = np.linalg.inv(J)
+    sigma = noise.pose_sigmas
+    if noise.leg_length_mm == 0.0:
+        return J_inv / sigma[None, :, None]
+    S_eff = np.einsum("i,ij->ij", sigma**2, np.eye(6))[None] + noise.leg_length_mm**2 * (
+        J_inv @ np.swapaxes(J_inv, 1, 2)
+    )
+    evals, evecs = np.linalg.eigh(S_eff)
+    inv_sqrt = np.einsum("nij,nj,nkj->nik", evecs, 1.0 / np.sqrt(evals), evecs)
+    return inv_sqrt @ J_inv
+
+
+def leg_covariances(geometry: Geometry, poses: np.ndarray, noise: Noise) -> np.ndarray:
+    """(N, 6, 6) leg-space covariances ``J_q S_pose J_q^T + s_leg^2 I`` in mm^2."""
+    J = dl_dq(geometry, poses)
+    S = noise.pose_sigmas**2
+    return np.einsum("nik,k,njk->nij", J, S, J) + noise.leg_length_mm**2 * np.eye(6)

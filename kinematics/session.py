@@ -1,0 +1,220 @@
+"""A measurement session: the parsed, validated form of the Session document.
+
+JSON units are mm and deg (SPEC section 2); the parsed arrays hold poses in
+mm and rad. Every error names the JSON field and, for samples, the index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kinematics.errors import InputError
+from kinematics.geometry import N_LEGS, Geometry
+from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg
+
+
+@dataclass(frozen=True)
+class Noise:
+    """1-sigma measurement noise.
+
+    Attributes:
+        position_mm: per position component of the measured pose, mm.
+        orientation_deg: per Euler angle of the measured pose, deg.
+        leg_length_mm: per leg-length reading (encoder), mm; 0 = exact commands.
+    """
+
+    position_mm: float
+    orientation_deg: float
+    leg_length_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position_mm", "orientation_deg"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise InputError(f"noise.{name}", f"must be a positive 1-sigma value, got {value}")
+        if not np.isfinite(self.leg_length_mm) or self.leg_length_mm < 0:
+            raise InputError(
+                "noise.leg_length_mm", f"must be a non-negative 1-sigma value in mm, got {self.leg_length_mm}"
+            )
+
+    @property
+    def pose_sigmas(self) -> np.ndarray:
+        """(6,) pose sigmas [mm, mm, mm, rad, rad, rad]."""
+        return np.array([self.position_mm] * 3 + [np.deg2rad(self.orientation_deg)] * 3)
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON form (mm, deg)."""
+        return {
+            "position_mm": self.position_mm,
+            "orientation_deg": self.orientation_deg,
+            "leg_length_mm": self.leg_length_mm,
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any) -> Noise:
+        """Parse the ``noise`` block; unknown fields are rejected."""
+        if not isinstance(doc, dict):
+            raise InputError("noise", "expected an object {position_mm, orientation_deg, leg_length_mm}")
+        allowed = {"position_mm", "orientation_deg", "leg_length_mm"}
+        extra = set(doc) - allowed
+        if extra:
+            raise InputError("noise", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+        values = {}
+        for key in allowed:
+            if key not in doc:
+                if key == "leg_length_mm":
+                    continue
+                unit = "mm" if key.endswith("_mm") else "deg"
+                raise InputError(f"noise.{key}", f"required 1-sigma value in {unit} is missing")
+            values[key] = _number(doc[key], f"noise.{key}")
+        return cls(**values)
+
+
+def _number(value: Any, field_name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(field_name, f"expected a number, got {type(value).__name__}")
+    return float(value)
+
+
+def _vector(value: Any, n: int, field_name: str, unit: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        got = f"{len(value)} values" if isinstance(value, (list, tuple)) else type(value).__name__
+        raise InputError(field_name, f"expected {n} numbers in {unit}, got {got}")
+    out = np.empty(n)
+    for k, v in enumerate(value):
+        out[k] = _number(v, f"{field_name}[{k}]")
+    if not np.all(np.isfinite(out)):
+        raise InputError(field_name, f"values must be finite ({unit}); found NaN or inf")
+    return out
+
+
+def parse_pose(value: Any, field_name: str) -> np.ndarray:
+    """Parse one pose into (6,) [x, y, z (mm), roll, pitch, yaw (rad)].
+
+    Accepted forms: ``[x, y, z, roll, pitch, yaw]`` (mm, deg);
+    ``{"position": [x, y, z], "quaternion": {"x", "y", "z", "w"}}``;
+    ``{"position": [x, y, z], "rotation": [[3] x 3]}``.
+    """
+    if isinstance(value, (list, tuple)):
+        q = _vector(value, 6, field_name, "[mm, mm, mm, deg, deg, deg]")
+        q[3:] = np.deg2rad(q[3:])
+        return q
+    if not isinstance(value, dict):
+        raise InputError(field_name, "expected [x, y, z, roll, pitch, yaw] in mm and deg")
+    extra = set(value) - {"position", "quaternion", "rotation"}
+    if extra or "position" not in value or ("quaternion" in value) == ("rotation" in value):
+        raise InputError(
+            field_name, "expected {position: [x,y,z] mm, quaternion: {x,y,z,w}} or {position, rotation: 3x3}"
+        )
+    t = _vector(value["position"], 3, f"{field_name}.position", "mm")
+    if "quaternion" in value:
+        quat = value["quaternion"]
+        if not isinstance(quat, dict) or set(quat) != {"x", "y", "z", "w"}:
+            raise InputError(f"{field_name}.quaternion", "expected an object with keys x, y, z, w")
+        xyzw = np.array([_number(quat[k], f"{field_name}.quaternion.{k}") for k in "xyzw"])
+        norm = np.linalg.norm(xyzw)
+        if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+            raise InputError(f"{field_name}.quaternion", f"must be a unit quaternion, norm is {norm:.6g}")
+        R = Rotation.from_quat(xyzw / norm).as_matrix()
+    else:
+        rows = value["rotation"]
+        if not isinstance(rows, (list, tuple)) or len(rows) != 3:
+            raise InputError(f"{field_name}.rotation", "expected a 3x3 rotation matrix")
+        R = np.stack([_vector(r, 3, f"{field_name}.rotation[{k}]", "1") for k, r in enumerate(rows)])
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+            raise InputError(f"{field_name}.rotation", "is not a proper rotation matrix (R^T R != I)")
+    return np.concatenate([t, matrix_to_rpy(R)])
+
+
+@dataclass(frozen=True)
+class Session:
+    """One measurement campaign.
+
+    Attributes:
+        geometry: nominal model the calibration starts from.
+        noise: 1-sigma measurement noise.
+        leg_lengths: (N, 6) commanded leg lengths, mm.
+        poses: (N, 6) measured poses in the base frame (mm, rad).
+        metadata: free-form JSON object.
+    """
+
+    geometry: Geometry
+    noise: Noise
+    leg_lengths: np.ndarray
+    poses: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return int(self.leg_lengths.shape[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The SPEC section 2 Session document (mm, deg)."""
+        poses_deg = poses_rad_to_deg(self.poses)
+        return {
+            "geometry": self.geometry.to_dict(),
+            "noise": self.noise.to_dict(),
+            "samples": [
+                {"leg_lengths": l.tolist(), "pose": q.tolist()}
+                for l, q in zip(self.leg_lengths, poses_deg, strict=True)
+            ],
+            "metadata": self.metadata,
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, default_geometry: Geometry | None = None, max_samples: int | None = None) -> Session:
+        """Parse and validate a Session document.
+
+        Args:
+            doc: the JSON object.
+            default_geometry: used when ``geometry`` is absent (e.g. the actuator's).
+            max_samples: reject sessions with more samples than this.
+
+        Raises:
+            InputError: naming field and sample index on any malformed value.
+        """
+        if not isinstance(doc, dict):
+            raise InputError("", "expected a Session object {geometry, noise, samples, metadata}")
+        allowed = {"geometry", "noise", "samples", "metadata"}
+        extra = set(doc) - allowed
+        if extra:
+            raise InputError("", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+        if "geometry" in doc:
+            geometry = Geometry.from_dict(doc["geometry"])
+        elif default_geometry is not None:
+            geometry = default_geometry
+        else:
+            raise InputError("geometry", "required: a Geometry object or a preset name such as 'paper'")
+        if "noise" not in doc:
+            raise InputError("noise", "required: {position_mm, orientation_deg} 1-sigma values")
+        noise = Noise.from_dict(doc["noise"])
+        samples = doc.get("samples")
+        if not isinstance(samples, list) or not samples:
+            raise InputError("samples", "expected a non-empty list of {leg_lengths, pose}")
+        if max_samples is not None and len(samples) > max_samples:
+            raise InputError("samples", f"{len(samples)} samples exceed the limit of {max_samples}")
+        legs = np.empty((len(samples), N_LEGS))
+        poses = np.empty((len(samples), 6))
+        for k, sample in enumerate(samples):
+            where = f"samples[{k}]"
+            if not isinstance(sample, dict):
+                raise InputError(where, "expected an object {leg_lengths, pose}")
+            extra = set(sample) - {"leg_lengths", "pose"}
+            if extra:
+                raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['leg_lengths', 'pose']")
+            for key in ("leg_lengths", "pose"):
+                if key not in sample:
+                    raise InputError(f"{where}.{key}", "required field is missing")
+            legs[k] = _vector(sample["leg_lengths"], N_LEGS, f"{where}.leg_lengths", "mm")
+            if np.any(legs[k] <= 0):
+                raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm)")
+            poses[k] = parse_pose(sample["pose"], f"{where}.pose")
+        metadata = doc.get("metadata", {})
+        if not isinstance(metadata, dict):
+            raise InputError("metadata", "expected a JSON object")
+        return cls(geometry, noise, legs, poses, metadata)

@@ -1,0 +1,157 @@
+"""Simulation of the accuracy protocol of SPEC section 6 (the paper's, made precise).
+
+Per trial: true parameters i.i.d. U(-1, 1) mm; calibration and validation poses,
+each an independent Latin hypercube (``scipy.stats.qmc``) in the workspace
+scaled by ``scale``; legs are the exact commands that put the true machine at
+the true pose; the measured pose gets Gaussian noise plus, per component with
+probability 0.05, an impulse of 0.5 mm or 0.05 deg of random sign.
+
+The paper's noise levels are "+-" values; ``sigma_reading`` says whether "+-" is
+3 sigma or 1 sigma. Everything is fully determined by ``seed``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from kinematics.geometry import N_PARAMS, Geometry, Workspace
+from kinematics.inverse import leg_lengths
+from kinematics.session import Noise, Session
+
+# The paper's "+-" levels: (position mm, orientation deg).
+NOISE_LEVELS: dict[str, tuple[float, float]] = {
+    "low": (0.01, 0.001),
+    "mid": (0.05, 0.005),
+    "high": (0.1, 0.01),
+}
+IMPULSE_PROBABILITY = 0.05
+IMPULSE_MM = 0.5
+IMPULSE_DEG = 0.05
+
+
+def noise_for_level(level: str, sigma_reading: float = 3.0) -> Noise:
+    """1-sigma noise for a paper level, reading "+-" as ``sigma_reading`` sigma.
+
+    Raises:
+        ValueError: for an unknown level or a reading other than 1 or 3.
+    """
+    if level not in NOISE_LEVELS:
+        raise ValueError(f"noise level: unknown {level!r}; known {sorted(NOISE_LEVELS)}")
+    if sigma_reading not in (1, 3):
+        raise ValueError(f"sigma_reading: must be 3 or 1, got {sigma_reading}")
+    pos, ori = NOISE_LEVELS[level]
+    return Noise(position_mm=pos / sigma_reading, orientation_deg=ori / sigma_reading)
+
+
+def latin_hypercube_poses(
+    workspace: Workspace, home_pose: np.ndarray, n: int, scale: float, rng: np.random.Generator
+) -> np.ndarray:
+    """(n, 6) poses (mm, rad), a Latin hypercube in the workspace box scaled by ``scale``."""
+    lower, upper = workspace.bounds(home_pose, scale)
+    unit = qmc.LatinHypercube(d=6, rng=rng).random(n)
+    return qmc.scale(unit, lower, upper)
+
+
+def add_measurement_noise(
+    poses: np.ndarray,
+    noise: Noise,
+    rng: np.random.Generator,
+    impulse_probability: float = IMPULSE_PROBABILITY,
+    impulse_mm: float = IMPULSE_MM,
+    impulse_deg: float = IMPULSE_DEG,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Measured poses: Gaussian noise plus per-component impulses of random sign.
+
+    Args:
+        poses: (N, 6) true poses (mm, rad).
+        noise: 1-sigma Gaussian noise.
+        rng: random generator.
+        impulse_probability: per pose component.
+        impulse_mm, impulse_deg: impulse magnitudes.
+
+    Returns:
+        ((N, 6) measured poses (mm, rad), (N, 6) bool mask of impulses).
+    """
+    sigma = noise.pose_sigmas
+    gaussian = rng.standard_normal(poses.shape) * sigma
+    impulses = rng.random(poses.shape) < impulse_probability
+    signs = rng.choice([-1.0, 1.0], size=poses.shape)
+    magnitude = np.array([impulse_mm] * 3 + [np.deg2rad(impulse_deg)] * 3)
+    return poses + gaussian + impulses * signs * magnitude, impulses
+
+
+@dataclass(frozen=True)
+class SimulatedCampaign:
+    """One simulated trial.
+
+    Attributes:
+        session: calibration samples (noisy poses), nominal geometry.
+        validation: validation samples (noisy poses), same form.
+        true_parameters: (42,) mm.
+        truth: the true machine (nominal with true parameters applied).
+        calibration_poses, validation_poses: (N, 6) true poses (mm, rad).
+        calibration_impulses: (N, 6) bool, which components got an impulse.
+    """
+
+    session: Session
+    validation: Session
+    true_parameters: np.ndarray
+    truth: Geometry
+    calibration_poses: np.ndarray
+    validation_poses: np.ndarray
+    calibration_impulses: np.ndarray
+
+
+def simulate_campaign(
+    nominal: Geometry,
+    workspace: Workspace,
+    noise: Noise,
+    n_samples: int = 50,
+    n_validation: int = 30,
+    scale: float = 1.0,
+    seed: int = 0,
+    impulse_probability: float = IMPULSE_PROBABILITY,
+    parameter_range_mm: float = 1.0,
+    validation_scale: float | None = None,
+) -> SimulatedCampaign:
+    """Simulate one trial of the SPEC section 6 protocol.
+
+    Args:
+        nominal: the nominal geometry (what the calibration starts from).
+        workspace: box about home.
+        noise: 1-sigma Gaussian measurement noise of the pose.
+        n_samples: calibration poses.
+        n_validation: validation poses.
+        scale: workspace scale of the calibration (and by default validation) box.
+        seed: fixes everything.
+        impulse_probability: per pose component; 0 gives Gaussian-only data.
+        parameter_range_mm: true parameters are U(-range, range), mm.
+        validation_scale: box scale of the validation poses (default ``scale``;
+            1 gives the "calibrate small, validate full" extrapolation case).
+
+    Returns:
+        A :class:`SimulatedCampaign`.
+    """
+    if n_samples < 1 or n_validation < 1:
+        raise ValueError("n_samples and n_validation must be at least 1")
+    if not 0 < scale <= 10:
+        raise ValueError(f"scale: must be in (0, 10], got {scale}")
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(-parameter_range_mm, parameter_range_mm, N_PARAMS)
+    truth = nominal.with_parameters(theta)
+    home = nominal.home_pose
+    cal_poses = latin_hypercube_poses(workspace, home, n_samples, scale, rng)
+    val_poses = latin_hypercube_poses(
+        workspace, home, n_validation, scale if validation_scale is None else validation_scale, rng
+    )
+    cal_measured, impulses = add_measurement_noise(cal_poses, noise, rng, impulse_probability)
+    val_measured, _ = add_measurement_noise(val_poses, noise, rng, impulse_probability)
+    metadata = {"simulated": True, "seed": seed, "scale": scale}
+    session = Session(nominal, noise, leg_lengths(truth, cal_poses), cal_measured, metadata)
+    validation = Session(
+        nominal, noise, leg_lengths(truth, val_poses), val_measured, {**metadata, "role": "validation"}
+    )
+    return SimulatedCampaign(session, validation, theta, truth, cal_poses, val_poses, impulses)

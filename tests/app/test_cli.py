@@ -1,0 +1,161 @@
+"""The CLI through subprocess, as a user runs it (SPEC section 4)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def run(*args, cwd, stdin=None):
+    return subprocess.run(
+        [sys.executable, "-m", "app", *args], cwd=cwd, input=stdin, capture_output=True, text=True, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    p = run(
+        "simulate",
+        "--preset",
+        "paper",
+        "--samples",
+        "50",
+        "--seed",
+        "1",
+        "-o",
+        "s.json",
+        "--truth",
+        "t.json",
+        "--validation",
+        "v.json",
+        cwd=d,
+    )
+    assert p.returncode == 0, p.stderr
+    return d
+
+
+def test_presets(tmp_path):
+    p = run("presets", cwd=tmp_path)
+    assert p.returncode == 0
+    presets = json.loads(p.stdout)
+    assert presets[0]["name"] == "paper" and presets[0]["geometry"]["home_height"] == 564.124
+
+
+def test_simulate_writes_valid_session(campaign):
+    s = json.loads((campaign / "s.json").read_text())
+    assert len(s["samples"]) == 50 and s["geometry"] == {"preset": "paper"}
+    assert s["noise"]["position_mm"] == pytest.approx(0.05 / 3)
+    from kinematics.session import Session
+
+    Session.from_dict(s)
+    t = json.loads((campaign / "t.json").read_text())
+    assert len(t["parameters"]) == 42
+
+
+def test_ik_fk_round_trip(campaign, tmp_path):
+    poses = {"poses": [[0, 0, 564.124, 0, 0, 0], [10, -20, 590, 1.5, -2.0, 3.0], [-50, 50, 514.124, 5, 5, -5]]}
+    (tmp_path / "p.json").write_text(json.dumps(poses))
+    p = run("ik", "--model", "paper", "--poses", "p.json", "-o", "l.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    p = run("fk", "--model", "paper", "--leg-lengths", "l.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["converged"] == [True, True, True]
+    np.testing.assert_allclose(out["poses"], poses["poses"], atol=1e-9)
+
+
+def test_calibrate_validate_report(campaign):
+    p = run(
+        "calibrate",
+        "s.json",
+        "-o",
+        "r.json",
+        "--report",
+        "r.html",
+        "--validation",
+        "v.json",
+        "--truth",
+        "t.json",
+        cwd=campaign,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads((campaign / "r.json").read_text())
+    assert r["converged"] and len(r["covariance"]) == 42
+    val = r["validation"]
+    assert val["basis"] == "truth"
+    assert val["position_mm"]["mean"] < 0.05 < val["nominal"]["position_mm"]["mean"]
+    html = (campaign / "r.html").read_text()
+    assert html.count("data:image/png;base64,") >= 5
+    # the calibrated model drives ik directly
+    (campaign / "p.json").write_text(json.dumps({"poses": [[0, 0, 564.124, 0, 0, 0]]}))
+    p = run("ik", "--model", "r.json", "--poses", "p.json", cwd=campaign)
+    assert p.returncode == 0
+    p = run("validate", "r.json", "v.json", "--truth", "t.json", cwd=campaign)
+    assert p.returncode == 0, p.stderr
+    v = json.loads(p.stdout)
+    assert v["position_mm"]["mean"] == pytest.approx(val["position_mm"]["mean"])
+    p = run("validate", "r.json", "v.json", cwd=campaign)
+    assert json.loads(p.stdout)["basis"] == "measured"
+    p = run("report", "r.json", "-o", "again.html", cwd=campaign)
+    assert p.returncode == 0 and (campaign / "again.html").exists()
+
+
+def test_calibrate_from_stdin_and_csv(campaign):
+    s = json.loads((campaign / "s.json").read_text())
+    p = run("calibrate", "-", "--method", "least-squares", cwd=campaign, stdin=json.dumps(s))
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["method"] == "least-squares"
+    rows = ["l1,l2,l3,l4,l5,l6,x,y,z,roll,pitch,yaw"]
+    rows += [",".join(str(v) for v in smp["leg_lengths"] + smp["pose"]) for smp in s["samples"]]
+    (campaign / "s.csv").write_text("\n".join(rows) + "\n")
+    p = run(
+        "calibrate",
+        "s.csv",
+        "--geometry",
+        "paper",
+        "--position-sigma-mm",
+        "0.0167",
+        "--orientation-sigma-deg",
+        "0.00167",
+        "-o",
+        "rc.json",
+        cwd=campaign,
+    )
+    assert p.returncode == 0, p.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "files", "needle"),
+    [
+        (["ik", "--model", "paper", "--poses", "p.json"], {"p.json": '{"poses": [[1, 2, 3]]}'}, "poses[0]"),
+        (["ik", "--model", "paper", "--poses", "p.json"], {"p.json": '{"poses": [[0,0,564,0,0,NaN]]}'}, "NaN"),
+        (["ik", "--model", "nope", "--poses", "p.json"], {"p.json": '{"poses": [[0,0,564,0,0,0]]}'}, "nope"),
+        (
+            ["fk", "--model", "paper", "--leg-lengths", "l.json"],
+            {"l.json": '{"leg_lengths": [[10,10,657,657,657,657]]}'},
+            "leg_lengths[0]",
+        ),
+        (["simulate", "--preset", "hexapod"], {}, "unknown preset"),
+        (["calibrate", "missing.json"], {}, "file not found"),
+        (
+            ["calibrate", "s.json"],
+            {
+                "s.json": '{"geometry": "paper", "noise": {"position_mm": 0.01, '
+                '"orientation_deg": 0.001}, "samples": [{"leg_lengths": [1,2], "pose": [0,0,564,0,0,0]}]}'
+            },
+            "samples[0].leg_lengths",
+        ),
+        (["calibrate", "s.json"], {"s.json": "{not json"}, "invalid JSON"),
+    ],
+)
+def test_bad_input_exit_2_with_one_line(tmp_path, args, files, needle):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    p = run(*args, cwd=tmp_path)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert "Traceback" not in p.stderr

@@ -1,0 +1,87 @@
+import gtsam
+import numpy as np
+from gtsam.utils.numerical_derivative import (
+    numericalDerivative61,
+    numericalDerivative62,
+    numericalDerivative63,
+    numericalDerivative64,
+    numericalDerivative65,
+    numericalDerivative66,
+)
+
+from factors.graph import CalibrationGraph, theta_from_values, values_from_theta
+from factors.leg_factor import LEG_KEYS
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+DERIVATIVES = (
+    numericalDerivative61,
+    numericalDerivative62,
+    numericalDerivative63,
+    numericalDerivative64,
+    numericalDerivative65,
+    numericalDerivative66,
+)
+
+
+def _graph(paper, leg_sigma=0.0):
+    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=8, seed=3)
+    session = c.session
+    if leg_sigma:
+        from dataclasses import replace
+
+        session = replace(session, noise=replace(session.noise, leg_length_mm=leg_sigma))
+    return CalibrationGraph(session, prior_sigma_mm=None)
+
+
+def test_factor_jacobians_match_gtsam_numerical_derivative(paper, rng):
+    cal = _graph(paper)
+    cal.set_weights(rng.uniform(0.2, 1.0, (8, 6)))  # weights must flow into both
+    theta = rng.uniform(-1, 1, (6, 7))
+    values = values_from_theta(theta.reshape(-1))
+    for n in range(3):
+        factor = cal.graph.at(n)
+
+        def error(*blocks, factor=factor):
+            return factor.unwhitenedError(values_from_theta(np.concatenate(blocks)))
+
+        linear = factor.linearize(values)
+        A, b = linear.jacobian()
+        np.testing.assert_allclose(-b, factor.unwhitenedError(values), atol=1e-12)
+        for i in range(6):
+            numeric = DERIVATIVES[i](error, *[theta[k] for k in range(6)], delta=1e-6)
+            # central differences on ~600 mm legs: ~1e-7 rounding, values O(1e2)
+            np.testing.assert_allclose(A[:, 7 * i : 7 * i + 7], numeric, atol=1e-5, rtol=1e-7)
+
+
+def test_vectorised_linearisation_matches_factors(paper, rng):
+    cal = _graph(paper, leg_sigma=0.01)
+    theta = rng.uniform(-1, 1, 42)
+    e, J = cal.linearize(theta)
+    values = values_from_theta(theta)
+    np.testing.assert_allclose(theta_from_values(values), theta)
+    for n in range(cal.session.n_samples):
+        factor = cal.graph.at(n)
+        np.testing.assert_allclose(factor.unwhitenedError(values), e[n], atol=1e-12)
+        A, _ = factor.linearize(values).jacobian()
+        np.testing.assert_allclose(A, J[n], atol=1e-10)
+
+
+def test_whitening_turns_leg_covariance_into_identity(paper):
+    from kinematics.leg_noise import leg_covariances, whitening_matrices
+
+    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=5, seed=1)
+    from dataclasses import replace
+
+    noise = replace(c.session.noise, leg_length_mm=0.02)
+    W = whitening_matrices(paper.geometry, c.session.poses, noise)
+    C = leg_covariances(paper.geometry, c.session.poses, noise)
+    np.testing.assert_allclose(W @ C @ np.swapaxes(W, 1, 2), np.broadcast_to(np.eye(6), C.shape), atol=1e-10)
+
+
+def test_graph_has_six_variables_whatever_the_sample_count(paper):
+    cal = _graph(paper)
+    keys = set()
+    for n in range(cal.graph.size()):
+        keys.update(cal.graph.at(n).keys())
+    assert keys == set(LEG_KEYS)
+    assert isinstance(cal.graph.at(0), gtsam.CustomFactor)

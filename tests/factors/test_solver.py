@@ -1,0 +1,153 @@
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from factors.solver import CalibrationOptions, calibrate
+from kinematics.errors import InputError
+from kinematics.inverse import leg_lengths
+from kinematics.session import Session
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+
+def _campaign(paper, **kw):
+    kw.setdefault("noise", noise_for_level("mid", 3))
+    return simulate_campaign(paper.geometry, paper.workspace, **kw)
+
+
+def _noise_free(c):
+    return replace(c.session, poses=c.calibration_poses)
+
+
+@pytest.mark.parametrize("method", ["robust", "huber", "least-squares"])
+def test_noise_free_data_recovers_truth(paper, method):
+    c = _campaign(paper, seed=11)
+    r = calibrate(_noise_free(c), CalibrationOptions(method=method, prior_sigma_mm=None))
+    assert r.converged
+    assert np.abs(r.theta - c.true_parameters).max() < 1e-6
+
+
+def test_noise_free_with_default_prior_has_exactly_the_predicted_bias(paper):
+    from kinematics.metrics import commanded_pose_errors
+
+    c = _campaign(paper, seed=11)
+    session = _noise_free(c)
+    r = calibrate(session)
+    # the 10 mm prior pulls towards zero by -(F + P)^-1 P theta (up to 0.015 mm
+    # along the weakest directions), and by nothing else
+    from factors.graph import CalibrationGraph
+
+    _, J = CalibrationGraph(session).linearize(c.true_parameters)
+    F = J.reshape(-1, 42).T @ J.reshape(-1, 42)
+    P = np.eye(42) / 10.0**2
+    predicted = -np.linalg.solve(F + P, P @ c.true_parameters)
+    np.testing.assert_allclose(r.theta - c.true_parameters, predicted, atol=1e-6)
+    # those directions hardly move the platform
+    pos, _ = commanded_pose_errors(r.model, c.truth, c.validation_poses)
+    assert pos.max() < 1e-3
+
+
+def test_result_document_shape(paper):
+    c = _campaign(paper, seed=2)
+    r = calibrate(c.session)
+    doc = json.loads(json.dumps(r.to_dict()))
+    assert [p["name"] for p in doc["parameters"]][:4] == ["dp1x", "dp1y", "dp1z", "dl1"]
+    cov = np.array(doc["covariance"])
+    assert cov.shape == (42, 42)
+    np.testing.assert_allclose(cov, cov.T, atol=1e-15)
+    assert np.linalg.eigvalsh(cov).min() > 0
+    assert doc["identifiability"]["rank"] == 42
+    assert len(doc["samples"]) == 50 and {"index", "weight", "outlier", "residual_mm"} <= set(doc["samples"][0])
+    assert doc["converged"] is True and doc["software"]["name"] == "subcal"
+    assert 0.5 < doc["variance_factor"] < 2.0
+    # the calibrated model commands the truth's legs
+    model_legs = leg_lengths(r.model, c.calibration_poses)
+    assert np.abs(model_legs - c.session.leg_lengths).max() < 0.05
+
+
+def test_covariance_is_the_inverse_information_of_the_kept_components(paper):
+    c = _campaign(paper, seed=4)
+    r = calibrate(c.session)
+    from factors.graph import CalibrationGraph
+
+    cal = CalibrationGraph(c.session)
+    _, J = cal.linearize(r.theta)
+    A = (J * np.sqrt(r.weights)[:, :, None]).reshape(-1, 42)
+    info = A.T @ A + np.eye(42) / 10.0**2
+    np.testing.assert_allclose(r.covariance, np.linalg.inv(info), rtol=1e-6, atol=1e-12)
+
+
+def test_impulses_are_rejected_component_by_component(paper):
+    c = _campaign(paper, n_samples=80, seed=5)
+    r = calibrate(c.session)
+    rejected = r.weights == 0.0
+    # every 30-sigma impulse is caught; clean components are almost never lost
+    assert np.all(rejected[c.calibration_impulses])
+    assert rejected[~c.calibration_impulses].mean() < 0.01
+    flagged = {s["index"] for s in r.sample_reports() if s["outlier"]}
+    assert flagged == set(np.flatnonzero(c.calibration_impulses.any(axis=1)))
+
+
+def test_all_samples_at_one_pose_warns_and_keeps_going(paper):
+    c = _campaign(paper, seed=6)
+    s = c.session
+    one = Session(s.geometry, s.noise, np.repeat(s.leg_lengths[:1], 20, 0), np.repeat(s.poses[:1], 20, 0))
+    r = calibrate(one)
+    assert r.identifiability["rank"] == 6
+    assert any("one pose" in w for w in r.warnings)
+    assert any("priors alone" in w for w in r.warnings)
+    assert np.all(np.isfinite(r.covariance))
+
+
+def test_rank_deficient_without_priors_is_an_error(paper):
+    c = _campaign(paper, seed=6)
+    s = c.session
+    one = Session(s.geometry, s.noise, np.repeat(s.leg_lengths[:1], 20, 0), np.repeat(s.poses[:1], 20, 0))
+    with pytest.raises(InputError, match="identifies only 6 of 42"):
+        calibrate(one, CalibrationOptions(prior_sigma_mm=None))
+
+
+def test_too_few_samples_states_the_minimum(paper):
+    c = _campaign(paper, n_samples=6, seed=7)
+    with pytest.raises(InputError, match="at least 7") as info:
+        calibrate(c.session)
+    assert info.value.field == "samples"
+
+
+@pytest.mark.parametrize(
+    ("transform", "hint"),
+    [
+        (lambda q: np.c_[q[:, :3] / 1000.0, q[:, 3:]], "metres"),  # positions in metres
+        (lambda q: np.c_[q[:, :3], np.deg2rad(q[:, 3:])], "radians"),  # rad given as deg, read as deg
+        (lambda q: q + np.r_[0, 0, 100.0, 0, 0, 0], "check units"),  # another frame's origin
+    ],
+)
+def test_unit_mistakes_are_detected(paper, transform, hint):
+    c = _campaign(paper, seed=8)
+    bad = replace(c.session, poses=transform(c.session.poses))
+    with pytest.raises(InputError, match=hint):
+        calibrate(bad)
+
+
+def test_lm_non_convergence_is_reported(paper):
+    c = _campaign(paper, seed=9)
+    r = calibrate(c.session, CalibrationOptions(method="least-squares", max_iterations=1))
+    assert r.converged is False
+    assert any("did not converge" in w for w in r.warnings)
+
+
+def test_options_are_validated():
+    with pytest.raises(InputError, match=r"options\.method"):
+        CalibrationOptions(method="magic")
+    with pytest.raises(InputError, match="prior_sigma_mm"):
+        CalibrationOptions(prior_sigma_mm=-1)
+    with pytest.raises(InputError, match="unknown fields"):
+        CalibrationOptions.from_dict({"colour": 1})
+
+
+def test_leg_encoder_noise_is_accepted(paper):
+    c = _campaign(paper, seed=10)
+    s = replace(c.session, noise=replace(c.session.noise, leg_length_mm=0.005))
+    r = calibrate(s)
+    assert r.converged and r.identifiability["rank"] == 42
