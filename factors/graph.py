@@ -9,6 +9,11 @@ regularisation: our cost is ``1/2 sum |e|^2 + |theta|^2 / (2 sigma_p^2)`` with
 (J'Wr + lambda dC)``) with ``lambda = s^2 / sigma_p^2``. The paper's
 ``lambda = 1e-5`` at ``s = 0.0167 mm`` is ``sigma_p = 5.3 mm``; our default
 10 mm is weaker (``lambda = 2.8e-6``).
+
+The GTSAM variables are ``phi_i = T_i^-1 theta_i`` with ``T_i = H_ii^-1/2``,
+``H_ii`` the 7x7 block of leg i in the information (data plus priors) at the
+nominal: block-Jacobi preconditioning, which leaves the estimate unchanged and
+brings the condition number GTSAM's Cholesky sees from ~1e8 down to ~20.
 """
 
 from __future__ import annotations
@@ -45,19 +50,56 @@ class CalibrationGraph:
         self.W = whitening_matrices(session.geometry, session.poses, session.noise)
         self.M = self.W.copy()
         self.prior_sigma_mm = prior_sigma_mm
+        self.T = self._preconditioners()
         model = noise_model if noise_model is not None else gtsam.noiseModel.Unit.Create(N_LEGS)
         self.graph = gtsam.NonlinearFactorGraph()
         a = self.arrays
         for n in range(session.n_samples):
             self.graph.add(
                 leg_length_factor(
-                    a.R[n], a.offset_vectors[n], a.length_offsets, a.measured_lengths[n], self.M[n], model
+                    self.T, a.R[n], a.offset_vectors[n], a.length_offsets, a.measured_lengths[n], self.M[n], model
                 )
             )
         if prior_sigma_mm is not None:
-            prior = gtsam.noiseModel.Isotropic.Sigma(PARAMS_PER_LEG, prior_sigma_mm)
-            for key in LEG_KEYS:
+            for key, T_i in zip(LEG_KEYS, self.T, strict=True):
+                # theta_i ~ N(0, s^2 I) is phi_i ~ N(0, s^2 (T_i^T T_i)^-1)
+                prior = gtsam.noiseModel.Gaussian.Information(T_i.T @ T_i / prior_sigma_mm**2)
                 self.graph.add(gtsam.PriorFactorVector(key, np.zeros(PARAMS_PER_LEG), prior))
+
+    def _preconditioners(self) -> np.ndarray:
+        """(6, 7, 7) ``T_i = H_ii^-1/2`` from the information at the nominal."""
+        _, J = self.linearize(np.zeros(N_PARAMS))
+        A = J.reshape(-1, N_PARAMS)
+        T = np.empty((N_LEGS, PARAMS_PER_LEG, PARAMS_PER_LEG))
+        for i in range(N_LEGS):
+            block = slice(PARAMS_PER_LEG * i, PARAMS_PER_LEG * (i + 1))
+            H_ii = A[:, block].T @ A[:, block] + self.prior_information[block, block]
+            w, V = np.linalg.eigh(H_ii)
+            # a leg the data do not constrain at all keeps a finite scale
+            w = np.maximum(w, max(w[-1], 1.0) * 1e-12)
+            T[i] = (V / np.sqrt(w)) @ V.T
+        return T
+
+    def values_from_theta(self, theta: np.ndarray) -> gtsam.Values:
+        """GTSAM Values of the six leg variables for ``theta`` (42,), mm."""
+        values = gtsam.Values()
+        blocks = np.asarray(theta, dtype=float).reshape(N_LEGS, PARAMS_PER_LEG)
+        for key, T_i, block in zip(LEG_KEYS, self.T, blocks, strict=True):
+            values.insert(key, np.linalg.solve(T_i, block))
+        return values
+
+    def theta_from_values(self, values: gtsam.Values) -> np.ndarray:
+        """(42,) parameters (mm) from GTSAM Values."""
+        phi = np.stack([values.atVector(k) for k in LEG_KEYS])
+        return np.einsum("ijk,ik->ij", self.T, phi).reshape(N_PARAMS)
+
+    def covariance_of_theta(self, covariance_phi: np.ndarray) -> np.ndarray:
+        """(42, 42) covariance of theta (mm^2) from that of the variables."""
+        T = np.zeros((N_PARAMS, N_PARAMS))
+        for i in range(N_LEGS):
+            block = slice(PARAMS_PER_LEG * i, PARAMS_PER_LEG * (i + 1))
+            T[block, block] = self.T[i]
+        return T @ covariance_phi @ T.T
 
     def set_weights(self, weights: np.ndarray) -> None:
         """Set per-component robust weights, (N, 6) in [0, 1], in every factor."""
@@ -101,17 +143,3 @@ class CalibrationGraph:
         if self.prior_sigma_mm is None:
             return np.zeros((N_PARAMS, N_PARAMS))
         return np.eye(N_PARAMS) / self.prior_sigma_mm**2
-
-
-def values_from_theta(theta: np.ndarray) -> gtsam.Values:
-    """GTSAM Values holding the six leg variables of ``theta`` (42,), mm."""
-    values = gtsam.Values()
-    blocks = np.asarray(theta, dtype=float).reshape(N_LEGS, PARAMS_PER_LEG)
-    for key, block in zip(LEG_KEYS, blocks, strict=True):
-        values.insert(key, block.copy())
-    return values
-
-
-def theta_from_values(values: gtsam.Values) -> np.ndarray:
-    """(42,) parameters from GTSAM Values, mm."""
-    return np.concatenate([values.atVector(k) for k in LEG_KEYS])

@@ -31,7 +31,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from factors.graph import CalibrationGraph, theta_from_values, values_from_theta
+from factors.graph import CalibrationGraph
 from factors.identifiability import WEAK_TOL, describe_direction, identifiability
 from factors.leg_factor import LEG_KEYS
 from factors.robust import HUBER_6D_K, HUBER_K, OUTLIER_NORM_6D, TUKEY_C, huber_weights, tukey_weights
@@ -146,6 +146,8 @@ class CalibrationResult:
     options: CalibrationOptions
     timings_s: dict[str, float] = field(default_factory=dict)
     validation: dict[str, Any] | None = None
+    covariance_method: str = "gtsam.Marginals"
+    stage_iterations: dict[str, int] = field(default_factory=dict)
 
     @property
     def std(self) -> np.ndarray:
@@ -198,9 +200,11 @@ class CalibrationResult:
                 for name, v, s in zip(PARAMETER_NAMES, self.theta, self.std, strict=True)
             ],
             "covariance": self.covariance.tolist(),
+            "covariance_method": self.covariance_method,
             "correlation_warnings": self.correlation_warnings(),
             "converged": self.converged,
             "iterations": self.iterations,
+            "stage_iterations": self.stage_iterations,
             "final_error": self.final_error,
             "variance_factor": self.variance_factor,
             "samples": self.sample_reports(),
@@ -265,8 +269,14 @@ def _irls(
     weight_fn,
     options: CalibrationOptions,
     max_relinearizations: int = 8,
+    tol_mm: float = 1e-6,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """IRLS on successive linearisations. Returns (theta, final weights (N, 6), iterations)."""
+    """IRLS on successive linearisations, to ``tol_mm`` in the parameters.
+
+    ``weight_fn`` maps (M,) whitened residuals to weights; a fixed-weight
+    function makes this plain Gauss-Newton. Returns (theta, final weights
+    (N, 6), inner iterations).
+    """
     P = cal.prior_information
     total = 0
     for _ in range(max_relinearizations):
@@ -285,13 +295,36 @@ def _irls(
             change = np.max(np.abs(d_new - d))
             d = d_new
             w = weight_fn(b + A @ d)
-            if change < 1e-8:  # mm: far below any noise this solver sees
+            if change < tol_mm:
                 break
         theta = theta + d
-        if np.max(np.abs(d)) < 1e-9:
+        if np.max(np.abs(d)) < tol_mm:
             break
     e, _ = cal.linearize(theta, want_jacobian=False)
     return theta, weight_fn(e), total
+
+
+def _joint_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> tuple[np.ndarray, str]:
+    """(42, 42) covariance of the graph's variables at ``values``, and how it was computed.
+
+    ``gtsam.Marginals`` (Cholesky). Should it still find the system
+    indeterminate (preconditioning makes that rare), the same linearised graph
+    is inverted through the SVD of its whitened Jacobian, whose condition
+    number is the square root of the information's.
+    """
+    keys = gtsam.KeyVector(list(LEG_KEYS))
+    try:
+        return gtsam.Marginals(graph, values).jointMarginalCovariance(keys).fullMatrix(), "gtsam.Marginals"
+    except RuntimeError:
+        pass
+    ordering = gtsam.Ordering()
+    for key in LEG_KEYS:
+        ordering.push_back(key)
+    A, _ = graph.linearize(values).jacobian(ordering)
+    _, s, Vt = np.linalg.svd(A, full_matrices=False)
+    if s[-1] <= s[0] * 1e-14:
+        return np.full((N_PARAMS, N_PARAMS), np.nan), "unavailable (singular information)"
+    return (Vt.T / s**2) @ Vt, "svd of the linearised graph (Marginals: ill-conditioned)"
 
 
 def _lm_params(options: CalibrationOptions) -> gtsam.LevenbergMarquardtParams:
@@ -348,24 +381,28 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
 
     theta = np.zeros(N_PARAMS)
     weights = np.ones((session.n_samples, N_LEGS))
+    stages: dict[str, int] = {}
     t1 = time.perf_counter()
     if options.method == "robust":
         k = options.effective_huber_k
-        theta, _, _ = _irls(cal, theta, lambda e: huber_weights(e, k), options)
-        theta, _, _ = _irls(cal, theta, lambda e: tukey_weights(e, options.tukey_c), options)
+        theta, _, stages["huber_irls"] = _irls(cal, theta, lambda e: huber_weights(e, k), options)
+        theta, _, stages["tukey_irls"] = _irls(cal, theta, lambda e: tukey_weights(e, options.tukey_c), options)
         e, _ = cal.linearize(theta, want_jacobian=False)
         weights = (np.abs(e) <= options.tukey_c).astype(float)
         cal.set_weights(weights)
+        # Gauss-Newton on the kept components, so that LM starts at (or next to) the optimum
+        kept = weights.reshape(-1)
+        theta, _, stages["gauss_newton"] = _irls(cal, theta, lambda e: kept, options, tol_mm=1e-9)
     timings["robust_weights"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    converged, iterations, values = True, 0, values_from_theta(theta)
+    converged, iterations, values = True, 0, cal.values_from_theta(theta)
     for _ in range(3):  # rerun only if the kept set changes at the LM solution
         optimizer = gtsam.LevenbergMarquardtOptimizer(cal.graph, values, _lm_params(options))
         values = optimizer.optimize()
         iterations += optimizer.iterations()
         converged = optimizer.iterations() < options.max_iterations
-        theta = theta_from_values(values)
+        theta = cal.theta_from_values(values)
         if options.method != "robust":
             break
         e, _ = cal.linearize(theta, want_jacobian=False)
@@ -374,13 +411,14 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
             break
         weights = new_weights
         cal.set_weights(weights)
-    final_error = float(cal.graph.error(values))
+    final_error = float(optimizer.error())
     if not np.all(np.isfinite(theta)) or not np.isfinite(final_error):
         converged = False
         warnings.append("LM produced non-finite values: the result is not usable")
     elif not converged:
         warnings.append(f"LM did not converge within {options.max_iterations} iterations")
     timings["lm"] = time.perf_counter() - t2
+    stages["lm"] = iterations
 
     e, J = cal.linearize(theta)
     if options.method == "huber":
@@ -391,7 +429,6 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     ident = identifiability((J * sw[:, :, None]).reshape(-1, N_PARAMS))
 
     t3 = time.perf_counter()
-    covariance = np.full((N_PARAMS, N_PARAMS), np.nan)
     if ident["rank"] < N_PARAMS:
         if options.prior_sigma_mm is None:
             raise InputError("samples", f"the kept samples identify only {ident['rank']} of 42 parameter combinations")
@@ -406,13 +443,10 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
             "weakly identified parameter combination (relative singular value "
             f"{ident['singular_values'][-1]:.1e}): {describe_direction(ident['weak_directions'][0])}"
         )
-    try:
-        marginals = gtsam.Marginals(cal.graph, values)
-        keys = gtsam.KeyVector(list(LEG_KEYS))
-        covariance = marginals.jointMarginalCovariance(keys).fullMatrix()
-    except RuntimeError as exc:
-        converged = False
-        warnings.append(f"covariance unavailable: GTSAM Marginals failed ({exc})")
+    covariance_phi, covariance_method = _joint_covariance(cal.graph, values)
+    covariance = cal.covariance_of_theta(covariance_phi)
+    if not np.all(np.isfinite(covariance)):
+        warnings.append("covariance unavailable: the information matrix is singular")
     timings["covariance"] = time.perf_counter() - t3
 
     kept = weights > 0
@@ -444,4 +478,6 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
         warnings=warnings,
         options=options,
         timings_s=timings,
+        covariance_method=covariance_method,
+        stage_iterations=stages,
     )

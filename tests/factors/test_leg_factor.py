@@ -9,7 +9,7 @@ from gtsam.utils.numerical_derivative import (
     numericalDerivative66,
 )
 
-from factors.graph import CalibrationGraph, theta_from_values, values_from_theta
+from factors.graph import CalibrationGraph
 from factors.leg_factor import LEG_KEYS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
@@ -37,18 +37,23 @@ def test_factor_jacobians_match_gtsam_numerical_derivative(paper, rng):
     cal = _graph(paper)
     cal.set_weights(rng.uniform(0.2, 1.0, (8, 6)))  # weights must flow into both
     theta = rng.uniform(-1, 1, (6, 7))
-    values = values_from_theta(theta.reshape(-1))
+    values = cal.values_from_theta(theta.reshape(-1))
     for n in range(3):
         factor = cal.graph.at(n)
 
         def error(*blocks, factor=factor):
-            return factor.unwhitenedError(values_from_theta(np.concatenate(blocks)))
+            # perturb the GTSAM variables themselves (preconditioned phi)
+            perturbed = gtsam.Values()
+            for key, block in zip(LEG_KEYS, blocks, strict=True):
+                perturbed.insert(key, block)
+            return factor.unwhitenedError(perturbed)
 
         linear = factor.linearize(values)
         A, b = linear.jacobian()
         np.testing.assert_allclose(-b, factor.unwhitenedError(values), atol=1e-12)
         for i in range(6):
-            numeric = DERIVATIVES[i](error, *[theta[k] for k in range(6)], delta=1e-6)
+            phi = [values.atVector(k) for k in LEG_KEYS]
+            numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
             # central differences on ~600 mm legs: ~1e-7 rounding, values O(1e2)
             np.testing.assert_allclose(A[:, 7 * i : 7 * i + 7], numeric, atol=1e-5, rtol=1e-7)
 
@@ -57,13 +62,17 @@ def test_vectorised_linearisation_matches_factors(paper, rng):
     cal = _graph(paper, leg_sigma=0.01)
     theta = rng.uniform(-1, 1, 42)
     e, J = cal.linearize(theta)
-    values = values_from_theta(theta)
-    np.testing.assert_allclose(theta_from_values(values), theta)
+    values = cal.values_from_theta(theta)
+    np.testing.assert_allclose(cal.theta_from_values(values), theta, atol=1e-12)
+    T = np.zeros((42, 42))
+    for i in range(6):
+        T[7 * i : 7 * i + 7, 7 * i : 7 * i + 7] = cal.T[i]
     for n in range(cal.session.n_samples):
         factor = cal.graph.at(n)
         np.testing.assert_allclose(factor.unwhitenedError(values), e[n], atol=1e-12)
         A, _ = factor.linearize(values).jacobian()
-        np.testing.assert_allclose(A, J[n], atol=1e-10)
+        # factor Jacobians are with respect to phi = T^-1 theta
+        np.testing.assert_allclose(A, J[n] @ T, atol=1e-10)
 
 
 def test_whitening_turns_leg_covariance_into_identity(paper):
