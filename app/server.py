@@ -2,16 +2,39 @@
 
 from __future__ import annotations
 
-import sys
+import contextlib
+import logging
+import os
+import signal
 
 
 def serve(host: str, port: int) -> int:
     """Run the REST service with uvicorn (blocks). Returns the exit code."""
-    print("subcal: the REST service is not implemented yet (see issue 4)", file=sys.stderr)
-    return 1
+    import uvicorn
+
+    from app.main import create_app
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    uvicorn.run(create_app(), host=host, port=port, log_level="warning", access_log=False)
+    return 0
 
 
 def run_worker() -> int:
-    """Run the job worker loop on the configured database (blocks)."""
-    print("subcal: the job worker is not implemented yet (see issue 4)", file=sys.stderr)
-    return 1
+    """Run the job worker loop on the configured database (blocks until SIGTERM/SIGINT)."""
+    from app.core.config import get_settings
+    from app.db.session import make_engine, make_sessionmaker, upgrade_schema
+    from app.jobs.dispatcher import Dispatcher
+    from app.main import configure_logging
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    settings = get_settings()
+    configure_logging(settings.log_level)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(settings.resolved_database_url)
+    upgrade_schema(engine)
+    dispatcher = Dispatcher(settings, make_sessionmaker(engine))
+    signal.signal(signal.SIGTERM, lambda *_: dispatcher._stop.set())
+    logging.getLogger("subcal").info("worker %s started on %s", dispatcher.worker_id, engine.dialect.name)
+    with contextlib.suppress(KeyboardInterrupt):
+        dispatcher.run_forever()
+    return 0

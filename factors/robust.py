@@ -1,9 +1,14 @@
 """Robust weights for whitened residual components (IRLS).
 
-Residual components are whitened (unit variance on clean data), so the tuning
-constants are the textbook ones: Huber ``k = 1.345`` keeps 95 % efficiency on
-Gaussian data, Tukey's biweight ``c = 4.685`` likewise, and rejects components
-beyond ``c`` entirely (the paper's impulses are 30 sigma at mid noise).
+Residual components are whitened (unit variance on clean data). Huber
+``k = 1.345`` is the textbook 95 %-efficiency constant. Tukey's biweight is used
+with ``c = 3.5`` rather than the textbook 4.685: its solution only decides
+which components to reject (those beyond ``c``; the final estimate is least
+squares on the rest), and 3.5 costs a clean component a rejection probability
+of only 4.7e-4 while catching impulses of 5 sigma, the paper's 0.5 mm impulse
+at its high noise read as 1 sigma. Measured (``BENCHMARKS.md``, 20 paired
+trials, high noise, +- = 1 sigma): c = 4.685 gave 1.20x the Cramer-Rao bound,
+c = 4.0 1.02x, c = 3.5 0.97x; at mid noise all three are within 1 %.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import numpy as np
 from scipy.stats import chi2
 
 HUBER_K = 1.345
-TUKEY_C = 4.685
+TUKEY_C = 3.5
 # 6-D Huber acts on the whitened norm, which is chi(6)-distributed on clean
 # data (mean 2.35): a 1-D threshold would down-weight most clean samples.
 HUBER_6D_K = float(np.sqrt(chi2.ppf(0.95, 6)))
@@ -27,6 +32,6 @@ def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
 
 
 def tukey_weights(e: np.ndarray, c: float = TUKEY_C) -> np.ndarray:
-    """IRLS weights ``(1 - (e/c)^2)^2`` inside ``|e| < c``, zero beyond."""
+    """IRLS weights ``(1 - (e/c)^2)^2`` inside ``|e| < c``, zero beyond (any shape)."""
     t = np.clip(1.0 - (e / c) ** 2, 0.0, None)
     return t * t

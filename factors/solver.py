@@ -8,7 +8,7 @@ Methods (``CalibrationOptions.method``):
   impulses) can be down-weighted alone. Weights come from IRLS on the
   vectorised linearisation of the graph's factors, relinearised until the
   estimate settles: Huber (k = 1.345) from the nominal, then Tukey's biweight
-  (c = 4.685) from the Huber solution. Components beyond c are then rejected,
+  (c = 3.5, see :mod:`factors.robust`) from the Huber solution. Components beyond c are then rejected,
   the rest kept at weight 1, and GTSAM's Levenberg-Marquardt solves the factor
   graph with those weights; ``gtsam.Marginals`` gives the covariance, which is
   then the exact least-squares covariance of the kept components.

@@ -1,0 +1,96 @@
+"""Actuators: create, list, read; their sessions and calibration history."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+
+from app.api.deps import SessionDep
+from app.db.models import Actuator, CalibrationJob, MeasurementSession
+from app.schemas import ActuatorCreate, ActuatorPublic, CalibrationSummary, SessionPublic
+from kinematics.geometry import Geometry
+
+router = APIRouter(prefix="/v1/actuators", tags=["actuators"])
+
+
+def get_actuator(db, actuator_id: int) -> Actuator:
+    """The actuator or 404."""
+    actuator = db.get(Actuator, actuator_id)
+    if actuator is None:
+        raise HTTPException(404, f"actuator {actuator_id} not found")
+    return actuator
+
+
+@router.post("", status_code=201, response_model=ActuatorPublic)
+def create_actuator(body: ActuatorCreate, db: SessionDep) -> Actuator:
+    """Register an actuator with its nominal geometry (a Geometry document or a preset name)."""
+    raw = body.geometry if isinstance(body.geometry, str) else body.geometry.model_dump(exclude_none=True)
+    geometry = Geometry.from_dict(raw, "geometry")
+    actuator = Actuator(name=body.name, geometry=geometry.to_dict())
+    db.add(actuator)
+    try:
+        db.commit()
+    except IntegrityError:
+        db.rollback()
+        raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
+    return actuator
+
+
+@router.get("", response_model=list[ActuatorPublic])
+def list_actuators(db: SessionDep, limit: int = 100, offset: int = 0) -> list[Actuator]:
+    """Actuators, oldest first."""
+    limit = max(1, min(limit, 1000))
+    return list(db.scalars(select(Actuator).order_by(Actuator.id).limit(limit).offset(max(offset, 0))))
+
+
+@router.get("/{actuator_id}", response_model=ActuatorPublic)
+def read_actuator(actuator_id: int, db: SessionDep) -> Actuator:
+    """One actuator."""
+    return get_actuator(db, actuator_id)
+
+
+@router.get("/{actuator_id}/sessions", response_model=list[SessionPublic])
+def list_sessions(actuator_id: int, db: SessionDep) -> list[SessionPublic]:
+    """The actuator's measurement sessions, newest first (documents omitted)."""
+    get_actuator(db, actuator_id)
+    rows = db.scalars(
+        select(MeasurementSession)
+        .where(MeasurementSession.actuator_id == actuator_id)
+        .order_by(MeasurementSession.id.desc())
+    )
+    return [
+        SessionPublic(
+            id=s.id,
+            actuator_id=s.actuator_id,
+            n_samples=s.n_samples,
+            content_type=s.content_type,
+            created_at=s.created_at,
+        )
+        for s in rows
+    ]
+
+
+@router.get("/{actuator_id}/calibrations", response_model=list[CalibrationSummary])
+def calibration_history(actuator_id: int, db: SessionDep) -> list[CalibrationSummary]:
+    """The actuator's calibrations, newest first, with key figures."""
+    get_actuator(db, actuator_id)
+    rows = db.scalars(
+        select(CalibrationJob).where(CalibrationJob.actuator_id == actuator_id).order_by(CalibrationJob.id.desc())
+    )
+    out = []
+    for job in rows:
+        result = job.result or {}
+        validation = result.get("validation") or {}
+        out.append(
+            CalibrationSummary(
+                id=job.id,
+                session_id=job.session_id,
+                status=job.status,
+                created_at=job.created_at,
+                finished_at=job.finished_at,
+                converged=result.get("converged"),
+                validation_position_mm=(validation.get("position_mm") or {}).get("mean"),
+            )
+        )
+    return out

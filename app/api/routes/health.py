@@ -1,0 +1,34 @@
+"""``/health`` (open) and ``/metrics`` (Prometheus text)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+from sqlalchemy import text
+
+from app.api.deps import SessionDep
+from app.jobs.queue import queue_length
+from app.schemas import Health
+from kinematics import __version__
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=Health)
+def health(db: SessionDep) -> Health:
+    """Liveness and database connectivity (no authentication)."""
+    try:
+        db.execute(text("SELECT 1"))
+        database = "ok"
+    except Exception:
+        database = "unavailable"
+    return Health(status="ok" if database == "ok" else "degraded", version=__version__, database=database)
+
+
+@router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
+def metrics(request: Request, db: SessionDep) -> Response:
+    """Prometheus metrics: requests, request and job durations, queue length."""
+    from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
+    m = request.app.state.metrics
+    m.queue_length.set(queue_length(db))
+    return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)

@@ -1,0 +1,134 @@
+"""Browser access: a login page (token -> HttpOnly, SameSite=Strict cookie) and a read-only index."""
+
+from __future__ import annotations
+
+import html
+
+from fastapi import APIRouter, Form, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from sqlalchemy import select
+
+from app.api.deps import SessionDep
+from app.core.security import SESSION_COOKIE, SESSION_SECONDS, make_session_cookie, session_cookie_valid, token_matches
+from app.db.models import Actuator, CalibrationJob, MeasurementSession
+
+router = APIRouter(include_in_schema=False)
+
+STYLE = """<style>
+body { font-family: system-ui, sans-serif; margin: 2em; max-width: 1000px; color: #222; }
+table { border-collapse: collapse; } th, td { border: 1px solid #ccc; padding: 4px 10px; text-align: left; }
+.succeeded { color: #176117; } .failed { color: #a33; } .queued, .running { color: #a67c00; }
+</style>"""
+
+
+def _page(title: str, body: str) -> HTMLResponse:
+    return HTMLResponse(
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>{STYLE}'
+        f"</head><body><h1>{html.escape(title)}</h1>{body}</body></html>"
+    )
+
+
+def _logged_in(request: Request) -> bool:
+    return session_cookie_valid(request.cookies.get(SESSION_COOKIE), request.app.state.api_token)
+
+
+@router.get("/login")
+def login_page(error: str | None = None) -> HTMLResponse:
+    """The login form."""
+    note = '<p class="failed">Wrong token.</p>' if error else ""
+    return _page(
+        "subcal: sign in",
+        f"""{note}<form method="post" action="/login">
+<label>API token <input type="password" name="token" id="token" autocomplete="current-password" required></label>
+<button type="submit" id="submit">Sign in</button></form>""",
+    )
+
+
+@router.post("/login")
+def login(request: Request, token: str = Form(...)) -> Response:
+    """Exchange the API token for a session cookie (HttpOnly, SameSite=Strict)."""
+    real = request.app.state.api_token
+    if not token_matches(token, real):
+        return RedirectResponse("/login?error=1", status_code=303)
+    response = RedirectResponse("/ui", status_code=303)
+    response.set_cookie(
+        SESSION_COOKIE,
+        make_session_cookie(real),
+        max_age=SESSION_SECONDS,
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+    )
+    return response
+
+
+@router.post("/logout")
+def logout() -> Response:
+    """End the browser session."""
+    response = RedirectResponse("/login", status_code=303)
+    response.delete_cookie(SESSION_COOKIE)
+    return response
+
+
+def _status(job: CalibrationJob) -> str:
+    return f'<span class="{job.status}">{job.status}</span>'
+
+
+@router.get("/ui")
+def index(request: Request, db: SessionDep) -> Response:
+    """Actuators with their latest calibration."""
+    if not _logged_in(request):
+        return RedirectResponse("/login", status_code=303)
+    rows = []
+    for a in db.scalars(select(Actuator).order_by(Actuator.id)):
+        n_sessions = len(list(db.scalars(select(MeasurementSession.id).where(MeasurementSession.actuator_id == a.id))))
+        latest = db.scalar(
+            select(CalibrationJob).where(CalibrationJob.actuator_id == a.id).order_by(CalibrationJob.id.desc()).limit(1)
+        )
+        rows.append(
+            f'<tr><td><a href="/ui/actuators/{a.id}">{html.escape(a.name)}</a></td><td>{n_sessions}</td>'
+            f"<td>{_status(latest) if latest else '-'}</td></tr>"
+        )
+    table = "<table><tr><th>actuator</th><th>sessions</th><th>latest calibration</th></tr>" + "".join(rows) + "</table>"
+    return _page("subcal: actuators", table if rows else "<p>No actuators yet.</p>")
+
+
+@router.get("/ui/actuators/{actuator_id}")
+def actuator_page(actuator_id: int, request: Request, db: SessionDep) -> Response:
+    """One actuator: its sessions and calibrations with key figures and report links."""
+    if not _logged_in(request):
+        return RedirectResponse("/login", status_code=303)
+    actuator = db.get(Actuator, actuator_id)
+    if actuator is None:
+        return _page("Not found", f"<p>No actuator {actuator_id}.</p>")
+    sessions = "".join(
+        f"<tr><td>{s.id}</td><td>{s.n_samples}</td><td>{s.created_at:%Y-%m-%d %H:%M}</td></tr>"
+        for s in db.scalars(select(MeasurementSession).where(MeasurementSession.actuator_id == actuator_id))
+    )
+    calibrations = []
+    for job in db.scalars(
+        select(CalibrationJob).where(CalibrationJob.actuator_id == actuator_id).order_by(CalibrationJob.id.desc())
+    ):
+        result = job.result or {}
+        validation = (result.get("validation") or {}).get("position_mm") or {}
+        figures = ""
+        if result:
+            figures = (
+                f"converged {result.get('converged')}, variance factor {result.get('variance_factor', 0):.3g}, "
+                f"outlier samples {sum(1 for s in result.get('samples', []) if s['outlier'])}"
+            )
+            if validation:
+                figures += f", validation {validation['mean']:.4f} mm"
+        link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.status == "succeeded" else ""
+        error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
+        calibrations.append(
+            f"<tr><td>{job.id}</td><td>{job.session_id}</td><td>{_status(job)}</td>"
+            f"<td>{html.escape(figures) or error}</td><td>{link}</td></tr>"
+        )
+    body = (
+        '<p><a href="/ui">all actuators</a></p><h2>Sessions</h2>'
+        "<table><tr><th>id</th><th>samples</th><th>uploaded (UTC)</th></tr>" + sessions + "</table>"
+        "<h2>Calibrations</h2><table><tr><th>id</th><th>session</th><th>status</th><th>key figures</th>"
+        "<th></th></tr>" + "".join(calibrations) + "</table>"
+    )
+    return _page(f"subcal: {actuator.name}", body)

@@ -1,0 +1,66 @@
+"""API token: loading or generating it, constant-time checks, browser session cookies.
+
+The token comes from ``SUBCAL_API_TOKEN``; when unset it is generated once into
+``<data_dir>/api_token`` with mode 0600 and its location (never its value) is
+logged. Browser sessions carry an HMAC of an expiry time keyed by the token, so
+rotating the token also ends every browser session.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import logging
+import os
+import secrets
+import time
+from pathlib import Path
+
+log = logging.getLogger("subcal.security")
+SESSION_COOKIE = "subcal_session"
+SESSION_SECONDS = 8 * 3600
+
+
+def load_or_create_token(data_dir: Path, configured: str | None) -> str:
+    """The API token: ``configured`` if given, else the one stored in ``data_dir`` (created once)."""
+    if configured:
+        return configured
+    path = data_dir / "api_token"
+    if path.exists():
+        token = path.read_text().strip()
+        if token:
+            log.info("api token read from %s", path)
+            return token
+    data_dir.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_urlsafe(32)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(token + "\n")
+    os.chmod(path, 0o600)
+    log.info("api token generated into %s (mode 0600)", path)
+    return token
+
+
+def token_matches(presented: str | None, token: str) -> bool:
+    """Constant-time comparison of a presented token with the real one."""
+    if not presented:
+        return False
+    return hmac.compare_digest(presented.encode(), token.encode())
+
+
+def make_session_cookie(token: str, now: float | None = None) -> str:
+    """A browser session value ``expiry.signature`` valid for SESSION_SECONDS."""
+    expiry = int((now or time.time()) + SESSION_SECONDS)
+    sig = hmac.new(token.encode(), f"session:{expiry}".encode(), hashlib.sha256).hexdigest()
+    return f"{expiry}.{sig}"
+
+
+def session_cookie_valid(value: str | None, token: str, now: float | None = None) -> bool:
+    """True for an unexpired cookie signed with ``token``."""
+    if not value or "." not in value:
+        return False
+    expiry_text, sig = value.split(".", 1)
+    if not expiry_text.isdigit() or int(expiry_text) < (now or time.time()):
+        return False
+    expected = hmac.new(token.encode(), f"session:{expiry_text}".encode(), hashlib.sha256).hexdigest()
+    return hmac.compare_digest(sig, expected)

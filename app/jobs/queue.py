@@ -1,0 +1,148 @@
+"""The persistent job queue: enqueue, claim, heartbeat, finish, recover.
+
+Jobs live in the ``calibrations`` table with status ``queued -> running ->
+succeeded | failed``. A worker claims the oldest queued job (PostgreSQL:
+``SELECT ... FOR UPDATE SKIP LOCKED``, so several workers on several machines
+share the queue; SQLite: a single conditional UPDATE, atomic under its one
+writer). A running job whose worker stopped sending heartbeats for the lease
+time is queued again, so a killed server or worker loses nothing.
+"""
+
+from __future__ import annotations
+
+from datetime import timedelta
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db.models import CalibrationJob, utcnow
+
+MAX_ATTEMPTS = 3
+
+
+class QueueFull(Exception):
+    """The queue holds ``queue_limit`` jobs already."""
+
+
+def queue_length(db: Session) -> int:
+    """Number of queued jobs."""
+    return int(db.scalar(select(func.count()).select_from(CalibrationJob).where(CalibrationJob.status == "queued")))
+
+
+def enqueue(
+    db: Session, session_id: int, actuator_id: int, options: dict[str, Any], queue_limit: int
+) -> CalibrationJob:
+    """Add a queued job (committed); raises QueueFull beyond ``queue_limit``."""
+    if queue_length(db) >= queue_limit:
+        raise QueueFull
+    job = CalibrationJob(session_id=session_id, actuator_id=actuator_id, status="queued", options=options, attempts=0)
+    db.add(job)
+    db.commit()
+    return job
+
+
+def claim_next(factory: sessionmaker, worker_id: str) -> CalibrationJob | None:
+    """Atomically move the oldest queued job to running for ``worker_id``."""
+    with factory() as db:
+        now = utcnow()
+        if db.get_bind().dialect.name == "postgresql":
+            job = db.scalar(
+                select(CalibrationJob)
+                .where(CalibrationJob.status == "queued")
+                .order_by(CalibrationJob.id)
+                .limit(1)
+                .with_for_update(skip_locked=True)
+            )
+            if job is None:
+                db.rollback()
+                return None
+            job.status, job.worker_id, job.started_at, job.heartbeat_at = "running", worker_id, now, now
+            job.attempts += 1
+            db.commit()
+            return job
+        oldest = select(CalibrationJob.id).where(CalibrationJob.status == "queued").order_by(CalibrationJob.id).limit(1)
+        job_id = db.scalar(oldest)
+        if job_id is None:
+            return None
+        claimed = db.execute(
+            update(CalibrationJob)
+            .where(CalibrationJob.id == job_id, CalibrationJob.status == "queued")
+            .values(
+                status="running",
+                worker_id=worker_id,
+                started_at=now,
+                heartbeat_at=now,
+                attempts=CalibrationJob.attempts + 1,
+            )
+        ).rowcount
+        db.commit()
+        return db.get(CalibrationJob, job_id) if claimed else None
+
+
+def heartbeat(factory: sessionmaker, job_ids: list[int], worker_id: str) -> None:
+    """Refresh the lease of this worker's running jobs."""
+    if not job_ids:
+        return
+    with factory() as db:
+        db.execute(
+            update(CalibrationJob)
+            .where(CalibrationJob.id.in_(job_ids), CalibrationJob.worker_id == worker_id)
+            .values(heartbeat_at=utcnow())
+        )
+        db.commit()
+
+
+def finish(
+    factory: sessionmaker,
+    job_id: int,
+    worker_id: str,
+    result: dict[str, Any] | None = None,
+    error: dict[str, Any] | None = None,
+    solve_seconds: float | None = None,
+) -> bool:
+    """Store the outcome of a job this worker still owns. Returns False if it lost the job."""
+    with factory() as db:
+        n = db.execute(
+            update(CalibrationJob)
+            .where(
+                CalibrationJob.id == job_id, CalibrationJob.worker_id == worker_id, CalibrationJob.status == "running"
+            )
+            .values(
+                status="succeeded" if error is None else "failed",
+                result=result,
+                error=error,
+                finished_at=utcnow(),
+                solve_seconds=solve_seconds,
+            )
+        ).rowcount
+        db.commit()
+        return bool(n)
+
+
+def release(factory: sessionmaker, job_id: int, worker_id: str, reason: str) -> None:
+    """Give a running job back to the queue (its worker process died), or fail it after MAX_ATTEMPTS."""
+    with factory() as db:
+        job = db.get(CalibrationJob, job_id)
+        if job is None or job.status != "running" or job.worker_id != worker_id:
+            return
+        if job.attempts >= MAX_ATTEMPTS:
+            job.status, job.finished_at = "failed", utcnow()
+            job.error = {
+                "title": "Calibration failed",
+                "detail": f"the solver process died {job.attempts} times ({reason})",
+            }
+        else:
+            job.status, job.worker_id = "queued", None
+        db.commit()
+
+
+def requeue_stale(factory: sessionmaker, lease_s: float, everything: bool = False) -> int:
+    """Queue again running jobs whose heartbeat is older than ``lease_s`` (all of them if ``everything``)."""
+    with factory() as db:
+        stmt = update(CalibrationJob).where(CalibrationJob.status == "running")
+        if not everything:
+            stmt = stmt.where(CalibrationJob.heartbeat_at < utcnow() - timedelta(seconds=lease_s))
+        n = db.execute(stmt.values(status="queued", worker_id=None)).rowcount
+        db.commit()
+        return int(n)

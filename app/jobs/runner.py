@@ -1,0 +1,42 @@
+"""What a worker process runs for one calibration job (top-level, picklable)."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+
+def init_worker() -> None:
+    """Process-pool initializer: one BLAS thread per process, imports warmed."""
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+    import factors.solver  # noqa: F401  (import cost paid before the first job)
+
+
+def warm_up() -> bool:
+    """A no-op task that makes the pool start its processes."""
+    return True
+
+
+def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate a stored Session document.
+
+    Returns:
+        ``{"ok": True, "result": <Result document>, "seconds": float}`` or
+        ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
+    """
+    from app.documents import sanitize
+    from factors.solver import CalibrationOptions, calibrate
+    from kinematics.errors import InputError
+    from kinematics.session import Session
+
+    t0 = time.perf_counter()
+    try:
+        session = Session.from_dict(session_doc)
+        result = calibrate(session, CalibrationOptions.from_dict(options))
+    except InputError as exc:
+        return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}
+    return {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}

@@ -1,0 +1,179 @@
+"""Request and response schemas of the REST API (pydantic v2). Units: mm and deg.
+
+Create and public schemas are separate; every request model forbids unknown
+fields. The heavy validation (shapes, finiteness, sample indices) is done by
+:mod:`kinematics` so that library, CLI and HTTP give the same messages.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+PAPER_GEOMETRY_EXAMPLE = "paper"
+POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
+LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
+
+
+class Strict(BaseModel):
+    """Base of request bodies: unknown fields are rejected, not ignored."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class GeometryDoc(Strict):
+    """A Geometry document (mm). ``{"preset": "paper"}`` or ``"paper"`` is accepted instead."""
+
+    platform_joints: list[list[float]] = Field(description="6 x [x, y, z] in the platform frame, mm")
+    base_joints: list[list[float]] = Field(description="6 x [x, y, z] in the base frame, mm")
+    length_offsets: list[float] | None = Field(None, description="6 values, mm; default zeros")
+    home_height: float = Field(0.0, description="z of the platform origin at home, mm")
+
+
+class PresetRef(Strict):
+    """A reference to a geometry preset."""
+
+    preset: str = Field(examples=["paper"])
+
+
+class ActuatorCreate(Strict):
+    """Body of ``POST /v1/actuators``."""
+
+    name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
+    geometry: GeometryDoc | PresetRef | str = Field(examples=["paper"])
+
+
+class ActuatorPublic(BaseModel):
+    """An actuator as returned by the API."""
+
+    id: int
+    name: str
+    geometry: dict[str, Any]
+    created_at: datetime
+
+
+class NoiseDoc(Strict):
+    """1-sigma measurement noise."""
+
+    position_mm: float = Field(examples=[0.0167], description="per position component, mm")
+    orientation_deg: float = Field(examples=[0.00167], description="per Euler angle, deg")
+    leg_length_mm: float = Field(0.0, description="per leg reading, mm")
+
+
+class SampleDoc(Strict):
+    """One sample: commanded leg lengths (mm) and the measured pose (mm, deg)."""
+
+    leg_lengths: list[float] = Field(examples=[LEGS_EXAMPLE])
+    pose: list[float] | dict[str, Any] = Field(
+        examples=[POSE_EXAMPLE],
+        description="[x, y, z, roll, pitch, yaw] (mm, deg), or {position, quaternion{x,y,z,w}} or {position, rotation}",
+    )
+
+
+class SessionCreate(Strict):
+    """Body of ``POST /v1/actuators/{id}/sessions`` as JSON (CSV is accepted too)."""
+
+    geometry: GeometryDoc | PresetRef | str | None = Field(None, description="default: the actuator's")
+    noise: NoiseDoc
+    samples: list[SampleDoc] = Field(min_length=1)
+    metadata: dict[str, Any] = Field(default_factory=dict)
+
+
+class SessionPublic(BaseModel):
+    """A stored session (its document is the parsed form; ``raw`` is kept as uploaded)."""
+
+    id: int
+    actuator_id: int
+    n_samples: int
+    content_type: str
+    created_at: datetime
+    document: dict[str, Any] | None = None
+
+
+class CalibrationCreate(Strict):
+    """Body of ``POST /v1/sessions/{id}/calibrations``: calibration options (all optional)."""
+
+    method: Literal["robust", "huber", "least-squares"] = "robust"
+    prior_sigma_mm: float | None = Field(10.0, gt=0, description="null switches the priors off")
+    huber_k: float | None = Field(None, gt=0)
+    tukey_c: float = Field(3.5, gt=0)
+    max_iterations: int = Field(100, ge=1, le=10_000)
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem document."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str
+    field: str | None = None
+
+
+class CalibrationAccepted(BaseModel):
+    """Answer of a calibration request (202)."""
+
+    id: int
+    status: Literal["queued", "running", "succeeded", "failed"]
+    url: str
+
+
+class CalibrationPublic(BaseModel):
+    """A calibration job: status, and the Result document once succeeded."""
+
+    id: int
+    session_id: int
+    actuator_id: int
+    status: Literal["queued", "running", "succeeded", "failed"]
+    result: dict[str, Any] | None = None
+    error: dict[str, Any] | None = None
+    created_at: datetime
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+
+
+class CalibrationSummary(BaseModel):
+    """A calibration in an actuator's history (no result body)."""
+
+    id: int
+    session_id: int
+    status: Literal["queued", "running", "succeeded", "failed"]
+    created_at: datetime
+    finished_at: datetime | None = None
+    converged: bool | None = None
+    validation_position_mm: float | None = None
+
+
+class PosesIn(Strict):
+    """Poses for inverse kinematics (mm, deg)."""
+
+    poses: list[list[float]] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
+
+
+class LegLengthsOut(BaseModel):
+    """Commanded leg lengths (mm)."""
+
+    leg_lengths: list[list[float]]
+
+
+class LegLengthsIn(Strict):
+    """Leg lengths for forward kinematics (mm)."""
+
+    leg_lengths: list[list[float]] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
+
+
+class PosesOut(BaseModel):
+    """Poses (mm, deg); null where no pose reaches the leg lengths."""
+
+    poses: list[list[float] | None]
+    converged: list[bool]
+
+
+class Health(BaseModel):
+    """Liveness and database status."""
+
+    status: Literal["ok", "degraded"]
+    version: str
+    database: str

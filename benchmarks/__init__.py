@@ -1,0 +1,19 @@
+"""Benchmarks behind ``subcal bench kinematics|speed|paper`` (not the product path)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    """Dispatch ``subcal bench WHICH``; returns the exit code."""
+    from benchmarks.common import single_threaded_blas
+
+    with single_threaded_blas():
+        if args.which == "kinematics":
+            from benchmarks.kinematics_bench import main
+        elif args.which == "speed":
+            from benchmarks.speed import main
+        else:
+            from benchmarks.paper import main
+        return main(args)

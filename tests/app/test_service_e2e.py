@@ -1,0 +1,203 @@
+"""End to end through a real uvicorn server (SQLite, and PostgreSQL when SUBCAL_TEST_DATABASE_URL is set)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from kinematics.geometry import Geometry
+from kinematics.metrics import commanded_pose_errors
+from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.app.server import Server, wait_for_job
+
+DATABASES = ["sqlite"] + (["postgresql"] if os.environ.get("SUBCAL_TEST_DATABASE_URL") else [])
+
+
+@pytest.fixture(scope="module", params=DATABASES)
+def server(request, tmp_path_factory):
+    url = os.environ["SUBCAL_TEST_DATABASE_URL"] if request.param == "postgresql" else None
+    if url:
+        _reset_postgres(url)
+    srv = Server(tmp_path_factory.mktemp(f"srv-{request.param}"), database_url=url).start()
+    yield srv
+    srv.stop()
+
+
+def _reset_postgres(url: str) -> None:
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url)
+    with engine.begin() as c:
+        c.execute(text("DROP SCHEMA public CASCADE; CREATE SCHEMA public"))
+    engine.dispose()
+
+
+@pytest.fixture(scope="module")
+def campaign(paper):
+    return simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid", 3), n_samples=50, seed=21)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    from kinematics.geometry import PRESETS
+
+    return PRESETS["paper"]
+
+
+def _actuator(client, name):
+    r = client.post("/v1/actuators", json={"name": name, "geometry": "paper"})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def test_health_is_open_and_v1_needs_the_token(server):
+    with server.client(token=None) as anon:
+        assert anon.get("/health").json()["status"] == "ok"
+        r = anon.get("/v1/actuators")
+        assert r.status_code == 401
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert r.json()["status"] == 401
+    with server.client(token="wrong") as bad:
+        assert bad.get("/v1/presets").status_code == 401
+
+
+def test_calibration_end_to_end_json(server, campaign):
+    with server.client() as c:
+        actuator = _actuator(c, "e2e-json")
+        r = c.post(f"/v1/actuators/{actuator}/sessions", json=campaign.session.to_dict())
+        assert r.status_code == 201, r.text
+        session_id = r.json()["id"]
+        assert c.get(f"/v1/sessions/{session_id}").json()["n_samples"] == 50
+        r = c.post(f"/v1/sessions/{session_id}/calibrations", json={"method": "robust"})
+        assert r.status_code == 202
+        assert r.headers["location"] == r.json()["url"]
+        job = wait_for_job(c, r.json()["url"])
+        assert job["status"] == "succeeded", job["error"]
+        result = job["result"]
+        cov = np.array(result["covariance"])
+        assert cov.shape == (42, 42)
+        np.testing.assert_allclose(cov, cov.T, atol=1e-15)
+        assert np.linalg.eigvalsh(cov).min() > 0
+        model = Geometry.from_dict(result["model"])
+        before, _ = commanded_pose_errors(Geometry.from_dict("paper"), campaign.truth, campaign.validation_poses)
+        after, _ = commanded_pose_errors(model, campaign.truth, campaign.validation_poses)
+        assert after.mean() < 0.05 * before.mean()
+        # kinematics with the calibrated model
+        poses = [[0, 0, 564.124, 0, 0, 0], [10, 5, 570, 1, -1, 2]]
+        legs = c.post(f"/v1/calibrations/{job['id']}/inverse-kinematics", json={"poses": poses}).json()["leg_lengths"]
+        back = c.post(f"/v1/calibrations/{job['id']}/forward-kinematics", json={"leg_lengths": legs}).json()
+        assert back["converged"] == [True, True]
+        np.testing.assert_allclose(back["poses"], poses, atol=1e-8)
+        report = c.get(f"/v1/calibrations/{job['id']}/report")
+        assert report.status_code == 200 and report.headers["content-type"].startswith("text/html")
+        assert "data:image/png;base64," in report.text
+        history = c.get(f"/v1/actuators/{actuator}/calibrations").json()
+        assert [h["id"] for h in history] == [job["id"]] and history[0]["converged"] is True
+
+
+def test_csv_upload(server, campaign):
+    rows = ["l1,l2,l3,l4,l5,l6,x,y,z,roll,pitch,yaw"]
+    doc = campaign.session.to_dict()
+    rows += [",".join(map(repr, s["leg_lengths"] + s["pose"])) for s in doc["samples"]]
+    text = "\n".join(rows) + "\n"
+    with server.client() as c:
+        actuator = _actuator(c, "e2e-csv")
+        r = c.post(
+            f"/v1/actuators/{actuator}/sessions",
+            params={"position_mm": 0.05 / 3, "orientation_deg": 0.005 / 3},
+            content=text,
+            headers={"content-type": "text/csv"},
+        )
+        assert r.status_code == 201, r.text
+        stored = c.get(f"/v1/sessions/{r.json()['id']}").json()
+        assert stored["n_samples"] == 50 and stored["content_type"] == "text/csv"
+        job = wait_for_job(c, c.post(f"/v1/sessions/{r.json()['id']}/calibrations").json()["url"])
+        assert job["status"] == "succeeded"
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "field"),
+    [
+        (
+            {
+                "noise": {"position_mm": 0.01, "orientation_deg": 0.001},
+                "samples": [{"leg_lengths": [1, 2], "pose": [0] * 6}],
+            },
+            422,
+            "samples[0].leg_lengths",
+        ),
+        (
+            {
+                "noise": {"position_mm": 0.01, "orientation_deg": 0.001},
+                "samples": [{"leg_lengths": [650] * 6, "pose": [0] * 6, "colour": 1}],
+            },
+            422,
+            "samples[0]",
+        ),
+        (
+            {
+                "noise": {"position_mm": -1, "orientation_deg": 0.001},
+                "samples": [{"leg_lengths": [650] * 6, "pose": [0] * 6}],
+            },
+            422,
+            "noise.position_mm",
+        ),
+    ],
+)
+def test_bad_sessions_are_4xx_problems_and_store_nothing(server, body, status, field):
+    with server.client() as c:
+        actuator = _actuator(c, f"bad-{field}-{status}")
+        r = c.post(f"/v1/actuators/{actuator}/sessions", json=body)
+        assert r.status_code == status
+        problem = r.json()
+        assert problem["field"] == field and field in problem["detail"]
+        assert c.get(f"/v1/actuators/{actuator}/sessions").json() == []
+
+
+def test_malformed_bodies(server):
+    with server.client() as c:
+        actuator = _actuator(c, "malformed")
+        for content, ctype, status in [
+            (b"{not json", "application/json", 422),
+            (b"", "application/json", 422),
+            (b'{"noise": {"position_mm": NaN, "orientation_deg": 0.001}, "samples": []}', "application/json", 422),
+            (b"l1,l2\n1,2\n", "text/csv", 422),
+            (b"<xml/>", "application/xml", 415),
+        ]:
+            r = c.post(f"/v1/actuators/{actuator}/sessions", content=content, headers={"content-type": ctype})
+            assert r.status_code == status, (content, r.text)
+            assert r.headers["content-type"].startswith("application/problem+json")
+        assert c.get(f"/v1/actuators/{actuator}/sessions").json() == []
+        assert c.post("/v1/actuators", json={"name": "x", "geometry": "paper", "extra": 1}).status_code == 422
+        assert c.get("/v1/actuators/999999").status_code == 404
+        assert c.post("/v1/calibrations/999999/inverse-kinematics", json={"poses": [[0] * 6]}).status_code == 404
+
+
+def test_metrics_and_docs(server):
+    with server.client(token=None) as anon:
+        text = anon.get("/metrics").text
+        assert "subcal_http_requests_total" in text and "subcal_queue_length" in text
+        schema = anon.get("/openapi.json").json()
+        assert "/v1/actuators/{actuator_id}/sessions" in schema["paths"]
+        assert "SessionCreate" in schema["components"]["schemas"]
+        assert anon.get("/docs").status_code == 200
+
+
+def test_data_survives_a_restart(server, campaign):
+    with server.client() as c:
+        actuator = _actuator(c, "persist")
+        sid = c.post(f"/v1/actuators/{actuator}/sessions", json=campaign.session.to_dict()).json()["id"]
+        job = wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+    server.stop()
+    server.start()
+    with server.client() as c:
+        assert c.get(f"/v1/actuators/{actuator}").json()["name"] == "persist"
+        stored = c.get(f"/v1/sessions/{sid}").json()
+        assert stored["document"]["samples"][3]["pose"] == pytest.approx(
+            campaign.session.to_dict()["samples"][3]["pose"]
+        )
+        again = c.get(f"/v1/calibrations/{job['id']}").json()
+        assert again["status"] == "succeeded" and json.dumps(again["result"]) == json.dumps(job["result"])
