@@ -277,8 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=_cmd_report)
 
-    p = sub.add_parser("bench", help="benchmarks: kinematics, speed, paper")
-    p.add_argument("which", choices=("kinematics", "speed", "paper"))
+    p = sub.add_parser("bench", help="benchmarks: kinematics, speed, paper, service")
+    p.add_argument("which", choices=("kinematics", "speed", "paper", "service"))
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--json", help="write every number here")
     p.add_argument("--markdown", help="write the figures as a Markdown section here")

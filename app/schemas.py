@@ -132,6 +132,7 @@ class CalibrationPublic(BaseModel):
     created_at: datetime
     started_at: datetime | None = None
     finished_at: datetime | None = None
+    solve_seconds: float | None = Field(None, description="time in the solver process, s")
 
 
 class CalibrationSummary(BaseModel):

@@ -14,6 +14,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.kinematics_bench import main
         elif args.which == "speed":
             from benchmarks.speed import main
+        elif args.which == "service":
+            from benchmarks.service import main
         else:
             from benchmarks.paper import main
         return main(args)

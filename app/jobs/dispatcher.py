@@ -66,6 +66,7 @@ class Dispatcher:
         self._pool = self._new_pool()
         self._thread = threading.Thread(target=self._loop, name="subcal-dispatcher", daemon=True)
         self._thread.start()
+        log.info("dispatcher %s ready with %d solver processes", self.worker_id, self.settings.workers)
 
     def stop(self) -> None:
         """Stop claiming; running jobs are abandoned to the lease (re-run elsewhere or on restart)."""

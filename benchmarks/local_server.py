@@ -1,4 +1,4 @@
-"""A real subcal server (uvicorn subprocess on a free local port) for end-to-end tests."""
+"""A real subcal server (uvicorn subprocess on a free loopback port), for end-to-end tests and benchmarks."""
 
 from __future__ import annotations
 

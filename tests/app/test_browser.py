@@ -1,0 +1,96 @@
+"""The browser pages in headless Chromium (Debian's chromium + chromium-driver, via Selenium).
+
+Login page -> token -> HttpOnly SameSite=Strict cookie -> index -> actuator ->
+report. Also writes the screenshots shown in the README (docs/). CI installs
+Chromium; elsewhere the test is skipped when it is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level, simulate_campaign
+from benchmarks.local_server import TOKEN, Server, wait_for_job
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+
+if not (CHROMIUM and DRIVER) and os.environ.get("CI") != "true":
+    pytest.skip("Debian chromium and chromium-driver are not installed", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        "--window-size=1200,1600",
+    ):
+        options.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(DRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("browser")).start()
+    paper = PRESETS["paper"]
+    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=50, seed=3)
+    with srv.client() as client:
+        actuator = client.post("/v1/actuators", json={"name": "QTT subreflector", "geometry": "paper"}).json()["id"]
+        sid = client.post(f"/v1/actuators/{actuator}/sessions", json=c.session.to_dict()).json()["id"]
+        wait_for_job(client, client.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+    yield srv
+    srv.stop()
+
+
+def test_login_index_report(browser, server):
+    from selenium.webdriver.common.by import By
+
+    browser.get(server.url + "/ui")
+    assert "/login" in browser.current_url  # not signed in yet
+    browser.find_element(By.ID, "token").send_keys("wrong")
+    browser.find_element(By.ID, "submit").click()
+    assert "Wrong token" in browser.page_source
+    browser.find_element(By.ID, "token").send_keys(TOKEN)
+    browser.find_element(By.ID, "submit").click()
+    assert browser.current_url.endswith("/ui")
+    cookie = browser.get_cookie("subcal_session")
+    assert cookie["httpOnly"] is True and cookie["sameSite"] == "Strict"
+    assert TOKEN not in cookie["value"]
+    browser.find_element(By.LINK_TEXT, "QTT subreflector").click()
+    assert "succeeded" in browser.page_source and "validation" not in browser.title
+    (ROOT / "docs").mkdir(exist_ok=True)
+    browser.save_screenshot(str(ROOT / "docs" / "ui-actuator.png"))
+    browser.find_element(By.LINK_TEXT, "report").click()
+    assert browser.find_element(By.TAG_NAME, "h1").text == "Calibration report"
+    images = browser.find_elements(By.TAG_NAME, "img")
+    assert len(images) >= 5
+    # every inline figure decoded and laid out by the browser
+    assert all(browser.execute_script("return arguments[0].naturalWidth", img) > 100 for img in images)
+    browser.save_screenshot(str(ROOT / "docs" / "report.png"))
+
+
+def test_report_needs_a_session(browser, server):
+    browser.delete_all_cookies()
+    browser.get(server.url + "/v1/calibrations/1/report")
+    assert "missing or wrong bearer token" in browser.page_source

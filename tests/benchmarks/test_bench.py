@@ -1,0 +1,75 @@
+"""The benchmark commands: structure of their output, paired and reproducible trials."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from benchmarks import paper
+from benchmarks.common import update_markdown_section
+
+
+def _strip_times(r: dict) -> dict:
+    for entry in r["cells"].values():
+        for trial in entry["trials"]:
+            for m in trial["methods"].values():
+                m.pop("seconds", None)
+        for m in entry["summary"].values():
+            m.pop("mean_seconds", None)
+    return r
+
+
+def test_bench_paper_quick_json(tmp_path):
+    out = tmp_path / "paper.json"
+    p = subprocess.run(
+        [sys.executable, "-m", "app", "bench", "paper", "--quick", "--trials", "2", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(out.read_text())
+    ((key, cell),) = r["cells"].items()
+    assert key == "table3|scale=1|mid|pm=3sigma" and len(cell["trials"]) == 2
+    s = cell["summary"]
+    assert set(paper.METHODS) | {paper.BOUND} == set(s)
+    for name in paper.METHODS:
+        assert {"validation", "extrapolation", "failures", "mean_seconds"} <= set(s[name])
+        assert {"mean", "std", "max"} == set(s[name]["validation"]["position_mm"])
+    assert cell["paper"]["paper robust LM"][0] == 0.0329
+    # on the same data, subcal robust beats the paper's traditional LM
+    for q in ("position_mm", "orientation_deg"):
+        assert s["subcal robust"]["validation"][q]["mean"] < s["traditional LM"]["validation"][q]["mean"]
+    assert "subcal robust / bound" in p.stdout
+
+
+def test_parallel_equals_serial():
+    serial = _strip_times(paper.run(2, quick=True, workers=1))
+    parallel = _strip_times(paper.run(2, quick=True, workers=2))
+    assert json.dumps(serial["cells"], sort_keys=True) == json.dumps(parallel["cells"], sort_keys=True)
+
+
+def test_markdown_sections_are_replaced_in_place(tmp_path):
+    path = tmp_path / "B.md"
+    path.write_text("# Benchmarks\n\nintro\n")
+    update_markdown_section(str(path), "x", "first")
+    update_markdown_section(str(path), "y", "other")
+    update_markdown_section(str(path), "x", "second")
+    text = path.read_text()
+    assert "first" not in text and text.count("second") == 1 and "other" in text and "intro" in text
+
+
+@pytest.mark.parametrize("which", ["kinematics", "speed"])
+def test_quick_benches_run(which, tmp_path):
+    out = tmp_path / f"{which}.json"
+    p = subprocess.run(
+        [sys.executable, "-m", "app", "bench", which, "--quick", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert json.loads(out.read_text())["machine"]
