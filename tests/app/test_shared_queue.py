@@ -9,9 +9,9 @@ import os
 
 import pytest
 
+from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
-from benchmarks.local_server import Server, wait_for_job
 from tests.app.test_service_e2e import _actuator, _reset_postgres
 
 
