@@ -21,7 +21,7 @@ from app.core.metrics import Metrics
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
-from app.schemas import SessionCreate
+from app.schemas import Problem, SessionCreate
 from kinematics import __version__
 
 log = logging.getLogger("subcal")
@@ -34,6 +34,19 @@ Units everywhere: **millimetres and degrees**. Poses are `[x, y, z, roll, pitch,
 Errors are `application/problem+json` documents whose `detail` names the field
 and the sample index.
 """
+
+
+# Every /v1 operation may answer with these problem documents (RFC 9457).
+PROBLEM_RESPONSES = {
+    "400": "malformed request",
+    "401": "missing or wrong bearer token",
+    "404": "no such resource",
+    "409": "conflict (name taken, or the calibration is not succeeded yet)",
+    "413": "body too large",
+    "415": "unsupported content type",
+    "422": "invalid input: the detail names the field and the sample index",
+    "503": "queue full (Retry-After)",
+}
 
 
 class JsonFormatter(logging.Formatter):
@@ -213,14 +226,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         schema = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes, tags=app.openapi_tags
         )
-        _, defs = models_json_schema([(SessionCreate, "validation")], ref_template="#/components/schemas/{model}")
-        schema.setdefault("components", {}).setdefault("schemas", {}).update(defs.get("$defs", {}))
-        schema["components"].setdefault("securitySchemes", {})["bearer"] = {"type": "http", "scheme": "bearer"}
+        _, defs = models_json_schema(
+            [(SessionCreate, "validation"), (Problem, "serialization")], ref_template="#/components/schemas/{model}"
+        )
+        components = schema.setdefault("components", {})
+        components.setdefault("schemas", {}).update(defs.get("$defs", {}))
+        components["schemas"].pop("HTTPValidationError", None)
+        components["schemas"].pop("ValidationError", None)
+        components.setdefault("securitySchemes", {})["bearer"] = {"type": "http", "scheme": "bearer"}
+        problem_content = {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
         for path, methods in schema["paths"].items():
-            if path.startswith("/v1"):
-                for op in methods.values():
-                    op["security"] = [{"bearer": []}]
-                    op.setdefault("responses", {}).setdefault("401", {"description": "missing or wrong token"})
+            if not path.startswith("/v1"):
+                continue
+            for op in methods.values():
+                op["security"] = [{"bearer": []}]
+                responses = op.setdefault("responses", {})
+                for status, why in PROBLEM_RESPONSES.items():
+                    responses[status] = {"description": why, "content": problem_content}
         app.openapi_schema = schema
         return schema
 

@@ -7,14 +7,27 @@ fields. The heavy validation (shapes, finiteness, sample indices) is done by
 
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Any, Literal
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from fastapi import Path
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 PAPER_GEOMETRY_EXAMPLE = "paper"
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
+MAX_ID = 2**63 - 1
+
+# Identifiers in paths: positive 64-bit integers (larger ones are 422, never a database error).
+Id = Annotated[int, Path(ge=1, le=MAX_ID)]
+
+
+def _utc(value: datetime) -> datetime:
+    # SQLite returns naive datetimes; everything is stored in UTC
+    return value if value.tzinfo else value.replace(tzinfo=UTC)
+
+
+UtcDatetime = Annotated[datetime, AfterValidator(_utc)]
 
 
 class Strict(BaseModel):
@@ -51,7 +64,7 @@ class ActuatorPublic(BaseModel):
     id: int
     name: str
     geometry: dict[str, Any]
-    created_at: datetime
+    created_at: UtcDatetime
 
 
 class NoiseDoc(Strict):
@@ -88,7 +101,7 @@ class SessionPublic(BaseModel):
     actuator_id: int
     n_samples: int
     content_type: str
-    created_at: datetime
+    created_at: UtcDatetime
     document: dict[str, Any] | None = None
 
 
@@ -96,9 +109,9 @@ class CalibrationCreate(Strict):
     """Body of ``POST /v1/sessions/{id}/calibrations``: calibration options (all optional)."""
 
     method: Literal["robust", "huber", "least-squares"] = "robust"
-    prior_sigma_mm: float | None = Field(10.0, gt=0, description="null switches the priors off")
-    huber_k: float | None = Field(None, gt=0)
-    tukey_c: float = Field(3.5, gt=0)
+    prior_sigma_mm: float | None = Field(10.0, gt=0, le=1e6, description="null switches the priors off")
+    huber_k: float | None = Field(None, gt=0, le=1e3)
+    tukey_c: float = Field(3.5, gt=0, le=1e3)
     max_iterations: int = Field(100, ge=1, le=10_000)
 
 
@@ -129,9 +142,9 @@ class CalibrationPublic(BaseModel):
     status: Literal["queued", "running", "succeeded", "failed"]
     result: dict[str, Any] | None = None
     error: dict[str, Any] | None = None
-    created_at: datetime
-    started_at: datetime | None = None
-    finished_at: datetime | None = None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None = None
+    finished_at: UtcDatetime | None = None
     solve_seconds: float | None = Field(None, description="time in the solver process, s")
 
 
@@ -141,8 +154,8 @@ class CalibrationSummary(BaseModel):
     id: int
     session_id: int
     status: Literal["queued", "running", "succeeded", "failed"]
-    created_at: datetime
-    finished_at: datetime | None = None
+    created_at: UtcDatetime
+    finished_at: UtcDatetime | None = None
     converged: bool | None = None
     validation_position_mm: float | None = None
 

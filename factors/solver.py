@@ -225,6 +225,47 @@ def _median_nominal_residual(geometry: Geometry, lengths: np.ndarray, poses: np.
     return float(np.median(np.abs(lengths - leg_lengths(geometry, poses))))
 
 
+# Plausible ranges, relative to the nominal at home: a leg changes by far less
+# than half its length over any real stroke, and the platform stays within
+# half a leg length and 45 deg of home.
+LEG_RANGE = (0.5, 1.5)
+MAX_ANGLE_DEG = 45.0
+
+
+def _home_lengths(session: Session) -> np.ndarray:
+    from kinematics.inverse import leg_lengths
+
+    return leg_lengths(session.geometry, session.geometry.home_pose)
+
+
+def _check_leg_range(session: Session) -> None:
+    home = _home_lengths(session)
+    low, high = LEG_RANGE[0] * home.min(), LEG_RANGE[1] * home.max()
+    bad = np.flatnonzero(np.any((session.leg_lengths < low) | (session.leg_lengths > high), axis=1))
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(
+            f"samples[{k}].leg_lengths",
+            f"{session.leg_lengths[k].round(3).tolist()} mm is outside the plausible range "
+            f"[{low:.1f}, {high:.1f}] mm of this actuator ({bad.size} samples)",
+        )
+
+
+def _check_pose_range(session: Session) -> None:
+    home = _home_lengths(session)
+    offset = np.linalg.norm(session.poses[:, :3] - session.geometry.home_pose[:3], axis=1)
+    angles = np.rad2deg(np.abs(session.poses[:, 3:])).max(axis=1)
+    bad = np.flatnonzero((offset > 0.5 * home.mean()) | (angles > MAX_ANGLE_DEG))
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(
+            f"samples[{k}].pose",
+            f"is {offset[k]:.1f} mm and {angles[k]:.1f} deg from home, far outside any workspace of this "
+            f"actuator ({bad.size} samples); poses are [x, y, z] in mm (absolute, z near the home height "
+            f"{session.geometry.home_height:g} mm) and angles in deg",
+        )
+
+
 def _check_input(session: Session, options: CalibrationOptions, cal: CalibrationGraph) -> list[str]:
     warnings: list[str] = []
     n = session.n_samples
@@ -234,6 +275,7 @@ def _check_input(session: Session, options: CalibrationOptions, cal: Calibration
             f"{n} samples cannot determine 42 parameters: at least {MIN_SAMPLES} are needed "
             "(6 leg equations each); 50 well-spread poses are recommended",
         )
+    _check_leg_range(session)
     median = _median_nominal_residual(session.geometry, session.leg_lengths, session.poses)
     # A unit mistake fits the nominal far worse than the same data read in the
     # likely intended unit: test the two common ones explicitly.
@@ -248,6 +290,7 @@ def _check_input(session: Session, options: CalibrationOptions, cal: Calibration
                 f"{label}: read as given, legs and poses disagree with the nominal model by a median of "
                 f"{median:.2f} mm, but by {alternative:.2f} mm after conversion. Send mm and deg.",
             )
+    _check_pose_range(session)
     if median > IMPLAUSIBLE_RESIDUAL_MM:
         raise InputError(
             "samples",

@@ -151,3 +151,31 @@ def test_leg_encoder_noise_is_accepted(paper):
     s = replace(c.session, noise=replace(c.session.noise, leg_length_mm=0.005))
     r = calibrate(s)
     assert r.converged and r.identifiability["rank"] == 42
+
+
+def test_implausible_leg_lengths_name_the_sample(paper):
+    c = _campaign(paper, seed=12)
+    legs = c.session.leg_lengths.copy()
+    legs[4, 2] = 5000.0
+    with pytest.raises(InputError, match="plausible range") as info:
+        calibrate(replace(c.session, leg_lengths=legs))
+    assert info.value.field == "samples[4].leg_lengths"
+
+
+def test_pose_far_outside_the_workspace_names_the_sample(paper):
+    c = _campaign(paper, seed=12)
+    poses = c.session.poses.copy()
+    poses[7, 2] = 0.0  # z given relative to home instead of absolute
+    with pytest.raises(InputError, match="far outside") as info:
+        calibrate(replace(c.session, poses=poses))
+    assert info.value.field == "samples[7].pose"
+
+
+def test_duplicate_samples_warn(paper):
+    c = _campaign(paper, seed=13)
+    s = c.session
+    doubled = Session(
+        s.geometry, s.noise, np.vstack([s.leg_lengths, s.leg_lengths[:5]]), np.vstack([s.poses, s.poses[:5]])
+    )
+    r = calibrate(doubled)
+    assert any("5 duplicate poses" in w for w in r.warnings)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import SessionDep
 from app.db.models import Actuator, CalibrationJob, MeasurementSession
-from app.schemas import ActuatorCreate, ActuatorPublic, CalibrationSummary, SessionPublic
+from app.schemas import MAX_ID, ActuatorCreate, ActuatorPublic, CalibrationSummary, Id, SessionPublic
 from kinematics.geometry import Geometry
 
 router = APIRouter(prefix="/v1/actuators", tags=["actuators"])
@@ -38,20 +40,23 @@ def create_actuator(body: ActuatorCreate, db: SessionDep) -> Actuator:
 
 
 @router.get("", response_model=list[ActuatorPublic])
-def list_actuators(db: SessionDep, limit: int = 100, offset: int = 0) -> list[Actuator]:
+def list_actuators(
+    db: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+) -> list[Actuator]:
     """Actuators, oldest first."""
-    limit = max(1, min(limit, 1000))
-    return list(db.scalars(select(Actuator).order_by(Actuator.id).limit(limit).offset(max(offset, 0))))
+    return list(db.scalars(select(Actuator).order_by(Actuator.id).limit(limit).offset(offset)))
 
 
 @router.get("/{actuator_id}", response_model=ActuatorPublic)
-def read_actuator(actuator_id: int, db: SessionDep) -> Actuator:
+def read_actuator(actuator_id: Id, db: SessionDep) -> Actuator:
     """One actuator."""
     return get_actuator(db, actuator_id)
 
 
 @router.get("/{actuator_id}/sessions", response_model=list[SessionPublic])
-def list_sessions(actuator_id: int, db: SessionDep) -> list[SessionPublic]:
+def list_sessions(actuator_id: Id, db: SessionDep) -> list[SessionPublic]:
     """The actuator's measurement sessions, newest first (documents omitted)."""
     get_actuator(db, actuator_id)
     rows = db.scalars(
@@ -72,7 +77,7 @@ def list_sessions(actuator_id: int, db: SessionDep) -> list[SessionPublic]:
 
 
 @router.get("/{actuator_id}/calibrations", response_model=list[CalibrationSummary])
-def calibration_history(actuator_id: int, db: SessionDep) -> list[CalibrationSummary]:
+def calibration_history(actuator_id: Id, db: SessionDep) -> list[CalibrationSummary]:
     """The actuator's calibrations, newest first, with key figures."""
     get_actuator(db, actuator_id)
     rows = db.scalars(

@@ -12,6 +12,7 @@ from app.schemas import (
     CalibrationAccepted,
     CalibrationCreate,
     CalibrationPublic,
+    Id,
     LegLengthsIn,
     LegLengthsOut,
     PosesIn,
@@ -43,7 +44,7 @@ def _model(db, calibration_id: int) -> Geometry:
 
 @router.post("/v1/sessions/{session_id}/calibrations", status_code=202, response_model=CalibrationAccepted)
 def start_calibration(
-    session_id: int,
+    session_id: Id,
     request: Request,
     response: Response,
     db: SessionDep,
@@ -66,7 +67,7 @@ def start_calibration(
 
 
 @router.get("/v1/calibrations/{calibration_id}", response_model=CalibrationPublic)
-def read_calibration(calibration_id: int, db: SessionDep) -> CalibrationJob:
+def read_calibration(calibration_id: Id, db: SessionDep) -> CalibrationJob:
     """Status of a calibration and, once succeeded, its Result document (SPEC section 2)."""
     return _job(db, calibration_id)
 
@@ -76,7 +77,7 @@ def read_calibration(calibration_id: int, db: SessionDep) -> CalibrationJob:
     response_class=HTMLResponse,
     responses={200: {"content": {"text/html": {}}}},
 )
-def calibration_report(calibration_id: int, db: SessionDep) -> HTMLResponse:
+def calibration_report(calibration_id: Id, db: SessionDep) -> HTMLResponse:
     """The self-contained HTML report of a succeeded calibration."""
     from app.report import render_report
 
@@ -96,7 +97,7 @@ def _rows(values: list[list[float]], field: str, settings) -> list[list[float]]:
 
 
 @router.post("/v1/calibrations/{calibration_id}/inverse-kinematics", response_model=LegLengthsOut)
-def inverse_kinematics(calibration_id: int, body: PosesIn, db: SessionDep, settings: SettingsDep) -> LegLengthsOut:
+def inverse_kinematics(calibration_id: Id, body: PosesIn, db: SessionDep, settings: SettingsDep) -> LegLengthsOut:
     """Leg lengths (mm) that put the calibrated model at the poses (mm, deg)."""
     import numpy as np
 
@@ -111,7 +112,7 @@ def inverse_kinematics(calibration_id: int, body: PosesIn, db: SessionDep, setti
 
 
 @router.post("/v1/calibrations/{calibration_id}/forward-kinematics", response_model=PosesOut)
-def forward(calibration_id: int, body: LegLengthsIn, db: SessionDep, settings: SettingsDep) -> PosesOut:
+def forward(calibration_id: Id, body: LegLengthsIn, db: SessionDep, settings: SettingsDep) -> PosesOut:
     """Poses (mm, deg) the calibrated model reaches with the leg lengths (mm); null where none does."""
     import numpy as np
 

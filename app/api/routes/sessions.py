@@ -11,7 +11,7 @@ from app.api.deps import SessionDep, SettingsDep
 from app.api.routes.actuators import get_actuator
 from app.db.models import MeasurementSession
 from app.documents import parse_csv_session, parse_json
-from app.schemas import SessionPublic
+from app.schemas import Id, SessionPublic
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.session import Noise, Session
@@ -49,7 +49,7 @@ def _number_query(query: dict, name: str, default: float | None) -> float | None
     response_model=SessionPublic,
     openapi_extra=SESSION_BODY,
 )
-async def upload_session(actuator_id: int, request: Request, db: SessionDep, settings: SettingsDep) -> SessionPublic:
+async def upload_session(actuator_id: Id, request: Request, db: SessionDep, settings: SettingsDep) -> SessionPublic:
     """Upload a measurement session (Session JSON, or ``text/csv`` with header
     ``l1..l6,x,y,z,roll,pitch,yaw`` and the noise as query parameters
     ``position_mm``, ``orientation_deg``, ``leg_length_mm``). mm and deg.
@@ -107,7 +107,7 @@ def _store_session(actuator_id: int, content_type: str, body: bytes, csv_query: 
 
 
 @router.get("/v1/sessions/{session_id}", response_model=SessionPublic)
-def read_session(session_id: int, db: SessionDep) -> SessionPublic:
+def read_session(session_id: Id, db: SessionDep) -> SessionPublic:
     """A stored session with its parsed document (mm, deg)."""
     stored = db.get(MeasurementSession, session_id)
     if stored is None:
