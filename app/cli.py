@@ -188,12 +188,64 @@ def _cmd_report(args: argparse.Namespace) -> int:
     doc = read_json(args.result)
     if not isinstance(doc, dict) or "parameters" not in doc or "covariance" not in doc:
         raise DocumentError(args.result, "", "not a calibration Result document (no parameters/covariance)")
-    html = render_report(doc)
+    previous = read_json(args.previous) if args.previous else None
+    html = wrap(args.previous or args.result, render_report, doc, previous)
     if args.output in (None, "-"):
         sys.stdout.write(html)
     else:
         with open(args.output, "w") as fh:
             fh.write(html)
+    return 0
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from kinematics.design import design_poses
+
+    preset = wrap("--preset", get_preset, args.preset, "preset")
+    noise = noise_for_level(args.noise_level, args.sigma_reading)
+    stroke = None
+    if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
+        stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
+    try:
+        d = design_poses(
+            preset.geometry,
+            preset.workspace,
+            noise,
+            args.samples,
+            scale=args.scale,
+            criterion=args.criterion,
+            n_candidates=args.candidates,
+            stroke_mm=stroke,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        raise DocumentError("arguments", "", str(exc)) from None
+    write_json(design_document(d), args.output)
+    return 0
+
+
+def design_document(d) -> dict[str, Any]:
+    """The design output: ``{"poses": [[x, y, z, roll, pitch, yaw]]}`` (mm, deg) plus figures."""
+    return {
+        "poses": poses_rad_to_deg(d.poses).tolist(),
+        "criterion": d.criterion,
+        "log_det_information": d.log_det,
+        "predicted_rms_position_error_mm": d.predicted_rms_mm,
+        "candidates": d.n_candidates,
+        "exchanges": d.exchanges,
+    }
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from factors.drift import compare
+
+    a, b = read_json(args.a), read_json(args.b)
+    try:
+        doc = compare(a, b)
+    except InputError as exc:
+        source = args.a if exc.field.startswith("a") else args.b
+        raise DocumentError(source, exc.field, exc.message) from None
+    write_json(doc, args.output)
     return 0
 
 
@@ -274,11 +326,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="self-contained HTML report of a Result")
     p.add_argument("result")
+    p.add_argument("--previous", help="an earlier Result of the same actuator: adds a drift section")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=_cmd_report)
 
-    p = sub.add_parser("bench", help="benchmarks: kinematics, speed, paper, service")
-    p.add_argument("which", choices=("kinematics", "speed", "paper", "service"))
+    p = sub.add_parser("design", help="choose poses that identify the parameters best")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--samples", type=int, default=50)
+    p.add_argument("--scale", type=float, default=1.0, help="workspace scale of the measurable region")
+    p.add_argument("--criterion", choices=("d-optimal", "validation"), default="d-optimal")
+    p.add_argument("--noise-level", choices=sorted(NOISE_LEVELS), default="mid")
+    p.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3)
+    p.add_argument("--candidates", type=int, default=2000)
+    p.add_argument("--stroke-min-mm", type=float)
+    p.add_argument("--stroke-max-mm", type=float)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=_cmd_design)
+
+    p = sub.add_parser("compare", help="drift between two calibrations of one actuator")
+    p.add_argument("a", help="earlier Result")
+    p.add_argument("b", help="later Result")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=_cmd_compare)
+
+    p = sub.add_parser("bench", help="benchmarks: kinematics, speed, paper, service, memory")
+    p.add_argument("which", choices=("kinematics", "speed", "paper", "service", "memory", "design"))
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--json", help="write every number here")
     p.add_argument("--markdown", help="write the figures as a Markdown section here")

@@ -104,8 +104,29 @@ def _fmt(value: Any, digits: int = 4) -> str:
     return html.escape(str(value))
 
 
-def render_report(result: dict[str, Any]) -> str:
-    """HTML text of the report of a Result document (SPEC section 2)."""
+def _drift_section(result: dict[str, Any], previous: dict[str, Any] | None) -> str:
+    if previous is None:
+        return ""
+    from factors.drift import compare
+
+    d = compare(previous, result)
+    verdict = "changed" if d["changed"] else "no significant change"
+    rows = "".join(
+        f"<tr><td>{html.escape(p['name'])}</td><td>{p['difference']:+.4f}</td><td>{p['std']:.4f}</td>"
+        f"<td>{p['z']:+.2f}</td></tr>"
+        for p in sorted(d["parameters"], key=lambda p: -abs(p["z"]))[:10]
+    )
+    return (
+        f"<h2>Drift since the previous calibration</h2><p><b>{verdict}</b>: Mahalanobis distance "
+        f"{d['mahalanobis']:.2f} over {d['dof']} dof (p = {d['p_value']:.3g}); parameters beyond |z| = "
+        f"{d['z_threshold']:.2f}: {html.escape(', '.join(d['significant']) or 'none')}.</p>"
+        "<table><tr><th>parameter</th><th>change (mm)</th><th>std (mm)</th><th>z</th></tr>" + rows + "</table>"
+    )
+
+
+def render_report(result: dict[str, Any], previous: dict[str, Any] | None = None) -> str:
+    """HTML text of the report of a Result document (SPEC section 2), with a drift section against
+    ``previous`` (an earlier Result of the same actuator) when given."""
     values = np.array([p["value"] for p in result["parameters"]], dtype=float)
     std = np.array([p["std"] if p["std"] is not None else np.nan for p in result["parameters"]], dtype=float)
     cov = np.array(result["covariance"], dtype=float)
@@ -181,6 +202,7 @@ img {{ max-width: 100%; }}
 <h2>Warnings</h2><ul class="warn">{warnings or "<li>none</li>"}</ul>
 <h2>Strong correlations (|r| &gt; 0.9)</h2><ul>{corr or "<li>none</li>"}</ul>
 <h2>Weakest parameter combinations</h2><ul>{weak or "<li>none</li>"}</ul>
+{_drift_section(result, previous)}
 {figs}
 <h2>Parameter table</h2><table><tr><th>name</th><th>value (mm)</th><th>std (mm)</th></tr>{params}</table>
 </body></html>

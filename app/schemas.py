@@ -85,10 +85,20 @@ class SampleDoc(Strict):
     )
 
 
+class LegUnits(Strict):
+    """Leg readings in encoder units: ``length_mm = zero_mm + scale_mm_per_unit * reading``."""
+
+    unit: Literal["mm", "rev", "count"] = "mm"
+    scale_mm_per_unit: list[float] | None = Field(None, min_length=6, max_length=6)
+    zero_mm: list[float] | None = Field(None, min_length=6, max_length=6)
+
+
 class SessionCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/sessions`` as JSON (CSV is accepted too)."""
 
     geometry: GeometryDoc | PresetRef | str | None = Field(None, description="default: the actuator's")
+    frame: Literal["base"] = Field("base", description="poses are given in the base frame")
+    legs: LegUnits | None = None
     noise: NoiseDoc
     samples: list[SampleDoc] = Field(min_length=1)
     metadata: dict[str, Any] = Field(default_factory=dict)
@@ -191,3 +201,53 @@ class Health(BaseModel):
     status: Literal["ok", "degraded"]
     version: str
     database: str
+
+
+class DesignCreate(Strict):
+    """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
+
+    samples: int = Field(50, ge=7, le=2000)
+    scale: float = Field(1.0, gt=0, le=10, description="workspace scale of the measurable region")
+    criterion: Literal["d-optimal", "validation"] = "d-optimal"
+    noise: NoiseDoc | None = Field(None, description="default: the paper's mid level, +- read as 3 sigma")
+    stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")
+    candidates: int = Field(2000, ge=50, le=20000)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+
+
+class DesignPublic(BaseModel):
+    """A designed pose set (mm, deg), the document ``subcal ik --poses`` reads."""
+
+    poses: list[list[float]]
+    criterion: str
+    log_det_information: float
+    predicted_rms_position_error_mm: float
+    candidates: int
+    exchanges: int
+
+
+class DriftParameter(BaseModel):
+    """One parameter's change between two calibrations (mm)."""
+
+    name: str
+    a: float
+    b: float
+    difference: float
+    std: float
+    z: float
+    significant: bool
+
+
+class DriftPublic(BaseModel):
+    """Drift between two calibrations of one actuator."""
+
+    from_calibration: int
+    to_calibration: int
+    mahalanobis: float
+    mahalanobis_squared: float
+    dof: int
+    p_value: float
+    changed: bool
+    z_threshold: float
+    significant: list[str]
+    parameters: list[DriftParameter]

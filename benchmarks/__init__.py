@@ -16,6 +16,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.speed import main
         elif args.which == "service":
             from benchmarks.service import main
+        elif args.which == "memory":
+            from benchmarks.memory import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -130,6 +130,36 @@ def parse_pose(value: Any, field_name: str) -> np.ndarray:
     return np.concatenate([t, matrix_to_rpy(R)])
 
 
+LEG_UNITS = ("mm", "rev", "count")
+
+
+def parse_leg_units(block: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The session-level ``legs`` block: readings in encoder units -> mm.
+
+    ``{"unit": "mm" | "rev" | "count", "scale_mm_per_unit": [6], "zero_mm": [6]}``;
+    ``length_mm = zero_mm + scale_mm_per_unit * reading``. Returns (scale, zero),
+    or (None, None) when readings are already mm.
+    """
+    if block is None:
+        return None, None
+    if not isinstance(block, dict):
+        raise InputError("legs", "expected {unit, scale_mm_per_unit, zero_mm}")
+    extra = set(block) - {"unit", "scale_mm_per_unit", "zero_mm"}
+    if extra:
+        raise InputError("legs", f"unknown fields {sorted(extra)}; allowed ['scale_mm_per_unit', 'unit', 'zero_mm']")
+    unit = block.get("unit", "mm")
+    if unit not in LEG_UNITS:
+        raise InputError("legs.unit", f"unknown unit {unit!r}; known {list(LEG_UNITS)}")
+    default_scale = [1.0] * N_LEGS if unit == "mm" else None
+    if "scale_mm_per_unit" not in block and default_scale is None:
+        raise InputError("legs.scale_mm_per_unit", f"required for unit {unit!r}: 6 values in mm per {unit}")
+    scale = _vector(block.get("scale_mm_per_unit", default_scale), N_LEGS, "legs.scale_mm_per_unit", f"mm per {unit}")
+    if np.any(scale == 0):
+        raise InputError("legs.scale_mm_per_unit", "must be non-zero")
+    zero = _vector(block.get("zero_mm", [0.0] * N_LEGS), N_LEGS, "legs.zero_mm", "mm")
+    return scale, zero
+
+
 @dataclass(frozen=True)
 class Session:
     """One measurement campaign.
@@ -180,7 +210,7 @@ class Session:
         """
         if not isinstance(doc, dict):
             raise InputError("", "expected a Session object {geometry, noise, samples, metadata}")
-        allowed = {"geometry", "noise", "samples", "metadata"}
+        allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame"}
         extra = set(doc) - allowed
         if extra:
             raise InputError("", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
@@ -193,6 +223,14 @@ class Session:
         if "noise" not in doc:
             raise InputError("noise", "required: {position_mm, orientation_deg} 1-sigma values")
         noise = Noise.from_dict(doc["noise"])
+        frame = doc.get("frame", "base")
+        if frame != "base":
+            raise InputError(
+                "frame",
+                f"{frame!r} is not supported: only 'base' (poses of the platform frame in the base frame) is "
+                "implemented; tracker-frame registration is not available yet",
+            )
+        scale, zero = parse_leg_units(doc.get("legs"))
         samples = doc.get("samples")
         if not isinstance(samples, list) or not samples:
             raise InputError("samples", "expected a non-empty list of {leg_lengths, pose}")
@@ -210,9 +248,12 @@ class Session:
             for key in ("leg_lengths", "pose"):
                 if key not in sample:
                     raise InputError(f"{where}.{key}", "required field is missing")
-            legs[k] = _vector(sample["leg_lengths"], N_LEGS, f"{where}.leg_lengths", "mm")
+            unit = "mm" if scale is None else "encoder units of the legs block"
+            legs[k] = _vector(sample["leg_lengths"], N_LEGS, f"{where}.leg_lengths", unit)
+            if scale is not None:
+                legs[k] = zero + scale * legs[k]
             if np.any(legs[k] <= 0):
-                raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm)")
+                raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm, after unit conversion)")
             poses[k] = parse_pose(sample["pose"], f"{where}.pose")
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):

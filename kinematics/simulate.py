@@ -116,6 +116,7 @@ def simulate_campaign(
     impulse_probability: float = IMPULSE_PROBABILITY,
     parameter_range_mm: float = 1.0,
     validation_scale: float | None = None,
+    calibration_poses: np.ndarray | None = None,
 ) -> SimulatedCampaign:
     """Simulate one trial of the SPEC section 6 protocol.
 
@@ -131,6 +132,8 @@ def simulate_campaign(
         parameter_range_mm: true parameters are U(-range, range), mm.
         validation_scale: box scale of the validation poses (default ``scale``;
             1 gives the "calibrate small, validate full" extrapolation case).
+        calibration_poses: (N, 6) poses (mm, rad) to measure instead of a Latin
+            hypercube (e.g. a designed set); ``n_samples`` is then ignored.
 
     Returns:
         A :class:`SimulatedCampaign`.
@@ -144,6 +147,8 @@ def simulate_campaign(
     truth = nominal.with_parameters(theta)
     home = nominal.home_pose
     cal_poses = latin_hypercube_poses(workspace, home, n_samples, scale, rng)
+    if calibration_poses is not None:
+        cal_poses = np.array(calibration_poses, dtype=float)
     val_poses = latin_hypercube_poses(
         workspace, home, n_validation, scale if validation_scale is None else validation_scale, rng
     )

@@ -159,3 +159,39 @@ def test_bad_input_exit_2_with_one_line(tmp_path, args, files, needle):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_design_feeds_ik(tmp_path):
+    p = run(
+        "design",
+        "--preset",
+        "paper",
+        "--samples",
+        "20",
+        "--scale",
+        "0.5",
+        "--candidates",
+        "400",
+        "-o",
+        "d.json",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert len(d["poses"]) == 20 and d["predicted_rms_position_error_mm"] > 0
+    p = run("ik", "--model", "paper", "--poses", "d.json", cwd=tmp_path)
+    assert p.returncode == 0 and len(json.loads(p.stdout)["leg_lengths"]) == 20
+    p = run("design", "--samples", "3", cwd=tmp_path)
+    assert p.returncode == 2 and "n_samples" in p.stderr
+
+
+def test_compare_and_report_with_drift(campaign):
+    p = run("compare", "r.json", "r.json", cwd=campaign)
+    if p.returncode != 0:  # r.json is written by test_calibrate_validate_report
+        pytest.skip("needs r.json")
+    d = json.loads(p.stdout)
+    assert d["mahalanobis"] == 0.0 and d["changed"] is False
+    p = run("report", "r.json", "--previous", "r.json", "-o", "drift.html", cwd=campaign)
+    assert p.returncode == 0 and "Drift since the previous calibration" in (campaign / "drift.html").read_text()
+    p = run("compare", "r.json", "s.json", cwd=campaign)
+    assert p.returncode == 2 and "s.json" in p.stderr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from benchmarks.local_server import TOKEN, Server, wait_for_job
@@ -62,8 +64,8 @@ def test_token_is_never_logged(limited):
         c.get("/v1/presets")
     with limited.client(token="wrong-token-attempt") as c:
         c.get("/v1/presets")
-    log = limited.log.name
-    text = open(log).read()
+    limited.log.flush()
+    text = Path(limited.log.name).read_text()
     assert "request" in text  # requests are logged ...
     assert TOKEN not in text and "wrong-token-attempt" not in text  # ... tokens are not
 

@@ -199,3 +199,46 @@ def test_data_survives_a_restart(server, campaign):
         )
         again = c.get(f"/v1/calibrations/{job['id']}").json()
         assert again["status"] == "succeeded" and json.dumps(again["result"]) == json.dumps(job["result"])
+
+
+def test_designs_and_drift(server, paper):
+    from dataclasses import replace
+
+    from kinematics.inverse import leg_lengths
+
+    with server.client() as c:
+        actuator = _actuator(c, "drift")
+        assert c.get(f"/v1/actuators/{actuator}/drift").status_code == 409
+        r = c.post(f"/v1/actuators/{actuator}/designs", json={"samples": 40, "scale": 0.5, "candidates": 600})
+        assert r.status_code == 200, r.text
+        design = r.json()
+        assert len(design["poses"]) == 40 and design["criterion"] == "d-optimal"
+        assert max(abs(p[0]) for p in design["poses"]) <= 25.0  # half of +-50 mm
+        # two campaigns of the same machine on the designed poses, then a third after dp2x moved 1 mm
+        from kinematics.rotations import poses_deg_to_rad
+
+        poses = poses_deg_to_rad(np.array(design["poses"]))
+        theta = np.random.default_rng(5).uniform(-1, 1, 42)
+        jobs = []
+        for k, shift in enumerate([0.0, 0.0, 1.0]):
+            t = theta.copy()
+            t[7] += shift
+            camp = simulate_campaign(
+                paper.geometry,
+                paper.workspace,
+                noise_for_level("mid"),
+                seed=600 + k,
+                calibration_poses=poses,
+                impulse_probability=0.0,
+            )
+            session = replace(camp.session, leg_lengths=leg_lengths(paper.geometry.with_parameters(t), poses))
+            sid = c.post(f"/v1/actuators/{actuator}/sessions", json=session.to_dict()).json()["id"]
+            jobs.append(wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])["id"])
+        same = c.get(f"/v1/actuators/{actuator}/drift", params={"from_id": jobs[0], "to_id": jobs[1]}).json()
+        assert same["dof"] == 42 and same["changed"] is False and same["significant"] == []
+        moved = c.get(f"/v1/actuators/{actuator}/drift").json()  # default: the last two
+        assert (moved["from_calibration"], moved["to_calibration"]) == (jobs[1], jobs[2])
+        assert moved["changed"] is True and "dp2x" in moved["significant"]
+        report = c.get(f"/v1/calibrations/{jobs[2]}/report").text
+        assert "Drift since the previous calibration" in report and "dp2x" in report
+        assert c.get(f"/v1/actuators/{actuator}/drift", params={"from_id": 999999, "to_id": jobs[0]}).status_code == 404

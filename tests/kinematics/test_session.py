@@ -90,3 +90,39 @@ def test_non_unit_quaternion_rejected(session_doc):
 def test_sample_limit(session_doc):
     with pytest.raises(InputError, match="limit of 5"):
         Session.from_dict(session_doc, max_samples=5)
+
+
+def test_encoder_units_are_converted(session_doc):
+    s = Session.from_dict(session_doc)
+    scale = [0.005, 0.005, 0.004, 0.005, 0.005, 0.004]  # mm per count
+    zero = [400.0] * 6
+    counts = [
+        [(l - z) / k for l, z, k in zip(smp["leg_lengths"], zero, scale, strict=True)] for smp in session_doc["samples"]
+    ]
+    doc = copy.deepcopy(session_doc)
+    doc["legs"] = {"unit": "count", "scale_mm_per_unit": scale, "zero_mm": zero}
+    for smp, c in zip(doc["samples"], counts, strict=True):
+        smp["leg_lengths"] = c
+    np.testing.assert_allclose(Session.from_dict(doc).leg_lengths, s.leg_lengths, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("legs", "field"),
+    [
+        ({"unit": "furlong"}, "legs.unit"),
+        ({"unit": "rev"}, "legs.scale_mm_per_unit"),
+        ({"unit": "rev", "scale_mm_per_unit": [1, 2, 3]}, "legs.scale_mm_per_unit"),
+        ({"unit": "mm", "offset": 1}, "legs"),
+    ],
+)
+def test_bad_legs_blocks(session_doc, legs, field):
+    doc = dict(session_doc, legs=legs)
+    with pytest.raises(InputError) as info:
+        Session.from_dict(doc)
+    assert info.value.field == field
+
+
+def test_tracker_frame_is_refused_clearly(session_doc):
+    with pytest.raises(InputError, match="not supported") as info:
+        Session.from_dict(dict(session_doc, frame="tracker"))
+    assert info.value.field == "frame"

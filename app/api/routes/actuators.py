@@ -10,7 +10,18 @@ from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import SessionDep
 from app.db.models import Actuator, CalibrationJob, MeasurementSession
-from app.schemas import MAX_ID, ActuatorCreate, ActuatorPublic, CalibrationSummary, Id, SessionPublic
+from app.schemas import (
+    MAX_ID,
+    ActuatorCreate,
+    ActuatorPublic,
+    CalibrationSummary,
+    DesignCreate,
+    DesignPublic,
+    DriftPublic,
+    Id,
+    SessionPublic,
+)
+from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 
 router = APIRouter(prefix="/v1/actuators", tags=["actuators"])
@@ -74,6 +85,71 @@ def list_sessions(actuator_id: Id, db: SessionDep) -> list[SessionPublic]:
         )
         for s in rows
     ]
+
+
+def succeeded_calibrations(db, actuator_id: int) -> list[CalibrationJob]:
+    """The actuator's succeeded calibrations, newest first."""
+    return list(
+        db.scalars(
+            select(CalibrationJob)
+            .where(CalibrationJob.actuator_id == actuator_id, CalibrationJob.status == "succeeded")
+            .order_by(CalibrationJob.id.desc())
+        )
+    )
+
+
+@router.get("/{actuator_id}/drift", response_model=DriftPublic)
+def drift(
+    actuator_id: Id,
+    db: SessionDep,
+    from_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="earlier calibration")] = None,
+    to_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="later calibration")] = None,
+) -> DriftPublic:
+    """Has the actuator changed? Compares two succeeded calibrations (default: the last two)."""
+    from factors.drift import compare
+
+    get_actuator(db, actuator_id)
+    done = {job.id: job for job in succeeded_calibrations(db, actuator_id)}
+    order = list(done)
+    to_id = to_id if to_id is not None else (order[0] if order else None)
+    from_id = from_id if from_id is not None else (order[1] if len(order) > 1 else None)
+    if from_id is None or to_id is None:
+        raise HTTPException(409, "drift needs two succeeded calibrations of this actuator")
+    for cid in (from_id, to_id):
+        if cid not in done:
+            raise HTTPException(404, f"calibration {cid} is not a succeeded calibration of actuator {actuator_id}")
+    doc = compare(done[from_id].result, done[to_id].result)
+    return DriftPublic(from_calibration=from_id, to_calibration=to_id, **doc)
+
+
+@router.post("/{actuator_id}/designs", response_model=DesignPublic)
+def design(actuator_id: Id, body: DesignCreate, db: SessionDep) -> dict:
+    """Choose poses that identify the parameters best (mm, deg), within the actuator's workspace."""
+    from app.cli import design_document
+    from kinematics.design import design_poses
+    from kinematics.geometry import workspace_for
+    from kinematics.session import Noise
+    from kinematics.simulate import noise_for_level
+
+    geometry = Geometry.from_dict(get_actuator(db, actuator_id).geometry, "geometry")
+    noise = Noise(**body.noise.model_dump()) if body.noise else noise_for_level("mid", 3)
+    stroke = tuple(body.stroke_mm) if body.stroke_mm else None
+    try:
+        d = design_poses(
+            geometry,
+            workspace_for(geometry),
+            noise,
+            body.samples,
+            scale=body.scale,
+            criterion=body.criterion,
+            n_candidates=body.candidates,
+            stroke_mm=stroke,
+            seed=body.seed,
+        )
+    except ValueError as exc:
+        field, _, message = str(exc).partition(": ")
+        raise InputError(field, message) from None
+    return design_document(d)
 
 
 @router.get("/{actuator_id}/calibrations", response_model=list[CalibrationSummary])

@@ -79,12 +79,14 @@ def read_calibration(calibration_id: Id, db: SessionDep) -> CalibrationJob:
 )
 def calibration_report(calibration_id: Id, db: SessionDep) -> HTMLResponse:
     """The self-contained HTML report of a succeeded calibration."""
+    from app.api.routes.actuators import succeeded_calibrations
     from app.report import render_report
 
     job = _job(db, calibration_id)
     if job.status != "succeeded" or not job.result:
         raise HTTPException(409, f"calibration {calibration_id} is {job.status}: no report yet")
-    return HTMLResponse(render_report(job.result))
+    earlier = [j for j in succeeded_calibrations(db, job.actuator_id) if j.id < job.id]
+    return HTMLResponse(render_report(job.result, earlier[0].result if earlier else None))
 
 
 def _rows(values: list[list[float]], field: str, settings) -> list[list[float]]:

@@ -1,0 +1,180 @@
+"""Pose-set design: choose N poses that carry the most information about the 42 parameters.
+
+Candidates: a Latin hypercube of ``n_candidates`` poses in the workspace box
+scaled by ``scale``, kept only where every leg stays inside the stroke limits.
+Each pose contributes ``A_n^T A_n`` to the Fisher information, ``A_n = W_n G_n``
+(6 x 42, whitened leg-parameter Jacobian). Criteria:
+
+* ``d-optimal``: maximise ``log det(F + P)`` (P the prior information, which
+  keeps the first steps well-posed);
+* ``validation``: minimise the predicted mean squared validation error,
+  ``trace(Q (F + P)^-1)``, ``Q = mean_v S_v^T S_v`` over validation poses spread
+  over the full workspace (S_v the pose sensitivity; position and orientation
+  weighted by their noise sigmas).
+
+Greedy forward selection, then exchange passes (Fedorov): every selected pose
+is swapped for the best candidate while that improves the criterion. All
+updates are rank-6 (determinant lemma, Woodbury), vectorised over candidates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics.bound import pose_sensitivity
+from kinematics.geometry import N_PARAMS, Geometry, Workspace
+from kinematics.inverse import leg_lengths
+from kinematics.jacobians import dl_dtheta
+from kinematics.leg_noise import whitening_matrices
+from kinematics.session import Noise
+from kinematics.simulate import latin_hypercube_poses
+
+CRITERIA = ("d-optimal", "validation")
+
+
+@dataclass(frozen=True)
+class Design:
+    """A designed pose set.
+
+    Attributes:
+        poses: (N, 6) poses (mm, rad).
+        criterion: which criterion was optimised.
+        log_det: log det(F + P) of the design.
+        predicted_rms_mm: predicted RMS position error over the validation poses (mm).
+        n_candidates: candidates that satisfied the stroke limits.
+        exchanges: accepted exchanges.
+    """
+
+    poses: np.ndarray
+    criterion: str
+    log_det: float
+    predicted_rms_mm: float
+    n_candidates: int
+    exchanges: int
+
+
+def information_blocks(geometry: Geometry, poses: np.ndarray, noise: Noise) -> np.ndarray:
+    """(N, 6, 42) whitened Jacobians ``A_n``; the Fisher information is ``sum A_n^T A_n``."""
+    return whitening_matrices(geometry, poses, noise) @ dl_dtheta(geometry, poses)
+
+
+def validation_weight(
+    geometry: Geometry, workspace: Workspace, noise: Noise, n: int = 200, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``Q`` (all six pose components over their sigmas) and ``Q_pos`` (position only, mm^2) over the workspace."""
+    poses = latin_hypercube_poses(workspace, geometry.home_pose, n, 1.0, np.random.default_rng(seed))
+    S = pose_sensitivity(geometry, poses)  # (n, 6, 42)
+    Sw = S / noise.pose_sigmas[None, :, None]
+    Q = np.einsum("nki,nkj->ij", Sw, Sw) / n
+    Q_pos = np.einsum("nki,nkj->ij", S[:, :3], S[:, :3]) / n
+    return Q, Q_pos
+
+
+def evaluate(A: np.ndarray, P: np.ndarray, Q_pos: np.ndarray) -> tuple[float, float]:
+    """(log det(F + P), predicted RMS validation position error in mm) of blocks ``A`` (N, 6, 42)."""
+    F = np.einsum("nki,nkj->ij", A, A) + P
+    _, logdet = np.linalg.slogdet(F)
+    return float(logdet), float(np.sqrt(np.trace(Q_pos @ np.linalg.inv(F))))
+
+
+def _gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
+    """Criterion gain of adding each candidate block (larger is better)."""
+    B = A @ Finv  # (M, 6, 42)
+    D = np.eye(6) + B @ np.swapaxes(A, 1, 2)  # I + A F^-1 A^T
+    if Q is None:
+        return np.linalg.slogdet(D)[1]
+    C = (B @ Q) @ np.swapaxes(B, 1, 2)  # B Q B^T
+    return np.einsum("mkk->m", np.linalg.solve(D, C))
+
+
+def _add(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
+    B = A @ Finv
+    return Finv - B.T @ np.linalg.solve(np.eye(6) + B @ A.T, B)
+
+
+def _remove(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
+    B = A @ Finv
+    return Finv + B.T @ np.linalg.solve(np.eye(6) - B @ A.T, B)
+
+
+def design_poses(
+    geometry: Geometry,
+    workspace: Workspace,
+    noise: Noise,
+    n_samples: int,
+    scale: float = 1.0,
+    criterion: str = "d-optimal",
+    n_candidates: int = 2000,
+    stroke_mm: tuple[float, float] | None = None,
+    prior_sigma_mm: float = 10.0,
+    exchange_passes: int = 2,
+    seed: int = 0,
+) -> Design:
+    """Choose ``n_samples`` poses by greedy selection and exchange (see the module docstring).
+
+    Args:
+        geometry: nominal model.
+        workspace: box about home; candidates fill it scaled by ``scale``.
+        noise: 1-sigma measurement noise (weights position against orientation).
+        n_samples: poses to choose (at least 7).
+        scale: workspace scale of the candidates (the measurable region).
+        criterion: ``"d-optimal"`` or ``"validation"``.
+        n_candidates: size of the candidate Latin hypercube.
+        stroke_mm: (min, max) commanded leg length; candidates outside are dropped.
+        prior_sigma_mm: prior of the parameters (regularises the first steps).
+        exchange_passes: passes of the exchange over all selected poses.
+        seed: candidate draw.
+
+    Raises:
+        ValueError: naming the argument (unknown criterion, too few candidates, ...).
+    """
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion: unknown {criterion!r}; known {list(CRITERIA)}")
+    if n_samples < 7:
+        raise ValueError("n_samples: at least 7 poses are needed for 42 parameters")
+    if not 0 < scale <= 10:
+        raise ValueError(f"scale: must be in (0, 10], got {scale}")
+    rng = np.random.default_rng(seed)
+    candidates = latin_hypercube_poses(workspace, geometry.home_pose, n_candidates, scale, rng)
+    if stroke_mm is not None:
+        lo, hi = stroke_mm
+        legs = leg_lengths(geometry, candidates)
+        candidates = candidates[np.all((legs >= lo) & (legs <= hi), axis=1)]
+    if len(candidates) < n_samples:
+        raise ValueError(
+            f"n_candidates: only {len(candidates)} candidates satisfy the stroke limits, {n_samples} needed"
+        )
+    A = information_blocks(geometry, candidates, noise)
+    P = np.eye(N_PARAMS) / prior_sigma_mm**2
+    Q, Q_pos = validation_weight(geometry, workspace, noise)
+    Qc = None if criterion == "d-optimal" else Q
+    Finv = np.linalg.inv(P)
+    chosen: list[int] = []
+    available = np.ones(len(candidates), dtype=bool)
+    for _ in range(n_samples):
+        gains = np.where(available, _gains(Finv, A, Qc), -np.inf)
+        k = int(np.argmax(gains))
+        chosen.append(k)
+        available[k] = False
+        Finv = _add(Finv, A[k])
+    exchanges = 0
+    for _ in range(exchange_passes):
+        improved = False
+        for slot in range(n_samples):
+            old = chosen[slot]
+            F_minus = _remove(Finv, A[old])
+            gains = np.where(available, _gains(F_minus, A, Qc), -np.inf)
+            k = int(np.argmax(gains))
+            loss_old = _gains(F_minus, A[old : old + 1], Qc)[0]
+            if gains[k] > loss_old * (1 + 1e-9) + 1e-12:
+                chosen[slot] = k
+                available[k], available[old] = False, True
+                Finv = _add(F_minus, A[k])
+                exchanges += 1
+                improved = True
+        if not improved:
+            break
+    log_det, rms = evaluate(A[chosen], P, Q_pos)
+    return Design(candidates[chosen], criterion, log_det, rms, len(candidates), exchanges)
