@@ -206,12 +206,12 @@ class Health(BaseModel):
 class DesignCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
 
-    samples: int = Field(50, ge=7, le=2000)
-    scale: float = Field(1.0, gt=0, le=10, description="workspace scale of the measurable region")
+    samples: int = Field(50, ge=7, le=200)
+    scale: float = Field(1.0, gt=0, le=2, description="workspace scale of the measurable region")
     criterion: Literal["d-optimal", "validation"] = "d-optimal"
     noise: NoiseDoc | None = Field(None, description="default: the paper's mid level, +- read as 3 sigma")
     stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")
-    candidates: int = Field(2000, ge=50, le=20000)
+    candidates: int = Field(2000, ge=50, le=3000)
     seed: int = Field(0, ge=0, le=2**32 - 1)
 
 

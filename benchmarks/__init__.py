@@ -18,6 +18,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.service import main
         elif args.which == "memory":
             from benchmarks.memory import main
+        elif args.which == "design":
+            from benchmarks.design_bench import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -19,6 +19,7 @@ updates are rank-6 (determinant lemma, Woodbury), vectorised over candidates.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ import numpy as np
 from kinematics.bound import pose_sensitivity
 from kinematics.geometry import N_PARAMS, Geometry, Workspace
 from kinematics.inverse import leg_lengths
-from kinematics.jacobians import dl_dtheta
+from kinematics.jacobians import dl_dq, dl_dtheta
 from kinematics.leg_noise import whitening_matrices
 from kinematics.session import Noise
 from kinematics.simulate import latin_hypercube_poses
@@ -111,6 +112,7 @@ def design_poses(
     prior_sigma_mm: float = 10.0,
     exchange_passes: int = 2,
     seed: int = 0,
+    time_budget_s: float | None = None,
 ) -> Design:
     """Choose ``n_samples`` poses by greedy selection and exchange (see the module docstring).
 
@@ -126,6 +128,7 @@ def design_poses(
         prior_sigma_mm: prior of the parameters (regularises the first steps).
         exchange_passes: passes of the exchange over all selected poses.
         seed: candidate draw.
+        time_budget_s: stop exchanging after this much time (the greedy design stands).
 
     Raises:
         ValueError: naming the argument (unknown criterion, too few candidates, ...).
@@ -142,6 +145,10 @@ def design_poses(
         lo, hi = stroke_mm
         legs = leg_lengths(geometry, candidates)
         candidates = candidates[np.all((legs >= lo) & (legs <= hi), axis=1)]
+    # poses where the legs are degenerate (outside any real workspace) are no candidates
+    with np.errstate(all="ignore"):
+        J_cond = np.linalg.cond(dl_dq(geometry, candidates))
+    candidates = candidates[np.isfinite(J_cond) & (J_cond < 1e8)]
     if len(candidates) < n_samples:
         raise ValueError(
             f"n_candidates: only {len(candidates)} candidates satisfy the stroke limits, {n_samples} needed"
@@ -160,9 +167,12 @@ def design_poses(
         available[k] = False
         Finv = _add(Finv, A[k])
     exchanges = 0
+    start = time.monotonic()
     for _ in range(exchange_passes):
         improved = False
         for slot in range(n_samples):
+            if time_budget_s is not None and time.monotonic() - start > time_budget_s:
+                break
             old = chosen[slot]
             F_minus = _remove(Finv, A[old])
             gains = np.where(available, _gains(F_minus, A, Qc), -np.inf)
@@ -177,4 +187,6 @@ def design_poses(
         if not improved:
             break
     log_det, rms = evaluate(A[chosen], P, Q_pos)
+    if not (np.isfinite(log_det) and np.isfinite(rms)):
+        raise ValueError("scale: the candidate poses give a singular information matrix; use a smaller scale")
     return Design(candidates[chosen], criterion, log_det, rms, len(candidates), exchanges)

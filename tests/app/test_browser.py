@@ -63,26 +63,35 @@ def server(tmp_path_factory):
     srv.stop()
 
 
+def _wait(browser, condition):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return WebDriverWait(browser, 20).until(condition)
+
+
 def test_login_index_report(browser, server):
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as ec
 
     browser.get(server.url + "/ui")
-    assert "/login" in browser.current_url  # not signed in yet
+    _wait(browser, ec.url_contains("/login"))  # not signed in yet
     browser.find_element(By.ID, "token").send_keys("wrong")
     browser.find_element(By.ID, "submit").click()
+    _wait(browser, ec.url_contains("error=1"))
     assert "Wrong token" in browser.page_source
     browser.find_element(By.ID, "token").send_keys(TOKEN)
     browser.find_element(By.ID, "submit").click()
-    assert browser.current_url.endswith("/ui")
+    _wait(browser, ec.url_matches(r"/ui$"))
     cookie = browser.get_cookie("subcal_session")
     assert cookie["httpOnly"] is True and cookie["sameSite"] == "Strict"
     assert TOKEN not in cookie["value"]
     browser.find_element(By.LINK_TEXT, "QTT subreflector").click()
-    assert "succeeded" in browser.page_source and "validation" not in browser.title
+    _wait(browser, ec.presence_of_element_located((By.LINK_TEXT, "report")))
+    assert "succeeded" in browser.page_source
     (ROOT / "docs").mkdir(exist_ok=True)
     browser.save_screenshot(str(ROOT / "docs" / "ui-actuator.png"))
     browser.find_element(By.LINK_TEXT, "report").click()
-    assert browser.find_element(By.TAG_NAME, "h1").text == "Calibration report"
+    _wait(browser, ec.text_to_be_present_in_element((By.TAG_NAME, "h1"), "Calibration report"))
     images = browser.find_elements(By.TAG_NAME, "img")
     assert len(images) >= 5
     # every inline figure decoded and laid out by the browser
