@@ -114,6 +114,18 @@ class SessionPublic(BaseModel):
     created_at: UtcDatetime
     document: dict[str, Any] | None = None
 
+    @classmethod
+    def of(cls, stored: Any, with_document: bool) -> SessionPublic:
+        """The client view of a stored session (its parsed document only when asked)."""
+        return cls(
+            id=stored.id,
+            actuator_id=stored.actuator_id,
+            n_samples=stored.n_samples,
+            content_type=stored.content_type,
+            created_at=stored.created_at,
+            document=stored.document if with_document else None,
+        )
+
 
 class CalibrationCreate(Strict):
     """Body of ``POST /v1/sessions/{id}/calibrations``: calibration options (all optional)."""

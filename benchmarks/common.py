@@ -73,3 +73,16 @@ def update_markdown_section(path: str, name: str, body: str) -> None:
     pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
     text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block + "\n"
     file.write_text(text)
+
+
+def emit(args, section: str, result: dict, text: str) -> int:
+    """Print a benchmark's Markdown, and write its JSON (``--json``) and BENCHMARKS.md section (``--markdown``)."""
+    import json
+
+    print(text)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=1)
+    if args.markdown:
+        update_markdown_section(args.markdown, section, text)
+    return 0

@@ -9,11 +9,10 @@ Also: how many designed poses match the predicted accuracy of 50 LHS poses.
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 
-from benchmarks.common import machine, update_markdown_section
+from benchmarks.common import emit, machine
 from factors.solver import calibrate
 from kinematics.design import design_poses, evaluate, information_blocks, validation_weight
 from kinematics.geometry import PRESETS
@@ -116,10 +115,4 @@ def markdown(r: dict) -> str:
 def main(args: argparse.Namespace) -> int:
     """Run, print, and write JSON / the Markdown section when asked."""
     r = run(trials=2 if args.quick else 10, counts=(20,) if args.quick else COUNTS)
-    print(markdown(r))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
-    if args.markdown:
-        update_markdown_section(args.markdown, "design", markdown(r))
-    return 0
+    return emit(args, "design", r, markdown(r))

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 
-from benchmarks.common import best_time, machine, update_markdown_section
+from benchmarks.common import best_time, emit, machine
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
@@ -64,10 +63,4 @@ max leg-length mismatch at the returned poses {fk["max_leg_error_mm"]:.1e} mm.
 def main(args: argparse.Namespace) -> int:
     """Run, print, and write JSON / the Markdown section when asked."""
     r = run()
-    print(markdown(r))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
-    if args.markdown:
-        update_markdown_section(args.markdown, "kinematics", markdown(r))
-    return 0
+    return emit(args, "kinematics", r, markdown(r))

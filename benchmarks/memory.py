@@ -11,7 +11,7 @@ import json
 import subprocess
 import sys
 
-from benchmarks.common import machine, update_markdown_section
+from benchmarks.common import emit, machine
 
 CHILD = """
 import json, resource, sys, time
@@ -56,10 +56,4 @@ Stages (s): {", ".join(f"{k} {v:.1f}" for k, v in r["stages_s"].items())}.
 def main(args: argparse.Namespace) -> int:
     """Run, print, and write JSON / the Markdown section when asked."""
     r = run(5000 if args.quick else 100_000)
-    print(markdown(r))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
-    if args.markdown:
-        update_markdown_section(args.markdown, "memory", markdown(r))
-    return 0
+    return emit(args, "memory", r, markdown(r))

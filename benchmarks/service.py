@@ -7,7 +7,6 @@ Starts a real server (uvicorn subprocess, SQLite in a temporary directory, on
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 import threading
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import httpx
 
-from benchmarks.common import machine, update_markdown_section
+from benchmarks.common import emit, machine
 from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -266,10 +265,4 @@ The load clients sleep 0-50 ms between requests; 503 answers (queue full) would 
 def main(args: argparse.Namespace) -> int:
     """Run, print, and write JSON / the Markdown section when asked."""
     r = run(quick=args.quick)
-    print(markdown(r))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
-    if args.markdown:
-        update_markdown_section(args.markdown, "service", markdown(r))
-    return 0
+    return emit(args, "service", r, markdown(r))

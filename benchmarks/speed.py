@@ -9,10 +9,9 @@ this machine is shared and noisy.
 from __future__ import annotations
 
 import argparse
-import json
 
 from benchmarks.baselines import scipy_huber
-from benchmarks.common import Progress, best_time, machine, update_markdown_section
+from benchmarks.common import Progress, best_time, emit, machine
 from factors.solver import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -75,10 +74,4 @@ def markdown(r: dict) -> str:
 def main(args: argparse.Namespace) -> int:
     """Run, print, and write JSON / the Markdown section when asked."""
     r = run(QUICK_COUNTS if args.quick else SAMPLE_COUNTS)
-    print(markdown(r))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
-    if args.markdown:
-        update_markdown_section(args.markdown, "speed", markdown(r))
-    return 0
+    return emit(args, "speed", r, markdown(r))

@@ -75,16 +75,7 @@ def list_sessions(actuator_id: Id, db: SessionDep) -> list[SessionPublic]:
         .where(MeasurementSession.actuator_id == actuator_id)
         .order_by(MeasurementSession.id.desc())
     )
-    return [
-        SessionPublic(
-            id=s.id,
-            actuator_id=s.actuator_id,
-            n_samples=s.n_samples,
-            content_type=s.content_type,
-            created_at=s.created_at,
-        )
-        for s in rows
-    ]
+    return [SessionPublic.of(s, with_document=False) for s in rows]
 
 
 def succeeded_calibrations(db, actuator_id: int) -> list[CalibrationJob]:

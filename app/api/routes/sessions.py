@@ -97,13 +97,7 @@ def _store_session(actuator_id: int, content_type: str, body: bytes, csv_query: 
     )
     db.add(stored)
     db.commit()
-    return SessionPublic(
-        id=stored.id,
-        actuator_id=stored.actuator_id,
-        n_samples=stored.n_samples,
-        content_type=stored.content_type,
-        created_at=stored.created_at,
-    )
+    return SessionPublic.of(stored, with_document=False)
 
 
 @router.get("/v1/sessions/{session_id}", response_model=SessionPublic)
@@ -112,11 +106,4 @@ def read_session(session_id: Id, db: SessionDep) -> SessionPublic:
     stored = db.get(MeasurementSession, session_id)
     if stored is None:
         raise HTTPException(404, f"session {session_id} not found")
-    return SessionPublic(
-        id=stored.id,
-        actuator_id=stored.actuator_id,
-        n_samples=stored.n_samples,
-        content_type=stored.content_type,
-        created_at=stored.created_at,
-        document=stored.document,
-    )
+    return SessionPublic.of(stored, with_document=True)
