@@ -298,6 +298,13 @@ def _check_input(session: Session, options: CalibrationOptions, cal: Calibration
             "parameter errors of a few mm and the declared noise: check units (mm, deg), the leg-length zero "
             "and the frame of the poses.",
         )
+    angle_span_deg = float(np.rad2deg(np.ptp(session.poses[:, 3:], axis=0)).max())
+    position_span_mm = float(np.ptp(session.poses[:, :3], axis=0).max())
+    if angle_span_deg < 0.1 and position_span_mm > 1.0:
+        warnings.append(
+            f"the angles span only {angle_span_deg:.3g} deg while the positions span {position_span_mm:.3g} mm: "
+            "if the angles were given in radians, convert them to degrees"
+        )
     _, unique_counts = np.unique(np.round(session.poses, 9), axis=0, return_counts=True)
     if unique_counts.size == 1:
         warnings.append("all samples are at one pose: most parameter combinations are unidentifiable")

@@ -6,6 +6,7 @@ import pytest
 
 from factors.solver import CalibrationOptions, calibrate
 from kinematics.errors import InputError
+from kinematics.geometry import Workspace
 from kinematics.inverse import leg_lengths
 from kinematics.session import Session
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -179,3 +180,15 @@ def test_duplicate_samples_warn(paper):
     )
     r = calibrate(doubled)
     assert any("5 duplicate poses" in w for w in r.warnings)
+
+
+def test_tiny_angle_span_warns_about_radians(paper):
+    c = simulate_campaign(
+        paper.geometry,
+        Workspace((50.0, 50.0, 50.0), (0.03, 0.03, 0.03)),
+        noise_for_level("mid"),
+        seed=14,
+        impulse_probability=0.0,
+    )
+    r = calibrate(c.session)
+    assert any("radians" in w for w in r.warnings)
