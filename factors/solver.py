@@ -419,10 +419,11 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     warnings = _check_input(session, options, cal)
     timings["build"] = time.perf_counter() - t0
 
-    # Identifiability at the nominal (data only), before anything is solved.
-    _, J0 = cal.linearize(np.zeros(N_PARAMS))
-    ident0 = identifiability(J0.reshape(-1, N_PARAMS))
-    if ident0["rank"] < N_PARAMS and options.prior_sigma_mm is None:
+    # Without priors the data alone must identify every parameter: check before solving.
+    if options.prior_sigma_mm is None:
+        _, J0 = cal.linearize(np.zeros(N_PARAMS))
+        ident0 = identifiability(J0.reshape(-1, N_PARAMS))
+    if options.prior_sigma_mm is None and ident0["rank"] < N_PARAMS:
         raise InputError(
             "samples",
             f"the pose set identifies only {ident0['rank']} of 42 parameter combinations and priors are off "
@@ -505,7 +506,8 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     if np.isfinite(variance_factor) and variance_factor > 25.0:
         warnings.append(
             f"residuals are {np.sqrt(variance_factor):.1f} times the declared noise: the noise sigmas are too "
-            "small, or the data have unmodelled errors (units, frame, compliance)"
+            "small, the data contain outliers (method 'robust' rejects them), or errors the model lacks "
+            "(units, frame, compliance)"
         )
     rejected = int((~kept).sum())
     if rejected > 0.25 * kept.size:
