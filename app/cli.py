@@ -17,6 +17,7 @@ from app.documents import (
     DocumentError,
     load_model,
     load_session,
+    parse_column_map,
     poses_from_doc,
     read_json,
     sanitize,
@@ -152,7 +153,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             args.orientation_sigma_deg if args.orientation_sigma_deg is not None else float("nan"),
             args.leg_sigma_mm,
         )
-    session = load_session(args.session, geometry, noise)
+    session = load_session(args.session, geometry, noise, parse_column_map(args.csv_columns, "--csv-columns"))
     prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
     options = wrap("arguments", CalibrationOptions, method=args.method, prior_sigma_mm=prior, huber_k=args.huber_k)
     if sys.stderr.isatty() and session.n_samples > 2000:
@@ -315,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--position-sigma-mm", type=float, help="for CSV sessions")
     p.add_argument("--orientation-sigma-deg", type=float, help="for CSV sessions")
     p.add_argument("--leg-sigma-mm", type=float, default=0.0, help="for CSV sessions")
+    p.add_argument(
+        "--csv-columns", help='for CSV exports: "l1=Leg 1,...,x=X,...,qw=Q0" (our name = the file\'s header)'
+    )
     p.set_defaults(fn=_cmd_calibrate)
 
     p = sub.add_parser("validate", help="accuracy of a model on held-out samples")

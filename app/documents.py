@@ -111,20 +111,53 @@ def load_model(spec: str) -> Geometry:
     return wrap(spec, Geometry.from_dict, doc, "")
 
 
-def parse_csv_session(text: str, source: str, geometry: Geometry, noise: Noise) -> Session:
-    """Session from CSV with header ``l1..l6,x,y,z,roll,pitch,yaw`` (mm, deg)."""
+QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
+
+
+def parse_column_map(text: str | None, source: str = "columns") -> dict[str, str]:
+    """``"l1=Leg 1,x=X [mm],..."`` -> {"l1": "Leg 1", "x": "X [mm]"}: our column names to the file's."""
+    if not text:
+        return {}
+    known = set(CSV_COLUMNS) | set(QUATERNION_COLUMNS)
+    mapping = {}
+    for part in text.split(","):
+        ours, sep, theirs = part.partition("=")
+        ours, theirs = ours.strip(), theirs.strip()
+        if not sep or not theirs or ours not in known:
+            raise DocumentError(source, "", f"expected name=column pairs with names from {sorted(known)}, got {part!r}")
+        mapping[ours] = theirs
+    return mapping
+
+
+def parse_csv_session(
+    text: str, source: str, geometry: Geometry, noise: Noise, columns: dict[str, str] | None = None
+) -> Session:
+    """Session from CSV (mm, deg).
+
+    The header names the columns ``l1..l6,x,y,z`` and either ``roll,pitch,yaw``
+    (deg) or a unit quaternion ``qx,qy,qz,qw``. ``columns`` maps these names to
+    the file's own headers (a tracker export's ``Leg 1``, ``X [mm]``, ...);
+    other columns of the file (timestamps, comments) are then ignored.
+    """
+    columns = columns or {}
     reader = csv.reader(io.StringIO(text.strip()))
     rows = list(reader)
     if not rows:
         raise DocumentError(source, "", "empty CSV")
     header = [h.strip() for h in rows[0]]
-    missing = [c for c in CSV_COLUMNS if c not in header]
-    extra = [c for c in header if c not in CSV_COLUMNS]
-    if missing or extra:
+    name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
+    euler = all(name_of[c] in header for c in ("roll", "pitch", "yaw"))
+    wanted = [*CSV_COLUMNS[:9], *(CSV_COLUMNS[9:] if euler else QUATERNION_COLUMNS)]
+    missing = [name_of[c] for c in wanted if name_of[c] not in header]
+    extra = [h for h in header if h not in {name_of[c] for c in wanted}]
+    if missing or (extra and not columns):
         raise DocumentError(
-            source, "header", f"expected columns {','.join(CSV_COLUMNS)}; missing {missing}, unknown {extra}"
+            source,
+            "header",
+            f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles, or a column map); "
+            f"missing {missing}, unknown {extra}",
         )
-    index = [header.index(c) for c in CSV_COLUMNS]
+    index = [header.index(name_of[c]) for c in wanted]
     samples = []
     for k, row in enumerate(rows[1:]):
         if len(row) != len(header):
@@ -133,19 +166,25 @@ def parse_csv_session(text: str, source: str, geometry: Geometry, noise: Noise) 
             values = [float(row[i]) for i in index]
         except ValueError:
             raise DocumentError(source, f"samples[{k}]", f"row {k + 2} has a field that is not a number") from None
-        samples.append({"leg_lengths": values[:6], "pose": values[6:]})
+        if euler:
+            pose: Any = values[6:]
+        else:
+            pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
+        samples.append({"leg_lengths": values[:6], "pose": pose})
     doc = {"geometry": geometry.to_dict(), "noise": noise.to_dict(), "samples": samples}
     return wrap(source, Session.from_dict, doc)
 
 
-def load_session(path: str, geometry: Geometry | None = None, noise: Noise | None = None) -> Session:
-    """Session from a JSON or CSV file (CSV needs ``geometry`` and ``noise``)."""
+def load_session(
+    path: str, geometry: Geometry | None = None, noise: Noise | None = None, columns: dict[str, str] | None = None
+) -> Session:
+    """Session from a JSON or CSV file (CSV needs ``geometry`` and ``noise``; ``columns`` maps its headers)."""
     if path.endswith(".csv"):
         if geometry is None or noise is None:
             raise DocumentError(
                 path, "", "a CSV session needs --geometry and --position-sigma-mm/--orientation-sigma-deg"
             )
-        return parse_csv_session(read_text(path), path, geometry, noise)
+        return parse_csv_session(read_text(path), path, geometry, noise, columns)
     return wrap(path, Session.from_dict, read_json(path))
 
 

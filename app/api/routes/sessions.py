@@ -10,7 +10,7 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import SessionDep, SettingsDep
 from app.api.routes.actuators import get_actuator
 from app.db.models import MeasurementSession
-from app.documents import parse_csv_session, parse_json
+from app.documents import parse_column_map, parse_csv_session, parse_json
 from app.schemas import Id, SessionPublic
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
@@ -51,14 +51,15 @@ def _number_query(query: dict, name: str, default: float | None) -> float | None
 )
 async def upload_session(actuator_id: Id, request: Request, db: SessionDep, settings: SettingsDep) -> SessionPublic:
     """Upload a measurement session (Session JSON, or ``text/csv`` with header
-    ``l1..l6,x,y,z,roll,pitch,yaw`` and the noise as query parameters
-    ``position_mm``, ``orientation_deg``, ``leg_length_mm``). mm and deg.
+    ``l1..l6,x,y,z,roll,pitch,yaw`` or ``...,qx,qy,qz,qw`` and the noise as query
+    parameters ``position_mm``, ``orientation_deg``, ``leg_length_mm``; ``columns``
+    maps a tracker export's headers, e.g. ``l1=Leg 1,...,qw=Q0``). mm and deg.
     """
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     body = await request.body()
     if len(body) > settings.max_body_bytes:
         raise HTTPException(413, f"body of {len(body)} bytes exceeds the limit of {settings.max_body_bytes}")
-    csv_query = {k: request.query_params.get(k) for k in ("position_mm", "orientation_deg", "leg_length_mm")}
+    csv_query = {k: request.query_params.get(k) for k in ("position_mm", "orientation_deg", "leg_length_mm", "columns")}
     # parsing 100,000 samples takes a while: off the event loop
     return await run_in_threadpool(_store_session, actuator_id, content_type, body, csv_query, db, settings)
 
@@ -83,7 +84,9 @@ def _store_session(actuator_id: int, content_type: str, body: bytes, csv_query: 
                 "position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)"
             )
         noise = Noise(position, orientation, _number_query(csv_query, "leg_length_mm", 0.0) or 0.0)
-        session = parse_csv_session(text, "body", geometry, noise)
+        session = parse_csv_session(
+            text, "body", geometry, noise, parse_column_map(csv_query.get("columns"), "columns")
+        )
         if session.n_samples > settings.max_samples:
             raise InputError("samples", f"{session.n_samples} samples exceed the limit of {settings.max_samples}")
     else:
