@@ -126,16 +126,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_truth(path: str) -> Geometry:
-    """The true geometry of a ``--truth`` file (or any Geometry/Result file)."""
-    return load_model(path)
-
-
 def _validation_summary(model: Geometry, nominal: Geometry, validation_path: str, truth_path: str | None) -> dict:
     from factors.validation import validate_model
 
     validation = load_session(validation_path)
-    truth = load_truth(truth_path) if truth_path else None
+    truth = load_model(truth_path) if truth_path else None
     return validate_model(model, nominal, validation, truth)
 
 
