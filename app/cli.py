@@ -150,7 +150,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         )
     session = load_session(args.session, geometry, noise, parse_column_map(args.csv_columns, "--csv-columns"))
     prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
-    options = wrap("arguments", CalibrationOptions, method=args.method, prior_sigma_mm=prior, huber_k=args.huber_k)
+    options = wrap(
+        "arguments",
+        CalibrationOptions,
+        method=args.method,
+        prior_sigma_mm=prior,
+        huber_k=args.huber_k,
+        scale_factors=args.scale_factors,
+    )
     if sys.stderr.isatty() and session.n_samples > 2000:
         print(f"subcal: calibrating {session.n_samples} samples ({options.method}) ...", file=sys.stderr)
     result = wrap(args.session, calibrate, session, options)
@@ -304,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("robust", "huber", "least-squares"), default="robust")
     p.add_argument("--prior-sigma-mm", type=float, default=10.0, help="0 switches the priors off")
     p.add_argument("--huber-k", type=float, default=None)
+    p.add_argument("--scale-factors", action="store_true", help="48-parameter model: a length-scale error per leg")
     p.add_argument("--report", help="also write the HTML report here")
     p.add_argument("--validation", help="held-out Session to fill the result's validation block")
     p.add_argument("--truth", help="truth file: validation by the paper's metric")

@@ -20,7 +20,7 @@ import numpy as np
 
 from factors.robust import OUTLIER_NORM_6D
 from kinematics.bound import expected_validation_errors
-from kinematics.geometry import PARAMETER_NAMES, Geometry, workspace_for
+from kinematics.geometry import Geometry, workspace_for
 from kinematics.simulate import latin_hypercube_poses
 
 
@@ -31,24 +31,31 @@ def _png(fig) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
-def _figure_parameters(values: np.ndarray, std: np.ndarray) -> str:
+def _figure_parameters(names: list[str], values: np.ndarray, std: np.ndarray) -> str:
     fig, ax = plt.subplots(figsize=(11, 3.2))
+    mm = np.array([not n.startswith("ds") for n in names])
     x = np.arange(values.size)
-    ax.errorbar(x, values, yerr=2 * std, fmt="o", ms=3, capsize=2)
+    ax.errorbar(x[mm], values[mm], yerr=2 * std[mm], fmt="o", ms=3, capsize=2)
     ax.axhline(0, color="0.6", lw=0.8)
-    ax.set_xticks(x, PARAMETER_NAMES, rotation=90, fontsize=7)
+    ax.set_xticks(x, names, rotation=90, fontsize=7)
     ax.set_ylabel("estimate +- 2 sigma (mm)")
+    if not mm.all():  # scale errors, dimensionless: on their own axis, in ppm
+        twin = ax.twinx()
+        twin.errorbar(x[~mm], 1e6 * values[~mm], yerr=2e6 * std[~mm], fmt="s", ms=3, capsize=2, color="tab:orange")
+        twin.set_ylabel("ds +- 2 sigma (ppm)", color="tab:orange")
     ax.set_title("Parameter estimates")
     return _png(fig)
 
 
-def _figure_correlation(cov: np.ndarray) -> str:
+def _figure_correlation(names: list[str], cov: np.ndarray) -> str:
     s = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     corr = cov / np.outer(s, s)
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     im = ax.imshow(corr, cmap="RdBu_r", vmin=-1, vmax=1)
-    ax.set_xticks(range(0, 42, 7), [PARAMETER_NAMES[i] for i in range(0, 42, 7)], rotation=90, fontsize=7)
-    ax.set_yticks(range(0, 42, 7), [PARAMETER_NAMES[i] for i in range(0, 42, 7)], fontsize=7)
+    step = len(names) // 6
+    ticks = range(0, len(names), step)
+    ax.set_xticks(ticks, [names[i] for i in ticks], rotation=90, fontsize=7)
+    ax.set_yticks(ticks, [names[i] for i in ticks], fontsize=7)
     fig.colorbar(im, ax=ax, label="correlation")
     ax.set_title("Parameter correlation")
     return _png(fig)
@@ -127,18 +134,20 @@ def _drift_section(result: dict[str, Any], previous: dict[str, Any] | None) -> s
 def render_report(result: dict[str, Any], previous: dict[str, Any] | None = None) -> str:
     """HTML text of the report of a Result document (SPEC section 2), with a drift section against
     ``previous`` (an earlier Result of the same actuator) when given."""
+    names = [p["name"] for p in result["parameters"]]
     values = np.array([p["value"] for p in result["parameters"]], dtype=float)
     std = np.array([p["std"] if p["std"] is not None else np.nan for p in result["parameters"]], dtype=float)
     cov = np.array(result["covariance"], dtype=float)
     model = Geometry.from_dict(result["model"], "model")
     ident = result.get("identifiability", {})
     figures = [
-        ("Parameters", _figure_parameters(values, std)),
+        ("Parameters", _figure_parameters(names, values, std)),
         ("Residuals", _figure_residuals(result.get("samples", []))),
     ]
     if np.all(np.isfinite(cov)):
-        figures.append(("Correlation", _figure_correlation(cov)))
-        figures.append(("Predicted uncertainty", _figure_uncertainty(model, cov)))
+        figures.append(("Correlation", _figure_correlation(names, cov)))
+        if len(names) == 42:  # the pose sensitivity is that of the 42-parameter model
+            figures.append(("Predicted uncertainty", _figure_uncertainty(model, cov)))
     if ident.get("singular_values"):
         figures.append(("Singular values", _figure_singular_values(ident["singular_values"])))
 

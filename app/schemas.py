@@ -135,6 +135,8 @@ class CalibrationCreate(Strict):
     huber_k: float | None = Field(None, gt=0, le=1e3)
     tukey_c: float = Field(3.5, gt=0, le=1e3)
     max_iterations: int = Field(100, ge=1, le=10_000)
+    scale_factors: bool = Field(False, description="also estimate a length-scale error per leg (48 parameters)")
+    scale_prior_sigma: float = Field(1e-3, ge=1e-9, le=0.1, description="prior 1-sigma of the scale errors")
 
 
 class Problem(BaseModel):

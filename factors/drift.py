@@ -16,7 +16,7 @@ import numpy as np
 from scipy.stats import chi2, norm
 
 from kinematics.errors import InputError
-from kinematics.geometry import N_PARAMS, PARAMETER_NAMES, Geometry
+from kinematics.geometry import N_PARAMS, Geometry, parameter_names
 
 FAMILY_ALPHA = 0.05
 Z_SIGNIFICANT = float(norm.isf(FAMILY_ALPHA / (2 * N_PARAMS)))
@@ -30,8 +30,9 @@ def _theta_and_cov(result: dict[str, Any], which: str) -> tuple[np.ndarray, np.n
         nominal = Geometry.from_dict(result["nominal"], f"{which}.nominal")
     except (KeyError, TypeError, ValueError):
         raise InputError(which, "not a calibration Result document (parameters, covariance, nominal)") from None
-    if theta.shape != (N_PARAMS,) or cov.shape != (N_PARAMS, N_PARAMS) or not np.all(np.isfinite(cov)):
-        raise InputError(which, "needs 42 parameters and a finite 42x42 covariance")
+    n = theta.size
+    if n not in (N_PARAMS, N_PARAMS + 6) or cov.shape != (n, n) or not np.all(np.isfinite(cov)):
+        raise InputError(which, "needs 42 (or 48) parameters and a finite covariance of that size")
     return theta, cov, nominal
 
 
@@ -48,6 +49,9 @@ def compare(result_a: dict[str, Any], result_b: dict[str, Any]) -> dict[str, Any
     """
     a, cov_a, nominal_a = _theta_and_cov(result_a, "a")
     b, cov_b, nominal_b = _theta_and_cov(result_b, "b")
+    if a.size != b.size:
+        raise InputError("b.parameters", f"the calibrations use different models ({a.size} and {b.size} parameters)")
+    names = parameter_names(a.size)
     if not (
         np.allclose(nominal_a.platform_joints, nominal_b.platform_joints)
         and np.allclose(nominal_a.base_joints, nominal_b.base_joints)
@@ -72,10 +76,10 @@ def compare(result_a: dict[str, Any], result_b: dict[str, Any]) -> dict[str, Any
         "p_value": p_value,
         "changed": bool(p_value < FAMILY_ALPHA),
         "z_threshold": Z_SIGNIFICANT,
-        "significant": [PARAMETER_NAMES[i] for i in np.flatnonzero(significant)],
+        "significant": [names[i] for i in np.flatnonzero(significant)],
         "parameters": [
             {
-                "name": PARAMETER_NAMES[i],
+                "name": names[i],
                 "a": float(a[i]),
                 "b": float(b[i]),
                 "difference": float(d[i]),
@@ -83,6 +87,6 @@ def compare(result_a: dict[str, Any], result_b: dict[str, Any]) -> dict[str, Any
                 "z": float(z[i]),
                 "significant": bool(significant[i]),
             }
-            for i in range(N_PARAMS)
+            for i in range(a.size)
         ],
     }

@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 
 from factors.leg_factor import LEG_KEYS, leg_length_factor
-from kinematics.geometry import N_LEGS, N_PARAMS, PARAMS_PER_LEG
+from kinematics.geometry import N_LEGS, PARAMS_PER_LEG, parameter_names
 from kinematics.leg_noise import whitening_matrices
 from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
 from kinematics.session import Session
@@ -44,8 +44,15 @@ class CalibrationGraph:
         session: Session,
         prior_sigma_mm: float | None = 10.0,
         noise_model: gtsam.noiseModel.Base | None = None,
+        scale_factors: bool = False,
+        scale_prior_sigma: float = 1e-3,
     ):
         self.session = session
+        # 7 parameters per leg, 8 with the leg-length scale error ds_i (48-parameter model)
+        self.per_leg = PARAMS_PER_LEG + (1 if scale_factors else 0)
+        self.n_params = N_LEGS * self.per_leg
+        self.parameter_names = parameter_names(self.n_params)
+        self.scale_prior_sigma = scale_prior_sigma
         self.arrays = SampleArrays.build(session.geometry, session.leg_lengths, session.poses)
         self.W = whitening_matrices(session.geometry, session.poses, session.noise)
         self.M = self.W.copy()
@@ -57,22 +64,31 @@ class CalibrationGraph:
         for n in range(session.n_samples):
             self.graph.add(
                 leg_length_factor(
-                    self.T, a.R[n], a.offset_vectors[n], a.length_offsets, a.measured_lengths[n], self.M[n], model
+                    self.T,
+                    a.R[n],
+                    a.offset_vectors[n],
+                    a.length_offsets,
+                    a.measured_lengths[n],
+                    self.M[n],
+                    model,
+                    a.length_scales,
                 )
             )
         if prior_sigma_mm is not None:
+            leg_information = self.prior_information[: self.per_leg, : self.per_leg]
             for key, T_i in zip(LEG_KEYS, self.T, strict=True):
-                # theta_i ~ N(0, s^2 I) is phi_i ~ N(0, s^2 (T_i^T T_i)^-1)
-                prior = gtsam.noiseModel.Gaussian.Information(T_i.T @ T_i / prior_sigma_mm**2)
-                self.graph.add(gtsam.PriorFactorVector(key, np.zeros(PARAMS_PER_LEG), prior))
+                # theta_i ~ N(0, D^-1) is phi_i ~ N(0, (T_i^T D T_i)^-1)
+                prior = gtsam.noiseModel.Gaussian.Information(T_i.T @ leg_information @ T_i)
+                self.graph.add(gtsam.PriorFactorVector(key, np.zeros(self.per_leg), prior))
 
     def _preconditioners(self) -> np.ndarray:
-        """(6, 7, 7) ``T_i = H_ii^-1/2`` from the information at the nominal."""
-        _, J = self.linearize(np.zeros(N_PARAMS))
-        A = J.reshape(-1, N_PARAMS)
-        T = np.empty((N_LEGS, PARAMS_PER_LEG, PARAMS_PER_LEG))
+        """(6, k, k) ``T_i = H_ii^-1/2`` from the information at the nominal (k = 7 or 8)."""
+        _, J = self.linearize(np.zeros(self.n_params))
+        A = J.reshape(-1, self.n_params)
+        k = self.per_leg
+        T = np.empty((N_LEGS, k, k))
         for i in range(N_LEGS):
-            block = slice(PARAMS_PER_LEG * i, PARAMS_PER_LEG * (i + 1))
+            block = slice(k * i, k * (i + 1))
             H_ii = A[:, block].T @ A[:, block] + self.prior_information[block, block]
             w, V = np.linalg.eigh(H_ii)
             # a leg the data do not constrain at all keeps a finite scale
@@ -83,7 +99,7 @@ class CalibrationGraph:
     def values_from_theta(self, theta: np.ndarray) -> gtsam.Values:
         """GTSAM Values of the six leg variables for ``theta`` (42,), mm."""
         values = gtsam.Values()
-        blocks = np.asarray(theta, dtype=float).reshape(N_LEGS, PARAMS_PER_LEG)
+        blocks = np.asarray(theta, dtype=float).reshape(N_LEGS, self.per_leg)
         for key, T_i, block in zip(LEG_KEYS, self.T, blocks, strict=True):
             values.insert(key, np.linalg.solve(T_i, block))
         return values
@@ -91,13 +107,14 @@ class CalibrationGraph:
     def theta_from_values(self, values: gtsam.Values) -> np.ndarray:
         """(42,) parameters (mm) from GTSAM Values."""
         phi = np.stack([values.atVector(k) for k in LEG_KEYS])
-        return np.einsum("ijk,ik->ij", self.T, phi).reshape(N_PARAMS)
+        return np.einsum("ijk,ik->ij", self.T, phi).reshape(self.n_params)
 
     def covariance_of_theta(self, covariance_phi: np.ndarray) -> np.ndarray:
-        """(42, 42) covariance of theta (mm^2) from that of the variables."""
-        T = np.zeros((N_PARAMS, N_PARAMS))
+        """(n, n) covariance of theta (mm^2) from that of the variables."""
+        T = np.zeros((self.n_params, self.n_params))
+        k = self.per_leg
         for i in range(N_LEGS):
-            block = slice(PARAMS_PER_LEG * i, PARAMS_PER_LEG * (i + 1))
+            block = slice(k * i, k * (i + 1))
             T[block, block] = self.T[i]
         return T @ covariance_phi @ T.T
 
@@ -121,8 +138,9 @@ class CalibrationGraph:
             a.offset_vectors,
             a.length_offsets,
             a.measured_lengths,
-            theta.reshape(N_LEGS, PARAMS_PER_LEG),
+            theta.reshape(N_LEGS, self.per_leg),
             want_jacobian,
+            a.length_scales,
         )
         e = np.einsum("nij,nj->ni", self.W, r)
         if G is None:
@@ -133,13 +151,22 @@ class CalibrationGraph:
         """(N, 6) leg-length residuals ``l - l_model`` at ``theta`` (42,), mm."""
         a = self.arrays
         r, _ = leg_residual_and_jacobian(
-            a.R, a.offset_vectors, a.length_offsets, a.measured_lengths, theta.reshape(N_LEGS, PARAMS_PER_LEG), False
+            a.R,
+            a.offset_vectors,
+            a.length_offsets,
+            a.measured_lengths,
+            theta.reshape(N_LEGS, self.per_leg),
+            False,
+            a.length_scales,
         )
         return r
 
     @property
     def prior_information(self) -> np.ndarray:
-        """(42, 42) information of the priors, 1/mm^2 (zero when priors are off)."""
+        """(n, n) diagonal information of the priors, 1/mm^2 (1 for ds); zero when priors are off."""
         if self.prior_sigma_mm is None:
-            return np.zeros((N_PARAMS, N_PARAMS))
-        return np.eye(N_PARAMS) / self.prior_sigma_mm**2
+            return np.zeros((self.n_params, self.n_params))
+        sigma = np.full((N_LEGS, self.per_leg), self.prior_sigma_mm)
+        if self.per_leg > PARAMS_PER_LEG:
+            sigma[:, PARAMS_PER_LEG] = self.scale_prior_sigma
+        return np.diag(1.0 / sigma.reshape(-1) ** 2)

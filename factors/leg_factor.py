@@ -2,12 +2,13 @@
 
 A sample is six commanded leg lengths ``l`` (mm) and a measured pose ``q``
 (mm, rad) in the base frame. The factor connects only the six per-leg
-parameter variables ``theta_i = [dp_i (3), dl_i, db_i (3)]`` (mm; no pose
+parameter variables ``theta_i = [dp_i (3), dl_i, db_i (3)]`` (mm; an eighth
+entry, the scale error ``ds_i``, in the 48-parameter model). There are no pose
 variables, so the graph keeps 6 variables whatever the sample count: GTSAM's
-Python custom factors copy the Values on every call).
+Python custom factors copy the Values on every call.
 
 The GTSAM variables are the per-leg parameters in preconditioned coordinates,
-``theta_i = T_i phi_i`` (``T_i`` 7x7, see :mod:`factors.graph`): the data
+``theta_i = T_i phi_i`` (``T_i`` 7x7 or 8x8, see :mod:`factors.graph`): the data
 nearly confound ``dl_i`` with ``db_iz`` and ``dp_iz`` (all joints at z = 0), so
 the raw information matrix reaches condition numbers of 1e8 and more, where
 GTSAM's Cholesky reports an indeterminate system. In ``phi`` it is ~20.
@@ -40,13 +41,14 @@ def _error(
     length_offsets: np.ndarray,
     measured: np.ndarray,
     M: np.ndarray,
+    length_scales: np.ndarray,
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list | None,
 ) -> np.ndarray:
     phi = np.array([values.atVector(k) for k in LEG_KEYS])
     theta = np.einsum("ijk,ik->ij", T, phi)
-    residual, G = leg_residual_and_jacobian(R, offsets, length_offsets, measured, theta, H is not None)
+    residual, G = leg_residual_and_jacobian(R, offsets, length_offsets, measured, theta, H is not None, length_scales)
     if H is not None:
         # Leg i's residual depends only on theta_i: column i of M times row i of G T_i.
         GT = np.einsum("ij,ijk->ik", G, T)
@@ -64,6 +66,7 @@ def leg_length_factor(
     measured: np.ndarray,
     M: np.ndarray,
     noise_model: gtsam.noiseModel.Base,
+    length_scales: np.ndarray | None = None,
 ) -> gtsam.CustomFactor:
     """A 6-D custom factor on the six leg variables for one sample.
 
@@ -75,5 +78,9 @@ def leg_length_factor(
         measured: (6,) commanded leg lengths, mm.
         M: (6, 6) residual matrix, read at every call (a view the solver may update).
         noise_model: 6-D model applied to ``M r`` (Unit, or Robust(Huber, Unit)).
+        length_scales: (6,) nominal length scales (default ones).
     """
-    return gtsam.CustomFactor(noise_model, list(LEG_KEYS), partial(_error, T, R, offsets, length_offsets, measured, M))
+    scales = np.ones(N_LEGS) if length_scales is None else np.asarray(length_scales, dtype=float)
+    return gtsam.CustomFactor(
+        noise_model, list(LEG_KEYS), partial(_error, T, R, offsets, length_offsets, measured, M, scales)
+    )

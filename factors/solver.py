@@ -36,7 +36,7 @@ from factors.identifiability import WEAK_TOL, describe_direction, identifiabilit
 from factors.leg_factor import LEG_KEYS
 from factors.robust import HUBER_6D_K, HUBER_K, OUTLIER_NORM_6D, TUKEY_C, huber_weights, tukey_weights
 from kinematics.errors import InputError
-from kinematics.geometry import N_LEGS, N_PARAMS, PARAMETER_NAMES, Geometry
+from kinematics.geometry import N_LEGS, Geometry, parameter_names
 from kinematics.session import Session
 
 METHODS = ("robust", "huber", "least-squares")
@@ -64,6 +64,9 @@ class CalibrationOptions:
         relative_error_tol, absolute_error_tol: LM stopping tolerances.
         lambda_initial: LM initial damping.
         irls_max_iterations: IRLS iterations per linearisation (robust).
+        scale_factors: also estimate a length-scale error ``ds{i}`` per leg
+            (the 48-parameter model, for screw-pitch or spool errors).
+        scale_prior_sigma: 1-sigma of the zero-mean priors on ``ds{i}`` (dimensionless).
     """
 
     method: str = "robust"
@@ -75,6 +78,8 @@ class CalibrationOptions:
     absolute_error_tol: float = 1e-12
     lambda_initial: float = 1e-5
     irls_max_iterations: int = 100
+    scale_factors: bool = False
+    scale_prior_sigma: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -87,6 +92,8 @@ class CalibrationOptions:
             raise InputError("options.huber_k", f"must be positive (whitened units), got {self.huber_k}")
         if not (np.isfinite(self.tukey_c) and self.tukey_c > 0):
             raise InputError("options.tukey_c", f"must be positive (whitened units), got {self.tukey_c}")
+        if not (1e-9 <= self.scale_prior_sigma <= 0.1):
+            raise InputError("options.scale_prior_sigma", f"must be in [1e-9, 0.1], got {self.scale_prior_sigma}")
         for name in ("max_iterations", "irls_max_iterations"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"options.{name}", "must be at least 1")
@@ -117,8 +124,8 @@ class CalibrationResult:
 
     Attributes:
         nominal, model: geometries before and after.
-        theta: (42,) parameters, mm.
-        covariance: (42, 42) mm^2.
+        theta: (n,) parameters (n = 42, or 48 with the scale errors), mm (ds dimensionless).
+        covariance: (n, n) mm^2.
         weights: (N, 6) per-component robust weights of the final solve.
         leg_residuals_mm: (N, 6) at the solution.
         whitened_residuals: (N, 6) at the solution, unweighted.
@@ -150,13 +157,18 @@ class CalibrationResult:
     stage_iterations: dict[str, int] = field(default_factory=dict)
 
     @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in order (42 or 48)."""
+        return parameter_names(self.theta.size)
+
+    @property
     def std(self) -> np.ndarray:
-        """(42,) 1-sigma parameter uncertainties, mm."""
+        """(n,) 1-sigma parameter uncertainties, mm."""
         return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
 
     @property
     def correlation(self) -> np.ndarray:
-        """(42, 42) correlation matrix."""
+        """(n, n) correlation matrix."""
         s = self.std
         return self.covariance / np.outer(s, s)
 
@@ -165,8 +177,7 @@ class CalibrationResult:
         r = self.correlation
         i, j = np.nonzero(np.triu(np.abs(r) > threshold, k=1))
         return [
-            {"a": PARAMETER_NAMES[a], "b": PARAMETER_NAMES[b], "r": round(float(r[a, b]), 4)}
-            for a, b in zip(i, j, strict=True)
+            {"a": self.names[a], "b": self.names[b], "r": round(float(r[a, b]), 4)} for a, b in zip(i, j, strict=True)
         ]
 
     def sample_reports(self) -> list[dict[str, Any]]:
@@ -197,7 +208,7 @@ class CalibrationResult:
             "nominal": self.nominal.to_dict(),
             "parameters": [
                 {"name": name, "value": float(v), "std": float(s)}
-                for name, v, s in zip(PARAMETER_NAMES, self.theta, self.std, strict=True)
+                for name, v, s in zip(self.names, self.theta, self.std, strict=True)
             ],
             "covariance": self.covariance.tolist(),
             "covariance_method": self.covariance_method,
@@ -331,9 +342,9 @@ def _irls(
     total = 0
     for _ in range(max_relinearizations):
         e0, J = cal.linearize(theta)
-        A = J.reshape(-1, N_PARAMS)
+        A = J.reshape(-1, cal.n_params)
         b = e0.reshape(-1)
-        d = np.zeros(N_PARAMS)
+        d = np.zeros(cal.n_params)
         w = weight_fn(b)
         for _ in range(options.irls_max_iterations):
             sw = np.sqrt(w)
@@ -373,7 +384,7 @@ def _joint_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -
     A, _ = graph.linearize(values).jacobian(ordering)
     _, s, Vt = np.linalg.svd(A, full_matrices=False)
     if s[-1] <= s[0] * 1e-14:
-        return np.full((N_PARAMS, N_PARAMS), np.nan), "unavailable (singular information)"
+        return np.full((A.shape[1], A.shape[1]), np.nan), "unavailable (singular information)"
     return (Vt.T / s**2) @ Vt, "svd of the linearised graph (Marginals: ill-conditioned)"
 
 
@@ -415,22 +426,25 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
             gtsam.noiseModel.mEstimator.Huber.Create(options.effective_huber_k),
             gtsam.noiseModel.Unit.Create(N_LEGS),
         )
-    cal = CalibrationGraph(session, options.prior_sigma_mm, noise_model)
+    cal = CalibrationGraph(
+        session, options.prior_sigma_mm, noise_model, options.scale_factors, options.scale_prior_sigma
+    )
+    n_params = cal.n_params
     warnings = _check_input(session, options, cal)
     timings["build"] = time.perf_counter() - t0
 
     # Without priors the data alone must identify every parameter: check before solving.
     if options.prior_sigma_mm is None:
-        _, J0 = cal.linearize(np.zeros(N_PARAMS))
-        ident0 = identifiability(J0.reshape(-1, N_PARAMS))
-    if options.prior_sigma_mm is None and ident0["rank"] < N_PARAMS:
+        _, J0 = cal.linearize(np.zeros(n_params))
+        ident0 = identifiability(J0.reshape(-1, n_params))
+    if options.prior_sigma_mm is None and ident0["rank"] < n_params:
         raise InputError(
             "samples",
-            f"the pose set identifies only {ident0['rank']} of 42 parameter combinations and priors are off "
+            f"the pose set identifies only {ident0['rank']} of {n_params} parameter combinations and priors are off "
             "(prior_sigma_mm = null): add well-spread poses or enable the priors",
         )
 
-    theta = np.zeros(N_PARAMS)
+    theta = np.zeros(n_params)
     weights = np.ones((session.n_samples, N_LEGS))
     stages: dict[str, int] = {}
     t1 = time.perf_counter()
@@ -477,16 +491,18 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
             huber_weights(np.linalg.norm(e, axis=1), options.effective_huber_k)[:, None], N_LEGS, axis=1
         )
     sw = np.sqrt(weights)
-    ident = identifiability((J * sw[:, :, None]).reshape(-1, N_PARAMS))
+    ident = identifiability((J * sw[:, :, None]).reshape(-1, n_params))
 
     t3 = time.perf_counter()
-    if ident["rank"] < N_PARAMS:
+    if ident["rank"] < n_params:
         if options.prior_sigma_mm is None:
-            raise InputError("samples", f"the kept samples identify only {ident['rank']} of 42 parameter combinations")
+            raise InputError(
+                "samples", f"the kept samples identify only {ident['rank']} of {n_params} parameter combinations"
+            )
         weakest = "; ".join(describe_direction(d) for d in ident["weak_directions"][:2])
         warnings.append(
-            f"the pose set identifies only {ident['rank']} of 42 parameter combinations; the other "
-            f"{N_PARAMS - ident['rank']} are set by the priors alone, and so is their covariance "
+            f"the pose set identifies only {ident['rank']} of {n_params} parameter combinations; the other "
+            f"{n_params - ident['rank']} are set by the priors alone, and so is their covariance "
             f"(weakest: {weakest})"
         )
     elif ident["singular_values"][-1] < WEAK_TOL:
@@ -501,7 +517,7 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     timings["covariance"] = time.perf_counter() - t3
 
     kept = weights > 0
-    dof = int(kept.sum()) - N_PARAMS
+    dof = int(kept.sum()) - n_params
     variance_factor = float(np.sum((e[kept]) ** 2) / dof) if dof > 0 else float("nan")
     if np.isfinite(variance_factor) and variance_factor > 25.0:
         warnings.append(

@@ -8,6 +8,11 @@ The 42 error parameters, leg by leg: ``dp{i}x, dp{i}y, dp{i}z, dl{i}, db{i}x,
 db{i}y, db{i}z`` (mm). Applying a parameter vector to a nominal geometry adds
 ``dp_i`` to the platform joint, ``db_i`` to the base joint and ``dl_i`` to the
 length offset.
+
+The 48-parameter model adds per leg a scale error ``ds{i}`` (dimensionless,
+after ``db{i}z`` in each leg's block), for screw-pitch or spool errors: the
+commanded length becomes ``l_i = (|L_i| - offset_i) / s_i`` with
+``s_i = length_scale_i (1 + ds_i)``.
 """
 
 from __future__ import annotations
@@ -24,19 +29,22 @@ N_LEGS = 6
 PARAMS_PER_LEG = 7
 N_PARAMS = N_LEGS * PARAMS_PER_LEG
 
+_LEG_PARAMETERS = (("dp", "x"), ("dp", "y"), ("dp", "z"), ("dl", ""), ("db", "x"), ("db", "y"), ("db", "z"))
 PARAMETER_NAMES: tuple[str, ...] = tuple(
-    f"{kind}{i}{axis}"
-    for i in range(1, N_LEGS + 1)
-    for kind, axis in (
-        ("dp", "x"),
-        ("dp", "y"),
-        ("dp", "z"),
-        ("dl", ""),
-        ("db", "x"),
-        ("db", "y"),
-        ("db", "z"),
-    )
+    f"{kind}{i}{axis}" for i in range(1, N_LEGS + 1) for kind, axis in _LEG_PARAMETERS
 )
+PARAMETER_NAMES_48: tuple[str, ...] = tuple(
+    f"{kind}{i}{axis}" for i in range(1, N_LEGS + 1) for kind, axis in (*_LEG_PARAMETERS, ("ds", ""))
+)
+
+
+def parameter_names(n_params: int) -> tuple[str, ...]:
+    """Names of the 42- or 48-parameter layout."""
+    if n_params == N_PARAMS:
+        return PARAMETER_NAMES
+    if n_params == len(PARAMETER_NAMES_48):
+        return PARAMETER_NAMES_48
+    raise InputError("parameters", f"expected 42 or 48 parameters, got {n_params}")
 
 
 def _as_array(value: Any, shape: tuple[int, ...], field_name: str, unit: str) -> np.ndarray:
@@ -59,14 +67,17 @@ class Geometry:
     Attributes:
         platform_joints: (6, 3) joint positions in the platform frame, mm.
         base_joints: (6, 3) joint positions in the base frame, mm.
-        length_offsets: (6,) ``|L_i| - commanded length``, mm.
+        length_offsets: (6,) ``|L_i| - s_i * commanded length``, mm.
         home_height: z of the platform origin at home, mm.
+        length_scales: (6,) ``s_i``, mm of leg per mm commanded (1 unless
+            calibrated with the 48-parameter model).
     """
 
     platform_joints: np.ndarray
     base_joints: np.ndarray
     length_offsets: np.ndarray = field(default_factory=lambda: np.zeros(N_LEGS))
     home_height: float = 0.0
+    length_scales: np.ndarray = field(default_factory=lambda: np.ones(N_LEGS))
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -82,7 +93,11 @@ class Geometry:
         )
         h = _as_array(self.home_height, (), "home_height", "mm")
         object.__setattr__(self, "home_height", float(h))
-        for arr in (self.platform_joints, self.base_joints, self.length_offsets):
+        scales = _as_array(self.length_scales, (N_LEGS,), "length_scales", "mm/mm")
+        if np.any(scales <= 0.5) or np.any(scales >= 2.0):
+            raise InputError("length_scales", "must lie in (0.5, 2) (mm of leg per mm commanded)")
+        object.__setattr__(self, "length_scales", scales)
+        for arr in (self.platform_joints, self.base_joints, self.length_offsets, self.length_scales):
             arr.setflags(write=False)
 
     @property
@@ -91,13 +106,16 @@ class Geometry:
         return np.array([0.0, 0.0, self.home_height, 0.0, 0.0, 0.0])
 
     def to_dict(self) -> dict[str, Any]:
-        """The SPEC section 2 Geometry document (mm)."""
-        return {
+        """The SPEC section 2 Geometry document (mm); ``length_scales`` only when not all 1."""
+        doc: dict[str, Any] = {
             "platform_joints": self.platform_joints.tolist(),
             "base_joints": self.base_joints.tolist(),
             "length_offsets": self.length_offsets.tolist(),
             "home_height": self.home_height,
         }
+        if np.any(self.length_scales != 1.0):
+            doc["length_scales"] = self.length_scales.tolist()
+        return doc
 
     @classmethod
     def from_dict(cls, doc: Any, field_name: str = "geometry") -> Geometry:
@@ -116,7 +134,7 @@ class Geometry:
             if extra:
                 raise InputError(field_name, f"unknown fields beside 'preset': {sorted(extra)}")
             return get_preset(doc["preset"], f"{field_name}.preset").geometry
-        allowed = {"platform_joints", "base_joints", "length_offsets", "home_height"}
+        allowed = {"platform_joints", "base_joints", "length_offsets", "home_height", "length_scales"}
         extra = set(doc) - allowed
         if extra:
             raise InputError(field_name, f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
@@ -129,25 +147,28 @@ class Geometry:
                 base_joints=doc["base_joints"],
                 length_offsets=doc.get("length_offsets", np.zeros(N_LEGS)),
                 home_height=doc.get("home_height", 0.0),
+                length_scales=doc.get("length_scales", np.ones(N_LEGS)),
             )
         except InputError as exc:
             raise InputError(f"{field_name}.{exc.field}", exc.message) from None
 
     def with_parameters(self, theta: np.ndarray) -> Geometry:
-        """The geometry with the 42 error parameters applied.
+        """The geometry with the 42 (or 48) error parameters applied.
 
         Args:
-            theta: (42,) parameters in SPEC order, mm.
+            theta: (42,) parameters in SPEC order, mm; or (48,) with ``ds{i}`` last in each leg's block.
 
         Returns:
-            A new Geometry: ``p_i + dp_i``, ``b_i + db_i``, ``offset_i + dl_i``.
+            A new Geometry: ``p_i + dp_i``, ``b_i + db_i``, ``offset_i + dl_i`` (and ``s_i (1 + ds_i)``).
         """
         blocks = parameters_to_blocks(theta)
+        scales = self.length_scales * (1.0 + blocks[:, 7]) if blocks.shape[1] == 8 else self.length_scales
         return Geometry(
             platform_joints=self.platform_joints + blocks[:, 0:3],
             base_joints=self.base_joints + blocks[:, 4:7],
             length_offsets=self.length_offsets + blocks[:, 3],
             home_height=self.home_height,
+            length_scales=scales,
         )
 
     def parameters_relative_to(self, nominal: Geometry) -> np.ndarray:
@@ -160,11 +181,11 @@ class Geometry:
 
 
 def parameters_to_blocks(theta: np.ndarray) -> np.ndarray:
-    """Reshape (42,) parameters into (6, 7) per-leg blocks [dpx, dpy, dpz, dl, dbx, dby, dbz]."""
+    """Reshape (42,) or (48,) parameters into (6, 7) or (6, 8) per-leg blocks [dp (3), dl, db (3)(, ds)]."""
     theta = np.asarray(theta, dtype=float)
-    if theta.shape != (N_PARAMS,):
-        raise InputError("parameters", f"expected shape [{N_PARAMS}] in mm, got {list(theta.shape)}")
-    return theta.reshape(N_LEGS, PARAMS_PER_LEG)
+    if theta.shape not in ((N_PARAMS,), (len(PARAMETER_NAMES_48),)):
+        raise InputError("parameters", f"expected shape [42] or [48], got {list(theta.shape)}")
+    return theta.reshape(N_LEGS, -1)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """Inverse kinematics: poses -> leg vectors and commanded leg lengths.
 
 ``L_i = t + R p_i - b_i`` (paper eq. 2), commanded length
-``l_i = |L_i| - length_offset_i``. Poses are (N, 6) [x, y, z (mm), roll, pitch,
+``l_i = (|L_i| - length_offset_i) / length_scale_i`` (scales are 1 but for the
+48-parameter model). Poses are (N, 6) [x, y, z (mm), roll, pitch,
 yaw (rad)], ZYX convention (see :mod:`kinematics.rotations`).
 """
 
@@ -37,7 +38,7 @@ def leg_lengths(geometry: Geometry, poses: np.ndarray) -> np.ndarray:
         poses: (N, 6) or (6,) poses (mm, rad).
 
     Returns:
-        (N, 6) or (6,) leg lengths ``|L_i| - length_offset_i`` in mm.
+        (N, 6) or (6,) leg lengths ``(|L_i| - length_offset_i) / length_scale_i`` in mm.
     """
     L = leg_vectors(geometry, poses)
-    return np.sqrt(np.einsum("...k,...k->...", L, L)) - geometry.length_offsets
+    return (np.sqrt(np.einsum("...k,...k->...", L, L)) - geometry.length_offsets) / geometry.length_scales

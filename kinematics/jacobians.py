@@ -8,6 +8,8 @@ With the unit leg vector ``u_i = L_i / |L_i|``:
   (mm/mm and mm/rad);
 * per leg, with respect to its 7 parameters [dp_i (platform frame), dl_i, db_i]:
   ``[u_i^T R, -1, -u_i^T]`` (mm/mm), the exact derivative of paper eq. 24.
+
+Everything is divided by the leg's length scale (1 but for the 48-parameter model).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def dl_dq(geometry: Geometry, poses: np.ndarray) -> np.ndarray:
     J[:, :, 3] = np.einsum("nik,nkj,ij->ni", u, R, ex_cross_p)
     J[:, :, 4] = np.einsum("nik,nik->ni", u, np.cross(ey_world[:, None, :], Rp))
     J[:, :, 5] = np.einsum("nik,nik->ni", u, np.cross(np.array([0.0, 0.0, 1.0]), Rp))
-    return J
+    return J / geometry.length_scales[None, :, None]
 
 
 def dl_dleg_parameters(geometry: Geometry, poses: np.ndarray) -> np.ndarray:
@@ -66,7 +68,7 @@ def dl_dleg_parameters(geometry: Geometry, poses: np.ndarray) -> np.ndarray:
     G[:, :, 0:3] = np.einsum("nik,nkj->nij", u, R)
     G[:, :, 3] = -1.0
     G[:, :, 4:7] = -u
-    return G
+    return G / geometry.length_scales[None, :, None]
 
 
 def dl_dtheta(geometry: Geometry, poses: np.ndarray) -> np.ndarray:

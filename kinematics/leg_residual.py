@@ -2,7 +2,9 @@
 
 For a sample (commanded lengths ``l``, measured pose ``q``) and per-leg
 parameters ``theta_i = [dp_i, dl_i, db_i]`` (mm), the residual is
-``r_i = l_i - (|t + R (p_i + dp_i) - (b_i + db_i)| - offset_i - dl_i)``.
+``r_i = l_i - (|t + R (p_i + dp_i) - (b_i + db_i)| - offset_i - dl_i) / s_i``,
+with ``s_i`` the nominal length scale, times ``(1 + ds_i)`` when ``theta_i``
+carries the 48-parameter model's eighth entry ``ds_i``.
 This one function serves the GTSAM factor (one sample) and the vectorised
 linearisation (N samples): every array may carry leading sample axes.
 """
@@ -26,19 +28,21 @@ class SampleArrays:
         offset_vectors: (N, 6, 3) ``t + R p_i - b_i`` at the nominal joints, mm.
         length_offsets: (6,) nominal length offsets, mm.
         measured_lengths: (N, 6) commanded leg lengths, mm.
+        length_scales: (6,) nominal length scales.
     """
 
     R: np.ndarray
     offset_vectors: np.ndarray
     length_offsets: np.ndarray
     measured_lengths: np.ndarray
+    length_scales: np.ndarray
 
     @classmethod
     def build(cls, nominal: Geometry, leg_lengths: np.ndarray, poses: np.ndarray) -> SampleArrays:
         """From (N, 6) leg lengths (mm) and (N, 6) measured poses (mm, rad)."""
         R = rpy_to_matrix(poses[:, 3:])
         offsets = poses[:, None, :3] + np.einsum("njk,ik->nij", R, nominal.platform_joints) - nominal.base_joints
-        return cls(R, offsets, nominal.length_offsets, np.asarray(leg_lengths, dtype=float))
+        return cls(R, offsets, nominal.length_offsets, np.asarray(leg_lengths, dtype=float), nominal.length_scales)
 
 
 def leg_residual_and_jacobian(
@@ -48,6 +52,7 @@ def leg_residual_and_jacobian(
     measured_lengths: np.ndarray,
     theta: np.ndarray,
     want_jacobian: bool = True,
+    length_scales: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Residuals ``l - l_model`` and their per-leg Jacobians.
 
@@ -56,29 +61,38 @@ def leg_residual_and_jacobian(
         offset_vectors: (..., 6, 3) mm.
         length_offsets: (6,) mm.
         measured_lengths: (..., 6) mm.
-        theta: (6, 7) per-leg parameters, mm.
+        theta: (6, 7) per-leg parameters, mm; (6, 8) with ``ds_i`` last.
         want_jacobian: also return the Jacobian.
+        length_scales: (6,) nominal length scales (default ones).
 
     Returns:
-        ((..., 6) residuals mm, (..., 6, 7) ``d r_i / d theta_i`` (mm/mm) or None).
+        ((..., 6) residuals mm, (..., 6, 7 or 8) ``d r_i / d theta_i`` (mm/mm) or None).
     """
     L = offset_vectors + theta[:, 0:3] @ np.swapaxes(R, -1, -2) - theta[:, 4:7]
     norm = np.sqrt(np.sum(L * L, axis=-1))
-    residual = measured_lengths - (norm - length_offsets - theta[:, 3])
+    scale = np.ones(N_LEGS) if length_scales is None else length_scales
+    with_scale = theta.shape[1] == PARAMS_PER_LEG + 1
+    if with_scale:
+        scale = scale * (1.0 + theta[:, 7])
+    extension = norm - length_offsets - theta[:, 3]
+    residual = measured_lengths - extension / scale
     if not want_jacobian:
         return residual, None
     u = L / norm[..., None]
-    G = np.empty((*L.shape[:-1], PARAMS_PER_LEG))
+    G = np.empty((*L.shape[:-1], theta.shape[1]))
     G[..., 0:3] = -(u @ R)
     G[..., 3] = 1.0
     G[..., 4:7] = u
+    G[..., :7] /= scale[:, None]
+    if with_scale:
+        G[..., 7] = extension / (scale * (1.0 + theta[:, 7]))
     return residual, G
 
 
 def stacked_jacobian(G: np.ndarray) -> np.ndarray:
-    """Expand (N, 6, 7) per-leg Jacobians into the (N, 6, 42) block-diagonal form."""
-    n = G.shape[0]
-    J = np.zeros((n, N_LEGS, N_LEGS, PARAMS_PER_LEG))
+    """Expand (N, 6, k) per-leg Jacobians into the (N, 6, 6k) block-diagonal form (k = 7 or 8)."""
+    n, _, k = G.shape
+    J = np.zeros((n, N_LEGS, N_LEGS, k))
     idx = np.arange(N_LEGS)
     J[:, idx, idx, :] = G
-    return J.reshape(n, N_LEGS, N_LEGS * PARAMS_PER_LEG)
+    return J.reshape(n, N_LEGS, N_LEGS * k)

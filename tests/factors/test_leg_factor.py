@@ -94,3 +94,31 @@ def test_graph_has_six_variables_whatever_the_sample_count(paper):
         keys.update(cal.graph.at(n).keys())
     assert keys == set(LEG_KEYS)
     assert isinstance(cal.graph.at(0), gtsam.CustomFactor)
+
+
+def test_factor_jacobians_with_scale_errors(paper, rng):
+    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=8, seed=4)
+    cal = CalibrationGraph(c.session, prior_sigma_mm=None, scale_factors=True)
+    assert cal.n_params == 48 and cal.T.shape == (6, 8, 8)
+    theta = np.c_[rng.uniform(-1, 1, (6, 7)), rng.uniform(-1e-3, 1e-3, 6)].reshape(-1)
+    values = cal.values_from_theta(theta)
+    e, J = cal.linearize(theta)
+    T = np.zeros((48, 48))
+    for i in range(6):
+        T[8 * i : 8 * i + 8, 8 * i : 8 * i + 8] = cal.T[i]
+    for n in range(3):
+        factor = cal.graph.at(n)
+        A, _ = factor.linearize(values).jacobian()
+        np.testing.assert_allclose(factor.unwhitenedError(values), e[n], atol=1e-12)
+        np.testing.assert_allclose(A, J[n] @ T, atol=1e-9)
+
+        def error(*blocks, factor=factor):
+            perturbed = gtsam.Values()
+            for key, block in zip(LEG_KEYS, blocks, strict=True):
+                perturbed.insert(key, block)
+            return factor.unwhitenedError(perturbed)
+
+        phi = [values.atVector(k) for k in LEG_KEYS]
+        for i in range(6):
+            numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
+            np.testing.assert_allclose(A[:, 8 * i : 8 * i + 8], numeric, atol=1e-5, rtol=1e-6)

@@ -192,3 +192,41 @@ def test_tiny_angle_span_warns_about_radians(paper):
     )
     r = calibrate(c.session)
     assert any("radians" in w for w in r.warnings)
+
+
+def _with_scale_errors(paper, seed, n_samples=80, ds_range=5e-4):
+    from kinematics.inverse import leg_lengths
+
+    c = _campaign(paper, seed=seed, n_samples=n_samples)
+    rng = np.random.default_rng(seed)
+    theta = np.c_[c.true_parameters.reshape(6, 7), rng.uniform(-ds_range, ds_range, 6)].reshape(-1)
+    truth = paper.geometry.with_parameters(theta)
+    return c, theta, truth, replace(c.session, leg_lengths=leg_lengths(truth, c.calibration_poses))
+
+
+def test_48_parameter_model_recovers_scale_errors_exactly(paper):
+    c, theta, _, session = _with_scale_errors(paper, 31)
+    r = calibrate(
+        replace(session, poses=c.calibration_poses), CalibrationOptions(scale_factors=True, prior_sigma_mm=None)
+    )
+    assert r.converged and r.identifiability["rank"] == 48
+    assert np.abs(r.theta - theta).max() < 1e-6
+
+
+def test_48_parameter_model_result_and_accuracy(paper):
+    from kinematics.metrics import commanded_pose_errors
+
+    err42, err48 = [], []
+    for seed in (32, 33, 34):
+        c, _, truth, session = _with_scale_errors(paper, seed)
+        r48 = calibrate(session, CalibrationOptions(scale_factors=True))
+        r42 = calibrate(session)
+        err48.append(commanded_pose_errors(r48.model, truth, c.validation_poses)[0].mean())
+        err42.append(commanded_pose_errors(r42.model, truth, c.validation_poses)[0].mean())
+    doc = r48.to_dict()
+    assert [p["name"] for p in doc["parameters"]][:8] == ["dp1x", "dp1y", "dp1z", "dl1", "db1x", "db1y", "db1z", "ds1"]
+    cov = np.array(doc["covariance"])
+    assert cov.shape == (48, 48) and np.linalg.eigvalsh(cov).min() > 0
+    assert len(doc["model"]["length_scales"]) == 6
+    # scale errors of +-5e-4 (0.3 mm over a 657 mm leg) are what the 42-parameter model cannot absorb
+    assert np.mean(err48) < 0.8 * np.mean(err42)

@@ -57,3 +57,67 @@ def test_residual_jacobian_against_central_differences(paper, rng):
 
         numeric = central_difference(residual_leg_i, theta0[i], 1e-6)
         np.testing.assert_allclose(G[:, i, :], numeric, atol=ATOL)
+
+
+def test_residual_jacobian_with_scale_errors(paper, rng):
+    """The 48-parameter model: an eighth column d r_i / d ds_i, and nominal scales other than 1."""
+    from kinematics.geometry import Geometry
+
+    g = paper.geometry
+    nominal = Geometry(
+        g.platform_joints, g.base_joints, g.length_offsets, g.home_height, 1 + rng.uniform(-1e-3, 1e-3, 6)
+    )
+    poses = workspace_poses(paper, 4, rng)
+    arrays = SampleArrays.build(nominal, leg_lengths(nominal, poses), poses)
+    theta0 = np.c_[rng.uniform(-1, 1, (6, 7)), rng.uniform(-1e-3, 1e-3, 6)]
+
+    def residuals(theta):
+        r, _ = leg_residual_and_jacobian(
+            arrays.R,
+            arrays.offset_vectors,
+            arrays.length_offsets,
+            arrays.measured_lengths,
+            theta,
+            False,
+            arrays.length_scales,
+        )
+        return r
+
+    _, G = leg_residual_and_jacobian(
+        arrays.R,
+        arrays.offset_vectors,
+        arrays.length_offsets,
+        arrays.measured_lengths,
+        theta0,
+        True,
+        arrays.length_scales,
+    )
+    for i in range(6):
+
+        def leg_i(t, i=i):
+            theta = theta0.copy()
+            theta[i] = t
+            return residuals(theta)[:, i]
+
+        numeric = central_difference(leg_i, theta0[i], 1e-7)
+        np.testing.assert_allclose(G[:, i, :], numeric, atol=1e-5, rtol=1e-6)
+    # the model with these parameters commands exactly what the residual says
+    model = nominal.with_parameters(theta0.reshape(-1))
+    np.testing.assert_allclose(residuals(theta0), arrays.measured_lengths - leg_lengths(model, poses), atol=1e-9)
+
+
+def test_scaled_geometry_round_trip(paper, rng):
+    theta = np.zeros(48)
+    theta.reshape(6, 8)[:, 7] = rng.uniform(-1e-3, 1e-3, 6)
+    g = paper.geometry.with_parameters(theta)
+    assert np.all(g.length_scales != 1.0) and "length_scales" in g.to_dict()
+    from kinematics.forward import forward_kinematics
+    from kinematics.geometry import Geometry
+
+    assert Geometry.from_dict(g.to_dict()).length_scales.tolist() == g.length_scales.tolist()
+    poses = workspace_poses(paper, 200, rng)
+    fk = forward_kinematics(g, leg_lengths(g, poses))
+    assert fk.converged.all() and np.abs(fk.poses - poses).max() < 1e-9
+    J = dl_dq(g, poses[:3])
+    for k, q in enumerate(poses[:3]):
+        np.testing.assert_allclose(J[k], central_difference(lambda x: leg_lengths(g, x), q, 1e-6), atol=ATOL)
