@@ -126,12 +126,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _validation_summary(model: Geometry, nominal: Geometry, validation_path: str, truth_path: str | None) -> dict:
+def _validation_summary(
+    model: Geometry, nominal: Geometry, validation_path: str, truth_path: str | None, registration=None
+) -> dict:
     from factors.validation import validate_model
 
     validation = load_session(validation_path)
     truth = load_model(truth_path) if truth_path else None
-    return validate_model(model, nominal, validation, truth)
+    return wrap(validation_path, validate_model, model, nominal, validation, truth, registration)
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -162,7 +164,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"subcal: calibrating {session.n_samples} samples ({options.method}) ...", file=sys.stderr)
     result = wrap(args.session, calibrate, session, options)
     if args.validation:
-        result.validation = _validation_summary(result.model, result.nominal, args.validation, args.truth)
+        result.validation = _validation_summary(
+            result.model, result.nominal, args.validation, args.truth, result.registration
+        )
     doc = sanitize(result.to_dict())
     write_json(doc, args.output)
     if args.report:
@@ -181,7 +185,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         if isinstance(doc, dict) and "nominal" in doc
         else load_session(args.validation).geometry
     )
-    write_json(_validation_summary(model, nominal, args.validation, args.truth), args.output)
+    registration = doc.get("registration") if isinstance(doc, dict) else None
+    write_json(_validation_summary(model, nominal, args.validation, args.truth, registration), args.output)
     return 0
 
 

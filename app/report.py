@@ -163,6 +163,13 @@ def render_report(result: dict[str, Any], previous: dict[str, Any] | None = None
         ("rank", ident.get("rank")),
         ("condition number", ident.get("condition_number")),
     ]
+    reg = result.get("registration")
+    if reg:
+        rows += [
+            ("base_T_tracker (mm, deg)", " ".join(f"{v:.4f}" for v in reg["base_T_tracker"])),
+            ("platform_T_target (mm, deg)", " ".join(f"{v:.4f}" for v in reg["platform_T_target"])),
+            ("gauge", reg["gauge"]),
+        ]
     if val:
         basis = val.get("basis", "")
         nominal = val.get("nominal", {})

@@ -97,7 +97,9 @@ class SessionCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/sessions`` as JSON (CSV is accepted too)."""
 
     geometry: GeometryDoc | PresetRef | str | None = Field(None, description="default: the actuator's")
-    frame: Literal["base"] = Field("base", description="poses are given in the base frame")
+    frame: Literal["base", "tracker"] = Field(
+        "base", description="'base': platform poses in the base frame; 'tracker': target poses in the tracker frame"
+    )
     legs: LegUnits | None = None
     noise: NoiseDoc
     samples: list[SampleDoc] = Field(min_length=1)

@@ -155,6 +155,7 @@ class CalibrationResult:
     validation: dict[str, Any] | None = None
     covariance_method: str = "gtsam.Marginals"
     stage_iterations: dict[str, int] = field(default_factory=dict)
+    registration: dict[str, Any] | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -216,6 +217,7 @@ class CalibrationResult:
             "converged": self.converged,
             "iterations": self.iterations,
             "stage_iterations": self.stage_iterations,
+            **({"registration": self.registration} if self.registration else {}),
             "final_error": self.final_error,
             "variance_factor": self.variance_factor,
             "samples": self.sample_reports(),
@@ -418,6 +420,10 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
             the noise (unit or frame mistakes); rank deficiency with priors off.
     """
     options = options or CalibrationOptions()
+    if session.frame == "tracker":
+        from factors.registration import calibrate_tracker
+
+        return calibrate_tracker(session, options)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     noise_model = None

@@ -34,7 +34,15 @@ def whitening_matrices(geometry: Geometry, poses: np.ndarray, noise: Noise) -> n
     Returns:
         (N, 6, 6) matrices ``W`` with ``W C W^T = I``.
     """
-    J = dl_dq(geometry, poses)
+    return whitening_from_jacobians(dl_dq(geometry, poses), noise)
+
+
+def whitening_from_jacobians(J: np.ndarray, noise: Noise) -> np.ndarray:
+    """(N, 6, 6) whitening matrices for leg residuals with (N, 6, 6) Jacobians ``J`` w.r.t. the noisy pose.
+
+    ``J`` is d(leg lengths)/d(measured pose parameters) (mm/mm, mm/rad), in
+    whichever frame the pose was measured (the base frame, or the tracker's).
+    """
     J_inv = np.linalg.inv(J)
     sigma = noise.pose_sigmas
     if noise.leg_length_mm == 0.0:

@@ -131,6 +131,7 @@ def parse_pose(value: Any, field_name: str) -> np.ndarray:
 
 
 LEG_UNITS = ("mm", "rev", "count")
+FRAMES = ("base", "tracker")
 
 
 def parse_leg_units(block: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -168,8 +169,10 @@ class Session:
         geometry: nominal model the calibration starts from.
         noise: 1-sigma measurement noise.
         leg_lengths: (N, 6) commanded leg lengths, mm.
-        poses: (N, 6) measured poses in the base frame (mm, rad).
+        poses: (N, 6) measured poses (mm, rad): the platform in the base frame, or with
+            ``frame == "tracker"`` the target in the tracker's frame.
         metadata: free-form JSON object.
+        frame: ``"base"`` or ``"tracker"``.
     """
 
     geometry: Geometry
@@ -177,6 +180,7 @@ class Session:
     leg_lengths: np.ndarray
     poses: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    frame: str = "base"
 
     @property
     def n_samples(self) -> int:
@@ -186,7 +190,7 @@ class Session:
     def to_dict(self) -> dict[str, Any]:
         """The SPEC section 2 Session document (mm, deg)."""
         poses_deg = poses_rad_to_deg(self.poses)
-        return {
+        doc = {
             "geometry": self.geometry.to_dict(),
             "noise": self.noise.to_dict(),
             "samples": [
@@ -195,6 +199,9 @@ class Session:
             ],
             "metadata": self.metadata,
         }
+        if self.frame != "base":
+            doc["frame"] = self.frame
+        return doc
 
     @classmethod
     def from_dict(cls, doc: Any, default_geometry: Geometry | None = None, max_samples: int | None = None) -> Session:
@@ -224,11 +231,11 @@ class Session:
             raise InputError("noise", "required: {position_mm, orientation_deg} 1-sigma values")
         noise = Noise.from_dict(doc["noise"])
         frame = doc.get("frame", "base")
-        if frame != "base":
+        if frame not in FRAMES:
             raise InputError(
                 "frame",
-                f"{frame!r} is not supported: only 'base' (poses of the platform frame in the base frame) is "
-                "implemented; tracker-frame registration is not available yet",
+                f"unknown frame {frame!r}: 'base' (platform poses in the base frame) or 'tracker' "
+                "(target poses in the tracker's frame, registered during the calibration)",
             )
         scale, zero = parse_leg_units(doc.get("legs"))
         samples = doc.get("samples")
@@ -258,4 +265,4 @@ class Session:
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):
             raise InputError("metadata", "expected a JSON object")
-        return cls(geometry, noise, legs, poses, metadata)
+        return cls(geometry, noise, legs, poses, metadata, frame)

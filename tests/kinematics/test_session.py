@@ -122,7 +122,7 @@ def test_bad_legs_blocks(session_doc, legs, field):
     assert info.value.field == field
 
 
-def test_tracker_frame_is_refused_clearly(session_doc):
-    with pytest.raises(InputError, match="not supported") as info:
-        Session.from_dict(dict(session_doc, frame="tracker"))
+def test_unknown_frame_is_refused_clearly(session_doc):
+    with pytest.raises(InputError, match="unknown frame") as info:
+        Session.from_dict(dict(session_doc, frame="camera"))
     assert info.value.field == "frame"
