@@ -126,40 +126,28 @@ class CalibrationGraph:
         """Unweighted whitened residuals and Jacobian of all samples (vectorised).
 
         Args:
-            theta: (42,) parameters, mm.
+            theta: (n,) parameters (n = 42 or 48), mm.
             want_jacobian: also return the Jacobian.
 
         Returns:
-            ((N, 6) whitened residuals ``W r``, (N, 6, 42) ``d(W r)/dtheta`` or None).
+            ((N, 6) whitened residuals ``W r``, (N, 6, n) ``d(W r)/dtheta`` or None).
         """
-        a = self.arrays
-        r, G = leg_residual_and_jacobian(
-            a.R,
-            a.offset_vectors,
-            a.length_offsets,
-            a.measured_lengths,
-            theta.reshape(N_LEGS, self.per_leg),
-            want_jacobian,
-            a.length_scales,
-        )
+        r, G = self._raw(theta, want_jacobian)
         e = np.einsum("nij,nj->ni", self.W, r)
         if G is None:
             return e, None
         return e, self.W @ stacked_jacobian(G)
 
     def leg_residuals(self, theta: np.ndarray) -> np.ndarray:
-        """(N, 6) leg-length residuals ``l - l_model`` at ``theta`` (42,), mm."""
+        """(N, 6) leg-length residuals ``l - l_model`` at ``theta`` (n,), mm."""
+        return self._raw(theta, False)[0]
+
+    def _raw(self, theta: np.ndarray, want_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
         a = self.arrays
-        r, _ = leg_residual_and_jacobian(
-            a.R,
-            a.offset_vectors,
-            a.length_offsets,
-            a.measured_lengths,
-            theta.reshape(N_LEGS, self.per_leg),
-            False,
-            a.length_scales,
+        blocks = theta.reshape(N_LEGS, self.per_leg)
+        return leg_residual_and_jacobian(
+            a.R, a.offset_vectors, a.length_offsets, a.measured_lengths, blocks, want_jacobian, a.length_scales
         )
-        return r
 
     @property
     def prior_information(self) -> np.ndarray:

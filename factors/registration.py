@@ -33,7 +33,7 @@ import numpy as np
 
 from factors.graph import CalibrationGraph
 from factors.leg_factor import LEG_KEYS
-from factors.solver import CalibrationOptions, CalibrationResult, calibrate
+from factors.solver import CalibrationOptions, CalibrationResult, calibrate, lm_params
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import N_LEGS, PARAMS_PER_LEG, Geometry
@@ -241,10 +241,7 @@ def calibrate_tracker(session: Session, options: CalibrationOptions | None = Non
     result = cal.values_from_theta(first.theta)
     result.insert(KEY_X, gtsam.Pose3(X0))
     result.insert(KEY_Y, gtsam.Pose3(Y0))
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(int(options.max_iterations))
-    params.setRelativeErrorTol(options.relative_error_tol)
-    params.setAbsoluteErrorTol(options.absolute_error_tol)
+    params = lm_params(options)
 
     def whitened(values: gtsam.Values) -> np.ndarray:
         W[...] = W0

@@ -390,7 +390,8 @@ def _joint_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -
     return (Vt.T / s**2) @ Vt, "svd of the linearised graph (Marginals: ill-conditioned)"
 
 
-def _lm_params(options: CalibrationOptions) -> gtsam.LevenbergMarquardtParams:
+def lm_params(options: CalibrationOptions) -> gtsam.LevenbergMarquardtParams:
+    """GTSAM LM parameters from the options (iterations, tolerances, initial damping)."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(options.max_iterations))
     params.setRelativeErrorTol(options.relative_error_tol)
@@ -469,7 +470,7 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     t2 = time.perf_counter()
     converged, iterations, values = True, 0, cal.values_from_theta(theta)
     for _ in range(3):  # rerun only if the kept set changes at the LM solution
-        optimizer = gtsam.LevenbergMarquardtOptimizer(cal.graph, values, _lm_params(options))
+        optimizer = gtsam.LevenbergMarquardtOptimizer(cal.graph, values, lm_params(options))
         values = optimizer.optimize()
         iterations += optimizer.iterations()
         converged = optimizer.iterations() < options.max_iterations
