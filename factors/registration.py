@@ -33,7 +33,7 @@ import numpy as np
 
 from factors.graph import CalibrationGraph
 from factors.leg_factor import LEG_KEYS
-from factors.solver import CalibrationOptions, CalibrationResult, calibrate, lm_params
+from factors.solver import MIN_SAMPLES, CalibrationOptions, CalibrationResult, calibrate, lm_params
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import N_LEGS, PARAMS_PER_LEG, Geometry
@@ -201,6 +201,8 @@ def calibrate_tracker(session: Session, options: CalibrationOptions | None = Non
     if options.scale_factors:
         raise InputError("options.scale_factors", "the 48-parameter model is not available with frame 'tracker'")
     nominal = session.geometry
+    if session.n_samples < MIN_SAMPLES:
+        raise InputError("samples", f"{session.n_samples} samples: at least {MIN_SAMPLES} are needed")
     M = pose_matrix(session.poses)
     fk = forward_kinematics(nominal, session.leg_lengths)
     if not fk.converged.all():

@@ -174,3 +174,12 @@ def test_tracker_session_document_result_report_and_validation(tmp_path):
     # measured validation through the estimated registration: FK of the legs lands on the measured poses
     assert result["validation"]["basis"] == "measured" and result["validation"]["position_mm"]["mean"] < 0.05
     assert "base_T_tracker" in render_report(result)
+
+
+def test_too_few_tracker_samples_is_an_input_error():
+    from kinematics.errors import InputError
+
+    tracker, *_ = _tracker_campaign(9)
+    few = replace(tracker, leg_lengths=tracker.leg_lengths[:3], poses=tracker.poses[:3])
+    with pytest.raises(InputError, match="at least 7"):
+        calibrate(few)
