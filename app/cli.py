@@ -15,6 +15,7 @@ import numpy as np
 
 from app.documents import (
     DocumentError,
+    design_document,
     load_model,
     load_session,
     parse_column_map,
@@ -230,18 +231,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
         raise DocumentError("arguments", "", str(exc)) from None
     write_json(design_document(d), args.output)
     return 0
-
-
-def design_document(d) -> dict[str, Any]:
-    """The design output: ``{"poses": [[x, y, z, roll, pitch, yaw]]}`` (mm, deg) plus figures."""
-    return {
-        "poses": poses_rad_to_deg(d.poses).tolist(),
-        "criterion": d.criterion,
-        "log_det_information": d.log_det,
-        "predicted_rms_position_error_mm": d.predicted_rms_mm,
-        "candidates": d.n_candidates,
-        "exchanges": d.exchanges,
-    }
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import numpy as np
 
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry
+from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Noise, Session
 
 CSV_COLUMNS = ("l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw")
@@ -207,3 +208,15 @@ def poses_from_doc(doc: Any, source: str, key: str = "poses") -> np.ndarray:
         if not np.all(np.isfinite(out[k])):
             raise DocumentError(source, f"{key}[{k}]", "values must be finite")
     return out
+
+
+def design_document(d) -> dict[str, Any]:
+    """The design output: ``{"poses": [[x, y, z, roll, pitch, yaw]]}`` (mm, deg) plus figures."""
+    return {
+        "poses": poses_rad_to_deg(d.poses).tolist(),
+        "criterion": d.criterion,
+        "log_det_information": d.log_det,
+        "predicted_rms_position_error_mm": d.predicted_rms_mm,
+        "candidates": d.n_candidates,
+        "exchanges": d.exchanges,
+    }

@@ -245,25 +245,31 @@ def calibrate_tracker(session: Session, options: CalibrationOptions | None = Non
     result.insert(KEY_Y, gtsam.Pose3(Y0))
     params = lm_params(options)
 
-    def whitened(values: gtsam.Values) -> np.ndarray:
+    def unweighted(values: gtsam.Values) -> np.ndarray:
+        """(N, 6) whitened residuals with every component kept; the factors' weights are left as they were."""
+        saved = W.copy()
         W[...] = W0
-        return np.array([graph.at(n).unwhitenedError(values) for n in range(session.n_samples)])
+        e = np.array([graph.at(n).unwhitenedError(values) for n in range(session.n_samples)])
+        W[...] = saved
+        return e
+
+    def kept(values: gtsam.Values) -> np.ndarray:
+        return (np.abs(unweighted(values)) <= options.tukey_c).astype(float)
 
     # The outliers were found on tracker components mapped into the base frame; decide them again
     # on the tracker-frame components themselves, at the joint solution, until the kept set settles.
-    weights = (np.abs(whitened(result)) <= options.tukey_c).astype(float)
+    weights = kept(result)
     iterations = 0
     for _ in range(5):
         W[...] = W0 * np.sqrt(weights)[:, :, None]
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, result, params)
         result = optimizer.optimize()
         iterations += optimizer.iterations()
-        new_weights = (np.abs(whitened(result)) <= options.tukey_c).astype(float)
-        W[...] = W0 * np.sqrt(weights)[:, :, None]
+        new_weights = kept(result)
         if np.array_equal(new_weights, weights):
             break
         weights = new_weights
-        W[...] = W0 * np.sqrt(weights)[:, :, None]
+    W[...] = W0 * np.sqrt(weights)[:, :, None]
     theta = cal.theta_from_values(result)
     warnings = list(first.warnings)
     converged = optimizer.iterations() < options.max_iterations
@@ -279,10 +285,9 @@ def calibrate_tracker(session: Session, options: CalibrationOptions | None = Non
         covariance = np.full((42, 42), np.nan)
         cov_X = cov_Y = np.full((6, 6), np.nan)
     X, Y = result.atPose3(KEY_X).matrix(), result.atPose3(KEY_Y).matrix()
-    e = whitened(result)
-    W[...] = W0 * np.sqrt(weights)[:, :, None]
-    kept = weights > 0
-    dof = int(kept.sum()) - 42  # 42 + 12 unknowns, 12 fixed by the gauge
+    e = unweighted(result)
+    kept_mask = weights > 0
+    dof = int(kept_mask.sum()) - 42  # 42 + 12 unknowns, 12 fixed by the gauge
     registration: dict[str, Any] = {
         "frame": "tracker",
         "gauge": "base and platform frames fixed to the nominal joints (centroid and mean orientation)",
@@ -302,7 +307,7 @@ def calibrate_tracker(session: Session, options: CalibrationOptions | None = Non
         converged=bool(converged and first.converged),
         iterations=first.iterations + iterations,
         final_error=float(optimizer.error()),
-        variance_factor=float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan"),
+        variance_factor=float(np.sum(e[kept_mask] ** 2) / dof) if dof > 0 else float("nan"),
         warnings=warnings,
         covariance_method="gtsam.Marginals (joint with base_T_tracker, platform_T_target)",
         registration=registration,

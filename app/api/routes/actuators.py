@@ -116,7 +116,7 @@ def drift(
 @router.post("/{actuator_id}/designs", response_model=DesignPublic)
 def design(actuator_id: Id, body: DesignCreate, db: SessionDep) -> dict:
     """Choose poses that identify the parameters best (mm, deg), within the actuator's workspace."""
-    from app.cli import design_document
+    from app.documents import design_document
     from kinematics.design import design_poses
     from kinematics.geometry import workspace_for
     from kinematics.session import Noise
