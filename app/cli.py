@@ -1,89 +1,75 @@
-"""The ``subcal`` command line (SPEC section 4). JSON in and out, mm and deg.
+"""The ``subcal`` command line (docs/formats.md). JSON in and out, mm and deg.
 
 Exit codes: 0 success, 2 bad input (one line on stderr naming file, field and
 sample index; no traceback), 1 a failure that is not the user's input.
+The commands are thin: file handling is :mod:`app.cli_files`, the work is
+:mod:`app.services` (shared with the REST service).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
-from app.documents import (
+from app import services
+from app.cli_files import (
     DocumentError,
-    design_document,
     load_model,
+    load_result,
     load_session,
-    parse_column_map,
-    poses_from_doc,
     read_json,
-    sanitize,
     wrap,
     write_json,
+    write_text,
 )
+from app.formats import parse_column_map, rows_from_doc
 from kinematics.errors import InputError
-from kinematics.forward import forward_kinematics
-from kinematics.geometry import PARAMETER_NAMES, PRESETS, Geometry, get_preset
-from kinematics.inverse import leg_lengths
-from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
+from kinematics.geometry import get_preset
 from kinematics.session import Noise
-from kinematics.simulate import NOISE_LEVELS, noise_for_level, simulate_campaign
+
+NOISE_LEVELS = ("high", "low", "mid")
+
+
+def note(message: str) -> None:
+    """One line of information on stderr."""
+    print(f"subcal: {message}", file=sys.stderr)
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:
-    write_json(
-        [
-            {
-                "name": p.name,
-                "description": p.description,
-                "geometry": p.geometry.to_dict(),
-                "workspace": p.workspace.to_dict(),
-            }
-            for p in PRESETS.values()
-        ],
-        args.output,
-    )
+    write_json(services.presets(), args.output)
     return 0
 
 
 def _cmd_ik(args: argparse.Namespace) -> int:
     model = load_model(args.model)
-    poses = poses_deg_to_rad(poses_from_doc(read_json(args.poses), args.poses))
-    write_json({"leg_lengths": leg_lengths(model, poses).tolist()}, args.output)
+    poses = wrap(args.poses, rows_from_doc, read_json(args.poses), "poses")
+    write_json(wrap(args.poses, services.inverse_kinematics, model, poses), args.output)
     return 0
 
 
 def _cmd_fk(args: argparse.Namespace) -> int:
     model = load_model(args.model)
-    lengths = poses_from_doc(read_json(args.leg_lengths), args.leg_lengths, key="leg_lengths")
-    if np.any(lengths <= 0):
-        k = int(np.argmax(np.any(lengths <= 0, axis=1)))
-        raise DocumentError(args.leg_lengths, f"leg_lengths[{k}]", "leg lengths must be positive (mm)")
-    fk = forward_kinematics(model, lengths)
-    poses = poses_rad_to_deg(fk.poses)
-    write_json(
-        {
-            "poses": [p.tolist() if ok else None for p, ok in zip(poses, fk.converged, strict=True)],
-            "converged": fk.converged.tolist(),
-        },
-        args.output,
-    )
-    bad = np.flatnonzero(~fk.converged)
-    if bad.size:
+    lengths = wrap(args.leg_lengths, rows_from_doc, read_json(args.leg_lengths), "leg_lengths")
+    doc = wrap(args.leg_lengths, services.forward_kinematics, model, lengths)
+    write_json(doc, args.output)
+    bad = [k for k, ok in enumerate(doc["converged"]) if not ok]
+    if bad:
         raise DocumentError(
             args.leg_lengths,
             f"leg_lengths[{bad[0]}]",
-            f"no pose of the model reaches these leg lengths (mm); {bad.size} of {len(fk.converged)} unreachable",
+            f"no pose of the model reaches these leg lengths (mm); {len(bad)} of {len(doc['converged'])} unreachable",
         )
     return 0
 
 
 def truth_document(campaign, scale: float, seed: int) -> dict[str, Any]:
     """The ``--truth`` file of a simulated campaign: true parameters and geometry (mm)."""
+    from kinematics.geometry import PARAMETER_NAMES
+    from kinematics.rotations import poses_rad_to_deg
+
     return {
         "geometry": campaign.truth.to_dict(),
         "parameters": [
@@ -97,6 +83,8 @@ def truth_document(campaign, scale: float, seed: int) -> dict[str, Any]:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from kinematics.simulate import noise_for_level, simulate_campaign
+
     preset = wrap("--preset", get_preset, args.preset, "preset")
     try:
         noise = noise_for_level(args.noise_level, args.sigma_reading)
@@ -124,121 +112,120 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         validation["geometry"] = {"preset": preset.name}
         validation["metadata"].update(meta)
         write_json(validation, args.validation)
+    note(
+        f"simulated {args.samples} samples of the {preset.name!r} preset (scale {args.scale:g}, {args.noise_level} "
+        f"noise, seed {args.seed})" + (f" -> {args.output}" if args.output not in (None, "-") else "")
+    )
     return 0
 
 
-def _validation_summary(
-    model: Geometry, nominal: Geometry, validation_path: str, truth_path: str | None, registration=None
-) -> dict:
-    from factors.validation import validate_model
-
-    validation = load_session(validation_path)
-    truth = load_model(truth_path) if truth_path else None
-    return wrap(validation_path, validate_model, model, nominal, validation, truth, registration)
+def _noise_from_args(args: argparse.Namespace) -> Noise | None:
+    if args.position_sigma_mm is None and args.orientation_sigma_deg is None:
+        return None
+    return wrap(
+        "arguments",
+        Noise,
+        args.position_sigma_mm if args.position_sigma_mm is not None else float("nan"),
+        args.orientation_sigma_deg if args.orientation_sigma_deg is not None else float("nan"),
+        args.leg_sigma_mm,
+    )
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from app.report import render_report
-    from factors.solver import CalibrationOptions, calibrate
+    from factors.options import CalibrationOptions
 
     geometry = load_model(args.geometry) if args.geometry else None
-    noise = None
-    if args.position_sigma_mm is not None or args.orientation_sigma_deg is not None:
-        noise = wrap(
-            "arguments",
-            Noise,
-            args.position_sigma_mm if args.position_sigma_mm is not None else float("nan"),
-            args.orientation_sigma_deg if args.orientation_sigma_deg is not None else float("nan"),
-            args.leg_sigma_mm,
-        )
-    session = load_session(args.session, geometry, noise, parse_column_map(args.csv_columns, "--csv-columns"))
+    columns = wrap("--csv-columns", parse_column_map, args.csv_columns, "--csv-columns")
+    session = load_session(args.session, geometry, _noise_from_args(args), columns)
     prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
     options = wrap(
         "arguments",
-        CalibrationOptions,
-        method=args.method,
-        prior_sigma_mm=prior,
-        huber_k=args.huber_k,
-        scale_factors=args.scale_factors,
+        CalibrationOptions.from_dict,
+        {
+            "method": args.method,
+            "prior_sigma_mm": prior,
+            "huber_k": args.huber_k,
+            "scale_factors": args.scale_factors,
+        },
     )
     if sys.stderr.isatty() and session.n_samples > 2000:
-        print(f"subcal: calibrating {session.n_samples} samples ({options.method}) ...", file=sys.stderr)
-    result = wrap(args.session, calibrate, session, options)
+        note(f"calibrating {session.n_samples} samples ({options.method}) ...")
+    result = wrap(args.session, services.calibrate, session, options)
     if args.validation:
-        result.validation = _validation_summary(
-            result.model, result.nominal, args.validation, args.truth, result.registration
-        )
-    doc = sanitize(result.to_dict())
-    write_json(doc, args.output)
+        validation = load_session(args.validation)
+        truth = load_model(args.truth) if args.truth else None
+        result = result.with_validation(wrap(args.validation, services.validate, result, validation, truth))
+    write_json(result.to_dict(), args.output)
     if args.report:
-        with open(args.report, "w") as fh:
-            fh.write(render_report(doc))
+        write_text(services.report_html(result), args.report)
     for warning in result.warnings:
-        print(f"subcal: warning: {warning}", file=sys.stderr)
+        note(f"warning: {warning}")
+    rejected = int((result.weights == 0).sum())
+    note(
+        f"calibrated {session.n_samples} samples ({options.method}): "
+        f"{'converged' if result.converged else 'NOT converged'}, {rejected} of {result.weights.size} pose "
+        f"components rejected, variance factor {result.variance_factor:.3g}"
+        + (f" -> {args.output}" if args.output not in (None, "-") else "")
+    )
     return 0
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     doc = read_json(args.result)
-    model = load_model(args.result)
-    nominal = (
-        wrap(args.result, Geometry.from_dict, doc["nominal"], "nominal")
-        if isinstance(doc, dict) and "nominal" in doc
-        else load_session(args.validation).geometry
-    )
-    registration = doc.get("registration") if isinstance(doc, dict) else None
-    write_json(_validation_summary(model, nominal, args.validation, args.truth, registration), args.output)
+    if isinstance(doc, dict) and "parameters" in doc:
+        result = load_result(args.result)
+    else:  # a bare Geometry: validate it against the session's nominal
+        from factors.validation import validate_model
+
+        model = load_model(args.result)
+        session = load_session(args.validation)
+        truth = load_model(args.truth) if args.truth else None
+        validation = wrap(args.validation, validate_model, model, session.geometry, session, truth)
+        write_json(validation.to_dict(), args.output)
+        return 0
+    session = load_session(args.validation)
+    truth = load_model(args.truth) if args.truth else None
+    write_json(wrap(args.validation, services.validate, result, session, truth).to_dict(), args.output)
     return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from app.report import render_report
-
-    doc = read_json(args.result)
-    if not isinstance(doc, dict) or "parameters" not in doc or "covariance" not in doc:
-        raise DocumentError(args.result, "", "not a calibration Result document (no parameters/covariance)")
-    previous = read_json(args.previous) if args.previous else None
-    html = wrap(args.previous or args.result, render_report, doc, previous)
-    if args.output in (None, "-"):
-        sys.stdout.write(html)
-    else:
-        with open(args.output, "w") as fh:
-            fh.write(html)
+    result = load_result(args.result)
+    previous = load_result(args.previous) if args.previous else None
+    html = wrap(args.previous or args.result, services.report_html, result, previous)
+    write_text(html, args.output)
     return 0
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from kinematics.design import design_poses
+    from kinematics.simulate import noise_for_level
 
     preset = wrap("--preset", get_preset, args.preset, "preset")
     noise = noise_for_level(args.noise_level, args.sigma_reading)
     stroke = None
     if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
         stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
-    try:
-        d = design_poses(
-            preset.geometry,
-            preset.workspace,
-            noise,
-            args.samples,
-            scale=args.scale,
-            criterion=args.criterion,
-            n_candidates=args.candidates,
-            stroke_mm=stroke,
-            seed=args.seed,
-        )
-    except ValueError as exc:
-        raise DocumentError("arguments", "", str(exc)) from None
-    write_json(design_document(d), args.output)
+    doc = wrap(
+        "arguments",
+        services.design,
+        preset.geometry,
+        preset.workspace,
+        noise,
+        args.samples,
+        scale=args.scale,
+        criterion=args.criterion,
+        candidates=args.candidates,
+        stroke_mm=stroke,
+        seed=args.seed,
+    )
+    write_json(doc, args.output)
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from factors.drift import compare
-
-    a, b = read_json(args.a), read_json(args.b)
+    a, b = load_result(args.a), load_result(args.b)
     try:
-        doc = compare(a, b)
+        doc = services.drift(a, b)
     except InputError as exc:
         source = args.a if exc.field.startswith("a") else args.b
         raise DocumentError(source, exc.field, exc.message) from None
@@ -247,9 +234,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks import run_bench
-
-    return run_bench(args)
+    # The benchmarks are not part of the product: run them as their own module.
+    command = [sys.executable, "-m", "benchmarks", *args.bench_args]
+    sys.stdout.flush()
+    os.execv(sys.executable, command)
+    return 1  # pragma: no cover
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -285,12 +274,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=_cmd_fk)
 
-    p = sub.add_parser("simulate", help="simulate a measurement session (SPEC section 6)")
+    p = sub.add_parser("simulate", help="simulate a measurement session (docs/formats.md, accuracy protocol)")
     p.add_argument("--preset", default="paper")
     p.add_argument("--samples", type=int, default=50)
     p.add_argument("--validation-samples", type=int, default=30)
     p.add_argument("--scale", type=float, default=1.0, help="workspace scale (1, 0.5, 0.2, 0.1)")
-    p.add_argument("--noise-level", choices=sorted(NOISE_LEVELS), default="mid")
+    p.add_argument("--noise-level", choices=NOISE_LEVELS, default="mid")
     p.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3, help='the paper\'s "+-" is this many sigma')
     p.add_argument("--impulse-probability", type=float, default=0.05)
     p.add_argument("--seed", type=int, default=0)
@@ -299,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--validation", help="write held-out validation samples here")
     p.set_defaults(fn=_cmd_simulate)
 
-    p = sub.add_parser("calibrate", help="estimate the 42 parameters of a session")
+    p = sub.add_parser("calibrate", help="estimate the parameters of a session")
     p.add_argument("session", help="Session JSON (or .csv, or - for stdin)")
     p.add_argument("-o", "--output", default="-")
     p.add_argument("--method", choices=("robust", "huber", "least-squares"), default="robust")
@@ -309,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", help="also write the HTML report here")
     p.add_argument("--validation", help="held-out Session to fill the result's validation block")
     p.add_argument("--truth", help="truth file: validation by the paper's metric")
-    p.add_argument("--geometry", help="for CSV sessions: Geometry file or preset name")
+    p.add_argument("--geometry", help="Geometry file or preset name: for CSV sessions and sessions without one")
     p.add_argument("--position-sigma-mm", type=float, help="for CSV sessions")
     p.add_argument("--orientation-sigma-deg", type=float, help="for CSV sessions")
     p.add_argument("--leg-sigma-mm", type=float, default=0.0, help="for CSV sessions")
@@ -336,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=50)
     p.add_argument("--scale", type=float, default=1.0, help="workspace scale of the measurable region")
     p.add_argument("--criterion", choices=("d-optimal", "validation"), default="d-optimal")
-    p.add_argument("--noise-level", choices=sorted(NOISE_LEVELS), default="mid")
+    p.add_argument("--noise-level", choices=NOISE_LEVELS, default="mid")
     p.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3)
     p.add_argument("--candidates", type=int, default=2000)
     p.add_argument("--stroke-min-mm", type=float)
@@ -351,19 +340,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=_cmd_compare)
 
-    p = sub.add_parser("bench", help="benchmarks: kinematics, speed, paper, service, memory")
-    p.add_argument("which", choices=("kinematics", "speed", "paper", "service", "memory", "design"))
-    p.add_argument("--trials", type=int, default=20)
-    p.add_argument("--json", help="write every number here")
-    p.add_argument("--markdown", help="write the figures as a Markdown section here")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--scheduler", help="Dask distributed scheduler address (bench paper)")
-    p.add_argument("--quick", action="store_true", help="one cell, for tests")
+    p = sub.add_parser(
+        "bench",
+        help="benchmarks: kinematics, speed, paper, service, memory, design (python -m benchmarks --help)",
+        add_help=False,
+    )
+    p.add_argument("bench_args", nargs=argparse.REMAINDER)
     p.set_defaults(fn=_cmd_bench)
 
     p = sub.add_parser("serve", help="run the REST service")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--host", default=os.environ.get("SUBCAL_HOST", "127.0.0.1"))
+    p.add_argument("--port", type=int, default=int(os.environ.get("SUBCAL_PORT", "8000")))
     p.set_defaults(fn=_cmd_serve)
 
     p = sub.add_parser("worker", help="run a job worker on the shared database")
@@ -376,10 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
-    except DocumentError as exc:
-        print(f"subcal: error: {exc}", file=sys.stderr)
-        return 2
-    except InputError as exc:
+    except (DocumentError, InputError) as exc:
         print(f"subcal: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

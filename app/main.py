@@ -8,19 +8,21 @@ import time
 import uuid
 from contextlib import asynccontextmanager
 
-from fastapi import Depends, FastAPI
+from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 from pydantic.json_schema import models_json_schema
 
 from app.api import problems
-from app.api.deps import require_token
-from app.api.routes import actuators, calibrations, health, presets, sessions, ui
+from app.api.main import api_router
+from app.api.routes import health, ui
 from app.core.config import Settings, get_settings
 from app.core.metrics import Metrics
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
+from app.jobs.interactive import InteractivePool
 from app.schemas import Problem, SessionCreate
 from kinematics import __version__
 
@@ -131,6 +133,11 @@ class _BodyTooLarge(Exception):
     pass
 
 
+def operation_id(route: APIRoute) -> str:
+    """Operation ids from tag and route name (``actuators-create_actuator``), as the full-stack template does."""
+    return f"{route.tags[0]}-{route.name}" if route.tags else route.name
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app: database, token, job dispatcher (in the lifespan), routers, error handlers."""
     settings = settings or get_settings()
@@ -156,12 +163,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             dispatcher = Dispatcher(settings, app.state.sessionmaker, on_finished=app.state.metrics.job_finished)
             dispatcher.start()
         app.state.dispatcher = dispatcher
+        app.state.interactive = InteractivePool()
         log.info("subcal %s ready (database %s, %d workers)", __version__, engine.dialect.name, settings.workers)
         try:
             yield
         finally:
             if dispatcher is not None:
                 dispatcher.stop()
+            app.state.interactive.close()
             engine.dispose()
 
     app = FastAPI(
@@ -170,17 +179,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description=DESCRIPTION,
         lifespan=lifespan,
         openapi_tags=[{"name": t} for t in ("health", "presets", "actuators", "sessions", "calibrations")],
+        generate_unique_id_function=operation_id,
     )
     app.state.settings = settings
     app.state.metrics = Metrics()
     problems.install(app)
 
-    auth = [Depends(require_token)]
     app.include_router(health.router)
-    app.include_router(presets.router, dependencies=auth)
-    app.include_router(actuators.router, dependencies=auth)
-    app.include_router(sessions.router, dependencies=auth)
-    app.include_router(calibrations.router, dependencies=auth)
+    app.include_router(api_router)
     app.include_router(ui.router)
 
     @app.middleware("http")

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from factors.result import CalibrationResult
 from factors.robust import OUTLIER_NORM_6D
 from kinematics.bound import expected_validation_errors
 from kinematics.geometry import Geometry, workspace_for
@@ -61,9 +62,9 @@ def _figure_correlation(names: list[str], cov: np.ndarray) -> str:
     return _png(fig)
 
 
-def _figure_residuals(samples: list[dict[str, Any]]) -> str:
-    norms = np.array([s.get("whitened_norm", np.nan) for s in samples], dtype=float)
-    outlier = np.array([s["outlier"] for s in samples], dtype=bool)
+def _figure_residuals(result: CalibrationResult) -> str:
+    norms = np.linalg.norm(result.whitened_residuals, axis=1)
+    outlier = result.outliers
     fig, ax = plt.subplots(figsize=(11, 3))
     idx = np.arange(norms.size)
     ax.bar(idx[~outlier], norms[~outlier], color="tab:blue", label="inlier")
@@ -111,12 +112,12 @@ def _fmt(value: Any, digits: int = 4) -> str:
     return html.escape(str(value))
 
 
-def _drift_section(result: dict[str, Any], previous: dict[str, Any] | None) -> str:
+def _drift_section(result: CalibrationResult, previous: CalibrationResult | None) -> str:
     if previous is None:
         return ""
     from factors.drift import compare
 
-    d = compare(previous, result)
+    d = compare(previous, result).to_dict()
     verdict = "changed" if d["changed"] else "no significant change"
     rows = "".join(
         f"<tr><td>{html.escape(p['name'])}</td><td>{p['difference']:+.4f}</td><td>{p['std']:.4f}</td>"
@@ -131,69 +132,64 @@ def _drift_section(result: dict[str, Any], previous: dict[str, Any] | None) -> s
     )
 
 
-def render_report(result: dict[str, Any], previous: dict[str, Any] | None = None) -> str:
-    """HTML text of the report of a Result document (SPEC section 2), with a drift section against
-    ``previous`` (an earlier Result of the same actuator) when given."""
-    names = [p["name"] for p in result["parameters"]]
-    values = np.array([p["value"] for p in result["parameters"]], dtype=float)
-    std = np.array([p["std"] if p["std"] is not None else np.nan for p in result["parameters"]], dtype=float)
-    cov = np.array(result["covariance"], dtype=float)
-    model = Geometry.from_dict(result["model"], "model")
-    ident = result.get("identifiability", {})
+def render_report(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
+    """HTML text of the report of a result, with a drift section against ``previous``
+    (an earlier result of the same actuator) when given."""
+    names = list(result.names)
+    values, std, cov = result.theta, result.std, result.covariance
+    ident = result.identifiability
     figures = [
         ("Parameters", _figure_parameters(names, values, std)),
-        ("Residuals", _figure_residuals(result.get("samples", []))),
+        ("Residuals", _figure_residuals(result)),
     ]
     if np.all(np.isfinite(cov)):
         figures.append(("Correlation", _figure_correlation(names, cov)))
-        if len(names) == 42:  # the pose sensitivity is that of the 42-parameter model
-            figures.append(("Predicted uncertainty", _figure_uncertainty(model, cov)))
+        if result.layout.n_params == result.layout.n_kinematic:  # the pose sensitivity is the kinematic model's
+            figures.append(("Predicted uncertainty", _figure_uncertainty(result.model, cov)))
     if ident.get("singular_values"):
         figures.append(("Singular values", _figure_singular_values(ident["singular_values"])))
 
-    val = result.get("validation") or {}
     rows = [
-        ("method", result.get("method")),
-        ("converged", result.get("converged")),
-        ("LM iterations", result.get("iterations")),
-        ("final error", result.get("final_error")),
-        ("variance factor", result.get("variance_factor")),
-        ("samples", len(result.get("samples", []))),
-        ("outlier samples", sum(1 for s in result.get("samples", []) if s["outlier"])),
+        ("method", result.options.method),
+        ("converged", result.converged),
+        ("LM iterations", result.iterations),
+        ("final error", result.final_error),
+        ("variance factor", result.variance_factor),
+        ("samples", result.weights.shape[0]),
+        ("outlier samples", int(result.outliers.sum())),
         ("rank", ident.get("rank")),
         ("condition number", ident.get("condition_number")),
     ]
-    reg = result.get("registration")
+    reg = result.registration.to_dict() if result.registration else None
     if reg:
         rows += [
             ("base_T_tracker (mm, deg)", " ".join(f"{v:.4f}" for v in reg["base_T_tracker"])),
             ("platform_T_target (mm, deg)", " ".join(f"{v:.4f}" for v in reg["platform_T_target"])),
             ("gauge", reg["gauge"]),
         ]
-    if val:
-        basis = val.get("basis", "")
-        nominal = val.get("nominal", {})
+    val = result.validation
+    if val is not None and val.model is not None:
         rows += [
             (
-                f"validation position mean / max (mm, {basis})",
-                f"{_fmt(val['position_mm']['mean'])} / {_fmt(val['position_mm']['max'])}",
+                f"validation position mean / max (mm, {val.basis})",
+                f"{_fmt(val.model.position_mean_mm)} / {_fmt(val.model.position_max_mm)}",
             ),
             (
-                f"validation orientation mean / max (deg, {basis})",
-                f"{_fmt(val['orientation_deg']['mean'])} / {_fmt(val['orientation_deg']['max'])}",
+                f"validation orientation mean / max (deg, {val.basis})",
+                f"{_fmt(val.model.orientation_mean_deg)} / {_fmt(val.model.orientation_max_deg)}",
             ),
         ]
-        if nominal.get("position_mm"):
-            rows.append(("nominal model position mean (mm)", _fmt(nominal["position_mm"]["mean"])))
+        if val.nominal is not None:
+            rows.append(("nominal model position mean (mm)", _fmt(val.nominal.position_mean_mm)))
     summary = "".join(f"<tr><th>{html.escape(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in rows)
-    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.get("warnings", []))
+    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.warnings)
     corr = "".join(
         f"<li>{html.escape(c['a'])} / {html.escape(c['b'])}: r = {c['r']:+.3f}</li>"
-        for c in result.get("correlation_warnings", [])
+        for c in result.correlation_warnings()
     )
     params = "".join(
-        f"<tr><td>{html.escape(p['name'])}</td><td>{_fmt(p['value'])}</td><td>{_fmt(p['std'])}</td></tr>"
-        for p in result["parameters"]
+        f"<tr><td>{html.escape(n)}</td><td>{_fmt(float(v))}</td><td>{_fmt(float(sd))}</td></tr>"
+        for n, v, sd in zip(names, values, std, strict=True)
     )
     weak = "".join(
         "<li>"
@@ -202,7 +198,7 @@ def render_report(result: dict[str, Any], previous: dict[str, Any] | None = None
         for d in ident.get("weak_directions", [])
     )
     figs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" src="{src}">' for t, src in figures)
-    software = result.get("software", {})
+    version = result.software_version
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>subcal calibration report</title>
 <style>
@@ -213,7 +209,7 @@ img {{ max-width: 100%; }}
 .warn {{ color: #a33; }}
 </style></head><body>
 <h1>Calibration report</h1>
-<p>subcal {html.escape(str(software.get("version", "")))}: 42 kinematic parameters (mm), angles in degrees.</p>
+<p>subcal {html.escape(str(version))}: {result.n_params} parameters (mm), angles in degrees.</p>
 <table>{summary}</table>
 <h2>Warnings</h2><ul class="warn">{warnings or "<li>none</li>"}</ul>
 <h2>Strong correlations (|r| &gt; 0.9)</h2><ul>{corr or "<li>none</li>"}</ul>

@@ -1,22 +1,27 @@
 """Request and response schemas of the REST API (pydantic v2). Units: mm and deg.
 
 Create and public schemas are separate; every request model forbids unknown
-fields. The heavy validation (shapes, finiteness, sample indices) is done by
-:mod:`kinematics` so that library, CLI and HTTP give the same messages.
+fields and refuses coercions (``true`` is not a number). Request bodies are
+validated here for shape and type; :mod:`kinematics` then checks what needs the
+model (finiteness after unit conversion, positive legs, unit quaternions), so
+that library, CLI and HTTP give the same messages. Calibration options are
+:class:`factors.options.CalibrationOptions` itself, the one definition.
 """
 
 from __future__ import annotations
 
+import json
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag
 
-PAPER_GEOMETRY_EXAMPLE = "paper"
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
 MAX_ID = 2**63 - 1
+METADATA_MAX_DEPTH = 8
+METADATA_MAX_BYTES = 65_536
 
 # Identifiers in paths: positive 64-bit integers (larger ones are 422, never a database error).
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]
@@ -31,18 +36,23 @@ UtcDatetime = Annotated[datetime, AfterValidator(_utc)]
 
 
 class Strict(BaseModel):
-    """Base of request bodies: unknown fields are rejected, not ignored."""
+    """Base of request bodies: unknown fields are rejected, values are not coerced."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vector6 = Annotated[list[float], Field(min_length=6, max_length=6)]
 
 
 class GeometryDoc(Strict):
     """A Geometry document (mm). ``{"preset": "paper"}`` or ``"paper"`` is accepted instead."""
 
-    platform_joints: list[list[float]] = Field(description="6 x [x, y, z] in the platform frame, mm")
-    base_joints: list[list[float]] = Field(description="6 x [x, y, z] in the base frame, mm")
-    length_offsets: list[float] | None = Field(None, description="6 values, mm; default zeros")
+    platform_joints: list[Vector3] = Field(min_length=6, max_length=6, description="6 x [x, y, z], platform frame, mm")
+    base_joints: list[Vector3] = Field(min_length=6, max_length=6, description="6 x [x, y, z], base frame, mm")
+    length_offsets: Vector6 | None = Field(None, description="6 values, mm; default zeros")
     home_height: float = Field(0.0, description="z of the platform origin at home, mm")
+    length_scales: Vector6 | None = Field(None, description="6 values, mm of leg per mm commanded; default ones")
 
 
 class PresetRef(Strict):
@@ -51,11 +61,19 @@ class PresetRef(Strict):
     preset: str = Field(examples=["paper"])
 
 
+GeometryIn = GeometryDoc | PresetRef | str
+
+
+def geometry_document(value: GeometryIn) -> Any:
+    """The plain JSON form of a geometry field (for :meth:`kinematics.geometry.Geometry.from_dict`)."""
+    return value if isinstance(value, str) else value.model_dump(exclude_none=True)
+
+
 class ActuatorCreate(Strict):
     """Body of ``POST /v1/actuators``."""
 
     name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
-    geometry: GeometryDoc | PresetRef | str = Field(examples=["paper"])
+    geometry: GeometryIn = Field(examples=["paper"])
 
 
 class ActuatorPublic(BaseModel):
@@ -75,11 +93,48 @@ class NoiseDoc(Strict):
     leg_length_mm: float = Field(0.0, description="per leg reading, mm")
 
 
-class SampleDoc(Strict):
-    """One sample: commanded leg lengths (mm) and the measured pose (mm, deg)."""
+class Quaternion(Strict):
+    """A unit quaternion."""
 
-    leg_lengths: list[float] = Field(examples=[LEGS_EXAMPLE])
-    pose: list[float] | dict[str, Any] = Field(
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class PoseQuaternion(Strict):
+    """A pose as position (mm) and unit quaternion."""
+
+    position: Vector3
+    quaternion: Quaternion
+
+
+class PoseRotation(Strict):
+    """A pose as position (mm) and 3x3 rotation matrix."""
+
+    position: Vector3
+    rotation: list[Vector3] = Field(min_length=3, max_length=3)
+
+
+def _pose_form(value: Any) -> str:
+    if isinstance(value, dict):
+        return "rotation" if "rotation" in value else "quaternion"
+    return "euler"
+
+
+Pose = Annotated[
+    Annotated[Vector6, Tag("euler")]
+    | Annotated[PoseQuaternion, Tag("quaternion")]
+    | Annotated[PoseRotation, Tag("rotation")],
+    Discriminator(_pose_form),
+]
+
+
+class SampleDoc(Strict):
+    """One sample: commanded leg lengths (mm, or encoder units with a ``legs`` block) and the measured pose."""
+
+    leg_lengths: Vector6 = Field(examples=[LEGS_EXAMPLE])
+    pose: Pose = Field(
         examples=[POSE_EXAMPLE],
         description="[x, y, z, roll, pitch, yaw] (mm, deg), or {position, quaternion{x,y,z,w}} or {position, rotation}",
     )
@@ -89,32 +144,50 @@ class LegUnits(Strict):
     """Leg readings in encoder units: ``length_mm = zero_mm + scale_mm_per_unit * reading``."""
 
     unit: Literal["mm", "rev", "count"] = "mm"
-    scale_mm_per_unit: list[float] | None = Field(None, min_length=6, max_length=6)
-    zero_mm: list[float] | None = Field(None, min_length=6, max_length=6)
+    scale_mm_per_unit: Vector6 | None = None
+    zero_mm: Vector6 | None = None
+
+
+def _bounded_metadata(value: dict[str, Any]) -> dict[str, Any]:
+    def depth(v: Any) -> int:
+        if isinstance(v, dict):
+            return 1 + max((depth(x) for x in v.values()), default=0)
+        if isinstance(v, list):
+            return 1 + max((depth(x) for x in v), default=0)
+        return 0
+
+    if depth(value) > METADATA_MAX_DEPTH:
+        raise ValueError(f"nested deeper than {METADATA_MAX_DEPTH} levels")
+    if len(json.dumps(value)) > METADATA_MAX_BYTES:
+        raise ValueError(f"larger than {METADATA_MAX_BYTES} bytes as JSON")
+    return value
+
+
+Metadata = Annotated[dict[str, Any], AfterValidator(_bounded_metadata)]
 
 
 class SessionCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/sessions`` as JSON (CSV is accepted too)."""
 
-    geometry: GeometryDoc | PresetRef | str | None = Field(None, description="default: the actuator's")
+    geometry: GeometryIn | None = Field(None, description="default: the actuator's")
     frame: Literal["base", "tracker"] = Field(
         "base", description="'base': platform poses in the base frame; 'tracker': target poses in the tracker frame"
     )
     legs: LegUnits | None = None
     noise: NoiseDoc
     samples: list[SampleDoc] = Field(min_length=1)
-    metadata: dict[str, Any] = Field(default_factory=dict)
+    metadata: Metadata = Field(default_factory=dict, description=f"free-form, at most {METADATA_MAX_DEPTH} levels")
 
 
 class SessionPublic(BaseModel):
-    """A stored session (its document is the parsed form; ``raw`` is kept as uploaded)."""
+    """A stored session: its parsed document (mm, deg); the body as uploaded is kept beside it."""
 
     id: int
     actuator_id: int
     n_samples: int
     content_type: str
     created_at: UtcDatetime
-    document: dict[str, Any] | None = None
+    document: dict[str, Any] | None = Field(None, description="the parsed Session document (GET of one session)")
 
     @classmethod
     def of(cls, stored: Any, with_document: bool) -> SessionPublic:
@@ -127,18 +200,6 @@ class SessionPublic(BaseModel):
             created_at=stored.created_at,
             document=stored.document if with_document else None,
         )
-
-
-class CalibrationCreate(Strict):
-    """Body of ``POST /v1/sessions/{id}/calibrations``: calibration options (all optional)."""
-
-    method: Literal["robust", "huber", "least-squares"] = "robust"
-    prior_sigma_mm: float | None = Field(10.0, gt=0, le=1e6, description="null switches the priors off")
-    huber_k: float | None = Field(None, gt=0, le=1e3)
-    tukey_c: float = Field(3.5, gt=0, le=1e3)
-    max_iterations: int = Field(100, ge=1, le=10_000)
-    scale_factors: bool = Field(False, description="also estimate a length-scale error per leg (48 parameters)")
-    scale_prior_sigma: float = Field(1e-3, ge=1e-9, le=0.1, description="prior 1-sigma of the scale errors")
 
 
 class Problem(BaseModel):
@@ -159,6 +220,161 @@ class CalibrationAccepted(BaseModel):
     url: str
 
 
+# --- the Result document ---------------------------------------------------------------------------
+Number = float | None  # non-finite numbers are stored as null
+
+
+class Open(BaseModel):
+    """Base of response documents: extra fields are allowed (documents from newer versions)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class GeometryPublic(Open):
+    """A Geometry document (mm)."""
+
+    platform_joints: list[list[float]]
+    base_joints: list[list[float]]
+    length_offsets: list[float]
+    home_height: float
+    length_scales: list[float] | None = None
+
+
+class ParameterPublic(Open):
+    """One estimated parameter (mm; ``ds{i}`` dimensionless)."""
+
+    name: str
+    value: Number
+    std: Number
+
+
+class CorrelationWarning(Open):
+    """A strongly correlated parameter pair."""
+
+    a: str
+    b: str
+    r: float
+
+
+class SampleReport(Open):
+    """Per-sample outcome of a calibration."""
+
+    index: int
+    weight: float
+    outlier: bool
+    residual_mm: list[Number]
+    whitened_norm: Number = None
+    whitened_residual: list[Number] | None = None
+    component_weights: list[float]
+    rejected_components: list[str]
+
+
+class Term(Open):
+    """A parameter's coefficient in a combination."""
+
+    name: str
+    coefficient: float
+
+
+class WeakDirection(Open):
+    """A weakly identified parameter combination."""
+
+    singular_value: Number
+    combination: list[Term]
+
+
+class IdentifiabilityPublic(Open):
+    """SVD of the column-scaled measurement Jacobian."""
+
+    rank: int
+    condition_number: Number
+    singular_values: list[Number]
+    weak_directions: list[WeakDirection]
+
+
+class MeanMax(Open):
+    """Mean and max of an error."""
+
+    mean: Number
+    max: Number
+
+
+class ErrorSummaryPublic(Open):
+    """Pose errors over a set of poses (mm, deg)."""
+
+    position_mm: MeanMax | None = None
+    orientation_deg: MeanMax | None = None
+    n_poses: int | None = None
+    unreachable_samples: list[int] | None = None
+
+
+class MeasuredPublic(Open):
+    """FK of the measured legs against the measured poses, model and nominal."""
+
+    model: ErrorSummaryPublic
+    nominal: ErrorSummaryPublic
+
+
+class ValidationPublic(ErrorSummaryPublic):
+    """Accuracy on held-out samples: the model's figures, the nominal's beside them."""
+
+    basis: Literal["truth", "measured"]
+    nominal: ErrorSummaryPublic
+    measured: MeasuredPublic
+
+
+class RegistrationPublic(Open):
+    """Where the tracker stood: poses [x, y, z, roll, pitch, yaw] (mm, deg), 6x6 covariances [rad, mm]."""
+
+    frame: Literal["tracker"]
+    gauge: str
+    base_T_tracker: list[float]
+    platform_T_target: list[float]
+    base_T_tracker_covariance: list[list[Number]]
+    platform_T_target_covariance: list[list[Number]]
+    initial_base_T_tracker: list[float] | None = None
+
+
+class Software(Open):
+    """What computed the result."""
+
+    name: str
+    version: str
+
+
+class ResultPublic(Open):
+    """The calibration Result document (docs/formats.md)."""
+
+    model: GeometryPublic
+    nominal: GeometryPublic
+    parameters: list[ParameterPublic]
+    covariance: list[list[Number]] = Field(description="mm^2, rows and columns in parameter order")
+    covariance_method: str
+    correlation_warnings: list[CorrelationWarning]
+    converged: bool
+    iterations: int
+    stage_iterations: dict[str, int]
+    registration: RegistrationPublic | None = None
+    final_error: Number
+    variance_factor: Number
+    samples: list[SampleReport]
+    identifiability: IdentifiabilityPublic
+    validation: ValidationPublic | None = None
+    warnings: list[str]
+    method: str
+    options: dict[str, Any] = Field(description="the CalibrationOptions used (huber_k as applied)")
+    timings_s: dict[str, float]
+    software: Software
+
+
+class JobError(Open):
+    """Why a calibration job failed."""
+
+    title: str
+    detail: str
+    field: str | None = None
+
+
 class CalibrationPublic(BaseModel):
     """A calibration job: status, and the Result document once succeeded."""
 
@@ -166,8 +382,8 @@ class CalibrationPublic(BaseModel):
     session_id: int
     actuator_id: int
     status: Literal["queued", "running", "succeeded", "failed"]
-    result: dict[str, Any] | None = None
-    error: dict[str, Any] | None = None
+    result: ResultPublic | None = None
+    error: JobError | None = None
     created_at: UtcDatetime
     started_at: UtcDatetime | None = None
     finished_at: UtcDatetime | None = None
@@ -189,7 +405,7 @@ class CalibrationSummary(BaseModel):
 class PosesIn(Strict):
     """Poses for inverse kinematics (mm, deg)."""
 
-    poses: list[list[float]] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
+    poses: list[Vector6] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
 
 
 class LegLengthsOut(BaseModel):
@@ -201,7 +417,7 @@ class LegLengthsOut(BaseModel):
 class LegLengthsIn(Strict):
     """Leg lengths for forward kinematics (mm)."""
 
-    leg_lengths: list[list[float]] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
+    leg_lengths: list[Vector6] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
 
 
 class PosesOut(BaseModel):
@@ -209,6 +425,15 @@ class PosesOut(BaseModel):
 
     poses: list[list[float] | None]
     converged: list[bool]
+
+
+class PresetPublic(BaseModel):
+    """A geometry preset and its workspace (mm, deg)."""
+
+    name: str
+    description: str
+    geometry: GeometryPublic
+    workspace: dict[str, list[float]]
 
 
 class Health(BaseModel):
@@ -223,7 +448,7 @@ class DesignCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
 
     samples: int = Field(50, ge=7, le=200)
-    scale: float = Field(1.0, gt=0, le=2, description="workspace scale of the measurable region")
+    scale: float = Field(1.0, ge=1e-3, le=2, description="workspace scale of the measurable region")
     criterion: Literal["d-optimal", "validation"] = "d-optimal"
     noise: NoiseDoc | None = Field(None, description="default: the paper's mid level, +- read as 3 sigma")
     stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")

@@ -9,31 +9,39 @@ covariance shows there comes from the prior alone.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from factors.normal_equations import triangular_factor
 from kinematics.geometry import parameter_names
+
+if TYPE_CHECKING:
+    from factors.problem import CalibrationProblem, State
 
 RANK_TOL = 1e-8
 # Directions this weak are identifiable but hardly: flagged in warnings.
 WEAK_TOL = 1e-4
 
 
-def identifiability(jacobian: np.ndarray, n_weak: int = 3, n_terms: int = 4) -> dict[str, Any]:
+def identifiability(
+    jacobian: np.ndarray, n_weak: int = 3, n_terms: int = 4, names: tuple[str, ...] | None = None
+) -> dict[str, Any]:
     """Rank, condition number and weakest parameter combinations.
 
     Args:
-        jacobian: (m, n) whitened, weighted measurement Jacobian (1/mm), n = 42 or 48.
+        jacobian: (m, n) whitened, weighted measurement Jacobian (1/mm), or any R with the
+            same ``R^T R`` (its triangular factor).
         n_weak: how many weakest directions to describe.
         n_terms: parameters named per direction (largest coefficients).
+        names: the n parameter names (default: the 42- or 48-parameter layout).
 
     Returns:
         ``{"rank", "condition_number", "singular_values" (relative, descending),
         "weak_directions": [{"singular_value", "combination": [{"name", "coefficient"}]}]}``.
     """
     n_params = jacobian.shape[1]
-    names = parameter_names(n_params)
+    names = names or parameter_names(n_params)
     norms = np.linalg.norm(jacobian, axis=0)
     scaled = jacobian / np.where(norms > 0, norms, 1.0)
     _, s, Vt = np.linalg.svd(scaled, full_matrices=False)
@@ -68,3 +76,24 @@ def describe_direction(direction: dict[str, Any]) -> str:
     """One-line text of a weak direction, e.g. ``0.71 dp1z - 0.70 dl1``."""
     parts = [f"{t['coefficient']:+.2f} {t['name']}" for t in direction["combination"]]
     return " ".join(parts)
+
+
+def problem_identifiability(problem: CalibrationProblem, state: State, weights: np.ndarray) -> dict[str, Any]:
+    """:func:`identifiability` of a problem's parameters at ``state`` with component ``weights`` (N, 6).
+
+    Registration unknowns (tracker frame) are eliminated first (the trailing block of
+    a QR with their columns first), and the gauge's rows are appended at the scale of
+    the data columns: what is left unidentified is then what neither data nor the
+    gauge's definition fix. Priors are excluded.
+    """
+    ev = problem.evaluate(state, want_jacobian=True)
+    M = np.sqrt(weights)[:, :, None] * problem.W
+    R = triangular_factor(M, ev.G, ev.P, pose_first=True)
+    p = 0 if ev.P is None else ev.P.shape[2]
+    R = R[p:, p:] if R.shape[0] > p else np.zeros((0, problem.n_params))
+    C = problem.gauge_matrix()
+    if C is not None:
+        columns = np.linalg.norm(R, axis=0)
+        scale = np.median(columns[columns > 0]) if np.any(columns > 0) else 1.0
+        R = np.vstack([R, C * scale / np.median(np.linalg.norm(C, axis=1))])
+    return identifiability(R, names=problem.layout.names)

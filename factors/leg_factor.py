@@ -1,86 +1,185 @@
-"""The leg-length factor: one GTSAM custom factor per measured sample.
+"""The leg-length factor: one GTSAM custom factor per measured sample, evaluated in batches.
 
-A sample is six commanded leg lengths ``l`` (mm) and a measured pose ``q``
-(mm, rad) in the base frame. The factor connects only the six per-leg
-parameter variables ``theta_i = [dp_i (3), dl_i, db_i (3)]`` (mm; an eighth
-entry, the scale error ``ds_i``, in the 48-parameter model). There are no pose
-variables, so the graph keeps 6 variables whatever the sample count: GTSAM's
-Python custom factors copy the Values on every call.
+A sample's factor connects the six per-leg parameter variables (and, for
+tracker-frame data, the registration poses). There are no pose variables per
+sample, so the graph keeps a handful of variables whatever the sample count:
+GTSAM's Python custom factors copy the Values on every call.
 
-The GTSAM variables are the per-leg parameters in preconditioned coordinates,
-``theta_i = T_i phi_i`` (``T_i`` 7x7 or 8x8, see :mod:`factors.graph`): the data
-nearly confound ``dl_i`` with ``db_iz`` and ``dp_iz`` (all joints at z = 0), so
-the raw information matrix reaches condition numbers of 1e8 and more, where
-GTSAM's Cholesky reports an indeterminate system. In ``phi`` it is ~20.
+The GTSAM leg variables are the per-leg parameters in preconditioned
+coordinates, ``theta_i = T_i phi_i`` (see
+:meth:`factors.problem.CalibrationProblem.preconditioners`).
 
-Error (6,): ``e = M r`` with ``r = l - l_model(q; theta)`` from
-:func:`kinematics.leg_residual.leg_residual_and_jacobian` and ``M`` a 6x6
-matrix per sample, ``diag(sqrt(w)) W``: ``W`` whitens leg residuals into the
-measured-pose error over its sigmas (:mod:`kinematics.leg_noise`) and ``w`` are
-per-component robust weights (ones for plain least squares). ``M`` is a view
-into an array the solver updates in place when it reweights.
+Error (6,): ``e = M_n r_n`` with ``r_n`` the raw leg residuals of the problem
+and ``M_n = diag(sqrt(w_n)) W_n`` (whitening and per-component robust weights).
+
+Why batches: every GTSAM pass (an error evaluation, a linearisation, the
+marginals) calls all N factors at the same Values. The first call of a pass
+evaluates the whole problem vectorised (:class:`BatchEvaluator`) and every
+factor then returns its own rows, so a pass costs one numpy evaluation plus
+N cheap callbacks instead of N small numpy evaluations.
 """
 
 from __future__ import annotations
 
+import threading
 from functools import partial
 
 import gtsam
 import numpy as np
 
-from kinematics.geometry import N_LEGS
-from kinematics.leg_residual import leg_residual_and_jacobian
+from factors.problem import CalibrationProblem, State
+from kinematics.parameters import N_LEGS
 
 LEG_KEYS: tuple[int, ...] = tuple(gtsam.symbol("l", i) for i in range(N_LEGS))
 
 
-def _error(
-    T: np.ndarray,
-    R: np.ndarray,
-    offsets: np.ndarray,
-    length_offsets: np.ndarray,
-    measured: np.ndarray,
-    M: np.ndarray,
-    length_scales: np.ndarray,
-    this: gtsam.CustomFactor,
-    values: gtsam.Values,
-    H: list | None,
-) -> np.ndarray:
-    phi = np.array([values.atVector(k) for k in LEG_KEYS])
-    theta = np.einsum("ijk,ik->ij", T, phi)
-    residual, G = leg_residual_and_jacobian(R, offsets, length_offsets, measured, theta, H is not None, length_scales)
-    if H is not None:
-        # Leg i's residual depends only on theta_i: column i of M times row i of G T_i.
-        GT = np.einsum("ij,ijk->ik", G, T)
-        blocks = M[:, :, None] * GT[None, :, :]  # (6 residuals, 6 legs, 7)
+class BatchEvaluator:
+    """Vectorised residuals and factor Jacobians of a problem at the last Values seen.
+
+    Attributes:
+        problem: the calibration problem.
+        T: (6, k, k) preconditioners of the leg variables.
+        M: (N, 6, 6) ``diag(sqrt(w)) W`` the factors apply (set by :meth:`set_weights`).
+    """
+
+    def __init__(self, problem: CalibrationProblem, T: np.ndarray, weights: np.ndarray | None = None):
+        self.problem = problem
+        self.T = T
+        self.M = problem.W.copy()
+        if weights is not None:
+            self.set_weights(weights)
+        self._lock = threading.Lock()
+        self._cache: tuple | None = None
+        self.evaluations = 0  # vectorised evaluations (for benchmarks)
+
+    def set_weights(self, weights: np.ndarray) -> None:
+        """Per-component robust weights (N, 6) in [0, 1] for every factor; the whitening of the problem."""
+        self.M = np.sqrt(weights)[:, :, None] * self.problem.W
+        self._cache = None
+
+    # --- conversions between States and GTSAM Values ---------------------------------
+    def values(self, state: State) -> gtsam.Values:
+        """GTSAM Values of ``state`` (leg variables preconditioned)."""
+        values = gtsam.Values()
+        blocks = self.problem.layout.blocks(state.theta)
+        for key, T_i, block in zip(LEG_KEYS, self.T, blocks, strict=True):
+            values.insert(key, np.linalg.solve(T_i, block))
+        for key, pose in zip(self.problem.pose_keys, state.poses, strict=True):
+            values.insert(key, pose)
+        return values
+
+    def state(self, values: gtsam.Values) -> State:
+        """The State of GTSAM Values."""
+        phi = np.stack([values.atVector(k) for k in LEG_KEYS])
+        theta = np.einsum("ijk,ik->ij", self.T, phi).reshape(-1)
+        return State(theta, tuple(values.atPose3(k) for k in self.problem.pose_keys))
+
+    def covariance_of_state(self, covariance_phi: np.ndarray) -> np.ndarray:
+        """(n_u, n_u) covariance of the unknowns [theta, tangents] from that of the GTSAM variables."""
+        k = self.problem.layout.per_leg
+        T = np.eye(covariance_phi.shape[0])
         for i in range(N_LEGS):
-            H[i] = blocks[:, i, :]
-    return M @ residual
+            T[k * i : k * (i + 1), k * i : k * (i + 1)] = self.T[i]
+        return T @ covariance_phi @ T.T
+
+    # --- the batch cache ----------------------------------------------------------------
+    def _key(self, values: gtsam.Values) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        phi = np.stack([values.atVector(k) for k in LEG_KEYS])
+        poses = tuple(values.atPose3(k).matrix() for k in self.problem.pose_keys)
+        return phi, poses
+
+    def _lookup(self, values: gtsam.Values) -> dict:
+        phi, poses = self._key(values)
+        cache = self._cache
+        if cache is not None and _same(cache[0], cache[1], phi, poses):
+            return cache[2]
+        with self._lock:
+            cache = self._cache
+            if cache is not None and _same(cache[0], cache[1], phi, poses):
+                return cache[2]
+            theta = np.einsum("ijk,ik->ij", self.T, phi).reshape(-1)
+            state = State(theta, tuple(gtsam.Pose3(p) for p in poses))
+            ev = self.problem.evaluate(state, want_jacobian=True)
+            entry = {"e": np.einsum("nij,nj->ni", self.M, ev.r), "ev": ev}
+            self._cache = (phi, poses, entry)
+            self.evaluations += 1
+            return entry
+
+    def _blocks(self, entry: dict) -> tuple[np.ndarray, np.ndarray | None]:
+        # computed once per state, on the first linearisation at it
+        if "legs" not in entry:
+            ev = entry["ev"]
+            GT = np.einsum("nia,iab->nib", ev.G, self.T)
+            entry["legs"] = self.M[:, :, :, None] * GT[:, None, :, :]  # (N, 6 rows, 6 legs, k)
+            entry["poses"] = None if ev.P is None else self.M @ ev.P  # (N, 6, p)
+        return entry["legs"], entry["poses"]
+
+    def error(self, n: int, values: gtsam.Values, H: list | None) -> np.ndarray:
+        """Factor n's error (6,) at ``values``, and its Jacobians written into ``H`` when asked."""
+        entry = self._lookup(values)
+        if H is not None:
+            legs, poses = self._blocks(entry)
+            for i in range(N_LEGS):
+                H[i] = legs[n, :, i, :]
+            for j in range(len(self.problem.pose_keys)):
+                H[N_LEGS + j] = poses[n, :, 6 * j : 6 * j + 6]
+        return entry["e"][n]
 
 
-def leg_length_factor(
-    T: np.ndarray,
-    R: np.ndarray,
-    offsets: np.ndarray,
-    length_offsets: np.ndarray,
-    measured: np.ndarray,
-    M: np.ndarray,
-    noise_model: gtsam.noiseModel.Base,
-    length_scales: np.ndarray | None = None,
-) -> gtsam.CustomFactor:
-    """A 6-D custom factor on the six leg variables for one sample.
+def _same(phi_a, poses_a, phi_b, poses_b) -> bool:
+    return np.array_equal(phi_a, phi_b) and all(np.array_equal(a, b) for a, b in zip(poses_a, poses_b, strict=True))
+
+
+def _factor_error(evaluator: BatchEvaluator, n: int, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+    return evaluator.error(n, values, H)
+
+
+def leg_length_factor(evaluator: BatchEvaluator, n: int, noise_model: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    """The 6-D custom factor of sample ``n`` on the leg variables (and the registration poses).
 
     Args:
-        T: (6, 7, 7) preconditioners, ``theta_i = T_i phi_i``.
-        R: (3, 3) measured rotation.
-        offsets: (6, 3) ``t + R p_i - b_i`` at the nominal joints, mm.
-        length_offsets: (6,) nominal length offsets, mm.
-        measured: (6,) commanded leg lengths, mm.
-        M: (6, 6) residual matrix, read at every call (a view the solver may update).
-        noise_model: 6-D model applied to ``M r`` (Unit, or Robust(Huber, Unit)).
-        length_scales: (6,) nominal length scales (default ones).
+        evaluator: the batch evaluator the factor reads its rows from.
+        n: sample index.
+        noise_model: 6-D model applied to ``M_n r_n`` (Unit, or Robust(Huber, Unit)).
     """
-    scales = np.ones(N_LEGS) if length_scales is None else np.asarray(length_scales, dtype=float)
-    return gtsam.CustomFactor(
-        noise_model, list(LEG_KEYS), partial(_error, T, R, offsets, length_offsets, measured, M, scales)
-    )
+    keys = [*LEG_KEYS, *evaluator.problem.pose_keys]
+    return gtsam.CustomFactor(noise_model, keys, partial(_factor_error, evaluator, n))
+
+
+def _gauge_error(C: np.ndarray, T: np.ndarray, this, values: gtsam.Values, H) -> np.ndarray:
+    phi = np.stack([values.atVector(k) for k in LEG_KEYS])
+    theta = np.einsum("ijk,ik->ij", T, phi).reshape(-1)
+    if H is not None:
+        k = T.shape[1]
+        for i in range(N_LEGS):
+            H[i] = C[:, k * i : k * (i + 1)] @ T[i]
+    return C @ theta
+
+
+def build_graph(
+    evaluator: BatchEvaluator, noise_model: gtsam.noiseModel.Base | None = None
+) -> gtsam.NonlinearFactorGraph:
+    """The factor graph of a problem: one factor per sample, the priors, and the gauge (if any).
+
+    Args:
+        evaluator: batch evaluator of the problem (its weights are read at every call).
+        noise_model: per-sample 6-D noise model on the whitened error; Unit by default.
+    """
+    problem = evaluator.problem
+    model = noise_model if noise_model is not None else gtsam.noiseModel.Unit.Create(N_LEGS)
+    graph = gtsam.NonlinearFactorGraph()
+    for n in range(problem.n_samples):
+        graph.add(leg_length_factor(evaluator, n, model))
+    if problem.prior_sigmas is not None:
+        k = problem.layout.per_leg
+        information = np.diag(1.0 / problem.prior_sigmas**2)
+        for i, (key, T_i) in enumerate(zip(LEG_KEYS, evaluator.T, strict=True)):
+            block = information[k * i : k * (i + 1), k * i : k * (i + 1)]
+            # theta_i ~ N(0, D^-1) is phi_i ~ N(0, (T_i^T D T_i)^-1)
+            prior = gtsam.noiseModel.Gaussian.Information(T_i.T @ block @ T_i)
+            graph.add(gtsam.PriorFactorVector(key, np.zeros(k), prior))
+    C = problem.gauge_matrix()
+    if C is not None:
+        sigma = gtsam.noiseModel.Isotropic.Sigma(C.shape[0], problem.gauge_sigma)
+        graph.add(gtsam.CustomFactor(sigma, list(LEG_KEYS), partial(_gauge_error, C, evaluator.T)))
+    return graph

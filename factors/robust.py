@@ -1,4 +1,4 @@
-"""Robust weights for whitened residual components (IRLS).
+"""Robust weights of whitened residual components, and the robust-weights stage (IRLS).
 
 Residual components are whitened (unit variance on clean data). Huber
 ``k = 1.345`` is the textbook 95 %-efficiency constant. Tukey's biweight is used
@@ -13,16 +13,26 @@ c = 4.0 1.02x, c = 3.5 0.97x; at mid noise all three are within 1 %.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
+
+from factors.normal_equations import apply_jacobian, normal_equations
+from factors.problem import CalibrationProblem, State
+
+if TYPE_CHECKING:
+    from factors.options import CalibrationOptions
 
 HUBER_K = 1.345
 TUKEY_C = 3.5
 # 6-D Huber acts on the whitened norm, which is chi(6)-distributed on clean
 # data (mean 2.35): a 1-D threshold would down-weight most clean samples.
-HUBER_6D_K = float(np.sqrt(chi2.ppf(0.95, 6)))
+HUBER_6D_K = float(np.sqrt(chdtri(6, 0.05)))
 # Samples whose whitened 6-D norm exceeds this are flagged as outliers.
-OUTLIER_NORM_6D = float(np.sqrt(chi2.ppf(0.999, 6)))
+OUTLIER_NORM_6D = float(np.sqrt(chdtri(6, 0.001)))
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
@@ -35,3 +45,91 @@ def tukey_weights(e: np.ndarray, c: float = TUKEY_C) -> np.ndarray:
     """IRLS weights ``(1 - (e/c)^2)^2`` inside ``|e| < c``, zero beyond (any shape)."""
     t = np.clip(1.0 - (e / c) ** 2, 0.0, None)
     return t * t
+
+
+# --- the robust-weights stage ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobustOutcome:
+    """What the robust stage decided.
+
+    Attributes:
+        state: the estimate on the kept components (Gauss-Newton polished).
+        weights: (N, 6) component weights: 1 kept, 0 rejected (ones for non-robust methods).
+        iterations: IRLS iterations per sub-stage (``huber_irls``, ``tukey_irls``, ``gauss_newton``).
+    """
+
+    state: State
+    weights: np.ndarray
+    iterations: dict[str, int] = field(default_factory=dict)
+
+
+def irls(
+    problem: CalibrationProblem,
+    state: State,
+    weight_fn: Callable[[np.ndarray], np.ndarray],
+    max_iterations: int,
+    max_relinearizations: int = 8,
+    tol_mm: float = 1e-6,
+) -> tuple[State, np.ndarray, int]:
+    """Iteratively reweighted least squares on successive linearisations of ``problem``.
+
+    Minimises ``sum rho(e) + priors`` with the weights ``weight_fn(e)`` of the
+    whitened residuals ``e`` (N, 6); a function returning fixed weights makes this
+    plain Gauss-Newton. Each linearisation is solved to ``tol_mm`` in the unknowns
+    (at most ``max_iterations`` reweightings), then the problem is relinearised,
+    until a step is below ``tol_mm``.
+
+    Returns:
+        (the state, the (N, 6) weights at it, the number of reweightings).
+    """
+    P = problem.prior_information
+    total = 0
+    for _ in range(max_relinearizations):
+        ev = problem.evaluate(state, want_jacobian=True)
+        e0 = problem.whiten(ev.r)
+        x = state.prior_vector()
+        d = np.zeros(problem.n_unknowns)
+        w = weight_fn(e0)
+        for _ in range(max_iterations):
+            sw = np.sqrt(w)
+            H, g = normal_equations(sw[:, :, None] * problem.W, ev.G, ev.P, sw * e0)
+            d_new = -np.linalg.solve(H + P, g + P @ x)
+            total += 1
+            change = np.max(np.abs(d_new - d))
+            d = d_new
+            w = weight_fn(e0 + apply_jacobian(problem.W, ev.G, ev.P, d))
+            if change < tol_mm:
+                break
+        state = state.retract(d)
+        if np.max(np.abs(d)) < tol_mm:
+            break
+    return state, weight_fn(problem.whitened(state)), total
+
+
+def robust_weights(problem: CalibrationProblem, state: State, options: CalibrationOptions) -> RobustOutcome:
+    """Stage 2 of :func:`factors.solver.calibrate`: which pose components to keep.
+
+    ``robust``: Huber IRLS (``k = 1.345``) from the start, then Tukey IRLS
+    (``c = tukey_c``) from the Huber solution; components beyond ``c`` are
+    rejected, the rest kept at weight 1, and a Gauss-Newton polish on the kept
+    set puts the estimate where GTSAM's LM starts. Other methods keep every
+    component (their robustness, if any, is in the factors' noise model).
+    """
+    ones = np.ones((problem.n_samples, 6))
+    if options.method != "robust":
+        return RobustOutcome(state, ones)
+    k, c, n_iter = options.effective_huber_k, options.tukey_c, options.irls_max_iterations
+    stages: dict[str, int] = {}
+    state, _, stages["huber_irls"] = irls(problem, state, lambda e: huber_weights(e, k), n_iter)
+    problem.update_whitening(state)
+    state, _, stages["tukey_irls"] = irls(problem, state, lambda e: tukey_weights(e, c), n_iter)
+    weights = kept_components(problem.whitened(state), c)
+    state, _, stages["gauss_newton"] = irls(problem, state, lambda e: weights, n_iter, tol_mm=1e-9)
+    return RobustOutcome(state, weights, stages)
+
+
+def kept_components(e: np.ndarray, c: float) -> np.ndarray:
+    """(N, 6) binary weights: 1 where the whitened residual is within ``c``, else 0."""
+    return (np.abs(e) <= c).astype(float)

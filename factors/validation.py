@@ -2,48 +2,42 @@
 
 Two figures: (1) ``measured``: FK of the measured legs with the model against
 the measured pose (includes the measurement noise; needs no truth); (2) with a
-truth, the paper's metric (SPEC section 6): the model commands the legs for the
-target poses, the true machine's FK gives the reached pose.
+truth, the paper's metric (docs/formats.md, accuracy protocol): the model
+commands the legs for the target poses, the true machine's FK gives the
+reached pose. Tracker-frame held-out sessions are mapped into the base frame
+with a registration first.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import replace
 
+import numpy as np
+
+from factors.result import ErrorSummary, MeasuredErrors, Registration, Validation
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
-from kinematics.metrics import commanded_pose_errors, pose_errors, summarize
+from kinematics.metrics import commanded_pose_errors, pose_errors
 from kinematics.session import Session
+from kinematics.transforms import matrix_pose, pose_matrix
 
 
-def measured_errors(model: Geometry, session: Session) -> dict[str, Any]:
-    """Summary of |FK(model, measured legs) - measured pose| over the session."""
+def measured_errors(model: Geometry, session: Session) -> MeasuredErrors:
+    """|FK(model, measured legs) - measured pose| over a base-frame session."""
     fk = forward_kinematics(model, session.leg_lengths, initial=session.poses)
     pos, ang = pose_errors(fk.poses, session.poses)
-    out = summarize(pos[fk.converged], ang[fk.converged]) if fk.converged.any() else {}
-    out["unreachable_samples"] = [int(i) for i in (~fk.converged).nonzero()[0]]
-    return out
+    summary = ErrorSummary.of(pos[fk.converged], ang[fk.converged]) if fk.converged.any() else None
+    return MeasuredErrors(summary, tuple(int(i) for i in np.flatnonzero(~fk.converged)))
 
 
-def to_base_frame(session: Session, registration: dict[str, Any] | None) -> Session:
-    """A tracker-frame session mapped into the base frame with a Result's registration (X M Y^-1)."""
+def to_base_frame(session: Session, registration: Registration | None) -> Session:
+    """A tracker-frame session mapped into the base frame with a registration (``X M Y^-1``)."""
     if session.frame == "base":
         return session
-    if not registration:
+    if registration is None:
         raise InputError("frame", "a tracker-frame validation session needs a result with a registration")
-    from dataclasses import replace
-
-    import numpy as np
-
-    from factors.registration import matrix_pose, pose_matrix
-
-    def pose(key: str) -> np.ndarray:
-        q = np.array(registration[key], dtype=float)
-        return pose_matrix(np.r_[q[:3], np.deg2rad(q[3:])][None])[0]
-
-    X, Y = pose("base_T_tracker"), pose("platform_T_target")
-    poses = matrix_pose(X @ pose_matrix(session.poses) @ np.linalg.inv(Y))
+    poses = matrix_pose(registration.base_T_platform(pose_matrix(session.poses)))
     return replace(session, poses=poses, frame="base")
 
 
@@ -52,20 +46,21 @@ def validate_model(
     nominal: Geometry,
     validation: Session,
     truth: Geometry | None = None,
-    registration: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Validation block of a Result: the model's figures, the nominal's beside them.
+    registration: Registration | None = None,
+) -> Validation:
+    """The validation block of a result: the model's figures, the nominal's beside them.
 
-    Returns:
-        ``{"position_mm": {mean, max}, "orientation_deg": {mean, max}, "basis":
-        "truth" | "measured", "nominal": {...}, "measured": {...}}``; the top
-        level figures are the paper's metric when ``truth`` is given. A tracker-frame
-        validation session is first mapped into the base frame with ``registration``.
+    Args:
+        model: the calibrated model.
+        nominal: the model before calibration.
+        validation: held-out samples (base frame, or tracker frame with ``registration``).
+        truth: the true machine, when known (simulation): adds the paper's metric.
+        registration: maps a tracker-frame session into the base frame.
     """
     validation = to_base_frame(validation, registration)
-    measured = {"model": measured_errors(model, validation), "nominal": measured_errors(nominal, validation)}
+    measured_model, measured_nominal = measured_errors(model, validation), measured_errors(nominal, validation)
     if truth is not None:
-        model_fig = summarize(*commanded_pose_errors(model, truth, validation.poses))
-        nominal_fig = summarize(*commanded_pose_errors(nominal, truth, validation.poses))
-        return {**model_fig, "basis": "truth", "nominal": nominal_fig, "measured": measured}
-    return {**measured["model"], "basis": "measured", "nominal": measured["nominal"], "measured": measured}
+        model_fig = ErrorSummary.of(*commanded_pose_errors(model, truth, validation.poses))
+        nominal_fig = ErrorSummary.of(*commanded_pose_errors(nominal, truth, validation.poses))
+        return Validation("truth", model_fig, nominal_fig, measured_model, measured_nominal)
+    return Validation("measured", measured_model.summary, measured_nominal.summary, measured_model, measured_nominal)

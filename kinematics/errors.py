@@ -19,3 +19,7 @@ class InputError(ValueError):
         self.field = field
         self.message = message
         super().__init__(f"{field}: {message}" if field else message)
+
+    def __reduce__(self):
+        # picklable across processes (worker pools re-raise it in the caller)
+        return (type(self), (self.field, self.message))

@@ -24,27 +24,17 @@ from typing import Any
 import numpy as np
 
 from kinematics.errors import InputError
+from kinematics.parameters import KINEMATIC_COLUMNS, N_LEGS, ParameterLayout
 
-N_LEGS = 6
-PARAMS_PER_LEG = 7
-N_PARAMS = N_LEGS * PARAMS_PER_LEG
-
-_LEG_PARAMETERS = (("dp", "x"), ("dp", "y"), ("dp", "z"), ("dl", ""), ("db", "x"), ("db", "y"), ("db", "z"))
-PARAMETER_NAMES: tuple[str, ...] = tuple(
-    f"{kind}{i}{axis}" for i in range(1, N_LEGS + 1) for kind, axis in _LEG_PARAMETERS
-)
-PARAMETER_NAMES_48: tuple[str, ...] = tuple(
-    f"{kind}{i}{axis}" for i in range(1, N_LEGS + 1) for kind, axis in (*_LEG_PARAMETERS, ("ds", ""))
-)
+PARAMS_PER_LEG = len(KINEMATIC_COLUMNS)
+N_PARAMS = ParameterLayout().n_params
+PARAMETER_NAMES: tuple[str, ...] = ParameterLayout().names
+PARAMETER_NAMES_48: tuple[str, ...] = ParameterLayout(scale_factors=True).names
 
 
 def parameter_names(n_params: int) -> tuple[str, ...]:
-    """Names of the 42- or 48-parameter layout."""
-    if n_params == N_PARAMS:
-        return PARAMETER_NAMES
-    if n_params == len(PARAMETER_NAMES_48):
-        return PARAMETER_NAMES_48
-    raise InputError("parameters", f"expected 42 or 48 parameters, got {n_params}")
+    """Names of the layout with ``n_params`` parameters (42 or 48)."""
+    return ParameterLayout.of_size(n_params).names
 
 
 def _as_array(value: Any, shape: tuple[int, ...], field_name: str, unit: str) -> np.ndarray:
@@ -145,9 +135,9 @@ class Geometry:
             return cls(
                 platform_joints=doc["platform_joints"],
                 base_joints=doc["base_joints"],
-                length_offsets=doc.get("length_offsets", np.zeros(N_LEGS)),
-                home_height=doc.get("home_height", 0.0),
-                length_scales=doc.get("length_scales", np.ones(N_LEGS)),
+                length_offsets=_default(doc.get("length_offsets"), np.zeros(N_LEGS)),
+                home_height=_default(doc.get("home_height"), 0.0),
+                length_scales=_default(doc.get("length_scales"), np.ones(N_LEGS)),
             )
         except InputError as exc:
             raise InputError(f"{field_name}.{exc.field}", exc.message) from None
@@ -180,12 +170,15 @@ class Geometry:
         return blocks.reshape(N_PARAMS)
 
 
+def _default(value: Any, default: Any) -> Any:
+    # an optional field given as null means its default
+    return default if value is None else value
+
+
 def parameters_to_blocks(theta: np.ndarray) -> np.ndarray:
     """Reshape (42,) or (48,) parameters into (6, 7) or (6, 8) per-leg blocks [dp (3), dl, db (3)(, ds)]."""
     theta = np.asarray(theta, dtype=float)
-    if theta.shape not in ((N_PARAMS,), (len(PARAMETER_NAMES_48),)):
-        raise InputError("parameters", f"expected shape [42] or [48], got {list(theta.shape)}")
-    return theta.reshape(N_LEGS, -1)
+    return ParameterLayout.of_size(theta.size).blocks(theta)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,9 @@
-"""FastAPI dependencies as ``Annotated`` aliases: database session, settings, auth."""
+"""FastAPI dependencies as ``Annotated`` aliases: database, settings, auth, and the resources of a path.
+
+Routes declare what they need (``ActuatorDep``, ``SucceededCalibrationDep``)
+and never reach into ``app.state`` themselves; tests replace any of these with
+``app.dependency_overrides``.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +13,14 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session
 
+from app import crud
 from app.core.config import Settings
 from app.core.security import SESSION_COOKIE, session_cookie_valid, token_matches
+from app.db.models import Actuator, CalibrationJob, MeasurementSession
+from app.jobs.interactive import InteractivePool
+from app.schemas import Id
+from factors.result import CalibrationResult
+from kinematics.geometry import Geometry
 
 
 def get_db(request: Request) -> Iterator[Session]:
@@ -23,9 +34,18 @@ def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def require_token(request: Request) -> None:
+def get_token(request: Request) -> str:
+    """The API token in use."""
+    return request.app.state.api_token
+
+
+SessionDep = Annotated[Session, Depends(get_db)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+TokenDep = Annotated[str, Depends(get_token)]
+
+
+def require_token(request: Request, token: TokenDep) -> None:
     """Bearer token on every /v1 call; the browser session cookie is accepted for GET."""
-    token = request.app.state.api_token
     header = request.headers.get("authorization", "")
     scheme, _, presented = header.partition(" ")
     if scheme.lower() == "bearer" and token_matches(presented.strip(), token):
@@ -35,5 +55,77 @@ def require_token(request: Request) -> None:
     raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
 
-SessionDep = Annotated[Session, Depends(get_db)]
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+def wake_dispatcher(request: Request):
+    """A callable that wakes the job dispatcher (a no-op when this process runs none)."""
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    return dispatcher.wake.set if dispatcher is not None else (lambda: None)
+
+
+WakeDep = Annotated[object, Depends(wake_dispatcher)]
+
+
+def get_interactive(request: Request) -> InteractivePool:
+    """The process pool for design and report rendering."""
+    return request.app.state.interactive
+
+
+InteractiveDep = Annotated[InteractivePool, Depends(get_interactive)]
+
+
+def get_actuator(actuator_id: Id, db: SessionDep) -> Actuator:
+    """The actuator of the path, or 404."""
+    actuator = crud.get_actuator(db, actuator_id)
+    if actuator is None:
+        raise HTTPException(404, f"actuator {actuator_id} not found")
+    return actuator
+
+
+def get_session_record(session_id: Id, db: SessionDep) -> MeasurementSession:
+    """The stored session of the path, or 404."""
+    stored = crud.get_session(db, session_id)
+    if stored is None:
+        raise HTTPException(404, f"session {session_id} not found")
+    return stored
+
+
+def get_calibration(calibration_id: Id, db: SessionDep) -> CalibrationJob:
+    """The calibration job of the path, or 404."""
+    job = crud.get_calibration(db, calibration_id)
+    if job is None:
+        raise HTTPException(404, f"calibration {calibration_id} not found")
+    return job
+
+
+CalibrationDep = Annotated[CalibrationJob, Depends(get_calibration)]
+
+
+class Succeeded:
+    """A succeeded calibration: the job, its calibrated model and (parsed on first use) its typed result."""
+
+    def __init__(self, job: CalibrationJob):
+        self.job = job
+        self._result: CalibrationResult | None = None
+
+    @property
+    def model(self) -> Geometry:
+        """The calibrated model (cheap: the rest of the result is not parsed)."""
+        return Geometry.from_dict(self.job.result["model"], "result.model")
+
+    @property
+    def result(self) -> CalibrationResult:
+        """The typed Result."""
+        if self._result is None:
+            self._result = CalibrationResult.from_dict(self.job.result, "result")
+        return self._result
+
+
+def get_succeeded_calibration(job: CalibrationDep) -> Succeeded:
+    """The calibration of the path, or 409 while it has no result."""
+    if job.status != "succeeded" or not job.result:
+        raise HTTPException(409, f"calibration {job.id} is {job.status}, not succeeded")
+    return Succeeded(job)
+
+
+ActuatorDep = Annotated[Actuator, Depends(get_actuator)]
+SessionRecordDep = Annotated[MeasurementSession, Depends(get_session_record)]
+SucceededCalibrationDep = Annotated[Succeeded, Depends(get_succeeded_calibration)]

@@ -10,12 +10,22 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.documents import DocumentError
+from app.jobs.interactive import InteractiveTimeout
 from app.jobs.queue import QueueFull
 from kinematics.errors import InputError
 
 log = logging.getLogger("subcal.api")
 PROBLEM = "application/problem+json"
+TITLES = {
+    400: "Bad request",
+    401: "Unauthorized",
+    404: "Not found",
+    405: "Method not allowed",
+    409: "Conflict",
+    413: "Payload too large",
+    415: "Unsupported media type",
+    503: "Service unavailable",
+}
 
 
 def problem(
@@ -29,16 +39,39 @@ def problem(
 
 
 def json_path(loc: tuple | list) -> str:
-    """Pydantic location ``('body', 'samples', 3, 'pose')`` as ``samples[3].pose``."""
+    """Pydantic location ``('body', 'samples', 3, 'pose')`` as ``samples[3].pose``.
+
+    Union branch tags (``'euler'``, ``'PoseQuaternion'``) are not JSON fields and are dropped.
+    """
     out = ""
     for part in loc:
-        if part in ("body", "query", "path", "header"):
+        if part in ("body", "query", "path", "header", "euler", "quaternion", "rotation"):
+            continue
+        if isinstance(part, str) and part[:1].isupper():  # a model name inside a union
             continue
         if isinstance(part, int):
             out += f"[{part}]"
         else:
             out += f".{part}" if out else str(part)
     return out
+
+
+def validation_input_error(errors: list[dict[str, Any]]) -> InputError:
+    """The first of pydantic's errors as an InputError: JSON path, message, unknown fields listed together."""
+    if not errors:
+        return InputError("", "invalid request")
+    first = errors[0]
+    loc = tuple(first.get("loc", ()))
+    if first.get("type") == "extra_forbidden":
+        parent = loc[:-1]
+        extra = sorted(
+            str(e["loc"][-1]) for e in errors if e.get("type") == "extra_forbidden" and tuple(e["loc"][:-1]) == parent
+        )
+        return InputError(json_path(parent), f"unknown fields {extra}")
+    message = str(first.get("msg", "invalid value"))
+    if len(errors) > 1:
+        message += f" (and {len(errors) - 1} more)"
+    return InputError(json_path(loc), message)
 
 
 def install(app: FastAPI) -> None:
@@ -48,34 +81,23 @@ def install(app: FastAPI) -> None:
     async def _input_error(_request: Request, exc: InputError):
         return problem(422, "Invalid input", str(exc), exc.field)
 
-    @app.exception_handler(DocumentError)
-    async def _document_error(_request: Request, exc: DocumentError):
-        return problem(422, "Invalid input", f"{exc.field}: {exc.message}" if exc.field else exc.message, exc.field)
-
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError):
-        errors = exc.errors()
-        first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-        field = json_path(first.get("loc", ()))
-        detail = f"{field}: {first.get('msg')}" if field else str(first.get("msg"))
-        if len(errors) > 1:
-            detail += f" (and {len(errors) - 1} more)"
-        return problem(422, "Invalid input", detail, field or None)
+        err = validation_input_error(list(exc.errors()))
+        return problem(422, "Invalid input", str(err), err.field or None)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_request: Request, exc: StarletteHTTPException):
-        title = {
-            401: "Unauthorized",
-            404: "Not found",
-            405: "Method not allowed",
-            413: "Payload too large",
-            415: "Unsupported media type",
-        }.get(exc.status_code, "Error")
+        title = TITLES.get(exc.status_code, "Error")
         return problem(exc.status_code, title, str(exc.detail), headers=getattr(exc, "headers", None))
 
     @app.exception_handler(QueueFull)
     async def _queue_full(_request: Request, _exc: QueueFull):
         return problem(503, "Queue full", "the calibration queue is full; retry later", headers={"Retry-After": "10"})
+
+    @app.exception_handler(InteractiveTimeout)
+    async def _timeout(_request: Request, exc: InteractiveTimeout):
+        return problem(503, "Service unavailable", str(exc), headers={"Retry-After": "30"})
 
     @app.exception_handler(Exception)
     async def _unexpected(_request: Request, exc: Exception):

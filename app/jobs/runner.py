@@ -28,8 +28,9 @@ def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any
         ``{"ok": True, "result": <Result document>, "seconds": float}`` or
         ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
     """
-    from app.documents import sanitize
-    from factors.solver import CalibrationOptions, calibrate
+    from app.formats import sanitize
+    from app.services import calibrate
+    from factors.options import CalibrationOptions
     from kinematics.errors import InputError
     from kinematics.session import Session
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.local_server import TOKEN, Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.local_server import TOKEN, Server, wait_for_job
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

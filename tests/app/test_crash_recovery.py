@@ -5,9 +5,9 @@ from __future__ import annotations
 import sqlite3
 import time
 
-from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.local_server import Server, wait_for_job
 
 
 def test_sigkill_with_jobs_in_flight(tmp_path):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from app.documents import DocumentError, parse_column_map, parse_csv_session
+from app.formats import parse_column_map, parse_csv_session
+from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
@@ -33,11 +34,10 @@ def _rows(c, header, quaternion=False, extra=None):
 def test_plain_and_quaternion_csv_agree(campaign):
     g, n = PRESETS["paper"].geometry, campaign.session.noise
     plain = parse_csv_session(
-        _rows(campaign, ["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw"]), "s.csv", g, n
+        _rows(campaign, ["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw"]), g, n
     )
     quat = parse_csv_session(
         _rows(campaign, ["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "qx", "qy", "qz", "qw"], quaternion=True),
-        "s.csv",
         g,
         n,
     )
@@ -52,13 +52,13 @@ def test_tracker_export_with_a_column_map(campaign):
     mapping = parse_column_map(
         "l1=Leg 1,l2=Leg 2,l3=Leg 3,l4=Leg 4,l5=Leg 5,l6=Leg 6,x=X [mm],y=Y [mm],z=Z [mm],qx=Q1,qy=Q2,qz=Q3,qw=Q0"
     )
-    s = parse_csv_session(text, "export.csv", g, n, mapping)
+    s = parse_csv_session(text, g, n, mapping)
     np.testing.assert_allclose(s.poses, campaign.session.poses, atol=1e-12)
-    with pytest.raises(DocumentError, match="missing"):
-        parse_csv_session(text, "export.csv", g, n)  # without the map the headers are unknown
+    with pytest.raises(InputError, match="missing"):
+        parse_csv_session(text, g, n)  # without the map the headers are unknown
 
 
 @pytest.mark.parametrize("bad", ["l1", "leg1=Leg 1", "l1="])
 def test_bad_column_maps(bad):
-    with pytest.raises(DocumentError, match="name=column"):
+    with pytest.raises(InputError, match="name=column"):
         parse_column_map(bad)

@@ -12,9 +12,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from benchmarks.local_server import TOKEN, Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.local_server import TOKEN, Server, wait_for_job
 
 MAX_EXAMPLES = 30
 CHECKS = "not_a_server_error,response_schema_conformance,status_code_conformance,content_type_conformance"

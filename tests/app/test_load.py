@@ -6,10 +6,10 @@ import os
 
 import pytest
 
-from benchmarks.local_server import Server
 from benchmarks.service import load_test
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.local_server import Server
 
 pytestmark = pytest.mark.slow
 

@@ -8,10 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.metrics import commanded_pose_errors
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.local_server import Server, wait_for_job
 
 DATABASES = ["sqlite"] + (["postgresql"] if os.environ.get("SUBCAL_TEST_DATABASE_URL") else [])
 

@@ -9,10 +9,10 @@ import os
 
 import pytest
 
-from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 from tests.app.test_service_e2e import _actuator, _reset_postgres
+from tests.local_server import Server, wait_for_job
 
 
 @pytest.mark.skipif(not os.environ.get("SUBCAL_TEST_DATABASE_URL"), reason="needs PostgreSQL")

@@ -9,9 +9,40 @@ from gtsam.utils.numerical_derivative import (
     numericalDerivative66,
 )
 
-from factors.graph import CalibrationGraph
-from factors.leg_factor import LEG_KEYS
+from factors.base_frame import BaseFrameProblem
+from factors.leg_factor import LEG_KEYS, BatchEvaluator, build_graph
+from factors.normal_equations import dense_jacobian
+from factors.problem import State, prior_sigmas_for
+from kinematics.parameters import ParameterLayout
 from kinematics.simulate import noise_for_level, simulate_campaign
+
+
+class Graph:
+    """A problem's factor graph with the conversions the tests need."""
+
+    def __init__(self, session, prior_sigma_mm=10.0, scale_factors=False):
+        layout = ParameterLayout(scale_factors=scale_factors)
+        self.problem = BaseFrameProblem(session, layout, prior_sigmas_for(layout, prior_sigma_mm, 1e-3))
+        self.session = session
+        self.n_params = layout.n_params
+        self.evaluator = BatchEvaluator(self.problem, self.problem.preconditioners(self.problem.initial_state()))
+        self.T = self.evaluator.T
+        self.graph = build_graph(self.evaluator)
+
+    def set_weights(self, weights):
+        self.evaluator.set_weights(weights)
+
+    def values_from_theta(self, theta):
+        return self.evaluator.values(State(np.asarray(theta, dtype=float)))
+
+    def theta_from_values(self, values):
+        return self.evaluator.state(values).theta
+
+    def linearize(self, theta):
+        """Unweighted whitened residuals (N, 6) and their Jacobian (N, 6, n) in theta."""
+        ev = self.problem.evaluate(State(np.asarray(theta, dtype=float)))
+        return self.problem.whiten(ev.r), dense_jacobian(self.problem.W, ev.G, None)
+
 
 DERIVATIVES = (
     numericalDerivative61,
@@ -30,7 +61,7 @@ def _graph(paper, leg_sigma=0.0):
         from dataclasses import replace
 
         session = replace(session, noise=replace(session.noise, leg_length_mm=leg_sigma))
-    return CalibrationGraph(session, prior_sigma_mm=None)
+    return Graph(session, prior_sigma_mm=None)
 
 
 def test_factor_jacobians_match_gtsam_numerical_derivative(paper, rng):
@@ -98,7 +129,7 @@ def test_graph_has_six_variables_whatever_the_sample_count(paper):
 
 def test_factor_jacobians_with_scale_errors(paper, rng):
     c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=8, seed=4)
-    cal = CalibrationGraph(c.session, prior_sigma_mm=None, scale_factors=True)
+    cal = Graph(c.session, prior_sigma_mm=None, scale_factors=True)
     assert cal.n_params == 48 and cal.T.shape == (6, 8, 8)
     theta = np.c_[rng.uniform(-1, 1, (6, 7)), rng.uniform(-1e-3, 1e-3, 6)].reshape(-1)
     values = cal.values_from_theta(theta)

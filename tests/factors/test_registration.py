@@ -8,21 +8,15 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.registration import (
-    KEY_X,
-    KEY_Y,
-    gauge_matrix,
-    hand_eye,
-    matrix_pose,
-    pose_matrix,
-    tracker_factor,
-)
 from factors.solver import calibrate
+from factors.tracker_frame import KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET, TrackerFrameProblem, gauge_matrix
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
 from kinematics.metrics import commanded_pose_errors
+from kinematics.parameters import ParameterLayout
 from kinematics.session import Session
 from kinematics.simulate import add_measurement_noise, noise_for_level, simulate_campaign
+from kinematics.transforms import hand_eye, matrix_pose, pose_matrix
 
 PAPER = PRESETS["paper"]
 
@@ -35,7 +29,7 @@ def _tracker_campaign(seed, impulse_probability=0.05):
     """A SPEC-6 campaign whose truth satisfies the gauge, measured by a tracker placed at random."""
     rng = np.random.default_rng(seed)
     c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), seed=seed, impulse_probability=0)
-    C = gauge_matrix(PAPER.geometry)
+    C = gauge_matrix(PAPER.geometry, ParameterLayout())
     theta = c.true_parameters - C.T @ np.linalg.solve(C @ C.T, C @ c.true_parameters)
     truth = PAPER.geometry.with_parameters(theta)
     legs = leg_lengths(truth, c.calibration_poses)
@@ -68,35 +62,27 @@ def test_hand_eye_recovers_the_placement_from_exact_poses():
 def test_tracker_factor_jacobians_match_numerical_derivatives(rng):
     from gtsam.utils.numerical_derivative import numericalDerivative11
 
-    from factors.graph import CalibrationGraph
-    from factors.leg_factor import LEG_KEYS
+    from factors.leg_factor import LEG_KEYS, BatchEvaluator, leg_length_factor
+    from factors.problem import State
 
-    tracker, base, *_ = _tracker_campaign(4)
-    cal = CalibrationGraph(base)
-    constants = {
-        "T": cal.T,
-        "M": gtsam.Pose3(pose_matrix(tracker.poses[:1])[0]),
-        "p_nom": PAPER.geometry.platform_joints,
-        "b_nom": PAPER.geometry.base_joints,
-        "offsets0": PAPER.geometry.length_offsets,
-        "legs": tracker.leg_lengths[0],
-        "W": rng.normal(size=(6, 6)),
-    }
-    factor = tracker_factor(constants)
-    values = cal.values_from_theta(rng.uniform(-1, 1, 42))
+    tracker, *_ = _tracker_campaign(4)
+    problem = TrackerFrameProblem(tracker, ParameterLayout(), None)
+    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
+    evaluator.set_weights(rng.uniform(0.2, 1.0, (tracker.n_samples, 6)))  # weights must flow into both
+    factor = leg_length_factor(evaluator, 0, gtsam.noiseModel.Unit.Create(6))
     X = gtsam.Pose3(pose_matrix(_random_pose(rng, 2000, 3.0)[None])[0])
     Y = gtsam.Pose3(pose_matrix(_random_pose(rng, 100, 0.5)[None])[0])
-    values.insert(KEY_X, X)
-    values.insert(KEY_Y, Y)
+    values = evaluator.values(State(rng.uniform(-1, 1, 42), (X, Y)))
     A, _ = factor.linearize(values).jacobian()
-    for j, key in enumerate([*LEG_KEYS, KEY_X, KEY_Y]):
+    for j, key in enumerate([*LEG_KEYS, KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET]):
 
         def error(x, key=key):
             v = gtsam.Values(values)
             v.update(key, x)
             return factor.unwhitenedError(v)
 
-        x0 = values.atPose3(key) if key in (KEY_X, KEY_Y) else values.atVector(key)
+        pose = key in (KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET)
+        x0 = values.atPose3(key) if pose else values.atVector(key)
         numeric = numericalDerivative11(error, x0, delta=1e-6)
         cols = slice(7 * j, 7 * j + 7) if j < 6 else slice(42 + 6 * (j - 6), 48 + 6 * (j - 6))
         np.testing.assert_allclose(A[:, cols], numeric, atol=2e-4 * np.abs(numeric).max() + 1e-6)
@@ -119,11 +105,7 @@ def tracker_frame_errors(model, X_est, Y_est, truth, X, Y, targets):
 
 
 def _registration(result):
-    def pose(key):
-        q = np.array(result.registration[key])
-        return pose_matrix(np.r_[q[:3], np.deg2rad(q[3:])][None])[0]
-
-    return pose("base_T_tracker"), pose("platform_T_target")
+    return result.registration.base_T_tracker, result.registration.platform_T_target
 
 
 @pytest.mark.slow
@@ -140,7 +122,7 @@ def test_tracker_frame_data_reach_the_accuracy_of_base_frame_data():
         errors["tracker_base_frame"].append(commanded_pose_errors(r_tracker.model, truth, targets)[0].mean())
         # the placement of the tracker lies within its reported uncertainty
         xi = gtsam.Pose3.Logmap(gtsam.Pose3(X).between(gtsam.Pose3(X_est)))
-        cov = np.array(r_tracker.registration["base_T_tracker_covariance"])
+        cov = r_tracker.registration.base_T_tracker_covariance
         assert xi @ np.linalg.solve(cov, xi) < 22.5  # chi2(6) 99.9 %
     assert np.mean(errors["tracker"]) < 1.2 * np.mean(errors["base"]), errors
 
@@ -173,7 +155,9 @@ def test_tracker_session_document_result_report_and_validation(tmp_path):
     assert np.array(result["registration"]["base_T_tracker_covariance"]).shape == (6, 6)
     # measured validation through the estimated registration: FK of the legs lands on the measured poses
     assert result["validation"]["basis"] == "measured" and result["validation"]["position_mm"]["mean"] < 0.05
-    assert "base_T_tracker" in render_report(result)
+    from factors.result import CalibrationResult
+
+    assert "base_T_tracker" in render_report(CalibrationResult.from_dict(result))
 
 
 def test_too_few_tracker_samples_is_an_input_error():

@@ -37,9 +37,9 @@ def test_noise_free_with_default_prior_has_exactly_the_predicted_bias(paper):
     r = calibrate(session)
     # the 10 mm prior pulls towards zero by -(F + P)^-1 P theta (up to 0.015 mm
     # along the weakest directions), and by nothing else
-    from factors.graph import CalibrationGraph
+    from tests.factors.test_leg_factor import Graph
 
-    _, J = CalibrationGraph(session).linearize(c.true_parameters)
+    _, J = Graph(session).linearize(c.true_parameters)
     F = J.reshape(-1, 42).T @ J.reshape(-1, 42)
     P = np.eye(42) / 10.0**2
     predicted = -np.linalg.solve(F + P, P @ c.true_parameters)
@@ -70,9 +70,9 @@ def test_result_document_shape(paper):
 def test_covariance_is_the_inverse_information_of_the_kept_components(paper):
     c = _campaign(paper, seed=4)
     r = calibrate(c.session)
-    from factors.graph import CalibrationGraph
+    from tests.factors.test_leg_factor import Graph
 
-    cal = CalibrationGraph(c.session)
+    cal = Graph(c.session)
     _, J = cal.linearize(r.theta)
     A = (J * np.sqrt(r.weights)[:, :, None]).reshape(-1, 42)
     info = A.T @ A + np.eye(42) / 10.0**2
@@ -140,9 +140,9 @@ def test_lm_non_convergence_is_reported(paper):
 
 def test_options_are_validated():
     with pytest.raises(InputError, match=r"options\.method"):
-        CalibrationOptions(method="magic")
+        CalibrationOptions.from_dict({"method": "magic"})
     with pytest.raises(InputError, match="prior_sigma_mm"):
-        CalibrationOptions(prior_sigma_mm=-1)
+        CalibrationOptions.from_dict({"prior_sigma_mm": -1})
     with pytest.raises(InputError, match="unknown fields"):
         CalibrationOptions.from_dict({"colour": 1})
 

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Request, Response
 from sqlalchemy import text
 
 from app.api.deps import SessionDep
+from app.core.metrics import Metrics
 from app.jobs.queue import queue_length
 from app.schemas import Health
 from kinematics import __version__
@@ -24,11 +27,15 @@ def health(db: SessionDep) -> Health:
     return Health(status="ok" if database == "ok" else "degraded", version=__version__, database=database)
 
 
+def get_metrics(request: Request) -> Metrics:
+    """The app's metrics registry."""
+    return request.app.state.metrics
+
+
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
-def metrics(request: Request, db: SessionDep) -> Response:
+def metrics(m: Annotated[Metrics, Depends(get_metrics)], db: SessionDep) -> Response:
     """Prometheus metrics: requests, request and job durations, queue length."""
     from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-    m = request.app.state.metrics
     m.queue_length.set(queue_length(db))
     return Response(generate_latest(m.registry), media_type=CONTENT_TYPE_LATEST)

@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter
 
-from kinematics.geometry import PRESETS
+from app import services
+from app.schemas import PresetPublic
 
-router = APIRouter(prefix="/v1", tags=["presets"])
+router = APIRouter(tags=["presets"])
 
 
-@router.get("/presets")
-def list_presets() -> list[dict[str, Any]]:
+@router.get("/presets", response_model=list[PresetPublic])
+def list_presets() -> list[dict]:
     """Geometry presets with their workspaces (mm, deg)."""
-    return [
-        {
-            "name": p.name,
-            "description": p.description,
-            "geometry": p.geometry.to_dict(),
-            "workspace": p.workspace.to_dict(),
-        }
-        for p in PRESETS.values()
-    ]
+    return services.presets()

@@ -1,17 +1,18 @@
-"""Measurement sessions: upload as JSON or CSV (kept exactly as uploaded), read back."""
+"""Measurement sessions: upload as JSON or CSV, read back."""
 
 from __future__ import annotations
 
-import json
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Query, Request
+from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import SessionDep, SettingsDep
-from app.api.routes.actuators import get_actuator
-from app.db.models import MeasurementSession
-from app.documents import parse_column_map, parse_csv_session, parse_json
-from app.schemas import Id, SessionPublic
+from app import crud
+from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
+from app.api.problems import validation_input_error
+from app.formats import parse_column_map, parse_csv_session, sanitize
+from app.schemas import SessionCreate, SessionPublic
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.session import Noise, Session
@@ -33,80 +34,81 @@ SESSION_BODY = {
 }
 
 
-def _number_query(query: dict, name: str, default: float | None) -> float | None:
-    value = query.get(name)
-    if value is None:
-        return default
+def parse_session_json(text: str, default_geometry: Geometry, max_samples: int) -> Session:
+    """A Session from a JSON body: shape and types by :class:`SessionCreate`, the rest by the kinematics."""
     try:
-        return float(value)
-    except ValueError:
-        raise InputError(name, f"query parameter must be a number, got {value!r}") from None
+        body = SessionCreate.model_validate_json(text)
+    except ValidationError as exc:
+        raise validation_input_error(exc.errors()) from None
+    if len(body.samples) > max_samples:
+        raise InputError("samples", f"{len(body.samples)} samples exceed the limit of {max_samples}")
+    return Session.from_dict(body.model_dump(mode="json", exclude_unset=True), default_geometry=default_geometry)
+
+
+def parse_session_csv(text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int) -> Session:
+    """A Session from a CSV body (noise from the query parameters)."""
+    session = parse_csv_session(text, geometry, noise, parse_column_map(columns, "columns"))
+    if session.n_samples > max_samples:
+        raise InputError("samples", f"{session.n_samples} samples exceed the limit of {max_samples}")
+    return session
 
 
 @router.post(
-    "/v1/actuators/{actuator_id}/sessions",
+    "/actuators/{actuator_id}/sessions",
     status_code=201,
     response_model=SessionPublic,
     openapi_extra=SESSION_BODY,
 )
-async def upload_session(actuator_id: Id, request: Request, db: SessionDep, settings: SettingsDep) -> SessionPublic:
+async def upload_session(
+    actuator: ActuatorDep,
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    position_mm: Annotated[float | None, Query(gt=0, le=1e4, description="CSV: 1-sigma position noise, mm")] = None,
+    orientation_deg: Annotated[float | None, Query(gt=0, le=90, description="CSV: 1-sigma angle noise, deg")] = None,
+    leg_length_mm: Annotated[float, Query(ge=0, le=1e4, description="CSV: 1-sigma leg noise, mm")] = 0.0,
+    columns: Annotated[str | None, Query(max_length=2000, description="CSV: l1=Leg 1,...,qw=Q0")] = None,
+) -> SessionPublic:
     """Upload a measurement session (Session JSON, or ``text/csv`` with header
     ``l1..l6,x,y,z,roll,pitch,yaw`` or ``...,qx,qy,qz,qw`` and the noise as query
     parameters ``position_mm``, ``orientation_deg``, ``leg_length_mm``; ``columns``
     maps a tracker export's headers, e.g. ``l1=Leg 1,...,qw=Q0``). mm and deg.
+    Bad input is refused with a problem document naming field and sample; nothing is stored then.
     """
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if content_type not in ("application/json", "text/csv", ""):
+        raise HTTPException(415, f"content type {content_type!r}: send application/json or text/csv")
     body = await request.body()
-    if len(body) > settings.max_body_bytes:
-        raise HTTPException(413, f"body of {len(body)} bytes exceeds the limit of {settings.max_body_bytes}")
-    csv_query = {k: request.query_params.get(k) for k in ("position_mm", "orientation_deg", "leg_length_mm", "columns")}
-    # parsing 100,000 samples takes a while: off the event loop
-    return await run_in_threadpool(_store_session, actuator_id, content_type, body, csv_query, db, settings)
-
-
-def _store_session(actuator_id: int, content_type: str, body: bytes, csv_query: dict, db, settings) -> SessionPublic:
-    actuator = get_actuator(db, actuator_id)
-    geometry = Geometry.from_dict(actuator.geometry, "actuator.geometry")
     try:
         text = body.decode("utf-8")
     except UnicodeDecodeError:
         raise InputError("body", "must be UTF-8 text") from None
     if not text.strip():
         raise InputError("body", "is empty: expected a Session JSON object or CSV")
-    if content_type in ("application/json", ""):
-        doc = parse_json(text, "body")
-        session = Session.from_dict(doc, default_geometry=geometry, max_samples=settings.max_samples)
-    elif content_type == "text/csv":
-        position = _number_query(csv_query, "position_mm", None)
-        orientation = _number_query(csv_query, "orientation_deg", None)
-        if position is None or orientation is None:
+    geometry = Geometry.from_dict(actuator.geometry, "actuator.geometry")
+    # parsing 100,000 samples takes a while: off the event loop
+    if content_type == "text/csv":
+        if position_mm is None or orientation_deg is None:
             raise InputError(
                 "position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)"
             )
-        noise = Noise(position, orientation, _number_query(csv_query, "leg_length_mm", 0.0) or 0.0)
-        session = parse_csv_session(
-            text, "body", geometry, noise, parse_column_map(csv_query.get("columns"), "columns")
-        )
-        if session.n_samples > settings.max_samples:
-            raise InputError("samples", f"{session.n_samples} samples exceed the limit of {settings.max_samples}")
+        noise = Noise(position_mm, orientation_deg, leg_length_mm)
+        session = await run_in_threadpool(parse_session_csv, text, geometry, noise, columns, settings.max_samples)
     else:
-        raise HTTPException(415, f"content type {content_type!r}: send application/json or text/csv")
-    stored = MeasurementSession(
-        actuator_id=actuator.id,
-        content_type=content_type or "application/json",
-        raw=text,
-        document=json.loads(json.dumps(session.to_dict())),
-        n_samples=session.n_samples,
+        session = await run_in_threadpool(parse_session_json, text, geometry, settings.max_samples)
+    stored = await run_in_threadpool(
+        crud.create_session,
+        db,
+        actuator.id,
+        content_type or "application/json",
+        text,
+        sanitize(session.to_dict()),
+        session.n_samples,
     )
-    db.add(stored)
-    db.commit()
     return SessionPublic.of(stored, with_document=False)
 
 
-@router.get("/v1/sessions/{session_id}", response_model=SessionPublic)
-def read_session(session_id: Id, db: SessionDep) -> SessionPublic:
+@router.get("/sessions/{session_id}", response_model=SessionPublic)
+def read_session(stored: SessionRecordDep) -> SessionPublic:
     """A stored session with its parsed document (mm, deg)."""
-    stored = db.get(MeasurementSession, session_id)
-    if stored is None:
-        raise HTTPException(404, f"session {session_id} not found")
     return SessionPublic.of(stored, with_document=True)

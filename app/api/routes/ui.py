@@ -6,11 +6,11 @@ import html
 
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from sqlalchemy import select
 
-from app.api.deps import SessionDep
+from app import crud
+from app.api.deps import SessionDep, TokenDep
 from app.core.security import SESSION_COOKIE, SESSION_SECONDS, make_session_cookie, session_cookie_valid, token_matches
-from app.db.models import Actuator, CalibrationJob, MeasurementSession
+from app.db.models import CalibrationJob
 
 router = APIRouter(include_in_schema=False)
 
@@ -21,15 +21,20 @@ table { border-collapse: collapse; } th, td { border: 1px solid #ccc; padding: 4
 </style>"""
 
 
-def _page(title: str, body: str) -> HTMLResponse:
+def _page(title: str, body: str, status_code: int = 200) -> HTMLResponse:
     return HTMLResponse(
         f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>{STYLE}'
-        f"</head><body><h1>{html.escape(title)}</h1>{body}</body></html>"
+        f"</head><body><h1>{html.escape(title)}</h1>{body}</body></html>",
+        status_code=status_code,
     )
 
 
-def _logged_in(request: Request) -> bool:
-    return session_cookie_valid(request.cookies.get(SESSION_COOKIE), request.app.state.api_token)
+def _logged_in(request: Request, token: str) -> bool:
+    return session_cookie_valid(request.cookies.get(SESSION_COOKIE), token)
+
+
+def _number(value, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}g}"
 
 
 @router.get("/login")
@@ -45,9 +50,8 @@ def login_page(error: str | None = None) -> HTMLResponse:
 
 
 @router.post("/login")
-def login(request: Request, token: str = Form(...)) -> Response:
+def login(request: Request, real: TokenDep, token: str = Form(...)) -> Response:
     """Exchange the API token for a session cookie (HttpOnly, SameSite=Strict)."""
-    real = request.app.state.api_token
     if not token_matches(token, real):
         return RedirectResponse("/login?error=1", status_code=303)
     response = RedirectResponse("/ui", status_code=303)
@@ -75,55 +79,52 @@ def _status(job: CalibrationJob) -> str:
 
 
 @router.get("/ui")
-def index(request: Request, db: SessionDep) -> Response:
+def index(request: Request, db: SessionDep, token: TokenDep) -> Response:
     """Actuators with their latest calibration."""
-    if not _logged_in(request):
+    if not _logged_in(request, token):
         return RedirectResponse("/login", status_code=303)
-    rows = []
-    for a in db.scalars(select(Actuator).order_by(Actuator.id)):
-        n_sessions = len(list(db.scalars(select(MeasurementSession.id).where(MeasurementSession.actuator_id == a.id))))
-        latest = db.scalar(
-            select(CalibrationJob).where(CalibrationJob.actuator_id == a.id).order_by(CalibrationJob.id.desc()).limit(1)
-        )
-        rows.append(
-            f'<tr><td><a href="/ui/actuators/{a.id}">{html.escape(a.name)}</a></td><td>{n_sessions}</td>'
-            f"<td>{_status(latest) if latest else '-'}</td></tr>"
-        )
+    rows = [
+        f'<tr><td><a href="/ui/actuators/{a.id}">{html.escape(a.name)}</a></td><td>{n_sessions}</td>'
+        f"<td>{_status(latest) if latest else '-'}</td></tr>"
+        for a, n_sessions, latest in crud.actuator_overview(db)
+    ]
     table = "<table><tr><th>actuator</th><th>sessions</th><th>latest calibration</th></tr>" + "".join(rows) + "</table>"
     return _page("subcal: actuators", table if rows else "<p>No actuators yet.</p>")
 
 
+def _figures(job: CalibrationJob) -> str:
+    result = job.result or {}
+    if not result:
+        return ""
+    converged, validation_mm = crud.result_summary(job)
+    outliers = sum(1 for s in result.get("samples", []) if s.get("outlier"))
+    figures = (
+        f"converged {converged}, variance factor {_number(result.get('variance_factor'))}, outlier samples {outliers}"
+    )
+    if validation_mm is not None:
+        figures += f", validation {validation_mm:.4f} mm"
+    return figures
+
+
 @router.get("/ui/actuators/{actuator_id}")
-def actuator_page(actuator_id: int, request: Request, db: SessionDep) -> Response:
+def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: TokenDep) -> Response:
     """One actuator: its sessions and calibrations with key figures and report links."""
-    if not _logged_in(request):
+    if not _logged_in(request, token):
         return RedirectResponse("/login", status_code=303)
-    actuator = db.get(Actuator, actuator_id)
+    actuator = crud.get_actuator(db, actuator_id) if 1 <= actuator_id < 2**63 else None
     if actuator is None:
-        return _page("Not found", f"<p>No actuator {actuator_id}.</p>")
+        return _page("Not found", f"<p>No actuator {actuator_id}.</p>", status_code=404)
     sessions = "".join(
         f"<tr><td>{s.id}</td><td>{s.n_samples}</td><td>{s.created_at:%Y-%m-%d %H:%M}</td></tr>"
-        for s in db.scalars(select(MeasurementSession).where(MeasurementSession.actuator_id == actuator_id))
+        for s in crud.list_sessions(db, actuator_id)
     )
     calibrations = []
-    for job in db.scalars(
-        select(CalibrationJob).where(CalibrationJob.actuator_id == actuator_id).order_by(CalibrationJob.id.desc())
-    ):
-        result = job.result or {}
-        validation = (result.get("validation") or {}).get("position_mm") or {}
-        figures = ""
-        if result:
-            figures = (
-                f"converged {result.get('converged')}, variance factor {result.get('variance_factor', 0):.3g}, "
-                f"outlier samples {sum(1 for s in result.get('samples', []) if s['outlier'])}"
-            )
-            if validation:
-                figures += f", validation {validation['mean']:.4f} mm"
+    for job in crud.list_calibrations(db, actuator_id):
         link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.status == "succeeded" else ""
         error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
         calibrations.append(
             f"<tr><td>{job.id}</td><td>{job.session_id}</td><td>{_status(job)}</td>"
-            f"<td>{html.escape(figures) or error}</td><td>{link}</td></tr>"
+            f"<td>{html.escape(_figures(job)) or error}</td><td>{link}</td></tr>"
         )
     body = (
         '<p><a href="/ui">all actuators</a></p><h2>Sessions</h2>'

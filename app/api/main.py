@@ -1,0 +1,14 @@
+"""The ``/v1`` API router: one router per resource, all behind the bearer token."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from app.api.deps import require_token
+from app.api.routes import actuators, calibrations, presets, sessions
+
+api_router = APIRouter(prefix="/v1", dependencies=[Depends(require_token)])
+api_router.include_router(presets.router)
+api_router.include_router(actuators.router)
+api_router.include_router(sessions.router)
+api_router.include_router(calibrations.router)

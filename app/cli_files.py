@@ -1,0 +1,106 @@
+"""File handling of the CLI: reading and writing the documents of docs/formats.md.
+
+Every failure raises :class:`DocumentError` naming the file, the field and the
+sample index, which the CLI prints as one line (exit code 2). ``-`` is standard
+input or output.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+from app.formats import parse_csv_session, parse_json, sanitize
+from factors.result import CalibrationResult
+from kinematics.errors import InputError
+from kinematics.geometry import PRESETS, Geometry
+from kinematics.session import Noise, Session
+
+T = TypeVar("T")
+
+
+class DocumentError(Exception):
+    """A user-facing error about one input document (one line, no traceback)."""
+
+    def __init__(self, source: str, field: str, message: str):
+        self.source, self.field, self.message = source, field, message
+        where = f"{source}: {field}" if field else source
+        super().__init__(f"{where}: {message}")
+
+
+def wrap(source: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """Call ``fn`` and turn an InputError into a DocumentError for ``source``."""
+    try:
+        return fn(*args, **kwargs)
+    except InputError as exc:
+        raise DocumentError(source, exc.field, exc.message) from None
+
+
+def read_text(path: str) -> str:
+    """Text of ``path``, or of standard input for ``-``."""
+    if path == "-":
+        return sys.stdin.read()
+    try:
+        return Path(path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise DocumentError(path, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DocumentError(path, "", f"cannot read: {exc}") from None
+
+
+def read_json(path: str) -> Any:
+    """Parsed JSON document at ``path`` (``-`` = stdin)."""
+    return wrap(path, parse_json, read_text(path))
+
+
+def write_json(doc: Any, path: str | None) -> None:
+    """Write ``doc`` as JSON to ``path`` (``-`` or None = stdout); non-finite numbers become null."""
+    text = json.dumps(sanitize(doc), indent=1, allow_nan=False) + "\n"
+    if path in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        Path(path).write_text(text)
+
+
+def write_text(text: str, path: str | None) -> None:
+    """Write text to ``path`` (``-`` or None = stdout)."""
+    if path in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        Path(path).write_text(text)
+
+
+def load_model(spec: str) -> Geometry:
+    """Geometry from a preset name, a Geometry file, a Result file (its ``model``) or a truth file."""
+    if spec in PRESETS and not Path(spec).exists():
+        return PRESETS[spec].geometry
+    doc = read_json(spec)
+    if isinstance(doc, dict) and "model" in doc:
+        return wrap(spec, Geometry.from_dict, doc["model"], "model")
+    if isinstance(doc, dict) and "geometry" in doc and "samples" not in doc:  # a truth file
+        return wrap(spec, Geometry.from_dict, doc["geometry"], "geometry")
+    return wrap(spec, Geometry.from_dict, doc, "")
+
+
+def load_result(path: str) -> CalibrationResult:
+    """A calibration Result file."""
+    return wrap(path, CalibrationResult.from_dict, read_json(path))
+
+
+def load_session(
+    path: str, geometry: Geometry | None = None, noise: Noise | None = None, columns: dict[str, str] | None = None
+) -> Session:
+    """Session from a JSON or CSV file (CSV needs ``geometry`` and ``noise``; ``columns`` maps its headers).
+
+    ``geometry`` also fills in a JSON session without one.
+    """
+    if path.endswith(".csv"):
+        if geometry is None or noise is None:
+            raise DocumentError(
+                path, "", "a CSV session needs --geometry and --position-sigma-mm/--orientation-sigma-deg"
+            )
+        return wrap(path, parse_csv_session, read_text(path), geometry, noise, columns)
+    return wrap(path, Session.from_dict, read_json(path), geometry)

@@ -1,0 +1,154 @@
+"""The document formats shared by the CLI and the REST service (docs/formats.md).
+
+JSON is parsed strictly (no NaN or Infinity literals, bounded nesting), CSV
+sessions are read with their header or a column map, and every failure raises
+:class:`kinematics.errors.InputError` naming the field and the sample index;
+the CLI adds the file name, the REST service turns it into a problem document.
+Units at this edge are mm and deg.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from kinematics.errors import InputError
+from kinematics.geometry import Geometry
+from kinematics.rotations import poses_rad_to_deg
+from kinematics.session import Noise, Session
+
+CSV_COLUMNS = ("l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw")
+QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"{token} is not a number JSON allows")
+
+
+def parse_json(text: str, field: str = "") -> Any:
+    """Parse JSON strictly: NaN and Infinity literals, absurd nesting and huge integers are refused."""
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise InputError(field, f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except RecursionError:
+        raise InputError(field, "invalid JSON: nested too deeply") from None
+    except ValueError as exc:
+        raise InputError(field, f"invalid JSON: {exc}") from None
+
+
+def sanitize(value: Any) -> Any:
+    """Replace non-finite floats (and numpy scalars/arrays) so that a document stays valid JSON (NaN -> null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: sanitize(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [sanitize(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return sanitize(value.tolist())
+    if isinstance(value, np.generic):
+        return sanitize(value.item())
+    return value
+
+
+def parse_column_map(text: str | None, field: str = "columns") -> dict[str, str]:
+    """``"l1=Leg 1,x=X [mm],..."`` -> {"l1": "Leg 1", "x": "X [mm]"}: our column names to the file's."""
+    if not text:
+        return {}
+    known = set(CSV_COLUMNS) | set(QUATERNION_COLUMNS)
+    mapping = {}
+    for part in text.split(","):
+        ours, sep, theirs = part.partition("=")
+        ours, theirs = ours.strip(), theirs.strip()
+        if not sep or not theirs or ours not in known:
+            raise InputError(field, f"expected name=column pairs with names from {sorted(known)}, got {part!r}")
+        mapping[ours] = theirs
+    return mapping
+
+
+def parse_csv_session(
+    text: str, geometry: Geometry, noise: Noise, columns: dict[str, str] | None = None, field: str = ""
+) -> Session:
+    """Session from CSV (mm, deg).
+
+    The header names the columns ``l1..l6,x,y,z`` and either ``roll,pitch,yaw``
+    (deg) or a unit quaternion ``qx,qy,qz,qw``. ``columns`` maps these names to
+    the file's own headers (a tracker export's ``Leg 1``, ``X [mm]``, ...);
+    other columns of the file (timestamps, comments) are then ignored.
+    """
+    columns = columns or {}
+    try:
+        rows = list(csv.reader(io.StringIO(text.strip())))
+    except csv.Error as exc:
+        raise InputError(field or "body", f"unreadable CSV: {exc}") from None
+    if not rows:
+        raise InputError(field or "body", "empty CSV")
+    header = [h.strip() for h in rows[0]]
+    name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
+    euler = all(name_of[c] in header for c in ("roll", "pitch", "yaw"))
+    wanted = [*CSV_COLUMNS[:9], *(CSV_COLUMNS[9:] if euler else QUATERNION_COLUMNS)]
+    missing = [name_of[c] for c in wanted if name_of[c] not in header]
+    extra = [h for h in header if h not in {name_of[c] for c in wanted}]
+    if missing or (extra and not columns):
+        raise InputError(
+            "header",
+            f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles, or a column map); "
+            f"missing {missing}, unknown {extra}",
+        )
+    index = [header.index(name_of[c]) for c in wanted]
+    samples = []
+    for k, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise InputError(f"samples[{k}]", f"row {k + 2} has {len(row)} fields, expected {len(header)}")
+        try:
+            values = [float(row[i]) for i in index]
+        except ValueError:
+            raise InputError(f"samples[{k}]", f"row {k + 2} has a field that is not a number") from None
+        if euler:
+            pose: Any = values[6:]
+        else:
+            pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
+        samples.append({"leg_lengths": values[:6], "pose": pose})
+    return Session.from_dict({"geometry": geometry.to_dict(), "noise": noise.to_dict(), "samples": samples})
+
+
+def rows_from_doc(doc: Any, key: str = "poses") -> np.ndarray:
+    """(N, 6) array from ``{key: [[6] ...]}`` (values as given: mm and deg, or mm)."""
+    if not isinstance(doc, dict) or key not in doc:
+        raise InputError(key, f'expected an object {{"{key}": [[6 numbers], ...]}}')
+    rows = doc[key]
+    if not isinstance(rows, list) or not rows:
+        raise InputError(key, "expected a non-empty list of 6-number rows")
+    out = np.empty((len(rows), 6))
+    for k, row in enumerate(rows):
+        if (
+            not isinstance(row, list)
+            or len(row) != 6
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
+        ):
+            raise InputError(f"{key}[{k}]", "expected 6 numbers")
+        try:
+            out[k] = row
+        except OverflowError:
+            raise InputError(f"{key}[{k}]", "a value is too large for a number") from None
+        if not np.all(np.isfinite(out[k])):
+            raise InputError(f"{key}[{k}]", "values must be finite")
+    return out
+
+
+def design_document(d) -> dict[str, Any]:
+    """The design output: ``{"poses": [[x, y, z, roll, pitch, yaw]]}`` (mm, deg) plus figures."""
+    return {
+        "poses": poses_rad_to_deg(d.poses).tolist(),
+        "criterion": d.criterion,
+        "log_det_information": d.log_det,
+        "predicted_rms_position_error_mm": d.predicted_rms_mm,
+        "candidates": d.n_candidates,
+        "exchanges": d.exchanges,
+    }

@@ -1,0 +1,137 @@
+"""Use cases shared by the CLI and the REST service.
+
+Each function takes parsed, typed input (geometries, sessions, results, arrays
+in mm and deg as documented) and returns a typed result or a JSON-ready
+document. Errors are :class:`kinematics.errors.InputError` naming the field;
+the front ends only translate them (CLI: one line and exit code 2; REST: a
+problem document with status 422).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from app.formats import design_document
+from factors.options import CalibrationOptions
+from factors.result import CalibrationResult, Validation
+from kinematics.errors import InputError
+from kinematics.geometry import PRESETS, Geometry, Workspace
+from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
+from kinematics.session import Noise, Session
+
+
+def presets() -> list[dict[str, Any]]:
+    """Geometry presets with their workspaces (mm, deg)."""
+    return [
+        {
+            "name": p.name,
+            "description": p.description,
+            "geometry": p.geometry.to_dict(),
+            "workspace": p.workspace.to_dict(),
+        }
+        for p in PRESETS.values()
+    ]
+
+
+def inverse_kinematics(model: Geometry, poses_deg: np.ndarray, field: str = "poses") -> dict[str, Any]:
+    """``{"leg_lengths": [[6] ...]}`` (mm) that put ``model`` at poses (N, 6; mm, deg).
+
+    Raises:
+        InputError: naming the pose whose legs overflow.
+    """
+    from kinematics.inverse import leg_lengths
+
+    with np.errstate(all="ignore"):
+        lengths = leg_lengths(model, poses_deg_to_rad(poses_deg))
+    bad = np.flatnonzero(~np.all(np.isfinite(lengths), axis=1))
+    if bad.size:
+        raise InputError(f"{field}[{bad[0]}]", "values too large: the leg lengths overflow (mm, deg expected)")
+    return {"leg_lengths": lengths.tolist()}
+
+
+def forward_kinematics(model: Geometry, lengths_mm: np.ndarray, field: str = "leg_lengths") -> dict[str, Any]:
+    """``{"poses": [[6] | null ...], "converged": [...]}`` (mm, deg) the model reaches with the legs (N, 6; mm).
+
+    Raises:
+        InputError: for non-positive leg lengths.
+    """
+    from kinematics.forward import forward_kinematics as fk
+
+    if np.any(lengths_mm <= 0):
+        k = int(np.argmax(np.any(lengths_mm <= 0, axis=1)))
+        raise InputError(f"{field}[{k}]", "leg lengths must be positive (mm)")
+    with np.errstate(all="ignore"):
+        result = fk(model, lengths_mm)
+    poses = poses_rad_to_deg(result.poses)
+    return {
+        "poses": [p.tolist() if ok else None for p, ok in zip(poses, result.converged, strict=True)],
+        "converged": result.converged.tolist(),
+    }
+
+
+def design(
+    geometry: Geometry,
+    workspace: Workspace,
+    noise: Noise,
+    samples: int,
+    scale: float = 1.0,
+    criterion: str = "d-optimal",
+    candidates: int = 2000,
+    stroke_mm: tuple[float, float] | None = None,
+    seed: int = 0,
+    time_budget_s: float | None = None,
+) -> dict[str, Any]:
+    """A designed pose set (the document ``subcal ik --poses`` reads); see :func:`kinematics.design.design_poses`.
+
+    Raises:
+        InputError: naming the argument that makes the design impossible.
+    """
+    from kinematics.design import design_poses
+
+    try:
+        d = design_poses(
+            geometry,
+            workspace,
+            noise,
+            samples,
+            scale=scale,
+            criterion=criterion,
+            n_candidates=candidates,
+            stroke_mm=stroke_mm,
+            seed=seed,
+            time_budget_s=time_budget_s,
+        )
+    except ValueError as exc:
+        field, _, message = str(exc).partition(": ")
+        raise InputError(field, message) from None
+    return design_document(d)
+
+
+def calibrate(session: Session, options: CalibrationOptions | None = None) -> CalibrationResult:
+    """Calibrate a session (:func:`factors.solver.calibrate`)."""
+    from factors.solver import calibrate as solve
+
+    return solve(session, options)
+
+
+def validate(result: CalibrationResult, session: Session, truth: Geometry | None = None) -> Validation:
+    """Accuracy of a result's model on held-out samples (tracker-frame ones through its registration)."""
+    from factors.validation import validate_model
+
+    return validate_model(result.model, result.nominal, session, truth, result.registration)
+
+
+def drift(a: CalibrationResult, b: CalibrationResult) -> dict[str, Any]:
+    """The drift document from calibration ``a`` to ``b`` (:func:`factors.drift.compare`)."""
+    from factors.drift import compare
+
+    return compare(a, b).to_dict()
+
+
+def report_html(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
+    """The self-contained HTML report of a result (with a drift section against ``previous``)."""
+    from app.report import render_report
+
+    return render_report(result, previous)

@@ -1,0 +1,48 @@
+"""Graph builder for poses measured in the base frame (``"frame": "base"``).
+
+Sample n: commanded legs ``l_n`` and the measured ``base_T_platform`` pose
+``q_n``. The residual ``r_n = l_n - l_model(q_n; theta)`` is
+:func:`kinematics.leg_residual.leg_residual_and_jacobian` with the constants of
+each sample precomputed once. The whitening uses ``J_q = dl/dq`` at the nominal
+and the measured pose (:mod:`kinematics.leg_noise`): parameters of ~1 mm change
+it by ~0.2 %, so it is not re-evaluated during the solve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from factors.problem import CalibrationProblem, Evaluation, State
+from kinematics.jacobians import dl_dq
+from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian
+from kinematics.parameters import ParameterLayout
+from kinematics.session import Session
+
+
+class BaseFrameProblem(CalibrationProblem):
+    """Leg-length residuals of base-frame samples as a function of the parameters only."""
+
+    frame = "base"
+
+    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None):
+        super().__init__(session, layout, prior_sigmas)
+        self.arrays = SampleArrays.build(session.geometry, session.leg_lengths, session.poses)
+        self.set_noise(session.noise, self.initial_state())
+
+    def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
+        """Residuals (N, 6) mm and per-leg Jacobians (N, 6, k) at ``state.theta``."""
+        a = self.arrays
+        r, G = leg_residual_and_jacobian(
+            a.R,
+            a.offset_vectors,
+            a.length_offsets,
+            a.measured_lengths,
+            self.layout.blocks(state.theta),
+            want_jacobian,
+            a.length_scales,
+        )
+        return Evaluation(r, G, None)
+
+    def measurement_jacobian(self, state: State) -> np.ndarray:
+        """(N, 6, 6) ``dl/dq`` of the nominal at the measured poses (mm/mm, mm/rad)."""
+        return dl_dq(self.nominal, self.session.poses)

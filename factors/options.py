@@ -1,0 +1,108 @@
+"""Calibration options: the one definition, shared by the library, the CLI and the REST API.
+
+A pydantic model, so that the REST service uses it as its request schema
+(OpenAPI included) and the library validates with the very same bounds.
+Values are strict: ``true`` is not a number and ``"5"`` is not an integer.
+Units: mm, and whitened (dimensionless) thresholds.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from factors.robust import HUBER_6D_K, HUBER_K, TUKEY_C
+from kinematics.errors import InputError
+
+METHODS = ("robust", "huber", "least-squares")
+
+
+def input_error(exc: ValidationError, prefix: str, allowed: list[str] | None = None) -> InputError:
+    """The first pydantic error as an InputError with a JSON path under ``prefix`` (``options.tukey_c``).
+
+    Unknown fields are listed together with the ``allowed`` ones, as the other documents do.
+    """
+    errors = exc.errors()
+    extra = [e["loc"][0] for e in errors if e.get("type") == "extra_forbidden" and len(e.get("loc", ())) == 1]
+    if extra and allowed is not None:
+        return InputError(prefix, f"unknown fields {sorted(map(str, extra))}; allowed {sorted(allowed)}")
+    first = errors[0] if errors else {"loc": (), "msg": "invalid value"}
+    path = prefix
+    for part in first.get("loc", ()):
+        path += f"[{part}]" if isinstance(part, int) else f".{part}"
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return InputError(path, f"{first.get('msg')}{more}")
+
+
+class StrictModel(BaseModel):
+    """Base of the option models: unknown fields and coercions are refused.
+
+    Construct from user input with :meth:`from_dict` (InputError naming the field); the
+    constructor raises pydantic's ValidationError, which FastAPI turns into a 422.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+    field_prefix: ClassVar[str] = "options"
+
+    @classmethod
+    def from_dict(cls, doc: Any, prefix: str | None = None):
+        """Parse a JSON object; raises InputError naming the field (``options.method``)."""
+        if doc is None:
+            doc = {}
+        if not isinstance(doc, dict):
+            raise InputError(prefix or cls.field_prefix, "expected an object")
+        try:
+            return cls.model_validate(doc)
+        except ValidationError as exc:
+            raise input_error(exc, prefix or cls.field_prefix, list(cls.model_fields)) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (every field, defaults included)."""
+        return self.model_dump(mode="json")
+
+
+class CalibrationOptions(StrictModel):
+    """Options of :func:`factors.solver.calibrate` (all optional).
+
+    Attributes:
+        method: ``"robust"`` (per-component Huber then Tukey, GTSAM LM on the kept
+            components), ``"huber"`` (GTSAM's Huber on each 6-D factor) or ``"least-squares"``.
+        prior_sigma_mm: 1-sigma of the zero-mean priors on all joint and offset
+            parameters, mm; null switches the priors off (the pose set must then
+            identify every parameter).
+        huber_k: Huber threshold (whitened units); default 1.345 per component
+            (robust) or 3.55 on the 6-D norm (huber).
+        tukey_c: Tukey threshold (robust, whitened units); components beyond it are rejected.
+        max_iterations: GTSAM LM iterations at most.
+        relative_error_tol, absolute_error_tol: LM stopping tolerances.
+        lambda_initial: LM initial damping.
+        irls_max_iterations: IRLS iterations per linearisation (robust).
+        scale_factors: also estimate a length-scale error ``ds{i}`` per leg (48-parameter model).
+        scale_prior_sigma: 1-sigma of the zero-mean priors on ``ds{i}`` (dimensionless).
+    """
+
+    method: Literal["robust", "huber", "least-squares"] = "robust"
+    prior_sigma_mm: float | None = Field(10.0, ge=1e-6, le=1e6, description="null switches the priors off")
+    huber_k: float | None = Field(None, gt=0, le=1e3, description="whitened units; default per method")
+    tukey_c: float = Field(
+        TUKEY_C, ge=1.0, le=1e3, description="whitened units; below 1 it would reject a third of clean data"
+    )
+    max_iterations: int = Field(100, ge=1, le=10_000)
+    relative_error_tol: float = Field(1e-10, gt=0, le=1.0)
+    absolute_error_tol: float = Field(1e-12, gt=0, le=1e6)
+    lambda_initial: float = Field(1e-5, gt=0, le=1e10)
+    irls_max_iterations: int = Field(100, ge=1, le=10_000)
+    scale_factors: bool = Field(False, description="also estimate a length-scale error per leg (48 parameters)")
+    scale_prior_sigma: float = Field(1e-3, ge=1e-9, le=0.1, description="prior 1-sigma of the scale errors")
+
+    @property
+    def effective_huber_k(self) -> float:
+        """The Huber threshold in use (whitened units)."""
+        if self.huber_k is not None:
+            return self.huber_k
+        return HUBER_6D_K if self.method == "huber" else HUBER_K
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form, with the Huber threshold actually used."""
+        return {**super().to_dict(), "huber_k": self.effective_huber_k}

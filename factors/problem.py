@@ -1,0 +1,225 @@
+"""The calibration problem: what a graph builder hands to the estimation stages.
+
+A problem holds one session's measurements, the parameter layout
+(:mod:`kinematics.parameters`), the noise and its whitening, the priors (and a
+gauge, where the frames need one), and evaluates the raw leg residuals
+``r = l - l_model`` (N, 6; mm) and their Jacobians at a :class:`State`,
+vectorised over the samples. Two builders exist: :mod:`factors.base_frame`
+(poses measured in the base frame) and :mod:`factors.tracker_frame` (poses of a
+target measured by a tracker in its own frame, with ``base_T_tracker`` and
+``platform_T_target`` as extra unknowns). Every stage of
+:func:`factors.solver.calibrate` works on this interface only.
+
+Unknowns are ordered ``[theta (n_params), tangent of each registration pose (6 each)]``;
+pose tangents follow GTSAM's ``Pose3`` convention ``[rotation (rad), translation (mm)]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from factors.normal_equations import normal_equations
+from kinematics.leg_noise import whitening_from_jacobians
+from kinematics.parameters import N_LEGS, ParameterLayout
+from kinematics.session import Noise, Session
+
+
+@dataclass(frozen=True)
+class State:
+    """A point of the unknowns.
+
+    Attributes:
+        theta: (n_params,) parameters (mm; ``ds`` dimensionless).
+        poses: registration poses as ``gtsam.Pose3`` (tracker frame: base_T_tracker, platform_T_target).
+    """
+
+    theta: np.ndarray
+    poses: tuple[gtsam.Pose3, ...] = ()
+
+    def retract(self, delta: np.ndarray) -> State:
+        """The state moved by ``delta`` (n_unknowns,): theta added, each pose retracted by its tangent."""
+        n = self.theta.size
+        poses = tuple(p.retract(delta[n + 6 * j : n + 6 * j + 6]) for j, p in enumerate(self.poses))
+        return State(self.theta + delta[:n], poses)
+
+    def prior_vector(self) -> np.ndarray:
+        """(n_unknowns,) the point the priors' gradient is taken at: theta, zero tangents."""
+        return np.concatenate([self.theta, np.zeros(6 * len(self.poses))])
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Raw residuals and Jacobians at one state.
+
+    Attributes:
+        r: (N, 6) leg residuals ``l - l_model``, mm.
+        G: (N, 6, k) ``d r_i / d theta_i`` per leg, or None.
+        P: (N, 6, p) ``d r / d tangents`` of the registration poses, or None (none, or not asked).
+    """
+
+    r: np.ndarray
+    G: np.ndarray | None = None
+    P: np.ndarray | None = None
+
+
+class CalibrationProblem:
+    """Base class of the graph builders (see the module docstring).
+
+    Attributes:
+        session: the measurements (poses as measured, in ``frame``).
+        layout: which parameters each leg carries.
+        noise: the 1-sigma noise currently used for whitening (declared, or estimated).
+        W: (N, 6, 6) whitening matrices of the leg residuals for ``noise``.
+        prior_sigmas: (n_params,) 1-sigma of the zero-mean priors, or None (priors off).
+        pose_keys: GTSAM keys of the registration poses (empty in the base frame).
+        pose_names: their frame-explicit names.
+        n_gauge: directions no data fix, defined by a gauge (0 in the base frame).
+    """
+
+    frame = "base"
+    pose_keys: tuple[int, ...] = ()
+    pose_names: tuple[str, ...] = ()
+    n_gauge = 0
+
+    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None):
+        self.session = session
+        self.nominal = session.geometry
+        self.layout = layout
+        self.prior_sigmas = None if prior_sigmas is None else np.asarray(prior_sigmas, dtype=float)
+        self.noise = session.noise
+        self.W = np.empty((session.n_samples, N_LEGS, N_LEGS))
+
+    # --- sizes --------------------------------------------------------------------------
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return self.session.n_samples
+
+    @property
+    def n_params(self) -> int:
+        """Number of calibrated parameters (42, 48, ...)."""
+        return self.layout.n_params
+
+    @property
+    def n_unknowns(self) -> int:
+        """Parameters plus 6 per registration pose."""
+        return self.n_params + 6 * len(self.pose_keys)
+
+    @property
+    def min_samples(self) -> int:
+        """Fewest samples whose 6 leg equations each can determine the unknowns the gauge leaves free."""
+        return -(-(self.n_unknowns - self.n_gauge) // N_LEGS)
+
+    # --- to be provided by a builder ----------------------------------------------------
+    def initial_state(self) -> State:
+        """Where the estimation starts (the nominal, and a registration guess)."""
+        return State(np.zeros(self.n_params))
+
+    def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
+        """Raw residuals (and Jacobians) of all samples at ``state``."""
+        raise NotImplementedError
+
+    def measurement_jacobian(self, state: State) -> np.ndarray:
+        """(N, 6, 6) d(model leg lengths)/d(measured pose components) used for the whitening."""
+        raise NotImplementedError
+
+    def base_frame_poses(self, state: State) -> np.ndarray:
+        """(N, 6) the measured poses mapped into the base frame (mm, rad) at ``state``."""
+        return self.session.poses
+
+    def update_whitening(self, state: State) -> None:
+        """Re-evaluate the whitening at ``state`` where it depends on the estimate (no-op by default)."""
+
+    def gauge_matrix(self) -> np.ndarray | None:
+        """(n_gauge, n_params) rows the gauge holds at zero, or None."""
+        return None
+
+    # --- shared -------------------------------------------------------------------------
+    def set_noise(self, noise: Noise, state: State) -> None:
+        """Whiten with ``noise`` (sigmas at ``state``'s measurement Jacobian)."""
+        self.noise = noise
+        self.W = whitening_from_jacobians(self.measurement_jacobian(state), noise)
+
+    def whiten(self, r: np.ndarray) -> np.ndarray:
+        """(N, 6) whitened residuals ``W r`` of raw residuals r (N, 6)."""
+        return np.einsum("nij,nj->ni", self.W, r)
+
+    def whitened(self, state: State) -> np.ndarray:
+        """(N, 6) unweighted whitened residuals at ``state`` (unit variance on clean data)."""
+        return self.whiten(self.evaluate(state, want_jacobian=False).r)
+
+    @property
+    def parameter_prior_information(self) -> np.ndarray:
+        """(n_params, n_params) diagonal information of the priors (zero where priors are off)."""
+        if self.prior_sigmas is None:
+            return np.zeros((self.n_params, self.n_params))
+        return np.diag(1.0 / self.prior_sigmas**2)
+
+    @property
+    def gauge_sigma(self) -> float:
+        """1-sigma (mm) with which the gauge rows are held at zero."""
+        return 1e-3
+
+    @property
+    def prior_information(self) -> np.ndarray:
+        """(n_unknowns, n_unknowns) information of the priors and the gauge (no data)."""
+        P = np.zeros((self.n_unknowns, self.n_unknowns))
+        P[: self.n_params, : self.n_params] = self.parameter_prior_information
+        C = self.gauge_matrix()
+        if C is not None:
+            P[: self.n_params, : self.n_params] += C.T @ C / self.gauge_sigma**2
+        return P
+
+    def information(self, state: State, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, Evaluation]:
+        """Gauss-Newton ``H`` and gradient ``g`` (data, priors, gauge) at ``state`` with component weights.
+
+        Args:
+            state: where to linearise.
+            weights: (N, 6) per-component weights in [0, 1].
+
+        Returns:
+            ((n_u, n_u) H, (n_u,) g, the Evaluation), so that ``-H^-1 g`` is the Gauss-Newton step.
+        """
+        ev = self.evaluate(state, want_jacobian=True)
+        sw = np.sqrt(weights)
+        M = sw[:, :, None] * self.W
+        H, g = normal_equations(M, ev.G, ev.P, sw * self.whiten(ev.r))
+        P = self.prior_information
+        return H + P, g + P @ state.prior_vector(), ev
+
+    def preconditioners(self, state: State) -> np.ndarray:
+        """(6, k, k) ``T_i = H_ii^-1/2`` of each leg's block of the information (data and priors) at ``state``.
+
+        GTSAM's variables are ``phi_i = T_i^-1 theta_i``: block-Jacobi preconditioning, which
+        leaves the estimate unchanged and brings the condition number GTSAM's Cholesky sees
+        from ~1e8 (all joints of the paper's geometry at z = 0) down to ~20.
+        """
+        ev = self.evaluate(state, want_jacobian=True)
+        H, _ = normal_equations(self.W, ev.G, None, self.whiten(ev.r))
+        H += self.parameter_prior_information
+        k = self.layout.per_leg
+        T = np.empty((N_LEGS, k, k))
+        for i in range(N_LEGS):
+            block = slice(k * i, k * (i + 1))
+            w, V = np.linalg.eigh(H[block, block])
+            # a leg the data do not constrain at all keeps a finite scale
+            w = np.maximum(w, max(w[-1], 1.0) * 1e-12)
+            T[i] = (V / np.sqrt(w)) @ V.T
+        return T
+
+
+def prior_sigmas_for(
+    layout: ParameterLayout, prior_sigma_mm: float | None, scale_prior_sigma: float
+) -> np.ndarray | None:
+    """(n_params,) prior 1-sigmas: ``prior_sigma_mm`` for every mm parameter, ``scale_prior_sigma`` for ``ds``;
+    None when the priors are off (``prior_sigma_mm`` None)."""
+    if prior_sigma_mm is None:
+        return None
+    sigmas = np.full(layout.n_params, float(prior_sigma_mm))
+    for k, unit in enumerate(layout.units):
+        if unit == "1":
+            sigmas[k] = scale_prior_sigma
+    return sigmas
