@@ -7,13 +7,14 @@ input or output.
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from app.formats import parse_csv_session, parse_json, sanitize
+import orjson
+
+from app.formats import parse_csv_session, parse_json
 from factors.result import CalibrationResult
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry
@@ -57,12 +58,13 @@ def read_json(path: str) -> Any:
 
 
 def write_json(doc: Any, path: str | None) -> None:
-    """Write ``doc`` as JSON to ``path`` (``-`` or None = stdout); non-finite numbers become null."""
-    text = json.dumps(sanitize(doc), indent=1, allow_nan=False) + "\n"
+    """Write ``doc`` as indented JSON to ``path`` (``-`` or None = stdout); non-finite numbers become null."""
+    data = orjson.dumps(doc, option=orjson.OPT_INDENT_2 | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_APPEND_NEWLINE)
     if path in (None, "-"):
-        sys.stdout.write(text)
+        sys.stdout.buffer.write(data)
+        sys.stdout.flush()
     else:
-        Path(path).write_text(text)
+        Path(path).write_bytes(data)
 
 
 def write_text(text: str, path: str | None) -> None:

@@ -132,14 +132,11 @@ def _drift_section(result: CalibrationResult, previous: CalibrationResult | None
     )
 
 
-def render_report(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
-    """HTML text of the report of a result, with a drift section against ``previous``
-    (an earlier result of the same actuator) when given."""
-    names = list(result.names)
-    values, std, cov = result.theta, result.std, result.covariance
-    ident = result.identifiability
+def _figure_list(result: CalibrationResult) -> list[tuple[str, str]]:
+    """(title, data URL) of the report's figures."""
+    names, cov, ident = list(result.names), result.covariance, result.identifiability
     figures = [
-        ("Parameters", _figure_parameters(names, values, std)),
+        ("Parameters", _figure_parameters(names, result.theta, result.std)),
         ("Residuals", _figure_residuals(result)),
     ]
     if np.all(np.isfinite(cov)):
@@ -148,7 +145,12 @@ def render_report(result: CalibrationResult, previous: CalibrationResult | None 
             figures.append(("Predicted uncertainty", _figure_uncertainty(result.model, cov)))
     if ident.get("singular_values"):
         figures.append(("Singular values", _figure_singular_values(ident["singular_values"])))
+    return figures
 
+
+def _summary_rows(result: CalibrationResult) -> list[tuple[str, Any]]:
+    """(label, value) rows of the summary table."""
+    ident = result.identifiability
     rows = [
         ("method", result.options.method),
         ("converged", result.converged),
@@ -181,6 +183,16 @@ def render_report(result: CalibrationResult, previous: CalibrationResult | None 
         ]
         if val.nominal is not None:
             rows.append(("nominal model position mean (mm)", _fmt(val.nominal.position_mean_mm)))
+    return rows
+
+
+def render_report(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
+    """HTML text of the report of a result, with a drift section against ``previous``
+    (an earlier result of the same actuator) when given."""
+    names = list(result.names)
+    values, std, ident = result.theta, result.std, result.identifiability
+    figures = _figure_list(result)
+    rows = _summary_rows(result)
     summary = "".join(f"<tr><th>{html.escape(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in rows)
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.warnings)
     corr = "".join(

@@ -22,9 +22,9 @@ def serve(host: str, port: int) -> int:
 def run_worker() -> int:
     """Run the job worker loop on the configured database (blocks until SIGTERM/SIGINT)."""
     from app.core.config import get_settings
+    from app.core.logging import configure_logging
     from app.db.session import make_engine, make_sessionmaker, upgrade_schema
     from app.jobs.dispatcher import Dispatcher
-    from app.main import configure_logging
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     settings = get_settings()

@@ -15,7 +15,8 @@ import numpy as np
 
 from app.formats import design_document
 from factors.options import CalibrationOptions
-from factors.result import CalibrationResult, Validation
+from factors.result import CalibrationResult
+from factors.validation import Validation
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry, Workspace
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg

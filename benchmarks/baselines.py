@@ -126,6 +126,42 @@ def paper_lm(
     return BaselineResult(theta, session.geometry.with_parameters(theta), False, max_iterations, "max iterations")
 
 
+class _PoseResiduals:
+    """Whitened pose residuals and their Jacobian, computed once per parameter vector.
+
+    What a careful user of ``least_squares`` writes: scipy asks for ``fun(x)`` and then
+    ``jac(x)`` at the same x, so both come from one FK solve, and each FK starts from
+    the previous solution (a few Newton steps instead of a solve from the measured pose).
+    """
+
+    def __init__(self, session: Session):
+        self.session = session
+        self.sigma = session.noise.pose_sigmas
+        self.start = session.poses.copy()
+        self._x: bytes | None = None
+
+    def _evaluate(self, theta: np.ndarray) -> None:
+        key = theta.tobytes()
+        if key == self._x:
+            return
+        model = self.session.geometry.with_parameters(theta)
+        fk = forward_kinematics(model, self.session.leg_lengths, initial=self.start)
+        reached = np.where(fk.converged[:, None], fk.poses, self.session.poses)
+        self.start = reached
+        r = self.session.poses - fk.poses
+        self.r = np.nan_to_num((r / self.sigma).reshape(-1), nan=1e6)
+        self.J = (-pose_sensitivity(model, reached) / self.sigma[None, :, None]).reshape(-1, theta.size)
+        self._x = key
+
+    def fun(self, theta: np.ndarray) -> np.ndarray:
+        self._evaluate(theta)
+        return self.r
+
+    def jac(self, theta: np.ndarray) -> np.ndarray:
+        self._evaluate(theta)
+        return self.J
+
+
 def scipy_huber(session: Session, f_scale: float = 1.345, max_nfev: int = 200) -> BaselineResult:
     """``scipy.optimize.least_squares(loss="huber")`` on whitened pose residuals.
 
@@ -134,16 +170,9 @@ def scipy_huber(session: Session, f_scale: float = 1.345, max_nfev: int = 200) -
         f_scale: Huber threshold in whitened units (scipy's soft margin).
         max_nfev: function evaluations at most.
     """
-    sigma = session.noise.pose_sigmas
-
-    def fun(theta: np.ndarray) -> np.ndarray:
-        r, _ = pose_residuals(session, theta)
-        return np.nan_to_num((r / sigma).reshape(-1), nan=1e6)
-
-    def jac(theta: np.ndarray) -> np.ndarray:
-        _, J = pose_residuals(session, theta)
-        return (J / sigma[None, :, None]).reshape(-1, N_PARAMS)
-
-    out = least_squares(fun, np.zeros(N_PARAMS), jac=jac, loss="huber", f_scale=f_scale, max_nfev=max_nfev)
+    residuals = _PoseResiduals(session)
+    out = least_squares(
+        residuals.fun, np.zeros(N_PARAMS), jac=residuals.jac, loss="huber", f_scale=f_scale, max_nfev=max_nfev
+    )
     theta = out.x
     return BaselineResult(theta, session.geometry.with_parameters(theta), bool(out.success), int(out.nfev), out.message)

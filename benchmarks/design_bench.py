@@ -2,7 +2,7 @@
 
 Both by the predicted RMS validation error of the design (Cramer-Rao, full
 workspace) and by simulation: calibrate (subcal robust) on each pose set with
-the SPEC section 6 noise, validate over the full workspace, 10 paired trials.
+the accuracy protocol's noise (docs/formats.md), validate over the full workspace, 10 paired trials.
 Also: how many designed poses match the predicted accuracy of 50 LHS poses.
 """
 

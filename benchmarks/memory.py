@@ -1,4 +1,4 @@
-"""``subcal bench memory``: a session at the sample limit (100,000) calibrates within 2 GiB RSS.
+"""``subcal bench memory``: a session at the sample limit (100,000) calibrates within 15 s and 1 GiB RSS.
 
 Runs the calibration in a fresh subprocess and reads its peak resident set size
 (``ru_maxrss``), so that nothing else in this process counts.
@@ -47,8 +47,8 @@ def markdown(r: dict) -> str:
     return f"""## Memory at the sample limit (`subcal bench memory`)
 
 Machine: {r["machine"]}. One robust calibration (covariance included) of a simulated session of
-{r["samples"]:,} samples in a fresh process: peak RSS {r["peak_rss_mib"]:.0f} MiB (target <= 2048 MiB;
-{r["rss_before_solve_mib"]:.0f} MiB before the solve), {r["seconds"]:.1f} s, converged: {r["converged"]}.
+{r["samples"]:,} samples in a fresh process: peak RSS {r["peak_rss_mib"]:.0f} MiB (target <= 1024 MiB;
+{r["rss_before_solve_mib"]:.0f} MiB before the solve), {r["seconds"]:.1f} s (target <= 15 s), converged: {r["converged"]}.
 Stages (s): {", ".join(f"{k} {v:.1f}" for k, v in r["stages_s"].items())}.
 """
 

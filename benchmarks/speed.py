@@ -1,14 +1,24 @@
 """``subcal bench speed``: calibration time against sample count, side by side with scipy.
 
-Same data for both (SPEC section 6 protocol, scale 1, mid noise, 3-sigma
-reading); subcal robust includes the covariance, scipy ``least_squares(loss=
-"huber")`` (see :mod:`benchmarks.baselines`) does not. Ratios are what count:
-this machine is shared and noisy.
+Same data for both (docs/formats.md accuracy protocol, scale 1, mid noise,
+3-sigma reading); subcal robust includes the covariance, scipy ``least_squares(
+loss="huber")`` (see :mod:`benchmarks.baselines`: residuals and Jacobian from one
+warm-started FK per evaluation) does not. Two views: the library calls in this
+process, and end to end as a user runs them (``subcal calibrate S.json`` against
+``python -m benchmarks.scipy_baseline S.json``, process start, imports, reading
+and writing included). Ratios are what count: this machine is shared and noisy.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
 from benchmarks.baselines import scipy_huber
 from benchmarks.common import Progress, best_time, emit, machine
@@ -18,6 +28,37 @@ from kinematics.simulate import noise_for_level, simulate_campaign
 
 SAMPLE_COUNTS = (50, 200, 1000, 2000, 5000)
 QUICK_COUNTS = (50, 200)
+
+
+def end_to_end(n: int, repeat: int = 3) -> dict:
+    """Best wall time of ``subcal calibrate`` and of the scipy script on one n-sample session file."""
+    preset = PRESETS["paper"]
+    c = simulate_campaign(preset.geometry, preset.workspace, noise_for_level("mid", 3), n_samples=n, seed=n)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    with tempfile.TemporaryDirectory() as tmp:
+        session = Path(tmp) / "s.json"
+        session.write_text(json.dumps(c.session.to_dict()))
+        commands = {
+            "subcal_cli_s": [sys.executable, "-m", "app", "calibrate", str(session), "-o", str(Path(tmp) / "r.json")],
+            "scipy_script_s": [
+                sys.executable,
+                "-m",
+                "benchmarks.scipy_baseline",
+                str(session),
+                "-o",
+                str(Path(tmp) / "e.json"),
+            ],
+        }
+        out: dict = {"samples": n}
+        for name, command in commands.items():
+            best = float("inf")
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                subprocess.run(command, env=env, check=True, capture_output=True)
+                best = min(best, time.perf_counter() - t0)
+            out[name] = best
+    out["ratio"] = out["subcal_cli_s"] / out["scipy_script_s"]
+    return out
 
 
 def run(counts=SAMPLE_COUNTS) -> dict:
@@ -43,7 +84,8 @@ def run(counts=SAMPLE_COUNTS) -> dict:
         )
         progress.step()
     progress.close()
-    return {"machine": machine(), "rows": rows}
+    e2e = end_to_end(max(counts), repeat=3 if max(counts) >= 1000 else 1)
+    return {"machine": machine(), "rows": rows, "end_to_end": e2e}
 
 
 def markdown(r: dict) -> str:
@@ -63,10 +105,14 @@ def markdown(r: dict) -> str:
             f"| {row['samples']:,} | {row['subcal_robust_s'] * 1e3:.1f} ms | {row['scipy_huber_s'] * 1e3:.1f} ms "
             f"| {row['ratio']:.2f} | {row['subcal_ms_per_sample']:.3f} ms |"
         )
+    e = r["end_to_end"]
     lines += [
         "",
-        "Targets: 50 samples <= 50 ms including covariance; 5,000 samples in at most half of scipy's time "
-        "(ratio <= 0.5); growth linear in samples (per-sample cost flat).",
+        f"End to end as a user runs it, {e['samples']:,} samples (best of 3 process runs): `subcal calibrate` "
+        f"{e['subcal_cli_s']:.2f} s, the scipy script {e['scipy_script_s']:.2f} s, ratio {e['ratio']:.2f}.",
+        "",
+        "Targets: 50 samples <= 50 ms including covariance; 5,000 samples end to end in at most half of the scipy "
+        "script's time (ratio <= 0.5); growth linear in samples (per-sample cost flat).",
     ]
     return "\n".join(lines) + "\n"
 

@@ -83,25 +83,25 @@ class BatchEvaluator:
         return T @ covariance_phi @ T.T
 
     # --- the batch cache ----------------------------------------------------------------
-    def _key(self, values: gtsam.Values) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        phi = np.stack([values.atVector(k) for k in LEG_KEYS])
-        poses = tuple(values.atPose3(k).matrix() for k in self.problem.pose_keys)
-        return phi, poses
+    def _key(self, values: gtsam.Values) -> bytes:
+        # the exact bytes of every variable: a cache hit must be the very same point
+        parts = [values.atVector(k).tobytes() for k in LEG_KEYS]
+        parts += [values.atPose3(k).matrix().tobytes() for k in self.problem.pose_keys]
+        return b"".join(parts)
 
     def _lookup(self, values: gtsam.Values) -> dict:
-        phi, poses = self._key(values)
+        key = self._key(values)
         cache = self._cache
-        if cache is not None and _same(cache[0], cache[1], phi, poses):
-            return cache[2]
+        if cache is not None and cache[0] == key:
+            return cache[1]
         with self._lock:
             cache = self._cache
-            if cache is not None and _same(cache[0], cache[1], phi, poses):
-                return cache[2]
-            theta = np.einsum("ijk,ik->ij", self.T, phi).reshape(-1)
-            state = State(theta, tuple(gtsam.Pose3(p) for p in poses))
+            if cache is not None and cache[0] == key:
+                return cache[1]
+            state = self.state(values)
             ev = self.problem.evaluate(state, want_jacobian=True)
-            entry = {"e": np.einsum("nij,nj->ni", self.M, ev.r), "ev": ev}
-            self._cache = (phi, poses, entry)
+            entry = {"e": (self.M @ ev.r[:, :, None])[:, :, 0], "ev": ev}
+            self._cache = (key, entry)
             self.evaluations += 1
             return entry
 
@@ -110,7 +110,8 @@ class BatchEvaluator:
         if "legs" not in entry:
             ev = entry["ev"]
             GT = np.einsum("nia,iab->nib", ev.G, self.T)
-            entry["legs"] = self.M[:, :, :, None] * GT[:, None, :, :]  # (N, 6 rows, 6 legs, k)
+            # (N, 6 legs, 6 rows, k): each factor's block for leg i is contiguous
+            entry["legs"] = np.ascontiguousarray(np.swapaxes(self.M, 1, 2)[:, :, :, None] * GT[:, :, None, :])
             entry["poses"] = None if ev.P is None else self.M @ ev.P  # (N, 6, p)
         return entry["legs"], entry["poses"]
 
@@ -119,15 +120,12 @@ class BatchEvaluator:
         entry = self._lookup(values)
         if H is not None:
             legs, poses = self._blocks(entry)
+            mine = legs[n]
             for i in range(N_LEGS):
-                H[i] = legs[n, :, i, :]
+                H[i] = mine[i]
             for j in range(len(self.problem.pose_keys)):
                 H[N_LEGS + j] = poses[n, :, 6 * j : 6 * j + 6]
         return entry["e"][n]
-
-
-def _same(phi_a, poses_a, phi_b, poses_b) -> bool:
-    return np.array_equal(phi_a, phi_b) and all(np.array_equal(a, b) for a, b in zip(poses_a, poses_b, strict=True))
 
 
 def _factor_error(evaluator: BatchEvaluator, n: int, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:

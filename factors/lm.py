@@ -18,9 +18,7 @@ import numpy as np
 from factors.leg_factor import BatchEvaluator
 from factors.options import CalibrationOptions
 from factors.problem import State
-from factors.robust import kept_components
-
-MAX_RESELECTIONS = 5
+from factors.robust import MAX_RESELECTIONS, kept_components
 
 
 @dataclass(frozen=True)

@@ -145,7 +145,7 @@ class CalibrationProblem:
 
     def whiten(self, r: np.ndarray) -> np.ndarray:
         """(N, 6) whitened residuals ``W r`` of raw residuals r (N, 6)."""
-        return np.einsum("nij,nj->ni", self.W, r)
+        return (self.W @ r[:, :, None])[:, :, 0]
 
     def whitened(self, state: State) -> np.ndarray:
         """(N, 6) unweighted whitened residuals at ``state`` (unit variance on clean data)."""

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.special import chdtri
 
 from factors.normal_equations import apply_jacobian, normal_equations
 from factors.problem import CalibrationProblem, State
@@ -30,9 +29,13 @@ HUBER_K = 1.345
 TUKEY_C = 3.5
 # 6-D Huber acts on the whitened norm, which is chi(6)-distributed on clean
 # data (mean 2.35): a 1-D threshold would down-weight most clean samples.
-HUBER_6D_K = float(np.sqrt(chdtri(6, 0.05)))
+# sqrt(scipy.stats.chi2.ppf(0.95, 6)), a literal so that the CLI does not import scipy.stats (tested)
+HUBER_6D_K = 3.54846265920102
 # Samples whose whitened 6-D norm exceeds this are flagged as outliers.
-OUTLIER_NORM_6D = float(np.sqrt(chdtri(6, 0.001)))
+# sqrt(scipy.stats.chi2.ppf(0.999, 6)) (tested)
+OUTLIER_NORM_6D = 4.738960274662083
+# Times the kept set is decided again after a solve moved components across the threshold.
+MAX_RESELECTIONS = 5
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
@@ -68,22 +71,24 @@ class RobustOutcome:
 def irls(
     problem: CalibrationProblem,
     state: State,
-    weight_fn: Callable[[np.ndarray], np.ndarray],
+    weights: Callable[[np.ndarray], np.ndarray] | np.ndarray,
     max_iterations: int,
     max_relinearizations: int = 8,
     tol_mm: float = 1e-6,
 ) -> tuple[State, np.ndarray, int]:
     """Iteratively reweighted least squares on successive linearisations of ``problem``.
 
-    Minimises ``sum rho(e) + priors`` with the weights ``weight_fn(e)`` of the
-    whitened residuals ``e`` (N, 6); a function returning fixed weights makes this
-    plain Gauss-Newton. Each linearisation is solved to ``tol_mm`` in the unknowns
-    (at most ``max_iterations`` reweightings), then the problem is relinearised,
-    until a step is below ``tol_mm``.
+    Minimises ``sum rho(e) + priors`` with the weights ``weights(e)`` of the
+    whitened residuals ``e`` (N, 6). Each linearisation is solved to ``tol_mm``
+    in the unknowns (at most ``max_iterations`` reweightings), then the problem
+    is relinearised, until a step is below ``tol_mm``. Fixed weights, an (N, 6)
+    array, make this plain Gauss-Newton (one solve per linearisation).
 
     Returns:
-        (the state, the (N, 6) weights at it, the number of reweightings).
+        (the state, the (N, 6) weights at it, the number of solves).
     """
+    fixed = isinstance(weights, np.ndarray)
+    weight_fn = (lambda e: weights) if fixed else weights
     P = problem.prior_information
     total = 0
     for _ in range(max_relinearizations):
@@ -92,13 +97,15 @@ def irls(
         x = state.prior_vector()
         d = np.zeros(problem.n_unknowns)
         w = weight_fn(e0)
-        for _ in range(max_iterations):
+        for _ in range(1 if fixed else max_iterations):
             sw = np.sqrt(w)
             H, g = normal_equations(sw[:, :, None] * problem.W, ev.G, ev.P, sw * e0)
             d_new = -np.linalg.solve(H + P, g + P @ x)
             total += 1
             change = np.max(np.abs(d_new - d))
             d = d_new
+            if fixed:
+                break
             w = weight_fn(e0 + apply_jacobian(problem.W, ev.G, ev.P, d))
             if change < tol_mm:
                 break
@@ -114,7 +121,8 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
     ``robust``: Huber IRLS (``k = 1.345``) from the start, then Tukey IRLS
     (``c = tukey_c``) from the Huber solution; components beyond ``c`` are
     rejected, the rest kept at weight 1, and a Gauss-Newton polish on the kept
-    set puts the estimate where GTSAM's LM starts. Other methods keep every
+    set (the kept set decided again until it settles, at most ``MAX_RESELECTIONS``
+    times) puts the estimate where GTSAM's LM starts. Other methods keep every
     component (their robustness, if any, is in the factors' noise model).
     """
     ones = np.ones((problem.n_samples, 6))
@@ -126,7 +134,15 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
     problem.update_whitening(state)
     state, _, stages["tukey_irls"] = irls(problem, state, lambda e: tukey_weights(e, c), n_iter)
     weights = kept_components(problem.whitened(state), c)
-    state, _, stages["gauss_newton"] = irls(problem, state, lambda e: weights, n_iter, tol_mm=1e-9)
+    stages["gauss_newton"] = 0
+    for _ in range(MAX_RESELECTIONS):
+        # polish on the kept set; components that cross c on the way are decided again
+        state, _, solves = irls(problem, state, weights, n_iter, tol_mm=1e-9)
+        stages["gauss_newton"] += solves
+        settled = kept_components(problem.whitened(state), c)
+        if np.array_equal(settled, weights):
+            break
+        weights = settled
     return RobustOutcome(state, weights, stages)
 
 

@@ -12,7 +12,7 @@ builder made from the session (:mod:`factors.base_frame` or
 5. the typed result (:mod:`factors.result`).
 
 Methods (``CalibrationOptions.method``): ``"robust"`` (default; per-component
-Huber then Tukey, see :mod:`factors.robust`), ``"huber"`` (the SPEC's design:
+Huber then Tukey, see :mod:`factors.robust`), ``"huber"`` (the original design:
 GTSAM's Huber m-estimator on each 6-D factor, threshold on the whitened norm,
 default ``sqrt(chi2.ppf(0.95, 6)) = 3.55``) and ``"least-squares"``.
 Non-convergence, rank deficiency and implausible residuals are reported in the
@@ -35,7 +35,8 @@ from factors.leg_factor import BatchEvaluator, build_graph
 from factors.lm import LMOutcome, solve_lm
 from factors.options import METHODS, CalibrationOptions
 from factors.problem import CalibrationProblem, prior_sigmas_for
-from factors.result import CalibrationResult, Registration
+from factors.registration import Registration
+from factors.result import CalibrationResult
 from factors.robust import huber_weights, robust_weights
 from factors.tracker_frame import GAUGE_DESCRIPTION, TrackerFrameProblem
 from kinematics.errors import InputError
@@ -56,65 +57,48 @@ def build_problem(session: Session, options: CalibrationOptions) -> CalibrationP
 def calibrate(session: Session, options: CalibrationOptions | None = None) -> CalibrationResult:
     """Estimate the parameters of ``session`` and their covariance.
 
-    Minimises ``sum_n rho(M_n r_n(x)) + theta^T P theta / 2`` where ``r_n`` (6,) are the
-    leg-length residuals of sample n (mm), whitened by the measured-pose noise
-    propagated into leg space (:mod:`kinematics.leg_noise`), ``rho`` the method's loss,
-    ``P`` the priors' information (and, in the tracker frame, the gauge) and ``x`` the
-    parameters plus, in the tracker frame, ``base_T_tracker`` and ``platform_T_target``.
+    Minimises ``sum_n rho(M_n r_n(x)) + theta^T P theta / 2``: ``r_n`` (6,) the leg residuals of
+    sample n (mm) whitened by the pose noise propagated into leg space (:mod:`kinematics.leg_noise`),
+    ``rho`` the method's loss, ``P`` the priors (and the tracker frame's gauge), ``x`` the
+    parameters (and, in the tracker frame, ``base_T_tracker`` and ``platform_T_target``).
 
     Args:
         session: N samples with nominal geometry and noise.
         options: method and solver options (defaults: robust, 10 mm priors).
 
     Returns:
-        A :class:`CalibrationResult`; ``converged`` False and ``warnings`` when
-        LM did not converge or the pose set does not identify the parameters.
+        A :class:`CalibrationResult`; ``converged`` False and ``warnings`` when LM did not
+        converge or the pose set does not identify the parameters.
 
     Raises:
-        InputError: too few samples, or legs and poses inconsistent far beyond
-            the noise (unit or frame mistakes); rank deficiency with priors off.
+        InputError: too few samples, unit or frame mistakes, rank deficiency with priors off.
     """
     options = options or CalibrationOptions()
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
+    clock = _Stopwatch()
     problem = build_problem(session, options)
     warnings = check_input(problem)
     check_identifiable_without_priors(problem)
-    timings["build"] = time.perf_counter() - t0
-
-    t1 = time.perf_counter()
+    clock.lap("build")
     robust = robust_weights(problem, problem.initial_state(), options)
-    timings["robust_weights"] = time.perf_counter() - t1
-
-    t2 = time.perf_counter()
-    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
-    graph = build_graph(evaluator, _noise_model(options))
-    lm = solve_lm(graph, evaluator, robust.state, robust.weights, options)
+    clock.lap("robust_weights")
+    graph, evaluator, lm = _solve(problem, robust, options)
     warnings += _convergence_warnings(lm, options)
-    timings["lm"] = time.perf_counter() - t2
-
-    t3 = time.perf_counter()
-    e = problem.whitened(lm.state)
-    weights = lm.weights
-    if options.method == "huber":
-        weights = np.repeat(huber_weights(np.linalg.norm(e, axis=1), options.effective_huber_k)[:, None], 6, axis=1)
+    clock.lap("lm")
+    e, weights = problem.whitened(lm.state), _final_weights(problem, lm, options)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
     covariance, covariance_method = joint_covariance(graph, lm.values, evaluator)
     if not np.all(np.isfinite(covariance)):
         warnings.append("covariance unavailable: the information matrix is singular")
-    timings["covariance"] = time.perf_counter() - t3
-
+    clock.lap("covariance")
     variance_factor = _variance_factor(problem, e, weights)
     warnings += _residual_warnings(variance_factor, weights)
-    timings["total"] = time.perf_counter() - t0
-    n = problem.n_params
     return CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(lm.state.theta),
         layout=problem.layout,
         theta=lm.state.theta,
-        covariance=covariance[:n, :n],
+        covariance=covariance[: problem.n_params, : problem.n_params],
         weights=weights,
         leg_residuals_mm=problem.evaluate(lm.state, want_jacobian=False).r,
         whitened_residuals=e,
@@ -125,11 +109,42 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
         identifiability=ident,
         warnings=warnings,
         options=options,
-        timings_s=timings,
+        timings_s=clock.total(),
         covariance_method=covariance_method,
         stage_iterations={**robust.iterations, "lm": lm.iterations},
         registration=_registration(problem, lm, covariance),
     )
+
+
+def _solve(problem: CalibrationProblem, robust, options: CalibrationOptions):
+    """Stage 3: the factor graph of the problem, and GTSAM LM on it from the robust stage's estimate."""
+    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
+    graph = build_graph(evaluator, _noise_model(options))
+    return graph, evaluator, solve_lm(graph, evaluator, robust.state, robust.weights, options)
+
+
+def _final_weights(problem: CalibrationProblem, lm: LMOutcome, options: CalibrationOptions) -> np.ndarray:
+    """(N, 6) the component weights of the solution (``huber``: GTSAM's weight of each 6-D factor)."""
+    if options.method != "huber":
+        return lm.weights
+    norms = np.linalg.norm(problem.whitened(lm.state), axis=1)
+    return np.repeat(huber_weights(norms, options.effective_huber_k)[:, None], N_LEGS, axis=1)
+
+
+class _Stopwatch:
+    """Wall time per stage (s)."""
+
+    def __init__(self) -> None:
+        self.start = self.last = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self.last
+        self.last = now
+
+    def total(self) -> dict[str, float]:
+        return {**self.laps, "total": time.perf_counter() - self.start}
 
 
 def _noise_model(options: CalibrationOptions) -> gtsam.noiseModel.Base | None:

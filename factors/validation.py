@@ -10,17 +10,133 @@ with a registration first.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-from factors.result import ErrorSummary, MeasuredErrors, Registration, Validation
+from factors.registration import Registration
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
 from kinematics.metrics import commanded_pose_errors, pose_errors
 from kinematics.session import Session
 from kinematics.transforms import matrix_pose, pose_matrix
+
+
+@dataclass(frozen=True)
+class ErrorSummary:
+    """Mean and max of pose errors over a set of poses (mm, deg)."""
+
+    position_mean_mm: float
+    position_max_mm: float
+    orientation_mean_deg: float
+    orientation_max_deg: float
+    n_poses: int
+
+    @classmethod
+    def of(cls, position_mm: np.ndarray, angle_rad: np.ndarray) -> ErrorSummary:
+        """From per-pose position errors (mm) and rotation angles (rad)."""
+        deg = np.rad2deg(angle_rad)
+        return cls(
+            float(np.mean(position_mm)),
+            float(np.max(position_mm)),
+            float(np.mean(deg)),
+            float(np.max(deg)),
+            int(np.size(position_mm)),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"position_mm": {mean, max}, "orientation_deg": {mean, max}, "n_poses"}``."""
+        return {
+            "position_mm": {"mean": self.position_mean_mm, "max": self.position_max_mm},
+            "orientation_deg": {"mean": self.orientation_mean_deg, "max": self.orientation_max_deg},
+            "n_poses": self.n_poses,
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str) -> ErrorSummary:
+        """Read an error summary."""
+        try:
+            return cls(
+                float(doc["position_mm"]["mean"]),
+                float(doc["position_mm"]["max"]),
+                float(doc["orientation_deg"]["mean"]),
+                float(doc["orientation_deg"]["max"]),
+                int(doc.get("n_poses", 0)),
+            )
+        except (KeyError, TypeError, ValueError):
+            raise InputError(where, "expected {position_mm: {mean, max}, orientation_deg: {mean, max}}") from None
+
+
+@dataclass(frozen=True)
+class MeasuredErrors:
+    """FK of the measured legs against the measured poses: a summary (None if nothing converged)."""
+
+    summary: ErrorSummary | None
+    unreachable_samples: tuple[int, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary's fields plus ``unreachable_samples``."""
+        out = self.summary.to_dict() if self.summary else {}
+        return {**out, "unreachable_samples": list(self.unreachable_samples)}
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str) -> MeasuredErrors:
+        """Read a measured-errors block."""
+        if not isinstance(doc, dict):
+            raise InputError(where, "expected an object")
+        summary = ErrorSummary.from_dict(doc, where) if "position_mm" in doc else None
+        return cls(summary, tuple(int(i) for i in doc.get("unreachable_samples", [])))
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Accuracy of a model on held-out samples, the nominal's beside it.
+
+    Attributes:
+        basis: ``"truth"`` (the paper's metric against a known machine) or ``"measured"``.
+        model, nominal: the headline figures on that basis (None if no pose converged).
+        measured_model, measured_nominal: FK of the measured legs against the measured poses.
+    """
+
+    basis: str
+    model: ErrorSummary | None
+    nominal: ErrorSummary | None
+    measured_model: MeasuredErrors
+    measured_nominal: MeasuredErrors
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``validation`` block: the model's figures at the top level, ``nominal`` and ``measured`` beside."""
+        top = self.model.to_dict() if self.model else {}
+        if self.basis == "measured":
+            top = self.measured_model.to_dict()
+        nominal = self.nominal.to_dict() if self.nominal else {}
+        if self.basis == "measured":
+            nominal = self.measured_nominal.to_dict()
+        return {
+            **top,
+            "basis": self.basis,
+            "nominal": nominal,
+            "measured": {"model": self.measured_model.to_dict(), "nominal": self.measured_nominal.to_dict()},
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str = "validation") -> Validation:
+        """Read a ``validation`` block."""
+        if not isinstance(doc, dict) or "basis" not in doc:
+            raise InputError(where, "expected a validation object with a basis")
+        measured = doc.get("measured") or {}
+        model = ErrorSummary.from_dict(doc, where) if "position_mm" in doc else None
+        nominal_doc = doc.get("nominal") or {}
+        nominal = ErrorSummary.from_dict(nominal_doc, f"{where}.nominal") if "position_mm" in nominal_doc else None
+        return cls(
+            str(doc["basis"]),
+            model,
+            nominal,
+            MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
+            MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
+        )
 
 
 def measured_errors(model: Geometry, session: Session) -> MeasuredErrors:

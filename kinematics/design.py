@@ -100,6 +100,70 @@ def _remove(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
     return Finv + B.T @ np.linalg.solve(np.eye(6) - B @ A.T, B)
 
 
+def _candidates(
+    geometry: Geometry,
+    workspace: Workspace,
+    n: int,
+    scale: float,
+    stroke_mm: tuple[float, float] | None,
+    seed: int,
+) -> np.ndarray:
+    """(M, 6) Latin-hypercube poses inside the stroke limits and away from singular leg configurations."""
+    candidates = latin_hypercube_poses(workspace, geometry.home_pose, n, scale, np.random.default_rng(seed))
+    if stroke_mm is not None:
+        lo, hi = stroke_mm
+        legs = leg_lengths(geometry, candidates)
+        candidates = candidates[np.all((legs >= lo) & (legs <= hi), axis=1)]
+    # poses where the legs are degenerate (outside any real workspace) are no candidates
+    with np.errstate(all="ignore"):
+        J_cond = np.linalg.cond(dl_dq(geometry, candidates))
+    return candidates[np.isfinite(J_cond) & (J_cond < 1e8)]
+
+
+def _greedy(A: np.ndarray, P: np.ndarray, Q: np.ndarray | None, n_samples: int) -> tuple[list[int], np.ndarray]:
+    """Forward selection: the candidate with the best gain, ``n_samples`` times; returns (chosen, (F + P)^-1)."""
+    Finv = np.linalg.inv(P)
+    chosen: list[int] = []
+    available = np.ones(len(A), dtype=bool)
+    for _ in range(n_samples):
+        gains = np.where(available, _gains(Finv, A, Q), -np.inf)
+        k = int(np.argmax(gains))
+        chosen.append(k)
+        available[k] = False
+        Finv = _add(Finv, A[k])
+    return chosen, Finv
+
+
+def _exchange(
+    A: np.ndarray, Finv: np.ndarray, Q: np.ndarray | None, chosen: list[int], passes: int, budget_s: float | None
+) -> tuple[list[int], int]:
+    """Fedorov exchange: swap each selected pose for the best candidate while that improves the criterion."""
+    chosen = list(chosen)
+    available = np.ones(len(A), dtype=bool)
+    available[chosen] = False
+    exchanges = 0
+    start = time.monotonic()
+    for _ in range(passes):
+        improved = False
+        for slot in range(len(chosen)):
+            if budget_s is not None and time.monotonic() - start > budget_s:
+                break
+            old = chosen[slot]
+            F_minus = _remove(Finv, A[old])
+            gains = np.where(available, _gains(F_minus, A, Q), -np.inf)
+            k = int(np.argmax(gains))
+            loss_old = _gains(F_minus, A[old : old + 1], Q)[0]
+            if gains[k] > loss_old * (1 + 1e-9) + 1e-12:
+                chosen[slot] = k
+                available[k], available[old] = False, True
+                Finv = _add(F_minus, A[k])
+                exchanges += 1
+                improved = True
+        if not improved:
+            break
+    return chosen, exchanges
+
+
 def design_poses(
     geometry: Geometry,
     workspace: Workspace,
@@ -139,16 +203,7 @@ def design_poses(
         raise ValueError("n_samples: at least 7 poses are needed for 42 parameters")
     if not 0 < scale <= 10:
         raise ValueError(f"scale: must be in (0, 10], got {scale}")
-    rng = np.random.default_rng(seed)
-    candidates = latin_hypercube_poses(workspace, geometry.home_pose, n_candidates, scale, rng)
-    if stroke_mm is not None:
-        lo, hi = stroke_mm
-        legs = leg_lengths(geometry, candidates)
-        candidates = candidates[np.all((legs >= lo) & (legs <= hi), axis=1)]
-    # poses where the legs are degenerate (outside any real workspace) are no candidates
-    with np.errstate(all="ignore"):
-        J_cond = np.linalg.cond(dl_dq(geometry, candidates))
-    candidates = candidates[np.isfinite(J_cond) & (J_cond < 1e8)]
+    candidates = _candidates(geometry, workspace, n_candidates, scale, stroke_mm, seed)
     if len(candidates) < n_samples:
         raise ValueError(
             f"n_candidates: only {len(candidates)} candidates satisfy the stroke limits, {n_samples} needed"
@@ -157,35 +212,8 @@ def design_poses(
     P = np.eye(N_PARAMS) / prior_sigma_mm**2
     Q, Q_pos = validation_weight(geometry, workspace, noise)
     Qc = None if criterion == "d-optimal" else Q
-    Finv = np.linalg.inv(P)
-    chosen: list[int] = []
-    available = np.ones(len(candidates), dtype=bool)
-    for _ in range(n_samples):
-        gains = np.where(available, _gains(Finv, A, Qc), -np.inf)
-        k = int(np.argmax(gains))
-        chosen.append(k)
-        available[k] = False
-        Finv = _add(Finv, A[k])
-    exchanges = 0
-    start = time.monotonic()
-    for _ in range(exchange_passes):
-        improved = False
-        for slot in range(n_samples):
-            if time_budget_s is not None and time.monotonic() - start > time_budget_s:
-                break
-            old = chosen[slot]
-            F_minus = _remove(Finv, A[old])
-            gains = np.where(available, _gains(F_minus, A, Qc), -np.inf)
-            k = int(np.argmax(gains))
-            loss_old = _gains(F_minus, A[old : old + 1], Qc)[0]
-            if gains[k] > loss_old * (1 + 1e-9) + 1e-12:
-                chosen[slot] = k
-                available[k], available[old] = False, True
-                Finv = _add(F_minus, A[k])
-                exchanges += 1
-                improved = True
-        if not improved:
-            break
+    chosen, Finv = _greedy(A, P, Qc, n_samples)
+    chosen, exchanges = _exchange(A, Finv, Qc, chosen, exchange_passes, time_budget_s)
     log_det, rms = evaluate(A[chosen], P, Q_pos)
     if not (np.isfinite(log_det) and np.isfinite(rms)):
         raise ValueError("scale: the candidate poses give a singular information matrix; use a smaller scale")

@@ -34,6 +34,17 @@ class ForwardResult:
     residual_mm: np.ndarray
 
 
+def _damped_step(geometry: Geometry, q: np.ndarray, f: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """(n, 6) Levenberg-Marquardt steps at poses q (n, 6) with leg errors f (n, 6) and dampings mu (n,)."""
+    J = dl_dq(geometry, q)
+    JtJ = np.einsum("nki,nkj->nij", J, J)
+    g = np.einsum("nki,nk->ni", J, f)
+    # Scale damping by the diagonal (Marquardt) so mm and rad columns balance.
+    diag = np.einsum("nii->ni", JtJ)
+    A = JtJ + (mu[:, None] * diag)[:, :, None] * np.eye(6)
+    return -np.linalg.solve(A, g[..., None])[..., 0]
+
+
 def forward_kinematics(
     geometry: Geometry,
     lengths: np.ndarray,
@@ -64,19 +75,11 @@ def forward_kinematics(
     iterations = np.zeros(n, dtype=int)
     active = np.max(np.abs(f), axis=1) > tol_mm
     active &= np.all(np.isfinite(f), axis=1)
-    eye = np.eye(6)
     for _ in range(max_iterations):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        J = dl_dq(geometry, q[idx])
-        JtJ = np.einsum("nki,nkj->nij", J, J)
-        g = np.einsum("nki,nk->ni", J, f[idx])
-        # Scale damping by the diagonal (Marquardt) so mm and rad columns balance.
-        diag = np.einsum("nii->ni", JtJ)
-        A = JtJ + (mu[idx, None] * diag)[:, :, None] * eye
-        step = -np.linalg.solve(A, g[..., None])[..., 0]
-        q_new = q[idx] + step
+        q_new = q[idx] + _damped_step(geometry, q[idx], f[idx], mu[idx])
         f_new = leg_lengths(geometry, q_new) - target[idx]
         cost_new = np.einsum("ni,ni->n", f_new, f_new)
         better = np.isfinite(cost_new) & (cost_new <= cost[idx])
@@ -92,7 +95,7 @@ def forward_kinematics(
         stuck = mu[idx] > 1e8
         active[idx[done | stuck]] = False
     residual = np.max(np.abs(f), axis=1)
-    converged = residual <= tol_mm
+    converged = residual <= tol_mm  # also False for NaN residuals
     poses = q.copy()
     poses[~converged] = np.nan
     return ForwardResult(poses, converged, iterations, residual)

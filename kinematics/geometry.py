@@ -1,6 +1,6 @@
 """Stewart-platform geometry, presets and the 42-parameter error layout.
 
-Conventions (SPEC section 1): lengths in mm. Platform joints ``p_i`` are in the
+Conventions (docs/formats.md): lengths in mm. Platform joints ``p_i`` are in the
 platform frame, base joints ``b_i`` in the base frame. The commanded (encoder)
 leg length of a model is ``l_i = |t + R p_i - b_i| - length_offset_i``.
 
@@ -96,7 +96,7 @@ class Geometry:
         return np.array([0.0, 0.0, self.home_height, 0.0, 0.0, 0.0])
 
     def to_dict(self) -> dict[str, Any]:
-        """The SPEC section 2 Geometry document (mm); ``length_scales`` only when not all 1."""
+        """The Geometry document (docs/formats.md) (mm); ``length_scales`` only when not all 1."""
         doc: dict[str, Any] = {
             "platform_joints": self.platform_joints.tolist(),
             "base_joints": self.base_joints.tolist(),
@@ -146,7 +146,7 @@ class Geometry:
         """The geometry with the 42 (or 48) error parameters applied.
 
         Args:
-            theta: (42,) parameters in SPEC order, mm; or (48,) with ``ds{i}`` last in each leg's block.
+            theta: (42,) parameters (docs/formats.md order), mm; or (48,) with ``ds{i}`` last in each leg block.
 
         Returns:
             A new Geometry: ``p_i + dp_i``, ``b_i + db_i``, ``offset_i + dl_i`` (and ``s_i (1 + ds_i)``).

@@ -1,4 +1,4 @@
-"""Accuracy metrics (SPEC section 6): position error norm and geodesic angle.
+"""Accuracy metrics (docs/formats.md, accuracy protocol): position error norm and geodesic angle.
 
 Poses are (N, 6) [x, y, z (mm), roll, pitch, yaw (rad)]. The paper's validation:
 the model commands legs for a target pose by IK, the true machine's FK gives
@@ -49,7 +49,7 @@ def commanded_pose_errors(model: Geometry, truth: Geometry, targets: np.ndarray)
 
 
 def summarize(position_mm: np.ndarray, angle_rad: np.ndarray) -> dict[str, dict[str, float]]:
-    """The SPEC ``validation`` block: mean and max of position (mm) and orientation (deg)."""
+    """The ``validation`` block's figures: mean and max of position (mm) and orientation (deg)."""
     deg = np.rad2deg(angle_rad)
     return {
         "position_mm": {"mean": float(np.mean(position_mm)), "max": float(np.max(position_mm))},

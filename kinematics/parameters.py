@@ -1,7 +1,7 @@
 """The layout of the calibrated parameters: which unknowns each leg carries, their names and units.
 
 Every unknown belongs to one leg, so the parameter vector is leg-major: leg 1's
-block, then leg 2's, ... (SPEC order). A leg's block always starts with the
+block, then leg 2's, ... (docs/formats.md). A leg's block always starts with the
 seven kinematic parameters ``dp{i}x, dp{i}y, dp{i}z, dl{i}, db{i}x, db{i}y,
 db{i}z`` (mm); optional columns follow:
 

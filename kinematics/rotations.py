@@ -1,4 +1,4 @@
-"""Rotations in the SPEC convention: ZYX Euler angles.
+"""Rotations in the convention of docs/formats.md: ZYX Euler angles.
 
 ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``, the same matrix as
 ``gtsam.Rot3.Ypr(yaw, pitch, roll)`` and scipy's ``Rotation.from_euler("ZYX",
@@ -90,3 +90,21 @@ def poses_rad_to_deg(poses: np.ndarray) -> np.ndarray:
     q = np.array(poses, dtype=float, copy=True)
     q[..., 3:] = np.rad2deg(q[..., 3:])
     return q
+
+
+def quaternion_to_matrix(xyzw: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices of unit quaternions (..., 4) ``[x, y, z, w]`` (scalar last, as scipy)."""
+    q = np.asarray(xyzw, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty((*q.shape[:-1], 3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R

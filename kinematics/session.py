@@ -1,6 +1,6 @@
 """A measurement session: the parsed, validated form of the Session document.
 
-JSON units are mm and deg (SPEC section 2); the parsed arrays hold poses in
+JSON units are mm and deg (docs/formats.md); the parsed arrays hold poses in
 mm and rad. Every error names the JSON field and, for samples, the index.
 """
 
@@ -10,11 +10,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from kinematics.errors import InputError
 from kinematics.geometry import N_LEGS, Geometry
-from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg
+from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,10 @@ class Noise:
 def _number(value: Any, field_name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(field_name, f"expected a number, got {type(value).__name__}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        raise InputError(field_name, "the number is too large") from None
 
 
 def _vector(value: Any, n: int, field_name: str, unit: str) -> np.ndarray:
@@ -119,7 +121,7 @@ def parse_pose(value: Any, field_name: str) -> np.ndarray:
         norm = np.linalg.norm(xyzw)
         if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise InputError(f"{field_name}.quaternion", f"must be a unit quaternion, norm is {norm:.6g}")
-        R = Rotation.from_quat(xyzw / norm).as_matrix()
+        R = quaternion_to_matrix(xyzw / norm)
     else:
         rows = value["rotation"]
         if not isinstance(rows, (list, tuple)) or len(rows) != 3:
@@ -161,6 +163,66 @@ def parse_leg_units(block: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
     return scale, zero
 
 
+def _plain_rows(rows: list, n: int) -> np.ndarray | None:
+    """(N, n) floats of rows that are lists of n plain numbers, or None (then the checked path says why)."""
+    for row in rows:
+        if type(row) is not list or len(row) != n:
+            return None
+        for v in row:
+            if type(v) is not float and type(v) is not int:
+                return None
+    try:
+        out = np.array(rows, dtype=float)
+    except (OverflowError, ValueError):
+        return None
+    return out if np.all(np.isfinite(out)) else None
+
+
+def _fast_samples(
+    samples: list, scale: np.ndarray | None, zero: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vectorised parse of the common case (plain lists, Euler poses); None when any sample needs a closer look."""
+    if not all(type(s) is dict and len(s) == 2 and "leg_lengths" in s and "pose" in s for s in samples):
+        return None
+    legs = _plain_rows([s["leg_lengths"] for s in samples], N_LEGS)
+    poses = _plain_rows([s["pose"] for s in samples], 6)
+    if legs is None or poses is None:
+        return None
+    if scale is not None:
+        legs = zero + scale * legs
+    if not np.all(np.isfinite(legs)) or np.any(legs <= 0):
+        return None
+    poses[:, 3:] = np.deg2rad(poses[:, 3:])
+    return legs, poses
+
+
+def _checked_samples(samples: list, scale: np.ndarray | None, zero: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Sample by sample, raising InputError naming the sample and field."""
+    legs = np.empty((len(samples), N_LEGS))
+    poses = np.empty((len(samples), 6))
+    for k, sample in enumerate(samples):
+        where = f"samples[{k}]"
+        if not isinstance(sample, dict):
+            raise InputError(where, "expected an object {leg_lengths, pose}")
+        extra = set(sample) - {"leg_lengths", "pose"}
+        if extra:
+            raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['leg_lengths', 'pose']")
+        for key in ("leg_lengths", "pose"):
+            if key not in sample:
+                raise InputError(f"{where}.{key}", "required field is missing")
+        unit = "mm" if scale is None else "encoder units of the legs block"
+        legs[k] = _vector(sample["leg_lengths"], N_LEGS, f"{where}.leg_lengths", unit)
+        if scale is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                legs[k] = zero + scale * legs[k]
+            if not np.all(np.isfinite(legs[k])):
+                raise InputError(f"{where}.leg_lengths", "not finite after the legs block's unit conversion (mm)")
+        if np.any(legs[k] <= 0):
+            raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm, after unit conversion)")
+        poses[k] = parse_pose(sample["pose"], f"{where}.pose")
+    return legs, poses
+
+
 @dataclass(frozen=True)
 class Session:
     """One measurement campaign.
@@ -188,7 +250,7 @@ class Session:
         return int(self.leg_lengths.shape[0])
 
     def to_dict(self) -> dict[str, Any]:
-        """The SPEC section 2 Session document (mm, deg)."""
+        """The Session document (docs/formats.md) (mm, deg)."""
         poses_deg = poses_rad_to_deg(self.poses)
         doc = {
             "geometry": self.geometry.to_dict(),
@@ -243,25 +305,8 @@ class Session:
             raise InputError("samples", "expected a non-empty list of {leg_lengths, pose}")
         if max_samples is not None and len(samples) > max_samples:
             raise InputError("samples", f"{len(samples)} samples exceed the limit of {max_samples}")
-        legs = np.empty((len(samples), N_LEGS))
-        poses = np.empty((len(samples), 6))
-        for k, sample in enumerate(samples):
-            where = f"samples[{k}]"
-            if not isinstance(sample, dict):
-                raise InputError(where, "expected an object {leg_lengths, pose}")
-            extra = set(sample) - {"leg_lengths", "pose"}
-            if extra:
-                raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['leg_lengths', 'pose']")
-            for key in ("leg_lengths", "pose"):
-                if key not in sample:
-                    raise InputError(f"{where}.{key}", "required field is missing")
-            unit = "mm" if scale is None else "encoder units of the legs block"
-            legs[k] = _vector(sample["leg_lengths"], N_LEGS, f"{where}.leg_lengths", unit)
-            if scale is not None:
-                legs[k] = zero + scale * legs[k]
-            if np.any(legs[k] <= 0):
-                raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm, after unit conversion)")
-            poses[k] = parse_pose(sample["pose"], f"{where}.pose")
+        parsed = _fast_samples(samples, scale, zero)
+        legs, poses = parsed if parsed is not None else _checked_samples(samples, scale, zero)
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):
             raise InputError("metadata", "expected a JSON object")

@@ -1,4 +1,4 @@
-"""Simulation of the accuracy protocol of SPEC section 6 (the paper's, made precise).
+"""Simulation of the accuracy protocol of docs/formats.md (the paper's, made precise).
 
 Per trial: true parameters i.i.d. U(-1, 1) mm; calibration and validation poses,
 each an independent Latin hypercube (``scipy.stats.qmc``) in the workspace
@@ -118,7 +118,7 @@ def simulate_campaign(
     validation_scale: float | None = None,
     calibration_poses: np.ndarray | None = None,
 ) -> SimulatedCampaign:
-    """Simulate one trial of the SPEC section 6 protocol.
+    """Simulate one trial of the accuracy protocol (docs/formats.md).
 
     Args:
         nominal: the nominal geometry (what the calibration starts from).

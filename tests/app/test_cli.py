@@ -1,4 +1,4 @@
-"""The CLI through subprocess, as a user runs it (SPEC section 4)."""
+"""The CLI through subprocess, as a user runs it (README.md, CLI)."""
 
 import json
 import subprocess

@@ -1,4 +1,4 @@
-"""Statistical accuracy checks on the SPEC section 6 protocol (seeded, slow).
+"""Statistical accuracy checks on the accuracy protocol of docs/formats.md (seeded, slow).
 
 Tolerances: the estimator must be within 1.2x of the Cramer-Rao bound and below
 half of the paper's robust-LM figures; covariance honesty by NEES (mean 42,

@@ -26,7 +26,7 @@ def _random_pose(rng, translation_mm, angle_rad):
 
 
 def _tracker_campaign(seed, impulse_probability=0.05):
-    """A SPEC-6 campaign whose truth satisfies the gauge, measured by a tracker placed at random."""
+    """A campaign of the accuracy protocol whose truth satisfies the gauge, measured by a tracker placed at random."""
     rng = np.random.default_rng(seed)
     c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), seed=seed, impulse_probability=0)
     C = gauge_matrix(PAPER.geometry, ParameterLayout())

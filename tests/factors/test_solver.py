@@ -230,3 +230,12 @@ def test_48_parameter_model_result_and_accuracy(paper):
     assert len(doc["model"]["length_scales"]) == 6
     # scale errors of +-5e-4 (0.3 mm over a 657 mm leg) are what the 42-parameter model cannot absorb
     assert np.mean(err48) < 0.8 * np.mean(err42)
+
+
+def test_robust_constants_are_the_chi_quantiles_they_claim():
+    from scipy.stats import chi2
+
+    from factors.robust import HUBER_6D_K, OUTLIER_NORM_6D
+
+    assert float(np.sqrt(chi2.ppf(0.95, 6))) == HUBER_6D_K
+    assert float(np.sqrt(chi2.ppf(0.999, 6))) == OUTLIER_NORM_6D

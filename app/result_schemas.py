@@ -1,0 +1,158 @@
+"""Public schemas of the calibration Result document (docs/formats.md), for the OpenAPI description.
+
+They mirror :meth:`factors.result.CalibrationResult.to_dict` (a round-trip test
+validates real results against them). Non-finite numbers are stored as null,
+so numbers are nullable; extra fields are allowed, so that documents written by
+a newer version still read back.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Number = float | None  # non-finite numbers are stored as null
+
+
+class Open(BaseModel):
+    """Base of response documents: extra fields are allowed (documents from newer versions)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class GeometryPublic(Open):
+    """A Geometry document (mm)."""
+
+    platform_joints: list[list[float]]
+    base_joints: list[list[float]]
+    length_offsets: list[float]
+    home_height: float
+    length_scales: list[float] | None = None
+
+
+class ParameterPublic(Open):
+    """One estimated parameter (mm; ``ds{i}`` dimensionless)."""
+
+    name: str
+    value: Number
+    std: Number
+
+
+class CorrelationWarning(Open):
+    """A strongly correlated parameter pair."""
+
+    a: str
+    b: str
+    r: float
+
+
+class SampleReport(Open):
+    """Per-sample outcome of a calibration."""
+
+    index: int
+    weight: float
+    outlier: bool
+    residual_mm: list[Number]
+    whitened_norm: Number = None
+    whitened_residual: list[Number] | None = None
+    component_weights: list[float]
+    rejected_components: list[str]
+
+
+class Term(Open):
+    """A parameter's coefficient in a combination."""
+
+    name: str
+    coefficient: float
+
+
+class WeakDirection(Open):
+    """A weakly identified parameter combination."""
+
+    singular_value: Number
+    combination: list[Term]
+
+
+class IdentifiabilityPublic(Open):
+    """SVD of the column-scaled measurement Jacobian."""
+
+    rank: int
+    condition_number: Number
+    singular_values: list[Number]
+    weak_directions: list[WeakDirection]
+
+
+class MeanMax(Open):
+    """Mean and max of an error."""
+
+    mean: Number
+    max: Number
+
+
+class ErrorSummaryPublic(Open):
+    """Pose errors over a set of poses (mm, deg)."""
+
+    position_mm: MeanMax | None = None
+    orientation_deg: MeanMax | None = None
+    n_poses: int | None = None
+    unreachable_samples: list[int] | None = None
+
+
+class MeasuredPublic(Open):
+    """FK of the measured legs against the measured poses, model and nominal."""
+
+    model: ErrorSummaryPublic
+    nominal: ErrorSummaryPublic
+
+
+class ValidationPublic(ErrorSummaryPublic):
+    """Accuracy on held-out samples: the model's figures, the nominal's beside them."""
+
+    basis: Literal["truth", "measured"]
+    nominal: ErrorSummaryPublic
+    measured: MeasuredPublic
+
+
+class RegistrationPublic(Open):
+    """Where the tracker stood: poses [x, y, z, roll, pitch, yaw] (mm, deg), 6x6 covariances [rad, mm]."""
+
+    frame: Literal["tracker"]
+    gauge: str
+    base_T_tracker: list[float]
+    platform_T_target: list[float]
+    base_T_tracker_covariance: list[list[Number]]
+    platform_T_target_covariance: list[list[Number]]
+    initial_base_T_tracker: list[float] | None = None
+
+
+class Software(Open):
+    """What computed the result."""
+
+    name: str
+    version: str
+
+
+class ResultPublic(Open):
+    """The calibration Result document (docs/formats.md)."""
+
+    model: GeometryPublic
+    nominal: GeometryPublic
+    parameters: list[ParameterPublic]
+    covariance: list[list[Number]] = Field(description="mm^2, rows and columns in parameter order")
+    covariance_method: str
+    correlation_warnings: list[CorrelationWarning]
+    converged: bool
+    iterations: int
+    stage_iterations: dict[str, int]
+    registration: RegistrationPublic | None = None
+    final_error: Number
+    variance_factor: Number
+    samples: list[SampleReport]
+    identifiability: IdentifiabilityPublic
+    validation: ValidationPublic | None = None
+    warnings: list[str]
+    method: str
+    options: dict[str, Any] = Field(description="the CalibrationOptions used (huber_k as applied)")
+    timings_s: dict[str, float]
+    software: Software

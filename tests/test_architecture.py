@@ -1,0 +1,79 @@
+"""The layout rules of docs/architecture.md, checked on the source: layering, no cycles, sizes."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PRODUCT = ("kinematics", "factors", "app")
+LAYER = {"kinematics": 0, "factors": 1, "app": 2}
+MAX_MODULE_LINES = 400
+MAX_FUNCTION_LINES = 60
+# declarative: argument tables, not logic
+DECLARATIVE = {("app/cli.py", "build_parser")}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for package in PRODUCT:
+        for path in (ROOT / package).rglob("*.py"):
+            if "migrations" in path.parts:
+                continue
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            out[name.removesuffix(".__init__")] = path
+    return out
+
+
+def _imports(path: Path, top_level_only: bool) -> set[str]:
+    tree = ast.parse(path.read_text())
+    nodes = tree.body if top_level_only else list(ast.walk(tree))
+    found = set()
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return found
+
+
+def test_imports_point_one_way_and_never_into_benchmarks_or_tests():
+    for name, path in _modules().items():
+        layer = LAYER[name.split(".")[0]]
+        for imported in _imports(path, top_level_only=False):
+            top = imported.split(".")[0]
+            assert top not in ("benchmarks", "tests"), f"{name} imports {imported}"
+            if top in LAYER:
+                assert LAYER[top] <= layer, f"{name} (layer {layer}) imports {imported}"
+
+
+def test_no_import_cycles_between_product_modules():
+    modules = _modules()
+    graph = {
+        name: {m for m in _imports(path, top_level_only=True) if m in modules and m != name}
+        for name, path in modules.items()
+    }
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in graph[node]:
+            if state.get(nxt) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*stack, node, nxt]))
+            if nxt not in state:
+                visit(nxt, [*stack, node])
+        state[node] = 2
+
+    for name in graph:
+        if name not in state:
+            visit(name, [])
+
+
+def test_modules_and_functions_stay_small():
+    for path in _modules().values():
+        rel = str(path.relative_to(ROOT))
+        assert len(path.read_text().splitlines()) <= MAX_MODULE_LINES, rel
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and (rel, node.name) not in DECLARATIVE:
+                lines = node.end_lineno - node.lineno + 1
+                assert lines <= MAX_FUNCTION_LINES, f"{rel}:{node.name} has {lines} lines"
