@@ -1,7 +1,8 @@
 """The ``subcal`` command line (docs/formats.md). JSON in and out, mm and deg.
 
 Exit codes: 0 success, 2 bad input (one line on stderr naming file, field and
-sample index; no traceback), 1 a failure that is not the user's input.
+sample index; no traceback), 3 a calibration the quality gate finds not usable
+(result and report still written), 1 a failure that is not the user's input.
 The commands are thin: file handling is :mod:`app.cli_files`, the work is
 :mod:`app.services` (shared with the REST service).
 """
@@ -31,6 +32,7 @@ from kinematics.geometry import get_preset
 from kinematics.session import Noise
 
 NOISE_LEVELS = ("high", "low", "mid")
+EXIT_NOT_USABLE = 3  # the result and report are written, marked not usable
 
 
 def note(message: str) -> None:
@@ -131,6 +133,20 @@ def _noise_from_args(args: argparse.Namespace) -> Noise | None:
     )
 
 
+def _priors_from_arg(text: str) -> dict[str, float]:
+    """``"platform_joints_mm=0.58,length_offsets_mm=0.3"`` -> {group: sigma}."""
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise DocumentError("--priors", "", f"expected group=sigma pairs, got {part!r}") from None
+        if not sep:
+            raise DocumentError("--priors", "", f"expected group=sigma pairs, got {part!r}")
+    return out
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from factors.options import CalibrationOptions
 
@@ -146,6 +162,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "prior_sigma_mm": prior,
             "huber_k": args.huber_k,
             "scale_factors": args.scale_factors,
+            "estimate_noise": not args.declared_noise,
+            "quality_gate": not args.no_quality_gate,
+            **({"priors": _priors_from_arg(args.priors)} if args.priors else {}),
         },
     )
     if sys.stderr.isatty() and session.n_samples > 2000:
@@ -167,6 +186,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         f"components rejected, variance factor {result.variance_factor:.3g}"
         + (f" -> {args.output}" if args.output not in (None, "-") else "")
     )
+    if not result.usable:
+        note("error: the calibration is not usable: " + "; ".join(result.quality.reasons))
+        return EXIT_NOT_USABLE
     return 0
 
 
@@ -185,7 +207,23 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         return 0
     session = load_session(args.validation)
     truth = load_model(args.truth) if args.truth else None
+    if args.reregister:
+        result = wrap(args.validation, services.reregistered, result, session, args.estimate_target)
     write_json(wrap(args.validation, services.validate, result, session, truth).to_dict(), args.output)
+    return 0
+
+
+def _cmd_register(args: argparse.Namespace) -> int:
+    result = load_result(args.result)
+    session = load_session(args.session)
+    fit = wrap(args.session, services.reregister, result, session, args.estimate_target)
+    out = wrap(args.session, services.reregistered, result, session, args.estimate_target)
+    write_json(out.to_dict(), args.output)
+    note(
+        f"re-registered the tracker on {session.n_samples} samples: leg RMS {fit.leg_rms_before_mm:.3g} mm with "
+        f"the old registration, {fit.leg_rms_after_mm:.3g} mm with the new one ({fit.rejected_components} "
+        "components rejected)" + (f" -> {args.output}" if args.output not in (None, "-") else "")
+    )
     return 0
 
 
@@ -295,6 +333,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prior-sigma-mm", type=float, default=10.0, help="0 switches the priors off")
     p.add_argument("--huber-k", type=float, default=None)
     p.add_argument("--scale-factors", action="store_true", help="48-parameter model: a length-scale error per leg")
+    p.add_argument("--declared-noise", action="store_true", help="keep the declared noise (do not learn it)")
+    p.add_argument("--no-quality-gate", action="store_true", help="report the gate's reasons but keep exit code 0")
+    p.add_argument(
+        "--priors",
+        help="tolerance priors, 1 sigma: platform_joints_mm=0.58,base_joints_mm=0.58,length_offsets_mm=0.58",
+    )
     p.add_argument("--report", help="also write the HTML report here")
     p.add_argument("--validation", help="held-out Session to fill the result's validation block")
     p.add_argument("--truth", help="truth file: validation by the paper's metric")
@@ -311,8 +355,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result", help="Result (or Geometry) file")
     p.add_argument("validation", help="validation Session file")
     p.add_argument("--truth", help="truth file: adds the paper's metric")
+    p.add_argument("--reregister", action="store_true", help="tracker frame: re-fit the tracker's pose first")
+    p.add_argument("--estimate-target", action="store_true", help="with --reregister: the target's pose too")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=_cmd_validate)
+
+    p = sub.add_parser("register", help="re-register a moved tracker: its pose for a new session, model fixed")
+    p.add_argument("result", help="Result file of a tracker-frame calibration")
+    p.add_argument("session", help="tracker-frame Session file (6 poses or more)")
+    p.add_argument("--estimate-target", action="store_true", help="also re-estimate platform_T_target")
+    p.add_argument("-o", "--output", default="-", help="the Result with the new registration")
+    p.set_defaults(fn=_cmd_register)
 
     p = sub.add_parser("report", help="self-contained HTML report of a Result")
     p.add_argument("result")

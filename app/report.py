@@ -132,6 +132,15 @@ def _drift_section(result: CalibrationResult, previous: CalibrationResult | None
     )
 
 
+def _verdict(result: CalibrationResult) -> str:
+    """The usable / not usable banner at the top of the report."""
+    if result.usable:
+        return '<p class="ok"><b>Usable</b>: the quality gate passed.</p>'
+    reasons = "".join(f"<li>{html.escape(r)}</li>" for r in result.quality.reasons)
+    banner = "<p><b>NOT USABLE</b>: do not command the actuator with this model.</p>"
+    return f'<div class="warn" id="verdict">{banner}<ul>{reasons}</ul></div>'
+
+
 def _figure_list(result: CalibrationResult) -> list[tuple[str, str]]:
     """(title, data URL) of the report's figures."""
     names, cov, ident = list(result.names), result.covariance, result.identifiability
@@ -206,7 +215,9 @@ def render_report(result: CalibrationResult, previous: CalibrationResult | None 
     weak = "".join(
         "<li>"
         + html.escape(" ".join(f"{t['coefficient']:+.2f} {t['name']}" for t in d["combination"]))
-        + f" (relative singular value {d['singular_value']:.2e})</li>"
+        + f" (relative singular value {d['singular_value']:.2e}"
+        + (f"; set by the {d['prior']['group']} prior" if d.get("prior") else "")
+        + ")</li>"
         for d in ident.get("weak_directions", [])
     )
     figs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" src="{src}">' for t, src in figures)
@@ -218,9 +229,10 @@ body {{ font-family: system-ui, sans-serif; margin: 2em; max-width: 1100px; colo
 table {{ border-collapse: collapse; margin-bottom: 1em; }}
 th, td {{ border: 1px solid #ccc; padding: 3px 8px; text-align: left; font-size: 14px; }}
 img {{ max-width: 100%; }}
-.warn {{ color: #a33; }}
+.warn {{ color: #a33; }} .ok {{ color: #176117; }}
 </style></head><body>
 <h1>Calibration report</h1>
+{_verdict(result)}
 <p>subcal {html.escape(str(version))}: {result.n_params} parameters (mm), angles in degrees.</p>
 <table>{summary}</table>
 <h2>Warnings</h2><ul class="warn">{warnings or "<li>none</li>"}</ul>

@@ -67,11 +67,19 @@ class Term(Open):
     coefficient: float
 
 
+class PriorShare(Open):
+    """The prior group that sets a weak direction, and the prior's 1-sigma along it."""
+
+    group: str
+    sigma: float
+
+
 class WeakDirection(Open):
     """A weakly identified parameter combination."""
 
     singular_value: Number
     combination: list[Term]
+    prior: PriorShare | None = None
 
 
 class IdentifiabilityPublic(Open):
@@ -126,6 +134,28 @@ class RegistrationPublic(Open):
     initial_base_T_tracker: list[float] | None = None
 
 
+class NoisePublic(Open):
+    """Declared and estimated 1-sigma noise (mm, deg), estimated over declared per group."""
+
+    learned: bool
+    declared: dict[str, float]
+    estimated: dict[str, float]
+    ratio: dict[str, float]
+    redundancy: dict[str, float]
+    fixed: list[str]
+    iterations: int
+
+
+class QualityPublic(Open):
+    """The quality gate's verdict: usable or not, and why."""
+
+    usable: bool
+    reasons: list[str]
+    rejected_share: float
+    gate: bool
+    checks: dict[str, Any] = Field(default_factory=dict)
+
+
 class Software(Open):
     """What computed the result."""
 
@@ -148,6 +178,8 @@ class ResultPublic(Open):
     registration: RegistrationPublic | None = None
     final_error: Number
     variance_factor: Number
+    noise: NoisePublic | None = None
+    quality: QualityPublic | None = None
     samples: list[SampleReport]
     identifiability: IdentifiabilityPublic
     validation: ValidationPublic | None = None

@@ -18,6 +18,7 @@ from fastapi import Path
 from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from app.result_schemas import GeometryPublic, ResultPublic
+from factors.options import PriorSigmas
 
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
@@ -47,6 +48,13 @@ Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vector6 = Annotated[list[float], Field(min_length=6, max_length=6)]
 
 
+class WorkspaceDoc(Strict):
+    """Half ranges of the poses about home the actuator may be commanded to."""
+
+    position_mm: Vector3 = Field(description="x, y, z half ranges, mm")
+    orientation_deg: Vector3 = Field(description="roll, pitch, yaw half ranges, deg")
+
+
 class GeometryDoc(Strict):
     """A Geometry document (mm). ``{"preset": "paper"}`` or ``"paper"`` is accepted instead."""
 
@@ -55,6 +63,10 @@ class GeometryDoc(Strict):
     length_offsets: Vector6 | None = Field(None, description="6 values, mm; default zeros")
     home_height: float = Field(0.0, description="z of the platform origin at home, mm")
     length_scales: Vector6 | None = Field(None, description="6 values, mm of leg per mm commanded; default ones")
+    stroke_mm: list[float] | list[list[float]] | None = Field(
+        None, description="[min, max] commanded leg length for all legs, or one pair per leg, mm"
+    )
+    workspace: WorkspaceDoc | None = Field(None, description="declared workspace about home")
 
 
 class PresetRef(Strict):
@@ -76,6 +88,9 @@ class ActuatorCreate(Strict):
 
     name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
     geometry: GeometryIn = Field(examples=["paper"])
+    priors: PriorSigmas | None = Field(
+        None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
+    )
 
 
 class ActuatorPublic(BaseModel):
@@ -84,6 +99,7 @@ class ActuatorPublic(BaseModel):
     id: int
     name: str
     geometry: dict[str, Any]
+    priors: dict[str, float | None] | None = None
     created_at: UtcDatetime
 
 
@@ -349,3 +365,21 @@ class DriftPublic(BaseModel):
     z_threshold: float
     significant: list[str]
     parameters: list[DriftParameter]
+
+
+class RegistrationCreate(Strict):
+    """Body of ``POST /v1/calibrations/{id}/registrations``: a tracker-frame session of the moved tracker."""
+
+    session_id: int = Field(ge=1, le=MAX_ID, description="a stored tracker-frame session (6 poses or more)")
+    estimate_target: bool = Field(False, description="also re-estimate platform_T_target")
+
+
+class ReregistrationPublic(BaseModel):
+    """The tracker's new registration, the model fixed, and the held-out accuracy through it."""
+
+    registration: dict[str, Any]
+    leg_rms_before_mm: float | None
+    leg_rms_after_mm: float
+    rejected_components: int
+    estimated_target: bool
+    validation: dict[str, Any] = Field(description="measured-basis validation of the session through it")

@@ -136,3 +136,25 @@ def report_html(result: CalibrationResult, previous: CalibrationResult | None = 
     from app.report import render_report
 
     return render_report(result, previous)
+
+
+def reregister(result: CalibrationResult, session: Session, estimate_target: bool = False):
+    """Where the tracker stood for a new tracker-frame session, the model fixed.
+
+    See :func:`factors.registration.reregister`.
+    """
+    from factors.registration import reregister as solve
+
+    return solve(result, session, estimate_target)
+
+
+def reregistered(result: CalibrationResult, session: Session, estimate_target: bool = False) -> CalibrationResult:
+    """The result with its registration replaced by the one of ``session`` (model and covariance unchanged)."""
+    from dataclasses import replace
+
+    fit = reregister(result, session, estimate_target)
+    note = (
+        f"re-registered on a tracker-frame session of {session.n_samples} samples: leg RMS "
+        f"{fit.leg_rms_before_mm:.3g} mm with the old registration, {fit.leg_rms_after_mm:.3g} mm with the new one"
+    )
+    return replace(result, registration=fit.registration, warnings=[*result.warnings, note])

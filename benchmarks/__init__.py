@@ -20,6 +20,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.memory import main
         elif args.which == "design":
             from benchmarks.design_bench import main
+        elif args.which == "realrig":
+            from benchmarks.real_rig import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -21,8 +21,9 @@ import numpy as np
 
 from benchmarks.baselines import paper_lm, scipy_huber
 from benchmarks.common import Progress, machine, update_markdown_section
-from factors.solver import CalibrationOptions, calibrate
-from kinematics.bound import expected_validation_errors, fisher_information
+from factors.options import CalibrationOptions, PriorSigmas
+from factors.solver import calibrate
+from kinematics.bound import bayesian_covariance, expected_validation_errors, fisher_information
 from kinematics.geometry import PRESETS, Workspace
 from kinematics.metrics import commanded_pose_errors
 from kinematics.session import Noise
@@ -36,8 +37,14 @@ METHODS = (
     "subcal robust",
     "subcal huber-6d",
     "subcal least-squares",
+    "subcal tolerance prior",
 )
 BOUND = "Cramer-Rao bound"
+# The Bayesian bound with the prior each estimator uses: subcal's default 10 mm, and the true tolerance.
+BAYES_DEFAULT = "Bayesian bound (10 mm prior)"
+BAYES_TOLERANCE = "Bayesian bound (tolerance prior)"
+BOUNDS = (BOUND, BAYES_DEFAULT, BAYES_TOLERANCE)
+TOLERANCE_SIGMA_MM = 2.0 / np.sqrt(12.0)  # the truth's U(-1, 1) mm, as a 1-sigma prior
 
 # The paper's Tables 3 and 4 (mean, std) for (traditional LM, robust LM): position mm, orientation deg.
 PAPER_TABLE = {
@@ -55,6 +62,11 @@ PAPER_EXPERIMENT = {
     "paper robust LM": (0.1182, 0.0608, 0.2690, 0.0121, 0.0072, 0.0293),
     "traditional LM": (0.2327, 0.1027, 0.5024, 0.0295, 0.0165, 0.0747),
 }
+TOLERANCE_OPTIONS = CalibrationOptions(
+    priors=PriorSigmas(
+        platform_joints_mm=TOLERANCE_SIGMA_MM, base_joints_mm=TOLERANCE_SIGMA_MM, length_offsets_mm=TOLERANCE_SIGMA_MM
+    )
+)
 EXPERIMENT_WORKSPACE = Workspace((30.0, 30.0, 30.0), (4.0, 4.0, 4.0))
 EXPERIMENT_NOISE = Noise(position_mm=0.05, orientation_deg=0.001)
 
@@ -111,6 +123,7 @@ def run_trial(cell: Cell, trial: int) -> dict[str, Any]:
             "subcal robust": lambda s: calibrate(s, CalibrationOptions(method="robust")),
             "subcal huber-6d": lambda s: calibrate(s, CalibrationOptions(method="huber")),
             "subcal least-squares": lambda s: calibrate(s, CalibrationOptions(method="least-squares")),
+            "subcal tolerance prior": lambda s: calibrate(s, TOLERANCE_OPTIONS),
         }
         out: dict[str, Any] = {"trial": trial, "seed": seed, "methods": {}}
         for name, fn in runs.items():
@@ -130,13 +143,19 @@ def run_trial(cell: Cell, trial: int) -> dict[str, Any]:
                 "extrapolation": _errors(model, c.truth, full),
             }
         F = fisher_information(c.truth, c.calibration_poses, c.session.noise)
-        cov = np.linalg.inv(F)
-        bp, ba = expected_validation_errors(c.truth, c.validation_poses, cov, n_draws=2000, seed=seed)
-        ep, ea = expected_validation_errors(c.truth, full, cov, n_draws=2000, seed=seed)
-        out["bound"] = {
-            "validation": {"position_mm": bp.tolist(), "orientation_deg": np.rad2deg(ba).tolist()},
-            "extrapolation": {"position_mm": ep.tolist(), "orientation_deg": np.rad2deg(ea).tolist()},
+        covariances = {
+            BOUND: np.linalg.inv(F),
+            BAYES_DEFAULT: bayesian_covariance(c.truth, c.calibration_poses, c.session.noise, 10.0),
+            BAYES_TOLERANCE: bayesian_covariance(c.truth, c.calibration_poses, c.session.noise, TOLERANCE_SIGMA_MM),
         }
+        out["bounds"] = {}
+        for name, cov in covariances.items():
+            bp, ba = expected_validation_errors(c.truth, c.validation_poses, cov, n_draws=2000, seed=seed)
+            ep, ea = expected_validation_errors(c.truth, full, cov, n_draws=2000, seed=seed)
+            out["bounds"][name] = {
+                "validation": {"position_mm": bp.tolist(), "orientation_deg": np.rad2deg(ba).tolist()},
+                "extrapolation": {"position_mm": ep.tolist(), "orientation_deg": np.rad2deg(ea).tolist()},
+            }
         return out
 
 
@@ -161,13 +180,14 @@ def summarize_cell(trials: list[dict[str, Any]]) -> dict[str, Any]:
                 }
             entry["mean_seconds"] = float(np.mean([m["seconds"] for m in ok]))
         summary[name] = entry
-    summary[BOUND] = {
-        case: {
-            q: {"mean": float(np.mean([v for t in trials for v in t["bound"][case][q]]))}
-            for q in ("position_mm", "orientation_deg")
+    for bound in BOUNDS:
+        summary[bound] = {
+            case: {
+                q: {"mean": float(np.mean([v for t in trials for v in t["bounds"][bound][case][q]]))}
+                for q in ("position_mm", "orientation_deg")
+            }
+            for case in ("validation", "extrapolation")
         }
-        for case in ("validation", "extrapolation")
-    }
     return summary
 
 
@@ -262,18 +282,25 @@ def markdown(r: dict, command: str) -> str:
                 f"{_fmt(e['position_mm']['mean'])} | {_fmt(e['orientation_deg']['mean'])} | "
                 f"{m['mean_seconds'] * 1e3:.1f} | {m['failures']} | {ref} |"
             )
+        for bound in BOUNDS:
+            b = s[bound]
+            lines.append(
+                f"| {bound} | {_fmt(b['validation']['position_mm']['mean'])} | | | "
+                f"{_fmt(b['validation']['orientation_deg']['mean'])} | | | "
+                f"{_fmt(b['extrapolation']['position_mm']['mean'])} | {_fmt(b['extrapolation']['orientation_deg']['mean'])} | | | |"
+            )
         b = s[BOUND]
-        lines.append(
-            f"| {BOUND} | {_fmt(b['validation']['position_mm']['mean'])} | | | "
-            f"{_fmt(b['validation']['orientation_deg']['mean'])} | | | "
-            f"{_fmt(b['extrapolation']['position_mm']['mean'])} | {_fmt(b['extrapolation']['orientation_deg']['mean'])} | | | |"
-        )
         sub = s["subcal robust"]["validation"]
         ratio_pos = sub["position_mm"]["mean"] / b["validation"]["position_mm"]["mean"]
         ratio_ori = sub["orientation_deg"]["mean"] / b["validation"]["orientation_deg"]["mean"]
         speed = s["subcal robust"]["mean_seconds"] / s["scipy Huber"]["mean_seconds"]
+        extrap = s["subcal robust"]["extrapolation"]["position_mm"]["mean"]
+        extrap_tol = s["subcal tolerance prior"]["extrapolation"]["position_mm"]["mean"]
         note = (
             f"subcal robust / bound: {ratio_pos:.2f} (position), {ratio_ori:.2f} (orientation); "
+            f"extrapolation (calibrate in the box, validate over the full workspace) against the Bayesian bound "
+            f"of the same prior: subcal robust {extrap / s[BAYES_DEFAULT]['extrapolation']['position_mm']['mean']:.2f}, "
+            f"tolerance prior {extrap_tol / s[BAYES_TOLERANCE]['extrapolation']['position_mm']['mean']:.2f}; "
             f"time subcal robust / scipy Huber: {speed:.2f}"
         )
         if "paper robust LM" in paper and entry["cell"]["table"] != "experiment":

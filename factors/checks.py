@@ -1,8 +1,14 @@
-"""Stage 1 of the pipeline: input checks before anything is solved.
+"""Stage 1 of the pipeline: input checks before anything is solved, derived from the actuator.
 
-Impossible input raises :class:`kinematics.errors.InputError` naming the field
-and the sample; doubtful input gives warnings. Tracker-frame poses are checked
-after mapping them into the base frame with the hand-eye start.
+Limits come from what the geometry declares (``stroke_mm``, ``workspace``);
+without them only what is clearly impossible is refused (non-finite values and
+non-positive legs are refused when the session is parsed; here: a platform
+pushed through the base). Unit mistakes (metres, radians) are refused only when
+the other unit fits the nominal clearly better. A nominal that fits poorly is a
+warning with a hint (``"frame": "tracker"`` when a rigid transform explains
+most of it), never a refusal. Tracker-frame poses are checked after mapping
+them into the base frame with the hand-eye start. Impossible input raises
+:class:`kinematics.errors.InputError` naming the field and the sample.
 """
 
 from __future__ import annotations
@@ -13,58 +19,131 @@ from factors.identifiability import problem_identifiability
 from factors.problem import CalibrationProblem
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
-from kinematics.inverse import leg_lengths
+from kinematics.inverse import leg_lengths, leg_vectors
+from kinematics.session import Session
 
-# Leg residuals at the nominal this large cannot come from parameter errors of a
-# few mm: the poses or legs are in the wrong unit or frame.
-IMPLAUSIBLE_RESIDUAL_MM = 20.0
-# Plausible ranges, relative to the nominal at home: a leg changes by far less
-# than half its length over any real stroke, and the platform stays within
-# half a leg length and 45 deg of home.
-LEG_RANGE = (0.5, 1.5)
-MAX_ANGLE_DEG = 45.0
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+# A measured pose may lie outside the declared workspace by noise and parameter
+# errors; beyond this share of the half range (plus a floor) it was not commanded there.
+WORKSPACE_MARGIN = 0.1
+UNIT_RATIO = 0.2  # the other unit must fit the nominal at least 5x better to be called a mistake
 
 
 def median_nominal_residual(geometry: Geometry, lengths: np.ndarray, poses: np.ndarray) -> float:
     """Median |leg residual| (mm) of the model ``geometry`` at measured poses (N, 6; mm, rad)."""
-    return float(np.median(np.abs(lengths - leg_lengths(geometry, poses))))
+    with np.errstate(all="ignore"):
+        return float(np.median(np.abs(lengths - leg_lengths(geometry, poses))))
 
 
-def _check_leg_range(geometry: Geometry, lengths: np.ndarray) -> None:
-    home = leg_lengths(geometry, geometry.home_pose)
-    low, high = LEG_RANGE[0] * home.min(), LEG_RANGE[1] * home.max()
-    bad = np.flatnonzero(np.any((lengths < low) | (lengths > high), axis=1))
-    if bad.size:
-        k = int(bad[0])
+def leg_noise_mm(problem: CalibrationProblem) -> float:
+    """Typical 1-sigma leg misfit (mm) the declared noise causes (angles acting at half a leg length)."""
+    geometry, noise = problem.nominal, problem.noise
+    home = float(np.mean(leg_lengths(geometry, geometry.home_pose)))
+    return float(np.hypot(noise.position_mm, np.deg2rad(noise.orientation_deg) * 0.5 * home) + noise.leg_length_mm)
+
+
+def plausible_misfit_mm(problem: CalibrationProblem) -> float:
+    """Leg misfit of the nominal (mm) that parameter errors and noise explain: above it, look for a mistake.
+
+    Three prior sigmas of the joints and offsets (10 mm by default; with the priors off a
+    hundredth of the mean home leg length), at most 5 % of a leg, plus ten noise sigmas.
+    """
+    geometry = problem.nominal
+    home = float(np.mean(leg_lengths(geometry, geometry.home_pose)))
+    sigmas = problem.prior_sigmas
+    mm = [] if sigmas is None else [s for s, u in zip(sigmas, problem.layout.units, strict=True) if u == "mm"]
+    tolerance = 3.0 * float(np.median(mm)) if mm and np.all(np.isfinite(mm)) else 0.01 * home
+    return min(tolerance, 0.05 * home) + 10.0 * leg_noise_mm(problem)
+
+
+def check_stroke(geometry: Geometry, lengths: np.ndarray, field: str = "samples") -> None:
+    """Refuse commanded legs (N, 6; mm) outside the declared stroke, naming sample, leg and limit."""
+    if geometry.stroke_mm is None:
+        return
+    low, high = geometry.stroke_mm[:, 0], geometry.stroke_mm[:, 1]
+    bad = (lengths < low - 1e-9) | (lengths > high + 1e-9)
+    if bad.any():
+        k, i = (int(v) for v in np.argwhere(bad)[0])
         raise InputError(
-            f"samples[{k}].leg_lengths",
-            f"{lengths[k].round(3).tolist()} mm is outside the plausible range "
-            f"[{low:.1f}, {high:.1f}] mm of this actuator ({bad.size} samples)",
+            f"{field}[{k}].leg_lengths[{i}]",
+            f"leg {i + 1} is {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] mm "
+            f"({int(bad.any(axis=1).sum())} samples outside)",
         )
 
 
-def _check_pose_range(geometry: Geometry, poses: np.ndarray) -> None:
-    home = leg_lengths(geometry, geometry.home_pose)
-    offset = np.linalg.norm(poses[:, :3] - geometry.home_pose[:3], axis=1)
-    angles = np.rad2deg(np.abs(poses[:, 3:])).max(axis=1)
-    bad = np.flatnonzero((offset > 0.5 * home.mean()) | (angles > MAX_ANGLE_DEG))
-    if bad.size:
-        k = int(bad[0])
+def check_workspace(geometry: Geometry, poses: np.ndarray, field: str = "samples") -> None:
+    """Refuse poses (N, 6; mm, rad) clearly outside the declared workspace, naming sample, axis and limit."""
+    if geometry.workspace is None:
+        return
+    half = geometry.workspace.half_range
+    floor = np.r_[1.0, 1.0, 1.0, np.deg2rad([0.1, 0.1, 0.1])]
+    excess = np.abs(poses - geometry.home_pose) - (half * (1 + WORKSPACE_MARGIN) + floor)
+    bad = excess > 0
+    if bad.any():
+        k, a = (int(v) for v in np.argwhere(bad)[0])
+        offset = poses[k, a] - geometry.home_pose[a]
+        unit, scale = ("mm", 1.0) if a < 3 else ("deg", np.rad2deg(1.0))
         raise InputError(
-            f"samples[{k}].pose",
-            f"is {offset[k]:.1f} mm and {angles[k]:.1f} deg from home, far outside any workspace of this "
-            f"actuator ({bad.size} samples); poses are [x, y, z] in mm (absolute, z near the home height "
-            f"{geometry.home_height:g} mm) and angles in deg",
+            f"{field}[{k}].pose",
+            f"{AXES[a]} is {offset * scale:+.3f} {unit} from home, outside the declared workspace "
+            f"+-{half[a] * scale:g} {unit} ({int(bad.any(axis=1).sum())} samples outside); poses are absolute "
+            f"(z near the home height {geometry.home_height:g} mm), angles in deg",
         )
+
+
+def check_through_base(geometry: Geometry, poses: np.ndarray, field: str = "samples") -> None:
+    """Refuse poses that put a platform joint on the other side of its base joint than at home."""
+    side = np.sign(leg_vectors(geometry, geometry.home_pose)[:, 2])
+    with np.errstate(all="ignore"):
+        flipped = np.sign(leg_vectors(geometry, poses)[..., 2]) * side <= 0
+    if flipped.any():
+        k = int(np.flatnonzero(flipped.any(axis=1))[0])
+        raise InputError(
+            f"{field}[{k}].pose",
+            f"puts the platform through the base (z = {poses[k, 2]:.1f} mm; home height "
+            f"{geometry.home_height:g} mm): poses are absolute, in mm and deg",
+        )
+
+
+def _unit_mistake(problem: CalibrationProblem, poses: np.ndarray, median: float) -> None:
+    """Refuse when the poses read in another unit fit the nominal clearly (5x) better."""
+    session, geometry = problem.session, problem.nominal
+    for label, scale in (
+        ("angles look like radians where degrees are expected", np.r_[1, 1, 1, 180 / np.pi * np.ones(3)]),
+        ("positions look like metres where millimetres are expected", np.r_[1e3, 1e3, 1e3, 1, 1, 1]),
+    ):
+        alternative = median_nominal_residual(geometry, session.leg_lengths, poses * scale)
+        if alternative < UNIT_RATIO * median:
+            raise InputError(
+                "samples",
+                f"{label}: read as given, legs and poses disagree with the nominal model by a median of "
+                f"{median:.2f} mm, but by {alternative:.2f} mm after conversion. Send mm and deg.",
+            )
+
+
+def rigid_transform_explains(session: Session, median: float) -> float | None:
+    """Median leg misfit (mm) after the best rigid re-framing of the poses, if it explains most of ``median``."""
+    from kinematics.forward import forward_kinematics
+    from kinematics.transforms import hand_eye, invert, matrix_pose, pose_matrix
+
+    if session.n_samples < 3:
+        return None
+    fk = forward_kinematics(session.geometry, session.leg_lengths)
+    if not fk.converged.all():
+        return None
+    M = pose_matrix(session.poses)
+    X, Y = hand_eye(pose_matrix(fk.poses), M)
+    mapped = matrix_pose(X @ M @ invert(Y))
+    after = median_nominal_residual(session.geometry, session.leg_lengths, mapped)
+    return after if after < UNIT_RATIO * median else None
 
 
 def check_input(problem: CalibrationProblem) -> list[str]:
-    """Check a problem's samples; returns warnings.
+    """Check a problem's samples against the actuator's declared limits; returns warnings.
 
     Raises:
-        InputError: too few samples for the unknowns, legs or poses outside any
-            plausible range, unit mistakes (metres, radians), or legs and poses that
-            disagree with the nominal far beyond parameter errors.
+        InputError: too few samples for the unknowns, legs outside the declared stroke,
+            poses outside the declared workspace or through the base, unit mistakes.
     """
     session, geometry = problem.session, problem.nominal
     warnings: list[str] = []
@@ -75,29 +154,24 @@ def check_input(problem: CalibrationProblem) -> list[str]:
             f"{n} samples cannot determine {problem.n_params} parameters: at least {n_min} are needed "
             "(6 leg equations each); 50 well-spread poses are recommended",
         )
-    _check_leg_range(geometry, session.leg_lengths)
+    check_stroke(geometry, session.leg_lengths)
     poses = problem.base_frame_poses(problem.initial_state())
     median = median_nominal_residual(geometry, session.leg_lengths, poses)
-    # A unit mistake fits the nominal far worse than the same data read in the
-    # likely intended unit: test the two common ones explicitly.
-    for label, scale in (
-        ("angles look like radians where degrees are expected", np.r_[1, 1, 1, 180 / np.pi * np.ones(3)]),
-        ("positions look like metres where millimetres are expected", np.r_[1e3, 1e3, 1e3, 1, 1, 1]),
-    ):
-        alternative = median_nominal_residual(geometry, session.leg_lengths, poses * scale)
-        if median > 1.0 and alternative < 0.2 * median:
-            raise InputError(
-                "samples",
-                f"{label}: read as given, legs and poses disagree with the nominal model by a median of "
-                f"{median:.2f} mm, but by {alternative:.2f} mm after conversion. Send mm and deg.",
+    plausible = plausible_misfit_mm(problem)
+    if median > 10.0 * leg_noise_mm(problem):
+        _unit_mistake(problem, poses, median)
+    check_through_base(geometry, poses)
+    check_workspace(geometry, poses)
+    if median > plausible:
+        hint = "check units (mm, deg), the leg-length zero and the frame of the poses"
+        if problem.frame == "base" and (after := rigid_transform_explains(session, median)) is not None:
+            hint = (
+                f"a rigid transform of the poses brings it to {after:.2f} mm: if they were measured in the "
+                'tracker\'s own frame, send "frame": "tracker"'
             )
-    _check_pose_range(geometry, poses)
-    if median > IMPLAUSIBLE_RESIDUAL_MM:
-        raise InputError(
-            "samples",
-            f"leg lengths and poses disagree with the nominal model by a median of {median:.1f} mm, far beyond "
-            "parameter errors of a few mm and the declared noise: check units (mm, deg), the leg-length zero "
-            "and the frame of the poses.",
+        warnings.append(
+            f"legs and poses disagree with the nominal model by a median of {median:.2f} mm, more than parameter "
+            f"errors and the noise explain ({plausible:.2f} mm): {hint}"
         )
     angle_span_deg = float(np.rad2deg(np.ptp(poses[:, 3:], axis=0)).max())
     position_span_mm = float(np.ptp(poses[:, :3], axis=0).max())

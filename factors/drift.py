@@ -18,6 +18,7 @@ from scipy.special import chdtrc, ndtri
 
 from factors.result import CalibrationResult
 from kinematics.errors import InputError
+from kinematics.geometry import N_PARAMS
 
 FAMILY_ALPHA = 0.05
 RELATIVE_RANK_TOL = 1e-10
@@ -28,7 +29,7 @@ def z_significant(n_tests: int) -> float:
     return float(-ndtri(FAMILY_ALPHA / (2 * n_tests)))
 
 
-Z_SIGNIFICANT = z_significant(42)
+Z_SIGNIFICANT = z_significant(N_PARAMS)
 
 
 @dataclass(frozen=True)

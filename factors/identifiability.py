@@ -25,7 +25,12 @@ WEAK_TOL = 1e-4
 
 
 def identifiability(
-    jacobian: np.ndarray, n_weak: int = 3, n_terms: int = 4, names: tuple[str, ...] | None = None
+    jacobian: np.ndarray,
+    n_weak: int = 3,
+    n_terms: int = 4,
+    names: tuple[str, ...] | None = None,
+    prior_sigmas: np.ndarray | None = None,
+    groups: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Rank, condition number and weakest parameter combinations.
 
@@ -35,6 +40,9 @@ def identifiability(
         n_weak: how many weakest directions to describe.
         n_terms: parameters named per direction (largest coefficients).
         names: the n parameter names (default: the 42- or 48-parameter layout).
+        prior_sigmas, groups: (n,) prior 1-sigmas and prior groups: each weak direction then names the
+            prior group that sets it (largest share of the prior information along it) and the prior's
+            1-sigma along the direction.
 
     Returns:
         ``{"rank", "condition_number", "singular_values" (relative, descending),
@@ -58,12 +66,18 @@ def identifiability(
         v = Vt[j] / np.where(norms > 0, norms, 1.0)
         v = v / np.linalg.norm(v)
         order = np.argsort(-np.abs(v))[:n_terms]
-        weak.append(
-            {
-                "singular_value": float(relative[j]),
-                "combination": [{"name": names[k], "coefficient": round(float(v[k]), 4)} for k in order],
-            }
-        )
+        entry: dict[str, Any] = {
+            "singular_value": float(relative[j]),
+            "combination": [{"name": names[k], "coefficient": round(float(v[k]), 4)} for k in order],
+        }
+        if prior_sigmas is not None and groups is not None:
+            info = v**2 / prior_sigmas**2
+            shares: dict[str, float] = {}
+            for group, value in zip(groups, info, strict=True):
+                shares[group] = shares.get(group, 0.0) + float(value)
+            if sum(shares.values()) > 0:
+                entry["prior"] = {"group": max(shares, key=shares.get), "sigma": float(1 / np.sqrt(info.sum()))}
+        weak.append(entry)
     return {
         "rank": rank,
         "condition_number": condition,
@@ -73,9 +87,11 @@ def identifiability(
 
 
 def describe_direction(direction: dict[str, Any]) -> str:
-    """One-line text of a weak direction, e.g. ``0.71 dp1z - 0.70 dl1``."""
+    """One-line text of a weak direction, e.g. ``+0.71 dp1z -0.70 dl1 (set by the length_offsets_mm prior)``."""
     parts = [f"{t['coefficient']:+.2f} {t['name']}" for t in direction["combination"]]
-    return " ".join(parts)
+    prior = direction.get("prior")
+    suffix = f" (prior {prior['group']}, {prior['sigma']:.3g} along it)" if prior else ""
+    return " ".join(parts) + suffix
 
 
 def problem_identifiability(problem: CalibrationProblem, state: State, weights: np.ndarray) -> dict[str, Any]:
@@ -96,4 +112,6 @@ def problem_identifiability(problem: CalibrationProblem, state: State, weights: 
         columns = np.linalg.norm(R, axis=0)
         scale = np.median(columns[columns > 0]) if np.any(columns > 0) else 1.0
         R = np.vstack([R, C * scale / np.median(np.linalg.norm(C, axis=1))])
-    return identifiability(R, names=problem.layout.names)
+    return identifiability(
+        R, names=problem.layout.names, prior_sigmas=problem.prior_sigmas, groups=problem.layout.groups
+    )

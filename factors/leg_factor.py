@@ -154,6 +154,13 @@ def _gauge_error(C: np.ndarray, T: np.ndarray, this, values: gtsam.Values, H) ->
     return C @ theta
 
 
+def _linear_prior_error(C: np.ndarray, this, values: gtsam.Values, H) -> np.ndarray:
+    phi = values.atVector(this.keys()[0])
+    if H is not None:
+        H[0] = C
+    return C @ phi
+
+
 def build_graph(
     evaluator: BatchEvaluator, noise_model: gtsam.noiseModel.Base | None = None
 ) -> gtsam.NonlinearFactorGraph:
@@ -170,12 +177,17 @@ def build_graph(
         graph.add(leg_length_factor(evaluator, n, model))
     if problem.prior_sigmas is not None:
         k = problem.layout.per_leg
-        information = np.diag(1.0 / problem.prior_sigmas**2)
-        for i, (key, T_i) in enumerate(zip(LEG_KEYS, evaluator.T, strict=True)):
-            block = information[k * i : k * (i + 1), k * i : k * (i + 1)]
-            # theta_i ~ N(0, D^-1) is phi_i ~ N(0, (T_i^T D T_i)^-1)
-            prior = gtsam.noiseModel.Gaussian.Information(T_i.T @ block @ T_i)
-            graph.add(gtsam.PriorFactorVector(key, np.zeros(k), prior))
+        sigmas = problem.prior_sigmas.reshape(N_LEGS, k)
+        for key, T_i, sigma in zip(LEG_KEYS, evaluator.T, sigmas, strict=True):
+            if np.all(np.isfinite(sigma)):
+                # theta_i ~ N(0, D^-1) is phi_i ~ N(0, (T_i^T D T_i)^-1)
+                information = T_i.T @ np.diag(1.0 / sigma**2) @ T_i
+                graph.add(gtsam.PriorFactorVector(key, np.zeros(k), gtsam.noiseModel.Gaussian.Information(information)))
+            elif np.any(np.isfinite(sigma)):  # only some parameters of this leg have a prior
+                rows = np.flatnonzero(np.isfinite(sigma))
+                C = np.diag(1.0 / sigma[rows]) @ np.eye(k)[rows] @ T_i
+                unit = gtsam.noiseModel.Unit.Create(rows.size)
+                graph.add(gtsam.CustomFactor(unit, [key], partial(_linear_prior_error, C)))
     C = problem.gauge_matrix()
     if C is not None:
         sigma = gtsam.noiseModel.Isotropic.Sigma(C.shape[0], problem.gauge_sigma)

@@ -62,6 +62,20 @@ class StrictModel(BaseModel):
         return self.model_dump(mode="json")
 
 
+class PriorSigmas(StrictModel):
+    """1-sigma tolerance priors per parameter group, from the drawings (a +-t uniform tolerance is t / sqrt(3)).
+
+    Unset groups fall back to ``prior_sigma_mm`` (``scale_prior_sigma`` for the scales).
+    """
+
+    field_prefix: ClassVar[str] = "options.priors"
+
+    platform_joints_mm: float | None = Field(None, ge=1e-6, le=1e6, description="dp{i}: platform joints, mm")
+    base_joints_mm: float | None = Field(None, ge=1e-6, le=1e6, description="db{i}: base joints, mm")
+    length_offsets_mm: float | None = Field(None, ge=1e-6, le=1e6, description="dl{i}: leg-length offsets, mm")
+    length_scales: float | None = Field(None, ge=1e-9, le=0.1, description="ds{i}: length scales (1)")
+
+
 class CalibrationOptions(StrictModel):
     """Options of :func:`factors.solver.calibrate` (all optional).
 
@@ -80,6 +94,12 @@ class CalibrationOptions(StrictModel):
         irls_max_iterations: IRLS iterations per linearisation (robust).
         scale_factors: also estimate a length-scale error ``ds{i}`` per leg (48-parameter model).
         scale_prior_sigma: 1-sigma of the zero-mean priors on ``ds{i}`` (dimensionless).
+        estimate_noise: learn the noise scale per group (position, orientation, leg length) from the
+            residuals (method robust); false keeps the declared noise for users who know it.
+        priors: tolerance priors per parameter group (default: the actuator's, else ``prior_sigma_mm``).
+        quality_gate: a calibration that fails the quality gate (:mod:`factors.quality`) is not usable;
+            false reports the reasons but keeps it usable.
+        max_rejected_share: the gate's limit on the share of rejected pose components.
     """
 
     method: Literal["robust", "huber", "least-squares"] = "robust"
@@ -95,6 +115,10 @@ class CalibrationOptions(StrictModel):
     irls_max_iterations: int = Field(100, ge=1, le=10_000)
     scale_factors: bool = Field(False, description="also estimate a length-scale error per leg (48 parameters)")
     scale_prior_sigma: float = Field(1e-3, ge=1e-9, le=0.1, description="prior 1-sigma of the scale errors")
+    estimate_noise: bool = Field(True, description="learn the noise per group from the data (robust method)")
+    priors: PriorSigmas | None = Field(None, description="tolerance priors per group (1 sigma)")
+    quality_gate: bool = Field(True, description="fail calibrations the quality gate finds not usable")
+    max_rejected_share: float = Field(0.2, gt=0, le=1, description="quality gate: rejected components at most")
 
     @property
     def effective_huber_k(self) -> float:

@@ -141,7 +141,8 @@ class CalibrationProblem:
     def set_noise(self, noise: Noise, state: State) -> None:
         """Whiten with ``noise`` (sigmas at ``state``'s measurement Jacobian)."""
         self.noise = noise
-        self.W = whitening_from_jacobians(self.measurement_jacobian(state), noise)
+        self.measurement_J = self.measurement_jacobian(state)
+        self.W = whitening_from_jacobians(self.measurement_J, noise)
 
     def whiten(self, r: np.ndarray) -> np.ndarray:
         """(N, 6) whitened residuals ``W r`` of raw residuals r (N, 6)."""
@@ -156,7 +157,7 @@ class CalibrationProblem:
         """(n_params, n_params) diagonal information of the priors (zero where priors are off)."""
         if self.prior_sigmas is None:
             return np.zeros((self.n_params, self.n_params))
-        return np.diag(1.0 / self.prior_sigmas**2)
+        return np.diag(1.0 / self.prior_sigmas**2)  # zero where a group has no prior (inf)
 
     @property
     def gauge_sigma(self) -> float:
@@ -211,15 +212,15 @@ class CalibrationProblem:
         return T
 
 
-def prior_sigmas_for(
-    layout: ParameterLayout, prior_sigma_mm: float | None, scale_prior_sigma: float
-) -> np.ndarray | None:
-    """(n_params,) prior 1-sigmas: ``prior_sigma_mm`` for every mm parameter, ``scale_prior_sigma`` for ``ds``;
-    None when the priors are off (``prior_sigma_mm`` None)."""
-    if prior_sigma_mm is None:
-        return None
-    sigmas = np.full(layout.n_params, float(prior_sigma_mm))
-    for k, unit in enumerate(layout.units):
-        if unit == "1":
-            sigmas[k] = scale_prior_sigma
-    return sigmas
+def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:
+    """(n_params,) prior 1-sigmas from the options: per group (``options.priors``), else
+    ``prior_sigma_mm`` for mm parameters and ``scale_prior_sigma`` for ``ds``; ``inf`` where a
+    group has no prior; None when no parameter has one (priors off)."""
+    groups = options.priors.model_dump() if options.priors is not None else {}
+    default_mm = np.inf if options.prior_sigma_mm is None else float(options.prior_sigma_mm)
+    default_scale = np.inf if options.prior_sigma_mm is None else float(options.scale_prior_sigma)
+    sigmas = np.array(
+        [groups.get(group) or (default_scale if group == "length_scales" else default_mm) for group in layout.groups],
+        dtype=float,
+    )
+    return None if np.all(np.isinf(sigmas)) else sigmas

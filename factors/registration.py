@@ -103,3 +103,159 @@ class Registration:
             if initial is None
             else _pose_from_doc(initial, f"{where}.initial_base_T_tracker"),
         )
+
+
+@dataclass(frozen=True)
+class Reregistration:
+    """A tracker placed anew: its registration for a new session, with the model fixed.
+
+    Attributes:
+        registration: the new ``base_T_tracker`` (and ``platform_T_target``); covariances include the
+            model's own uncertainty pushed through.
+        leg_rms_before_mm: RMS leg residual of the session with the result's old registration (nan if none).
+        leg_rms_after_mm: ... with the new one (kept components).
+        rejected_components: pose components rejected as outliers.
+        estimated_target: whether ``platform_T_target`` was estimated too.
+    """
+
+    registration: Registration
+    leg_rms_before_mm: float
+    leg_rms_after_mm: float
+    rejected_components: int
+    estimated_target: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """The re-registration document (mm, deg)."""
+        return {
+            "registration": self.registration.to_dict(),
+            "leg_rms_before_mm": self.leg_rms_before_mm,
+            "leg_rms_after_mm": self.leg_rms_after_mm,
+            "rejected_components": self.rejected_components,
+            "estimated_target": self.estimated_target,
+        }
+
+
+MIN_REREGISTRATION_SAMPLES = 6
+
+
+def reregister(result, session, estimate_target: bool = False) -> Reregistration:
+    """Estimate where the tracker stood for a new tracker-frame ``session``, the model of ``result`` fixed.
+
+    Robust Gauss-Newton on the pose tangents only (Huber, then Tukey with the noise rescaled by
+    its MAD, kept set, polish): ``base_T_tracker``, and ``platform_T_target`` when
+    ``estimate_target`` (else the result's). The covariance is the data's plus the model's
+    (its covariance pushed through the registration's dependence on the parameters).
+
+    Raises:
+        InputError: not a tracker-frame session, fewer than 6 poses, legs the model cannot reach.
+    """
+    from factors.noise import mad_start
+    from factors.robust import HUBER_K, TUKEY_C, huber_weights, kept_components, tukey_weights
+    from factors.tracker_frame import GAUGE_DESCRIPTION
+
+    problem, state = _start(result, session, estimate_target)
+    old = result.registration
+    before = float("nan") if old is None else _rms(problem, result.theta, old.base_T_tracker, old.platform_T_target)
+    cols = slice(0, 12 if estimate_target else 6)
+    state = _pose_irls(problem, state, lambda e: huber_weights(e, HUBER_K), cols)
+    problem.set_noise(mad_start(problem, state, session.noise), state)
+    state = _pose_irls(problem, state, lambda e: tukey_weights(e, TUKEY_C), cols)
+    weights = kept_components(problem.whitened(state), TUKEY_C)
+    state = _pose_irls(problem, state, lambda e: weights, cols)
+    cov = _pose_covariance(problem, state, weights, cols, result.covariance)
+    r = problem.evaluate(state, False).r
+    X, Y = (p.matrix() for p in state.poses)
+    kept_Y = old.platform_T_target_covariance if old else np.full((6, 6), np.nan)
+    cov_Y = cov[6:12, 6:12] if estimate_target else kept_Y
+    registration = Registration(X, Y, cov[:6, :6], cov_Y, GAUGE_DESCRIPTION, state.poses[0].matrix())
+    after = float(np.sqrt(np.mean(r[weights > 0] ** 2)))
+    return Reregistration(registration, before, after, int((weights == 0).sum()), estimate_target)
+
+
+def _start(result, session, estimate_target: bool):
+    """The tracker-frame problem with the model's parameters, and the hand-eye start from the model's FK."""
+    from dataclasses import replace
+
+    import gtsam
+
+    from factors.problem import State
+    from factors.tracker_frame import TrackerFrameProblem
+    from kinematics.forward import forward_kinematics
+    from kinematics.transforms import hand_eye
+
+    if session.frame != "tracker":
+        raise InputError("frame", 're-registration needs a tracker-frame session ("frame": "tracker")')
+    if session.n_samples < MIN_REREGISTRATION_SAMPLES:
+        raise InputError(
+            "samples",
+            f"{session.n_samples} samples: re-registering the tracker needs at least "
+            f"{MIN_REREGISTRATION_SAMPLES} poses",
+        )
+    problem = TrackerFrameProblem(replace(session, geometry=result.nominal), result.layout, None)
+    fk = forward_kinematics(result.model, session.leg_lengths)
+    if not fk.converged.all():
+        k = int(np.flatnonzero(~fk.converged)[0])
+        raise InputError(f"samples[{k}].leg_lengths", "no pose of the calibrated model reaches these leg lengths (mm)")
+    M = problem.tracker_T_target
+    X0, Y0 = hand_eye(pose_matrix(fk.poses), M)
+    if not estimate_target and result.registration is not None:
+        Y0 = result.registration.platform_T_target
+        X0 = _mean_transform(pose_matrix(fk.poses) @ Y0 @ invert(M))
+    state = State(result.theta, (gtsam.Pose3(X0), gtsam.Pose3(Y0)))
+    problem.set_noise(session.noise, state)
+    return problem, state
+
+
+def _rms(problem, theta: np.ndarray, base_T_tracker: np.ndarray, platform_T_target: np.ndarray) -> float:
+    """RMS leg residual (mm) of the problem's samples with a given registration."""
+    import gtsam
+
+    from factors.problem import State
+
+    state = State(theta, (gtsam.Pose3(base_T_tracker), gtsam.Pose3(platform_T_target)))
+    return float(np.sqrt(np.mean(problem.evaluate(state, False).r ** 2)))
+
+
+def _mean_transform(T: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_matrix(T[:, :3, :3]).mean().as_matrix()
+    out[:3, 3] = T[:, :3, 3].mean(axis=0)
+    return out
+
+
+def _pose_irls(problem, state, weight_fn, cols: slice, iterations: int = 50):
+    """Reweighted Gauss-Newton on the registration tangents ``cols`` only (the parameters stay)."""
+    for _ in range(iterations):
+        ev = problem.evaluate(state, want_jacobian=True)
+        e = problem.whiten(ev.r)
+        sw = np.sqrt(weight_fn(e))
+        A = (problem.W @ ev.P[:, :, cols]) * sw[:, :, None]
+        H = np.einsum("nca,ncb->ab", A, A)
+        g = np.einsum("nca,nc->a", A, sw * e)
+        d = np.zeros(12)
+        d[cols] = -np.linalg.solve(H, g)
+        state = state.retract(np.concatenate([np.zeros(state.theta.size), d]))
+        if np.max(np.abs(d)) < 1e-10:
+            break
+    return state
+
+
+def _pose_covariance(problem, state, weights, cols: slice, theta_covariance: np.ndarray) -> np.ndarray:
+    """(p, p) covariance of the tangents: the data's, plus the model's covariance pushed through."""
+    from factors.normal_equations import normal_equations
+
+    ev = problem.evaluate(state, want_jacobian=True)
+    sw = np.sqrt(weights)
+    P = ev.P[:, :, cols]
+    H, _ = normal_equations(sw[:, :, None] * problem.W, ev.G, P, sw * problem.whiten(ev.r))
+    n = state.theta.size
+    H_pp, H_pt = H[n:, n:], H[n:, :n]
+    data = np.linalg.inv(H_pp)
+    sensitivity = -data @ H_pt  # d tangent / d theta at the optimum
+    model = sensitivity @ np.nan_to_num(theta_covariance) @ sensitivity.T
+    p = cols.stop
+    out = np.full((12, 12), np.nan)
+    out[:p, :p] = data + model
+    return out

@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from factors.noise import NoiseEstimate
 from factors.options import CalibrationOptions
+from factors.quality import Quality
 from factors.registration import Registration, read_matrix
 from factors.robust import OUTLIER_NORM_6D
 from factors.validation import Validation
@@ -50,6 +52,8 @@ class CalibrationResult:
         stage_iterations: iterations per stage.
         registration: base_T_tracker and platform_T_target for tracker-frame data.
         software_version: of the subcal that computed it.
+        noise: the declared noise and the one the calibration used (learned from the data by default).
+        quality: the quality gate's verdict (:mod:`factors.quality`).
     """
 
     nominal: Geometry
@@ -73,6 +77,8 @@ class CalibrationResult:
     registration: Registration | None = None
     layout: ParameterLayout = field(default_factory=ParameterLayout)
     software_version: str = __version__
+    noise: NoiseEstimate | None = None
+    quality: Quality | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -103,6 +109,11 @@ class CalibrationResult:
         return [
             {"a": self.names[a], "b": self.names[b], "r": round(float(r[a, b]), 4)} for a, b in zip(i, j, strict=True)
         ]
+
+    @property
+    def usable(self) -> bool:
+        """Whether the quality gate passed (True for results without a verdict)."""
+        return self.quality is None or self.quality.usable
 
     @property
     def outliers(self) -> np.ndarray:
@@ -152,6 +163,8 @@ class CalibrationResult:
             **({"registration": self.registration.to_dict()} if self.registration else {}),
             "final_error": self.final_error,
             "variance_factor": self.variance_factor,
+            **({"noise": self.noise.to_dict()} if self.noise else {}),
+            **({"quality": self.quality.to_dict()} if self.quality else {}),
             "samples": self.sample_reports(),
             "identifiability": self.identifiability,
             "validation": self.validation.to_dict() if self.validation else None,
@@ -221,4 +234,6 @@ class CalibrationResult:
             else Registration.from_dict(registration, f"{prefix}registration"),
             layout=layout,
             software_version=str((doc.get("software") or {}).get("version", "")),
+            noise=NoiseEstimate.from_dict(doc["noise"]) if doc.get("noise") else None,
+            quality=Quality.from_dict(doc["quality"]) if doc.get("quality") else None,
         )

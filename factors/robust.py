@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from factors import noise
+from factors.noise import NoiseEstimate
 from factors.normal_equations import apply_jacobian, normal_equations
 from factors.problem import CalibrationProblem, State
 
@@ -36,6 +38,8 @@ HUBER_6D_K = 3.54846265920102
 OUTLIER_NORM_6D = 4.738960274662083
 # Times the kept set is decided again after a solve moved components across the threshold.
 MAX_RESELECTIONS = 5
+# Tukey, kept set and variance-component rounds while learning the noise.
+MAX_NOISE_ROUNDS = 8
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
@@ -61,11 +65,13 @@ class RobustOutcome:
         state: the estimate on the kept components (Gauss-Newton polished).
         weights: (N, 6) component weights: 1 kept, 0 rejected (ones for non-robust methods).
         iterations: IRLS iterations per sub-stage (``huber_irls``, ``tukey_irls``, ``gauss_newton``).
+        noise: declared and estimated noise (what the later stages use is the problem's noise).
     """
 
     state: State
     weights: np.ndarray
     iterations: dict[str, int] = field(default_factory=dict)
+    noise: NoiseEstimate | None = None
 
 
 def irls(
@@ -116,34 +122,65 @@ def irls(
 
 
 def robust_weights(problem: CalibrationProblem, state: State, options: CalibrationOptions) -> RobustOutcome:
-    """Stage 2 of :func:`factors.solver.calibrate`: which pose components to keep.
+    """Stage 2 of :func:`factors.solver.calibrate`: which pose components to keep (and the noise).
 
     ``robust``: Huber IRLS (``k = 1.345``) from the start, then Tukey IRLS
     (``c = tukey_c``) from the Huber solution; components beyond ``c`` are
     rejected, the rest kept at weight 1, and a Gauss-Newton polish on the kept
     set (the kept set decided again until it settles, at most ``MAX_RESELECTIONS``
-    times) puts the estimate where GTSAM's LM starts. Other methods keep every
-    component (their robustness, if any, is in the factors' noise model).
+    times) puts the estimate where GTSAM's LM starts. With ``estimate_noise`` the
+    noise scales are learned on the way (:mod:`factors.noise`): a MAD start after
+    Huber, Tukey and the kept set at that scale, then variance-component steps,
+    each followed by the kept set decided again, until the scales settle within 0.1 %.
+    Other methods keep every component and the declared noise.
     """
+    declared = problem.noise
     ones = np.ones((problem.n_samples, 6))
     if options.method != "robust":
-        return RobustOutcome(state, ones)
+        return RobustOutcome(state, ones, noise=NoiseEstimate(declared, declared, learned=False))
     k, c, n_iter = options.effective_huber_k, options.tukey_c, options.irls_max_iterations
-    stages: dict[str, int] = {}
+    stages: dict[str, int] = {"tukey_irls": 0, "gauss_newton": 0}
     state, _, stages["huber_irls"] = irls(problem, state, lambda e: huber_weights(e, k), n_iter)
     problem.update_whitening(state)
+    learn = options.estimate_noise
+    if learn:
+        problem.set_noise(noise.mad_start(problem, state, declared), state)
     state, _, stages["tukey_irls"] = irls(problem, state, lambda e: tukey_weights(e, c), n_iter)
+    state, weights, stages["gauss_newton"] = _settle(problem, state, c, n_iter)
+    if not learn:
+        return RobustOutcome(state, weights, stages, NoiseEstimate(declared, declared, learned=False))
+    redundancy: dict[str, float] = {}
+    rounds = 0
+    while rounds < MAX_NOISE_ROUNDS:
+        rounds += 1
+        settled, redundancy = noise.update(problem, state, weights, declared)
+        # the kept set decided again at the new scales, at the least-squares solution of the kept set
+        state, weights, solves = _settle(problem, state, c, n_iter)
+        stages["gauss_newton"] += solves
+        if settled:
+            break
+    fixed = noise.fixed_groups(declared, redundancy)
+    if fixed:  # too little redundancy to learn these: back to the declared sigmas
+        problem.set_noise(noise.restore(problem.noise, declared, fixed), state)
+        state, weights, solves = _settle(problem, state, c, n_iter)
+        stages["gauss_newton"] += solves
+    estimate = NoiseEstimate(declared, problem.noise, True, redundancy, fixed, rounds)
+    return RobustOutcome(state, weights, stages, estimate)
+
+
+def _settle(problem: CalibrationProblem, state: State, c: float, n_iter: int) -> tuple[State, np.ndarray, int]:
+    """Kept set at ``state``, polished by Gauss-Newton and decided again until it settles."""
     weights = kept_components(problem.whitened(state), c)
-    stages["gauss_newton"] = 0
+    total = 0
     for _ in range(MAX_RESELECTIONS):
         # polish on the kept set; components that cross c on the way are decided again
         state, _, solves = irls(problem, state, weights, n_iter, tol_mm=1e-9)
-        stages["gauss_newton"] += solves
+        total += solves
         settled = kept_components(problem.whitened(state), c)
         if np.array_equal(settled, weights):
             break
         weights = settled
-    return RobustOutcome(state, weights, stages)
+    return state, weights, total
 
 
 def kept_components(e: np.ndarray, c: float) -> np.ndarray:

@@ -35,6 +35,7 @@ from factors.leg_factor import BatchEvaluator, build_graph
 from factors.lm import LMOutcome, solve_lm
 from factors.options import METHODS, CalibrationOptions
 from factors.problem import CalibrationProblem, prior_sigmas_for
+from factors.quality import assess
 from factors.registration import Registration
 from factors.result import CalibrationResult
 from factors.robust import huber_weights, robust_weights
@@ -49,7 +50,7 @@ __all__ = ["METHODS", "CalibrationOptions", "CalibrationResult", "build_problem"
 def build_problem(session: Session, options: CalibrationOptions) -> CalibrationProblem:
     """The graph builder's problem for ``session`` (base or tracker frame) under ``options``."""
     layout = ParameterLayout(scale_factors=options.scale_factors)
-    priors = prior_sigmas_for(layout, options.prior_sigma_mm, options.scale_prior_sigma)
+    priors = prior_sigmas_for(layout, options)
     builder = TrackerFrameProblem if session.frame == "tracker" else BaseFrameProblem
     return builder(session, layout, priors)
 
@@ -80,6 +81,7 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     check_identifiable_without_priors(problem)
     clock.lap("build")
     robust = robust_weights(problem, problem.initial_state(), options)
+    warnings += robust.noise.warnings()
     clock.lap("robust_weights")
     graph, evaluator, lm = _solve(problem, robust, options)
     warnings += _convergence_warnings(lm, options)
@@ -87,12 +89,9 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     e, weights = problem.whitened(lm.state), _final_weights(problem, lm, options)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
-    covariance, covariance_method = joint_covariance(graph, lm.values, evaluator)
-    if not np.all(np.isfinite(covariance)):
-        warnings.append("covariance unavailable: the information matrix is singular")
+    covariance, covariance_method = _covariance(graph, lm, evaluator, warnings)
     clock.lap("covariance")
-    variance_factor = _variance_factor(problem, e, weights)
-    warnings += _residual_warnings(variance_factor, weights)
+    variance_factor, quality = _verdict(problem, options, e, weights, ident, lm, robust, warnings)
     return CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(lm.state.theta),
@@ -113,7 +112,25 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
         covariance_method=covariance_method,
         stage_iterations={**robust.iterations, "lm": lm.iterations},
         registration=_registration(problem, lm, covariance),
+        noise=robust.noise,
+        quality=quality,
     )
+
+
+def _covariance(graph, lm: LMOutcome, evaluator: BatchEvaluator, warnings: list[str]) -> tuple[np.ndarray, str]:
+    """Stage 4: the joint covariance (a warning appended when it is unavailable)."""
+    covariance, method = joint_covariance(graph, lm.values, evaluator)
+    if not np.all(np.isfinite(covariance)):
+        warnings.append("covariance unavailable: the information matrix is singular")
+    return covariance, method
+
+
+def _verdict(problem, options, e, weights, ident, lm, robust, warnings: list[str]):
+    """The variance factor and the quality gate's verdict (residual warnings appended to ``warnings``)."""
+    variance_factor = _variance_factor(problem, e, weights)
+    warnings += _residual_warnings(variance_factor, weights)
+    declared = options.priors is not None
+    return variance_factor, assess(problem, options, weights, ident["rank"], lm.converged, robust.noise, declared)
 
 
 def _solve(problem: CalibrationProblem, robust, options: CalibrationOptions):

@@ -27,6 +27,18 @@ def fisher_information(geometry: Geometry, poses: np.ndarray, noise: Noise) -> n
     return A.T @ A
 
 
+def bayesian_covariance(
+    geometry: Geometry, poses: np.ndarray, noise: Noise, prior_sigmas: np.ndarray | float
+) -> np.ndarray:
+    """(42, 42) posterior covariance bound ``(F + P)^-1`` (mm^2) with zero-mean priors of 1-sigma ``prior_sigmas``.
+
+    The Bayesian Cramer-Rao bound: no estimator using the same prior does better on average.
+    """
+    F = fisher_information(geometry, poses, noise)
+    sigmas = np.broadcast_to(np.asarray(prior_sigmas, dtype=float), (F.shape[0],))
+    return np.linalg.inv(F + np.diag(1.0 / sigmas**2))
+
+
 def pose_sensitivity(geometry: Geometry, targets: np.ndarray) -> np.ndarray:
     """(N, 6, 42) first-order change of the reached pose per parameter error.
 

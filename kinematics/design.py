@@ -199,8 +199,8 @@ def design_poses(
     """
     if criterion not in CRITERIA:
         raise ValueError(f"criterion: unknown {criterion!r}; known {list(CRITERIA)}")
-    if n_samples < 7:
-        raise ValueError("n_samples: at least 7 poses are needed for 42 parameters")
+    if n_samples < -(-N_PARAMS // 6):
+        raise ValueError(f"n_samples: at least {-(-N_PARAMS // 6)} poses are needed for {N_PARAMS} parameters")
     if not 0 < scale <= 10:
         raise ValueError(f"scale: must be in (0, 10], got {scale}")
     candidates = _candidates(geometry, workspace, n_candidates, scale, stroke_mm, seed)

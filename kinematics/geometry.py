@@ -51,6 +51,50 @@ def _as_array(value: Any, shape: tuple[int, ...], field_name: str, unit: str) ->
 
 
 @dataclass(frozen=True)
+class Workspace:
+    """Box of poses about home: ``home +- half_range`` (mm for xyz, deg for angles)."""
+
+    half_range_mm: tuple[float, float, float]
+    half_range_deg: tuple[float, float, float]
+
+    def bounds(self, home_pose: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper (6,) pose bounds (mm, rad) of the box scaled by ``scale``."""
+        half = np.concatenate([self.half_range_mm, np.deg2rad(self.half_range_deg)]) * scale
+        return home_pose - half, home_pose + half
+
+    @property
+    def half_range(self) -> np.ndarray:
+        """(6,) half ranges [mm, mm, mm, rad, rad, rad]."""
+        return np.concatenate([self.half_range_mm, np.deg2rad(self.half_range_deg)])
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """JSON form: half ranges about home, ``{"position_mm": [3], "orientation_deg": [3]}``."""
+        return {"position_mm": list(self.half_range_mm), "orientation_deg": list(self.half_range_deg)}
+
+    @classmethod
+    def from_dict(cls, doc: Any, field_name: str = "workspace") -> Workspace:
+        """Parse ``{"position_mm": [3], "orientation_deg": [3]}`` (positive half ranges about home)."""
+        if not isinstance(doc, dict) or set(doc) != {"position_mm", "orientation_deg"}:
+            raise InputError(field_name, "expected {position_mm: [3] mm, orientation_deg: [3] deg} half ranges")
+        mm = _as_array(doc["position_mm"], (3,), f"{field_name}.position_mm", "mm")
+        deg = _as_array(doc["orientation_deg"], (3,), f"{field_name}.orientation_deg", "deg")
+        if np.any(mm <= 0) or np.any(deg <= 0) or np.any(deg > 90):
+            raise InputError(field_name, "half ranges must be positive (mm) and in (0, 90] deg")
+        return cls(tuple(map(float, mm)), tuple(map(float, deg)))
+
+
+def _stroke(value: Any) -> np.ndarray:
+    """(6, 2) [min, max] commanded leg lengths (mm) from [min, max] or one pair per leg."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (2,):
+        arr = np.tile(arr, (N_LEGS, 1))
+    arr = _as_array(arr, (N_LEGS, 2), "stroke_mm", "mm")
+    if np.any(arr[:, 0] <= 0) or np.any(arr[:, 1] <= arr[:, 0]):
+        raise InputError("stroke_mm", "each leg's [min, max] must satisfy 0 < min < max (mm)")
+    return arr
+
+
+@dataclass(frozen=True)
 class Geometry:
     """A nominal or calibrated Stewart-platform model.
 
@@ -61,6 +105,8 @@ class Geometry:
         home_height: z of the platform origin at home, mm.
         length_scales: (6,) ``s_i``, mm of leg per mm commanded (1 unless
             calibrated with the 48-parameter model).
+        stroke_mm: (6, 2) [min, max] commanded leg length per leg (mm), or None (not declared).
+        workspace: the box of poses the actuator may be commanded to, or None (not declared).
     """
 
     platform_joints: np.ndarray
@@ -68,6 +114,8 @@ class Geometry:
     length_offsets: np.ndarray = field(default_factory=lambda: np.zeros(N_LEGS))
     home_height: float = 0.0
     length_scales: np.ndarray = field(default_factory=lambda: np.ones(N_LEGS))
+    stroke_mm: np.ndarray | None = None
+    workspace: Workspace | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -87,6 +135,9 @@ class Geometry:
         if np.any(scales <= 0.5) or np.any(scales >= 2.0):
             raise InputError("length_scales", "must lie in (0.5, 2) (mm of leg per mm commanded)")
         object.__setattr__(self, "length_scales", scales)
+        if self.stroke_mm is not None:
+            object.__setattr__(self, "stroke_mm", _stroke(self.stroke_mm))
+            self.stroke_mm.setflags(write=False)
         for arr in (self.platform_joints, self.base_joints, self.length_offsets, self.length_scales):
             arr.setflags(write=False)
 
@@ -105,6 +156,11 @@ class Geometry:
         }
         if np.any(self.length_scales != 1.0):
             doc["length_scales"] = self.length_scales.tolist()
+        if self.stroke_mm is not None:
+            same = np.all(self.stroke_mm == self.stroke_mm[0])
+            doc["stroke_mm"] = self.stroke_mm[0].tolist() if same else self.stroke_mm.tolist()
+        if self.workspace is not None:
+            doc["workspace"] = self.workspace.to_dict()
         return doc
 
     @classmethod
@@ -124,7 +180,15 @@ class Geometry:
             if extra:
                 raise InputError(field_name, f"unknown fields beside 'preset': {sorted(extra)}")
             return get_preset(doc["preset"], f"{field_name}.preset").geometry
-        allowed = {"platform_joints", "base_joints", "length_offsets", "home_height", "length_scales"}
+        allowed = {
+            "platform_joints",
+            "base_joints",
+            "length_offsets",
+            "home_height",
+            "length_scales",
+            "stroke_mm",
+            "workspace",
+        }
         extra = set(doc) - allowed
         if extra:
             raise InputError(field_name, f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
@@ -138,6 +202,8 @@ class Geometry:
                 length_offsets=_default(doc.get("length_offsets"), np.zeros(N_LEGS)),
                 home_height=_default(doc.get("home_height"), 0.0),
                 length_scales=_default(doc.get("length_scales"), np.ones(N_LEGS)),
+                stroke_mm=doc.get("stroke_mm"),
+                workspace=None if doc.get("workspace") is None else Workspace.from_dict(doc["workspace"], "workspace"),
             )
         except InputError as exc:
             raise InputError(f"{field_name}.{exc.field}", exc.message) from None
@@ -159,6 +225,8 @@ class Geometry:
             length_offsets=self.length_offsets + blocks[:, 3],
             home_height=self.home_height,
             length_scales=scales,
+            stroke_mm=self.stroke_mm,
+            workspace=self.workspace,
         )
 
     def parameters_relative_to(self, nominal: Geometry) -> np.ndarray:
@@ -182,23 +250,6 @@ def parameters_to_blocks(theta: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Workspace:
-    """Box of poses about home: ``home +- half_range`` (mm for xyz, deg for angles)."""
-
-    half_range_mm: tuple[float, float, float]
-    half_range_deg: tuple[float, float, float]
-
-    def bounds(self, home_pose: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper (6,) pose bounds (mm, rad) of the box scaled by ``scale``."""
-        half = np.concatenate([self.half_range_mm, np.deg2rad(self.half_range_deg)]) * scale
-        return home_pose - half, home_pose + half
-
-    def to_dict(self) -> dict[str, list[float]]:
-        """JSON form: half ranges in mm and deg."""
-        return {"half_range_mm": list(self.half_range_mm), "half_range_deg": list(self.half_range_deg)}
-
-
-@dataclass(frozen=True)
 class Preset:
     """A named nominal geometry with its workspace and a description."""
 
@@ -209,7 +260,7 @@ class Preset:
 
 
 def _paper_preset() -> Preset:
-    # Table 1 of Kazezkhan et al. 2025: all joints at z = 0, h = 564.124 mm.
+    # Table 1 of Kazezkhan et al. 2025: all joints at z = 0, h = 564.124 mm; Table 2 workspace.
     platform = [
         [242.6900, -60.0000, 0.0],
         [242.6900, 60.0000, 0.0],
@@ -226,15 +277,38 @@ def _paper_preset() -> Preset:
         [-494.3160, -75.1800, 0.0],
         [182.0500, -465.6800, 0.0],
     ]
+    workspace = Workspace((50.0, 50.0, 50.0), (5.0, 5.0, 5.0))
     return Preset(
         name="paper",
-        geometry=Geometry(platform, base, np.zeros(N_LEGS), 564.124),
-        workspace=Workspace((50.0, 50.0, 50.0), (5.0, 5.0, 5.0)),
+        geometry=Geometry(platform, base, np.zeros(N_LEGS), 564.124, workspace=workspace),
+        workspace=workspace,
         description="Kazezkhan et al. 2025, Table 1 geometry and Table 2 workspace (+-50 mm, +-5 deg about home)",
     )
 
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (_paper_preset(),)}
+def _ring(radius: float, angles_deg: list[float], z: float) -> np.ndarray:
+    a = np.deg2rad(angles_deg)
+    return np.c_[radius * np.cos(a), radius * np.sin(a), np.full(N_LEGS, z)]
+
+
+def _large_stroke_preset() -> Preset:
+    # A generic large-stroke hexapod: base joints on a 410 mm circle, platform joints on 219 mm
+    # (40 mm below the platform frame), legs 650-920 mm; reaches +-330 mm in x and y and
+    # +-15 deg, though not all at once: poses are drawn in the box and kept inside the stroke.
+    base = _ring(410.0, [-8.0, 8.0, 112.0, 128.0, 232.0, 248.0], 0.0)
+    platform = _ring(219.0, [-45.0, 45.0, 75.0, 165.0, 195.0, 285.0], -40.0)
+    workspace = Workspace((330.0, 330.0, 100.0), (15.0, 15.0, 15.0))
+    geometry = Geometry(platform, base, np.zeros(N_LEGS), 740.0, stroke_mm=[650.0, 920.0], workspace=workspace)
+    return Preset(
+        name="large-stroke",
+        geometry=geometry,
+        workspace=workspace,
+        description="generic large-stroke hexapod: base radius 410 mm, platform 219 mm, legs 650-920 mm, "
+        "+-330 mm and +-15 deg (not all at once)",
+    )
+
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (_paper_preset(), _large_stroke_preset())}
 
 
 def get_preset(name: Any, field_name: str = "preset") -> Preset:
@@ -249,14 +323,19 @@ def get_preset(name: Any, field_name: str = "preset") -> Preset:
 
 
 def workspace_for(geometry: Geometry) -> Workspace:
-    """The workspace of the preset this geometry derives from, or the paper's box.
+    """The workspace a geometry declares; else its preset's; else one derived from its size.
 
-    Calibrated models keep the joint layout of their nominal, so the nominal
-    preset's workspace is the natural default.
+    The derived box (a tenth of the mean home leg length in position, 5 deg in angle)
+    only serves figures and designs of geometries that declare nothing.
     """
+    if geometry.workspace is not None:
+        return geometry.workspace
     for preset in PRESETS.values():
         if math.isclose(preset.geometry.home_height, geometry.home_height) and np.allclose(
             preset.geometry.platform_joints, geometry.platform_joints, atol=20.0
         ):
             return preset.workspace
-    return PRESETS["paper"].workspace
+    from kinematics.inverse import leg_lengths
+
+    size = 0.1 * float(np.mean(leg_lengths(geometry, geometry.home_pose)))
+    return Workspace((size, size, size), (5.0, 5.0, 5.0))

@@ -55,6 +55,31 @@ def latin_hypercube_poses(
     return qmc.scale(unit, lower, upper)
 
 
+def reachable_poses(
+    geometry: Geometry, workspace: Workspace, n: int, scale: float, rng: np.random.Generator, truth: Geometry
+) -> np.ndarray:
+    """(n, 6) Latin-hypercube poses (mm, rad) whose commands stay inside the declared stroke.
+
+    Without a declared stroke this is :func:`latin_hypercube_poses`. With one, batches are
+    drawn and poses whose legs (on the true machine) leave the stroke are dropped, so that a
+    simulated campaign never commands what the hardware cannot do.
+    """
+    if geometry.stroke_mm is None:
+        return latin_hypercube_poses(workspace, geometry.home_pose, n, scale, rng)
+    low, high = geometry.stroke_mm[:, 0], geometry.stroke_mm[:, 1]
+    kept: list[np.ndarray] = []
+    count = 0
+    for _ in range(50):
+        batch = latin_hypercube_poses(workspace, geometry.home_pose, 2 * n, scale, rng)
+        legs = leg_lengths(truth, batch)
+        batch = batch[np.all((legs >= low) & (legs <= high), axis=1)]
+        kept.append(batch)
+        count += len(batch)
+        if count >= n:
+            return np.concatenate(kept)[:n]
+    raise ValueError("scale: too few poses of this workspace box lie inside the declared stroke")
+
+
 def add_measurement_noise(
     poses: np.ndarray,
     noise: Noise,
@@ -145,12 +170,11 @@ def simulate_campaign(
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-parameter_range_mm, parameter_range_mm, N_PARAMS)
     truth = nominal.with_parameters(theta)
-    home = nominal.home_pose
-    cal_poses = latin_hypercube_poses(workspace, home, n_samples, scale, rng)
+    cal_poses = reachable_poses(nominal, workspace, n_samples, scale, rng, truth)
     if calibration_poses is not None:
         cal_poses = np.array(calibration_poses, dtype=float)
-    val_poses = latin_hypercube_poses(
-        workspace, home, n_validation, scale if validation_scale is None else validation_scale, rng
+    val_poses = reachable_poses(
+        nominal, workspace, n_validation, scale if validation_scale is None else validation_scale, rng, truth
     )
     cal_measured, impulses = add_measurement_noise(cal_poses, noise, rng, impulse_probability)
     val_measured, _ = add_measurement_noise(val_poses, noise, rng, impulse_probability)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 
 from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, String, Text
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 
 def utcnow() -> datetime:
@@ -25,6 +25,7 @@ class Actuator(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
     geometry: Mapped[dict] = mapped_column(JSON)
+    priors: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
@@ -35,6 +36,7 @@ class MeasurementSession(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
+    actuator: Mapped[Actuator] = relationship(lazy="select")
     content_type: Mapped[str] = mapped_column(String(100))
     raw: Mapped[str] = mapped_column(Text)
     document: Mapped[dict] = mapped_column(JSON)

@@ -179,10 +179,16 @@ class Dispatcher:
 
     def _store(self, job_id: int, outcome: dict, elapsed: float) -> None:
         if outcome.get("ok"):
+            error = outcome.get("not_usable")  # the result is stored; the job fails with the gate's reasons
             stored = queue.finish(
-                self.factory, job_id, self.worker_id, result=outcome["result"], solve_seconds=outcome["seconds"]
+                self.factory,
+                job_id,
+                self.worker_id,
+                result=outcome["result"],
+                error=error,
+                solve_seconds=outcome["seconds"],
             )
-            status = "succeeded"
+            status = "failed" if error else "succeeded"
         else:
             stored = queue.finish(self.factory, job_id, self.worker_id, error=outcome["error"], solve_seconds=elapsed)
             status = "failed"

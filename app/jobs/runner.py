@@ -25,7 +25,8 @@ def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any
     """Calibrate a stored Session document.
 
     Returns:
-        ``{"ok": True, "result": <Result document>, "seconds": float}`` or
+        ``{"ok": True, "result": <Result document>, "seconds": float}`` (plus ``not_usable``, the
+        quality gate's reasons, when the result is not usable) or
         ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
     """
     from app.formats import sanitize
@@ -40,4 +41,11 @@ def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any
         result = calibrate(session, CalibrationOptions.from_dict(options))
     except InputError as exc:
         return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}
-    return {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}
+    out = {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}
+    if not result.usable:  # kept with the job, which fails with the gate's reasons
+        out["not_usable"] = {
+            "title": "Calibration not usable",
+            "detail": "; ".join(result.quality.reasons),
+            "field": "quality",
+        }
+    return out

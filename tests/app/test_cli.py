@@ -195,3 +195,56 @@ def test_compare_and_report_with_drift(campaign):
     assert p.returncode == 0 and "Drift since the previous calibration" in (campaign / "drift.html").read_text()
     p = run("compare", "r.json", "s.json", cwd=campaign)
     assert p.returncode == 2 and "s.json" in p.stderr
+
+
+def test_a_calibration_the_gate_rejects_exits_3_and_still_writes_result_and_report(tmp_path):
+    import numpy as np
+
+    from kinematics.geometry import PRESETS
+    from kinematics.session import Noise
+    from kinematics.simulate import simulate_campaign
+
+    paper = PRESETS["paper"]
+    c = simulate_campaign(paper.geometry, paper.workspace, Noise(0.0167, 0.00167), n_samples=30, scale=0.1, seed=3)
+    doc = c.session.to_dict()
+    for sample in doc["samples"]:
+        sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    p = run("calibrate", "s.json", "-o", "r.json", "--report", "r.html", cwd=tmp_path)
+    assert p.returncode == 3, p.stderr
+    assert "not usable" in p.stderr and "radians" in p.stderr
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["quality"]["usable"] is False
+    assert "NOT USABLE" in (tmp_path / "r.html").read_text()
+    p = run("calibrate", "s.json", "-o", "r2.json", "--no-quality-gate", cwd=tmp_path)
+    assert p.returncode == 0 and json.loads((tmp_path / "r2.json").read_text())["quality"]["reasons"]
+
+
+def test_register_and_validate_with_reregistration(tmp_path):
+    from dataclasses import replace
+
+    import numpy as np
+
+    from kinematics.inverse import leg_lengths
+    from kinematics.simulate import add_measurement_noise
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+    from tests.factors.test_registration import _tracker_campaign
+
+    tracker, _, truth, _, X, Y, targets = _tracker_campaign(5)
+    (tmp_path / "s.json").write_text(json.dumps(tracker.to_dict()))
+    X2 = pose_matrix(np.r_[150.0, 60.0, -30.0, 0.01, 0.02, -0.01]) @ X
+    M2 = invert(X2) @ pose_matrix(targets) @ Y
+    noisy, _ = add_measurement_noise(matrix_pose(M2), tracker.noise, np.random.default_rng(3), 0.0)
+    day2 = replace(tracker, leg_lengths=leg_lengths(truth, targets), poses=noisy)
+    (tmp_path / "d2.json").write_text(json.dumps(day2.to_dict()))
+    assert run("calibrate", "s.json", "-o", "r.json", cwd=tmp_path).returncode == 0
+    p = run("register", "r.json", "d2.json", "-o", "r2.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "re-registered the tracker on 30 samples" in p.stderr
+    stale = json.loads(run("validate", "r.json", "d2.json", cwd=tmp_path).stdout)
+    fresh = json.loads(run("validate", "r.json", "d2.json", "--reregister", cwd=tmp_path).stdout)
+    assert fresh["position_mm"]["mean"] < 0.05 < stale["position_mm"]["mean"]
+    few = replace(day2, leg_lengths=day2.leg_lengths[:4], poses=day2.poses[:4])
+    (tmp_path / "few.json").write_text(json.dumps(few.to_dict()))
+    p = run("register", "r.json", "few.json", cwd=tmp_path)
+    assert p.returncode == 2 and "at least 6 poses" in p.stderr

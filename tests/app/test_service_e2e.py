@@ -242,3 +242,48 @@ def test_designs_and_drift(server, paper):
         report = c.get(f"/v1/calibrations/{jobs[2]}/report").text
         assert "Drift since the previous calibration" in report and "dp2x" in report
         assert c.get(f"/v1/actuators/{actuator}/drift", params={"from_id": 999999, "to_id": jobs[0]}).status_code == 404
+
+
+def test_quality_gate_and_tracker_reregistration_over_http(server, paper):
+    from dataclasses import replace
+
+    from kinematics.inverse import leg_lengths
+    from kinematics.session import Noise
+    from kinematics.simulate import add_measurement_noise
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+    from tests.factors.test_registration import _tracker_campaign
+
+    with server.client() as c:
+        actuator = _actuator(c, "gate")
+        camp = simulate_campaign(
+            paper.geometry, paper.workspace, Noise(0.0167, 0.00167), n_samples=30, scale=0.1, seed=3
+        )
+        doc = camp.session.to_dict()
+        for sample in doc["samples"]:
+            sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
+        sid = c.post(f"/v1/actuators/{actuator}/sessions", json=doc).json()["id"]
+        job = wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+        assert job["status"] == "failed" and "radians" in job["error"]["detail"]
+        assert job["result"]["quality"]["usable"] is False  # kept, for the report
+        report = c.get(f"/v1/calibrations/{job['id']}/report")
+        assert report.status_code == 200 and "NOT USABLE" in report.text
+        ik = c.post(f"/v1/calibrations/{job['id']}/inverse-kinematics", json={"poses": [[0, 0, 564.124, 0, 0, 0]]})
+        assert ik.status_code == 409
+
+        tracker, _, truth, _, X, Y, targets = _tracker_campaign(6)
+        actuator = _actuator(c, "tracker")
+        sid = c.post(f"/v1/actuators/{actuator}/sessions", json=tracker.to_dict()).json()["id"]
+        job = wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+        assert job["status"] == "succeeded", job["error"]
+        X2 = pose_matrix(np.r_[150.0, 60.0, -30.0, 0.01, 0.02, -0.01]) @ X
+        noisy, _ = add_measurement_noise(
+            matrix_pose(invert(X2) @ pose_matrix(targets) @ Y), tracker.noise, np.random.default_rng(3), 0.0
+        )
+        day2 = replace(tracker, leg_lengths=leg_lengths(truth, targets), poses=noisy)
+        sid2 = c.post(f"/v1/actuators/{actuator}/sessions", json=day2.to_dict()).json()["id"]
+        r = c.post(f"/v1/calibrations/{job['id']}/registrations", json={"session_id": sid2})
+        assert r.status_code == 200, r.text
+        doc = r.json()
+        assert doc["leg_rms_before_mm"] > 10 > 0.1 > doc["leg_rms_after_mm"]
+        assert doc["validation"]["position_mm"]["mean"] < 0.05
+        assert c.post(f"/v1/calibrations/{job['id']}/registrations", json={"session_id": 999999}).status_code == 404

@@ -35,7 +35,7 @@ def test_bench_paper_quick_json(tmp_path):
     ((key, cell),) = r["cells"].items()
     assert key == "table3|scale=1|mid|pm=3sigma" and len(cell["trials"]) == 2
     s = cell["summary"]
-    assert set(paper.METHODS) | {paper.BOUND} == set(s)
+    assert set(paper.METHODS) | set(paper.BOUNDS) == set(s)
     for name in paper.METHODS:
         assert {"validation", "extrapolation", "failures", "mean_seconds"} <= set(s[name])
         assert {"mean", "std", "max"} == set(s[name]["validation"]["position_mm"])

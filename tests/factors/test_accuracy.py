@@ -71,3 +71,53 @@ def test_predicted_validation_error_matches_measured(paper):
         predicted.append((pp.mean(), pa.mean()))
     ratio = np.mean(measured, axis=0) / np.mean(predicted, axis=0)
     assert np.all(np.abs(ratio - 1.0) < 0.2), ratio
+
+
+def test_learned_noise_makes_a_wrong_declaration_harmless(paper):
+    """Paper protocol, scale 1, mid noise, 8 seeded trials: noise declared x0.5 and x2, together and per group."""
+    from dataclasses import replace
+
+    from kinematics.bound import pose_sensitivity
+
+    cases = {"right": (1, 1), "half": (0.5, 0.5), "double": (2, 2), "pos half, ori double": (0.5, 2)}
+    cases["pos double, ori half"] = (2, 0.5)
+    stats = {k: {"rms": [], "predicted": [], "false": [], "recall": []} for k in cases}
+    for c in _trials(paper, 1.0, 8, seed0=500):
+        S = pose_sensitivity(c.truth, c.validation_poses)[:, :3]
+        for name, (fp, fo) in cases.items():
+            n = c.session.noise
+            declared = replace(n, position_mm=n.position_mm * fp, orientation_deg=n.orientation_deg * fo)
+            r = calibrate(replace(c.session, noise=declared))
+            pos, _ = commanded_pose_errors(r.model, c.truth, c.validation_poses)
+            stats[name]["rms"].append(np.sqrt(np.mean(pos**2)))
+            stats[name]["predicted"].append(np.sqrt(np.mean(np.einsum("nij,jk,nik->n", S, r.covariance, S))))
+            rejected = r.weights == 0
+            stats[name]["false"].append(rejected[~c.calibration_impulses].mean())
+            stats[name]["recall"].append(rejected[c.calibration_impulses].mean())
+    right = np.mean(stats["right"]["rms"])
+    for name, s in stats.items():
+        rms = np.mean(s["rms"])
+        assert rms <= 1.1 * right, (name, rms, right)
+        assert 0.8 <= np.mean(s["predicted"]) / rms <= 1.25, name
+        assert np.mean(s["false"]) <= 0.01, name
+        assert np.mean(s["recall"]) >= np.mean(stats["right"]["recall"]) - 1e-9, name
+
+
+def test_tolerance_prior_extrapolates_within_the_bayesian_bound(paper):
+    """Calibrate at 1/10 of the workspace, validate over all of it, prior matched to the U(-1, 1) mm tolerance."""
+    from factors.options import CalibrationOptions, PriorSigmas
+    from kinematics.bound import bayesian_covariance
+    from kinematics.simulate import latin_hypercube_poses
+
+    sigma = 2 / np.sqrt(12)
+    options = CalibrationOptions(
+        priors=PriorSigmas(platform_joints_mm=sigma, base_joints_mm=sigma, length_offsets_mm=sigma)
+    )
+    errors, bound = [], []
+    for k, c in enumerate(_trials(paper, 0.1, 20, seed0=1)):
+        full = latin_hypercube_poses(paper.workspace, paper.geometry.home_pose, 30, 1.0, np.random.default_rng(k))
+        r = calibrate(c.session, options)
+        errors.append(commanded_pose_errors(r.model, c.truth, full)[0].mean())
+        cov = bayesian_covariance(c.truth, c.calibration_poses, c.session.noise, sigma)
+        bound.append(expected_validation_errors(c.truth, full, cov, n_draws=2000, seed=k)[0].mean())
+    assert np.mean(errors) <= 1.1 * np.mean(bound), (np.mean(errors), np.mean(bound))

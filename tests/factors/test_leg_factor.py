@@ -12,6 +12,7 @@ from gtsam.utils.numerical_derivative import (
 from factors.base_frame import BaseFrameProblem
 from factors.leg_factor import LEG_KEYS, BatchEvaluator, build_graph
 from factors.normal_equations import dense_jacobian
+from factors.options import CalibrationOptions
 from factors.problem import State, prior_sigmas_for
 from kinematics.parameters import ParameterLayout
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -22,7 +23,8 @@ class Graph:
 
     def __init__(self, session, prior_sigma_mm=10.0, scale_factors=False):
         layout = ParameterLayout(scale_factors=scale_factors)
-        self.problem = BaseFrameProblem(session, layout, prior_sigmas_for(layout, prior_sigma_mm, 1e-3))
+        options = CalibrationOptions(prior_sigma_mm=prior_sigma_mm, scale_factors=scale_factors)
+        self.problem = BaseFrameProblem(session, layout, prior_sigmas_for(layout, options))
         self.session = session
         self.n_params = layout.n_params
         self.evaluator = BatchEvaluator(self.problem, self.problem.preconditioners(self.problem.initial_state()))

@@ -167,3 +167,19 @@ def test_too_few_tracker_samples_is_an_input_error():
     few = replace(tracker, leg_lengths=tracker.leg_lengths[:3], poses=tracker.poses[:3])
     with pytest.raises(InputError, match="at least 7"):
         calibrate(few)
+
+
+def test_reregistration_recovers_a_moved_tracker_within_its_covariance():
+    from factors.registration import reregister
+    from kinematics.transforms import invert
+
+    tracker, _, truth, _, X, Y, targets = _tracker_campaign(3)
+    r = calibrate(tracker)
+    X2 = pose_matrix(np.r_[200.0, -100.0, 50.0, 0.02, -0.01, 0.03][None])[0] @ X
+    M2 = invert(X2) @ pose_matrix(targets) @ Y
+    noisy, _ = add_measurement_noise(matrix_pose(M2), tracker.noise, np.random.default_rng(9), 0.05)
+    fit = reregister(r, replace(tracker, leg_lengths=leg_lengths(truth, targets), poses=noisy))
+    assert fit.leg_rms_before_mm > 10.0 > 0.1 > fit.leg_rms_after_mm
+    xi = gtsam.Pose3.Logmap(gtsam.Pose3(X2).between(gtsam.Pose3(fit.registration.base_T_tracker)))
+    # the covariance includes the model's own uncertainty pushed through: the truth lies within it
+    assert xi @ np.linalg.solve(fit.registration.base_T_tracker_covariance, xi) < 22.5  # chi2(6) 99.9 %

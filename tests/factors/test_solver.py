@@ -34,7 +34,7 @@ def test_noise_free_with_default_prior_has_exactly_the_predicted_bias(paper):
 
     c = _campaign(paper, seed=11)
     session = _noise_free(c)
-    r = calibrate(session)
+    r = calibrate(session, CalibrationOptions(estimate_noise=False))  # the declared noise weighs the prior
     # the 10 mm prior pulls towards zero by -(F + P)^-1 P theta (up to 0.015 mm
     # along the weakest directions), and by nothing else
     from tests.factors.test_leg_factor import Graph
@@ -72,7 +72,7 @@ def test_covariance_is_the_inverse_information_of_the_kept_components(paper):
     r = calibrate(c.session)
     from tests.factors.test_leg_factor import Graph
 
-    cal = Graph(c.session)
+    cal = Graph(replace(c.session, noise=r.noise.estimated))  # the noise the calibration used
     _, J = cal.linearize(r.theta)
     A = (J * np.sqrt(r.weights)[:, :, None]).reshape(-1, 42)
     info = A.T @ A + np.eye(42) / 10.0**2
@@ -121,7 +121,7 @@ def test_too_few_samples_states_the_minimum(paper):
     [
         (lambda q: np.c_[q[:, :3] / 1000.0, q[:, 3:]], "metres"),  # positions in metres
         (lambda q: np.c_[q[:, :3], np.deg2rad(q[:, 3:])], "radians"),  # rad given as deg, read as deg
-        (lambda q: q + np.r_[0, 0, 100.0, 0, 0, 0], "check units"),  # another frame's origin
+        (lambda q: q + np.r_[0, 0, 100.0, 0, 0, 0], "outside the declared workspace"),  # another frame's origin
     ],
 )
 def test_unit_mistakes_are_detected(paper, transform, hint):
@@ -154,20 +154,39 @@ def test_leg_encoder_noise_is_accepted(paper):
     assert r.converged and r.identifiability["rank"] == 42
 
 
-def test_implausible_leg_lengths_name_the_sample(paper):
+def test_legs_outside_the_declared_stroke_name_sample_leg_and_limit(paper):
     c = _campaign(paper, seed=12)
     legs = c.session.leg_lengths.copy()
     legs[4, 2] = 5000.0
-    with pytest.raises(InputError, match="plausible range") as info:
-        calibrate(replace(c.session, leg_lengths=legs))
-    assert info.value.field == "samples[4].leg_lengths"
+    stroked = replace(c.session, geometry=replace(paper.geometry, stroke_mm=[500.0, 800.0]), leg_lengths=legs)
+    with pytest.raises(InputError, match=r"leg 3 is 5000.000 mm, outside its declared stroke \[500, 800\]") as info:
+        calibrate(stroked)
+    assert info.value.field == "samples[4].leg_lengths[2]"
+    # without a declared stroke the leg is not impossible: the sample is rejected as an outlier instead
+    r = calibrate(replace(c.session, leg_lengths=legs))
+    assert r.converged and r.weights[4].sum() < 6 and r.weights.mean() > 0.9
+
+
+def test_poor_nominal_fit_is_a_warning_with_a_frame_hint(paper):
+    """Poses in another frame (a rigid transform away) on a geometry without a declared workspace."""
+    from kinematics.transforms import matrix_pose, pose_matrix
+
+    c = _campaign(paper, seed=8)
+    free = replace(paper.geometry, workspace=None)
+    moved = pose_matrix(np.r_[40.0, -30.0, 120.0, 0.0, 0.0, np.deg2rad(2.0)]) @ pose_matrix(c.session.poses)
+    r = calibrate(replace(c.session, geometry=free, poses=matrix_pose(moved)))
+    assert any('"frame": "tracker"' in w for w in r.warnings), r.warnings
 
 
 def test_pose_far_outside_the_workspace_names_the_sample(paper):
     c = _campaign(paper, seed=12)
     poses = c.session.poses.copy()
     poses[7, 2] = 0.0  # z given relative to home instead of absolute
-    with pytest.raises(InputError, match="far outside") as info:
+    with pytest.raises(InputError, match="through the base") as info:
+        calibrate(replace(c.session, poses=poses))
+    assert info.value.field == "samples[7].pose"
+    poses[7, 2] = 564.124 + 80.0  # inside any plausible box, outside the declared +-50 mm
+    with pytest.raises(InputError, match=r"z is \+8\d\.\d+ mm from home, outside the declared workspace") as info:
         calibrate(replace(c.session, poses=poses))
     assert info.value.field == "samples[7].pose"
 

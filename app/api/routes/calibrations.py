@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Body, Response
+from fastapi import APIRouter, Body, HTTPException, Response
 from fastapi.responses import HTMLResponse
 
 from app import crud, services
@@ -15,8 +15,18 @@ from app.api.deps import (
     SucceededCalibrationDep,
     WakeDep,
 )
+from app.formats import sanitize
 from app.jobs.queue import enqueue
-from app.schemas import CalibrationAccepted, CalibrationPublic, LegLengthsIn, LegLengthsOut, PosesIn, PosesOut
+from app.schemas import (
+    CalibrationAccepted,
+    CalibrationPublic,
+    LegLengthsIn,
+    LegLengthsOut,
+    PosesIn,
+    PosesOut,
+    RegistrationCreate,
+    ReregistrationPublic,
+)
 from factors.options import CalibrationOptions
 from kinematics.errors import InputError
 
@@ -34,6 +44,8 @@ def start_calibration(
 ) -> CalibrationAccepted:
     """Queue a calibration of the session; answers at once with the job's URL (poll it)."""
     chosen = (options or CalibrationOptions()).model_dump(mode="json")
+    if chosen["priors"] is None and stored.actuator is not None and stored.actuator.priors:
+        chosen["priors"] = stored.actuator.priors  # the actuator's tolerance priors are the default
     job = enqueue(db, stored.id, stored.actuator_id, chosen, settings.queue_limit)
     wake()
     url = f"/v1/calibrations/{job.id}"
@@ -52,11 +64,13 @@ def read_calibration(job: CalibrationDep):
     response_class=HTMLResponse,
     responses={200: {"content": {"text/html": {}}}},
 )
-async def calibration_report(
-    calibration: SucceededCalibrationDep, db: SessionDep, interactive: InteractiveDep
-) -> HTMLResponse:
-    """The self-contained HTML report of a succeeded calibration (rendered off the request threads, cached)."""
-    job = calibration.job
+async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: InteractiveDep) -> HTMLResponse:
+    """The self-contained HTML report of a calibration with a result (rendered off the request threads, cached).
+
+    A calibration the quality gate failed keeps its result: its report says "not usable" first.
+    """
+    if not job.result:
+        raise HTTPException(409, f"calibration {job.id} is {job.status}: no report yet")
     previous = crud.previous_succeeded(db, job)
     html = await interactive.report(job.result, previous.result if previous else None)
     return HTMLResponse(html)
@@ -84,3 +98,22 @@ def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn,
 
     lengths = np.array(_rows(body.leg_lengths, "leg_lengths", settings.max_samples), dtype=float)
     return services.forward_kinematics(calibration.model, lengths)
+
+
+@router.post("/calibrations/{calibration_id}/registrations", response_model=ReregistrationPublic)
+def reregister(calibration: SucceededCalibrationDep, body: RegistrationCreate, db: SessionDep) -> dict:
+    """Re-register a moved tracker: its pose for a new tracker-frame session, the calibrated model fixed.
+
+    Answers the registration (not stored) and the session's measured-basis validation through it.
+    """
+    from kinematics.session import Session
+
+    stored = crud.get_session(db, body.session_id)
+    if stored is None or stored.actuator_id != calibration.job.actuator_id:
+        raise HTTPException(404, f"session {body.session_id} is not a session of this calibration's actuator")
+    session = Session.from_dict(stored.document)
+    result = calibration.result
+    fit = services.reregister(result, session, body.estimate_target)
+    moved = services.reregistered(result, session, body.estimate_target)
+    validation = services.validate(moved, session)
+    return sanitize({**fit.to_dict(), "validation": validation.to_dict()})
