@@ -11,7 +11,7 @@ LAYER = {"kinematics": 0, "factors": 1, "app": 2}
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
 # declarative: argument tables, not logic
-DECLARATIVE = {("app/cli.py", "build_parser")}
+DECLARATIVE = {("app/cli_parser.py", "parser")}
 
 
 def _modules() -> dict[str, Path]:

@@ -1,0 +1,129 @@
+"""The ``subcal`` command line's arguments (declarative; the commands are in :mod:`app.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Callable
+
+NOISE_LEVELS = ("high", "low", "mid")
+
+
+def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse.ArgumentParser:
+    """The argparse parser of all subcommands; ``commands`` maps each name to its function."""
+    parser = argparse.ArgumentParser(prog="subcal", description="Stewart-platform actuator calibration (mm, deg).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("presets", help="list geometry presets")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["presets"])
+
+    p = sub.add_parser("ik", help="inverse kinematics: poses (mm, deg) -> leg lengths (mm)")
+    p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
+    p.add_argument("--poses", required=True, help='{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["ik"])
+
+    p = sub.add_parser("fk", help="forward kinematics: leg lengths (mm) -> poses (mm, deg)")
+    p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
+    p.add_argument("--leg-lengths", required=True, help='{"leg_lengths": [[l1, ..., l6], ...]}')
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["fk"])
+
+    p = sub.add_parser("simulate", help="simulate a measurement session (docs/formats.md, accuracy protocol)")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--samples", type=int, default=50)
+    p.add_argument("--validation-samples", type=int, default=30)
+    p.add_argument("--scale", type=float, default=1.0, help="workspace scale (1, 0.5, 0.2, 0.1)")
+    p.add_argument("--noise-level", choices=NOISE_LEVELS, default="mid")
+    p.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3, help='the paper\'s "+-" is this many sigma')
+    p.add_argument("--impulse-probability", type=float, default=0.05)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", default="-")
+    p.add_argument("--truth", help="write the true parameters and geometry here")
+    p.add_argument("--validation", help="write held-out validation samples here")
+    p.set_defaults(fn=commands["simulate"])
+
+    p = sub.add_parser("calibrate", help="estimate the parameters of a session")
+    p.add_argument("session", help="Session JSON (or .csv, or - for stdin)")
+    p.add_argument("-o", "--output", default="-")
+    p.add_argument("--method", choices=("robust", "huber", "least-squares"), default="robust")
+    p.add_argument("--prior-sigma-mm", type=float, default=10.0, help="0 switches the priors off")
+    p.add_argument("--huber-k", type=float, default=None)
+    p.add_argument("--scale-factors", action="store_true", help="48-parameter model: a length-scale error per leg")
+    p.add_argument("--declared-noise", action="store_true", help="keep the declared noise (do not learn it)")
+    p.add_argument("--no-quality-gate", action="store_true", help="report the gate's reasons but keep exit code 0")
+    p.add_argument(
+        "--priors",
+        help="tolerance priors, 1 sigma: platform_joints_mm=0.58,base_joints_mm=0.58,length_offsets_mm=0.58",
+    )
+    p.add_argument("--report", help="also write the HTML report here")
+    p.add_argument("--validation", help="held-out Session to fill the result's validation block")
+    p.add_argument("--truth", help="truth file: validation by the paper's metric")
+    p.add_argument("--geometry", help="Geometry file or preset name: for CSV sessions and sessions without one")
+    p.add_argument("--position-sigma-mm", type=float, help="for CSV sessions")
+    p.add_argument("--orientation-sigma-deg", type=float, help="for CSV sessions")
+    p.add_argument("--leg-sigma-mm", type=float, default=0.0, help="for CSV sessions")
+    p.add_argument(
+        "--csv-columns", help='for CSV exports: "l1=Leg 1,...,x=X,...,qw=Q0" (our name = the file\'s header)'
+    )
+    p.set_defaults(fn=commands["calibrate"])
+
+    p = sub.add_parser("validate", help="accuracy of a model on held-out samples")
+    p.add_argument("result", help="Result (or Geometry) file")
+    p.add_argument("validation", help="validation Session file")
+    p.add_argument("--truth", help="truth file: adds the paper's metric")
+    p.add_argument("--reregister", action="store_true", help="tracker frame: re-fit the tracker's pose first")
+    p.add_argument("--estimate-target", action="store_true", help="with --reregister: the target's pose too")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["validate"])
+
+    p = sub.add_parser("register", help="re-register a moved tracker: its pose for a new session, model fixed")
+    p.add_argument("result", help="Result file of a tracker-frame calibration")
+    p.add_argument("session", help="tracker-frame Session file (6 poses or more)")
+    p.add_argument("--estimate-target", action="store_true", help="also re-estimate platform_T_target")
+    p.add_argument("-o", "--output", default="-", help="the Result with the new registration")
+    p.set_defaults(fn=commands["register"])
+
+    p = sub.add_parser("report", help="self-contained HTML report of a Result")
+    p.add_argument("result")
+    p.add_argument("--previous", help="an earlier Result of the same actuator: adds a drift section")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["report"])
+
+    p = sub.add_parser("design", help="choose poses that identify the parameters best")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--samples", type=int, default=50)
+    p.add_argument("--scale", type=float, default=1.0, help="workspace scale of the measurable region")
+    p.add_argument("--criterion", choices=("d-optimal", "validation"), default="d-optimal")
+    p.add_argument("--noise-level", choices=NOISE_LEVELS, default="mid")
+    p.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3)
+    p.add_argument("--candidates", type=int, default=2000)
+    p.add_argument("--stroke-min-mm", type=float)
+    p.add_argument("--stroke-max-mm", type=float)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["design"])
+
+    p = sub.add_parser("compare", help="drift between two calibrations of one actuator")
+    p.add_argument("a", help="earlier Result")
+    p.add_argument("b", help="later Result")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["compare"])
+
+    p = sub.add_parser(
+        "bench",
+        help="benchmarks: kinematics, speed, paper, service, memory, design (python -m benchmarks --help)",
+        add_help=False,
+    )
+    p.add_argument("bench_args", nargs=argparse.REMAINDER)
+    p.set_defaults(fn=commands["bench"])
+
+    p = sub.add_parser("serve", help="run the REST service")
+    p.add_argument("--host", default=os.environ.get("SUBCAL_HOST", "127.0.0.1"))
+    p.add_argument("--port", type=int, default=int(os.environ.get("SUBCAL_PORT", "8000")))
+    p.set_defaults(fn=commands["serve"])
+
+    p = sub.add_parser("worker", help="run a job worker on the shared database")
+    p.set_defaults(fn=commands["worker"])
+    return parser
