@@ -10,12 +10,12 @@ from fastapi.middleware.cors import CORSMiddleware
 
 from app.api import problems
 from app.api.main import api_router
-from app.api.openapi import install_openapi, operation_id
+from app.api.openapi import install_docs, install_openapi, operation_id
 from app.api.routes import health, ui
 from app.core.config import Settings, get_settings
 from app.core.logging import configure_logging
 from app.core.metrics import Metrics
-from app.core.middleware import BodyLimitMiddleware, observe
+from app.core.middleware import BodyLimitMiddleware, ObserveMiddleware
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
@@ -44,6 +44,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=_lifespan(settings),
         openapi_tags=[{"name": t} for t in ("health", "presets", "actuators", "sessions", "calibrations")],
         generate_unique_id_function=operation_id,
+        docs_url=None,  # served from a package by install_docs, not from a CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.metrics = Metrics()
@@ -51,8 +53,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(api_router)
     app.include_router(ui.router)
-    app.middleware("http")(observe(app.state.metrics))
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(ObserveMiddleware, metrics=app.state.metrics)  # outermost: sees every answer
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -61,7 +63,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["Authorization", "Content-Type"],
         )
     install_openapi(app)
+    install_docs(app)
     return app
+
+
+def secure_data_dir(settings: Settings) -> None:
+    """Create the data directory as the owner's only (0700); tighten an existing one and its SQLite files."""
+    import os
+    import stat
+
+    data_dir = settings.data_dir
+    data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    if stat.S_IMODE(data_dir.stat().st_mode) & 0o077:
+        os.chmod(data_dir, 0o700)
+        log.warning("data directory %s was open to others; set to 0700", data_dir)
+    for name in ("subcal.db", "subcal.db-wal", "subcal.db-shm"):
+        path = data_dir / name
+        if path.exists() and stat.S_IMODE(path.stat().st_mode) & 0o077:
+            os.chmod(path, 0o600)
 
 
 def _lifespan(settings: Settings):
@@ -69,7 +88,7 @@ def _lifespan(settings: Settings):
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        secure_data_dir(settings)
         engine = make_engine(settings.resolved_database_url)
         upgrade_schema(engine)
         app.state.engine = engine

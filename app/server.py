@@ -15,7 +15,10 @@ def serve(host: str, port: int) -> int:
     from app.main import create_app
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    uvicorn.run(create_app(), host=host, port=port, log_level="warning", access_log=False)
+    os.umask(0o077)  # the database, its journal and the token are the owner's only
+    app = create_app()
+    logging.getLogger("subcal").info("listening on http://%s:%d (API documentation at /docs)", host, port)
+    uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
     return 0
 
 
@@ -27,6 +30,7 @@ def run_worker() -> int:
     from app.jobs.dispatcher import Dispatcher
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.umask(0o077)
     settings = get_settings()
     configure_logging(settings.log_level)
     settings.data_dir.mkdir(parents=True, exist_ok=True)

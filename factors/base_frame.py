@@ -29,7 +29,7 @@ class BaseFrameProblem(CalibrationProblem):
         self.arrays = SampleArrays.build(session.geometry, session.leg_lengths, session.poses)
         self.set_noise(session.noise, self.initial_state())
 
-    def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
+    def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Residuals (N, 6) mm and per-leg Jacobians (N, 6, k) at ``state.theta``."""
         a = self.arrays
         r, G = leg_residual_and_jacobian(
@@ -44,5 +44,7 @@ class BaseFrameProblem(CalibrationProblem):
         return Evaluation(r, G, None)
 
     def measurement_jacobian(self, state: State) -> np.ndarray:
-        """(N, 6, 6) ``dl/dq`` of the nominal at the measured poses (mm/mm, mm/rad)."""
-        return dl_dq(self.nominal, self.session.poses)
+        """(N, 6, 6) ``dl/dq`` of the nominal at the measured poses (mm/mm, mm/rad); the same at every state."""
+        if getattr(self, "_J", None) is None:
+            self._J = dl_dq(self.nominal, self.session.poses)
+        return self._J

@@ -91,17 +91,19 @@ class BatchEvaluator:
 
     def _lookup(self, values: gtsam.Values) -> dict:
         key = self._key(values)
-        cache = self._cache
-        if cache is not None and cache[0] == key:
-            return cache[1]
+        cache = self._cache  # the last two points: LM's accepted point survives its last trial step
+        if cache is not None:
+            for k, entry in cache:
+                if k == key:
+                    return entry
         with self._lock:
-            cache = self._cache
-            if cache is not None and cache[0] == key:
-                return cache[1]
+            for k, entry in self._cache or ():
+                if k == key:
+                    return entry
             state = self.state(values)
             ev = self.problem.evaluate(state, want_jacobian=True)
             entry = {"e": (self.M @ ev.r[:, :, None])[:, :, 0], "ev": ev}
-            self._cache = (key, entry)
+            self._cache = ((key, entry), *(self._cache or ())[:1])
             self.evaluations += 1
             return entry
 

@@ -171,22 +171,22 @@ def _group_covariances(problem: CalibrationProblem, groups: tuple[str, ...]) -> 
     return out
 
 
-def _hat_blocks(problem: CalibrationProblem, state: State, M: np.ndarray, N_inv: np.ndarray) -> np.ndarray:
+def _hat_blocks(ev, M: np.ndarray, N_inv: np.ndarray) -> np.ndarray:
     """(N, 6, 6) blocks ``A_n N^-1 A_n^T`` of the hat matrix of the weighted whitened Jacobian."""
-    ev = problem.evaluate(state, want_jacobian=True)
     G, P = ev.G, ev.P
     n, _, k = G.shape
     m = N_LEGS * k
-    Nll = N_inv[:m, :m].reshape(N_LEGS, k, N_LEGS, k)
     out = np.empty((n, 6, 6))
     for start in range(0, n, CHUNK):
         rows = slice(start, start + CHUNK)
         Gc = G[rows]
-        D = np.einsum("nia,iajb,njb->nij", Gc, Nll, Gc, optimize=True)
+        # D[n, i, j] = G[n, i] N^-1[i, j] G[n, j]: one matrix product per leg i, then a product with G
+        Y = np.stack([Gc[:, i, :] @ N_inv[k * i : k * (i + 1), :m] for i in range(N_LEGS)], axis=1)
+        D = np.einsum("nijb,njb->nij", Y.reshape(len(Gc), N_LEGS, N_LEGS, k), Gc)
         if P is not None:
             Pc = P[rows]
-            X = np.einsum("nia,iaq->niq", Gc, N_inv[:m, m:].reshape(N_LEGS, k, -1))
-            cross = np.einsum("niq,njq->nij", X, Pc)
+            X = np.stack([Gc[:, i, :] @ N_inv[k * i : k * (i + 1), m:] for i in range(N_LEGS)], axis=1)
+            cross = X @ np.swapaxes(Pc, 1, 2)
             D += cross + np.swapaxes(cross, 1, 2) + Pc @ N_inv[m:, m:] @ np.swapaxes(Pc, 1, 2)
         out[rows] = M[rows] @ D @ np.swapaxes(M[rows], 1, 2)
     return out
@@ -198,12 +198,21 @@ def variance_components(
     """One Foerstner step on the kept components: (factor on each group's sigma, redundancy per group)."""
     groups = active_groups(problem.noise)
     kept = (weights > 0).astype(float)
-    e = problem.whitened(state) * kept
-    H, _, _ = problem.information(state, kept)
+    H, _, ev = problem.information(state, kept)
     N_inv = np.linalg.inv(H)
     M = kept[:, :, None] * problem.W
-    hat = _hat_blocks(problem, state, M, N_inv)
+    hat = _hat_blocks(ev, M, N_inv)
+    e = problem.whiten(ev.r) * kept
     factors, redundancy = {}, {}
+    if problem.noise.leg_length_mm == 0:
+        # the whitened residual is the pose error over its sigmas: each group owns three components
+        h = np.einsum("nii->ni", hat)
+        for group, sel in (("position", slice(0, 3)), ("orientation", slice(3, 6))):
+            numerator = float(np.sum(e[:, sel] ** 2))
+            r = float(np.sum(kept[:, sel]) - np.sum(h[:, sel]))
+            redundancy[group] = r
+            factors[group] = np.sqrt(numerator / r) if r >= MIN_REDUNDANCY and numerator > 0 else 1.0
+        return factors, redundancy
     for group, C in _group_covariances(problem, groups).items():
         C = C * kept[:, :, None] * kept[:, None, :]
         numerator = float(np.einsum("ni,nij,nj->", e, C, e))

@@ -119,7 +119,20 @@ class CalibrationProblem:
         return State(np.zeros(self.n_params))
 
     def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
-        """Raw residuals (and Jacobians) of all samples at ``state``."""
+        """Raw residuals (and Jacobians) of all samples at ``state``.
+
+        The last evaluation is kept: the stages often ask again for the state they just
+        reached (its residuals after a solve, its Jacobian for the next one).
+        """
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] is state and (last[1].G is not None or not want_jacobian):
+            return last[1]
+        ev = self._evaluate(state, want_jacobian)
+        self._last = (state, ev)
+        return ev
+
+    def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
+        """The builder's evaluation (see :meth:`evaluate`)."""
         raise NotImplementedError
 
     def measurement_jacobian(self, state: State) -> np.ndarray:
@@ -140,9 +153,11 @@ class CalibrationProblem:
     # --- shared -------------------------------------------------------------------------
     def set_noise(self, noise: Noise, state: State) -> None:
         """Whiten with ``noise`` (sigmas at ``state``'s measurement Jacobian)."""
+        J = self.measurement_jacobian(state)
+        if getattr(self, "measurement_J", None) is not J:  # a new Jacobian: invert it once
+            self.measurement_J, self._J_inv = J, np.linalg.inv(J)
         self.noise = noise
-        self.measurement_J = self.measurement_jacobian(state)
-        self.W = whitening_from_jacobians(self.measurement_J, noise)
+        self.W = whitening_from_jacobians(J, noise, self._J_inv)
 
     def whiten(self, r: np.ndarray) -> np.ndarray:
         """(N, 6) whitened residuals ``W r`` of raw residuals r (N, 6)."""

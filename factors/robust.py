@@ -140,9 +140,11 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
         return RobustOutcome(state, ones, noise=NoiseEstimate(declared, declared, learned=False))
     k, c, n_iter = options.effective_huber_k, options.tukey_c, options.irls_max_iterations
     stages: dict[str, int] = {"tukey_irls": 0, "gauss_newton": 0}
-    state, _, stages["huber_irls"] = irls(problem, state, lambda e: huber_weights(e, k), n_iter)
-    problem.update_whitening(state)
     learn = options.estimate_noise
+    # learning restarts Tukey at the learned scale: the Huber start need not be as tight
+    huber_tol = 1e-4 if learn else 1e-6
+    state, _, stages["huber_irls"] = irls(problem, state, lambda e: huber_weights(e, k), n_iter, tol_mm=huber_tol)
+    problem.update_whitening(state)
     if learn:
         problem.set_noise(noise.mad_start(problem, state, declared), state)
     state, _, stages["tukey_irls"] = irls(problem, state, lambda e: tukey_weights(e, c), n_iter)
@@ -155,26 +157,28 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
         rounds += 1
         settled, redundancy = noise.update(problem, state, weights, declared)
         # the kept set decided again at the new scales, at the least-squares solution of the kept set
-        state, weights, solves = _settle(problem, state, c, n_iter)
+        state, weights, solves = _settle(problem, state, c, n_iter, tol_mm=1e-6)
         stages["gauss_newton"] += solves
         if settled:
             break
     fixed = noise.fixed_groups(declared, redundancy)
     if fixed:  # too little redundancy to learn these: back to the declared sigmas
         problem.set_noise(noise.restore(problem.noise, declared, fixed), state)
-        state, weights, solves = _settle(problem, state, c, n_iter)
-        stages["gauss_newton"] += solves
+    state, weights, solves = _settle(problem, state, c, n_iter)
+    stages["gauss_newton"] += solves
     estimate = NoiseEstimate(declared, problem.noise, True, redundancy, fixed, rounds)
     return RobustOutcome(state, weights, stages, estimate)
 
 
-def _settle(problem: CalibrationProblem, state: State, c: float, n_iter: int) -> tuple[State, np.ndarray, int]:
-    """Kept set at ``state``, polished by Gauss-Newton and decided again until it settles."""
+def _settle(
+    problem: CalibrationProblem, state: State, c: float, n_iter: int, tol_mm: float = 1e-9
+) -> tuple[State, np.ndarray, int]:
+    """Kept set at ``state``, polished by Gauss-Newton (to ``tol_mm``) and decided again until it settles."""
     weights = kept_components(problem.whitened(state), c)
     total = 0
     for _ in range(MAX_RESELECTIONS):
         # polish on the kept set; components that cross c on the way are decided again
-        state, _, solves = irls(problem, state, weights, n_iter, tol_mm=1e-9)
+        state, _, solves = irls(problem, state, weights, n_iter, tol_mm=tol_mm)
         total += solves
         settled = kept_components(problem.whitened(state), c)
         if np.array_equal(settled, weights):

@@ -126,7 +126,7 @@ class TrackerFrameProblem(CalibrationProblem):
         """Whiten at the current estimate: the hand-eye start may be off by a degree."""
         self.set_noise(self.noise, state)
 
-    def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
+    def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Residuals (N, 6) mm; per-leg Jacobians (N, 6, k) and the (N, 6, 12) Jacobian on the X, Y tangents."""
         Xm, Ym = (p.matrix() for p in state.poses)
         XM = Xm @ self.tracker_T_target  # (N, 4, 4) base_T_target

@@ -37,13 +37,14 @@ def whitening_matrices(geometry: Geometry, poses: np.ndarray, noise: Noise) -> n
     return whitening_from_jacobians(dl_dq(geometry, poses), noise)
 
 
-def whitening_from_jacobians(J: np.ndarray, noise: Noise) -> np.ndarray:
+def whitening_from_jacobians(J: np.ndarray, noise: Noise, J_inv: np.ndarray | None = None) -> np.ndarray:
     """(N, 6, 6) whitening matrices for leg residuals with (N, 6, 6) Jacobians ``J`` w.r.t. the noisy pose.
 
     ``J`` is d(leg lengths)/d(measured pose parameters) (mm/mm, mm/rad), in
-    whichever frame the pose was measured (the base frame, or the tracker's).
+    whichever frame the pose was measured (the base frame, or the tracker's);
+    ``J_inv`` its inverse when already known.
     """
-    J_inv = np.linalg.inv(J)
+    J_inv = np.linalg.inv(J) if J_inv is None else J_inv
     sigma = noise.pose_sigmas
     if noise.leg_length_mm == 0.0:
         return J_inv / sigma[None, :, None]

@@ -52,6 +52,9 @@ def require_token(request: Request, token: TokenDep) -> None:
         return
     if request.method == "GET" and session_cookie_valid(request.cookies.get(SESSION_COOKIE), token):
         return
+    if request.method == "GET" and "text/html" in request.headers.get("accept", "") and not header:
+        # a browser navigating without a session: to the login page, not a JSON 401
+        raise HTTPException(303, "sign in first", headers={"Location": "/login"})
     raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
 

@@ -17,6 +17,7 @@ from kinematics.errors import InputError
 log = logging.getLogger("subcal.api")
 PROBLEM = "application/problem+json"
 TITLES = {
+    303: "See other",
     400: "Bad request",
     401: "Unauthorized",
     404: "Not found",

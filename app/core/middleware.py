@@ -1,4 +1,13 @@
-"""ASGI middleware of the service: the body-size limit, and request metrics plus access logs."""
+"""ASGI middleware of the service (pure ASGI, no BaseHTTPMiddleware).
+
+* :class:`BodyLimitMiddleware`: a body over ``max_bytes`` is answered 413
+  whether announced by Content-Length or streamed in chunks; the body is read
+  up to the limit before the app sees it, so no route ever parses half of one.
+* :class:`ObserveMiddleware`: request counts and durations per route (methods
+  outside the standard set share one label, so junk methods cannot grow the
+  metrics), an access log line per request (never the token, cookie or body),
+  an ``X-Request-ID``, and security headers on every HTML page.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +19,17 @@ import uuid
 from app.core.metrics import Metrics
 
 access_log = logging.getLogger("subcal.access")
+METHODS = {"GET", "POST", "PUT", "PATCH", "DELETE", "HEAD", "OPTIONS"}
+HTML_HEADERS = [
+    (b"content-security-policy", b"default-src 'self'; img-src 'self' data:; style-src 'self' 'unsafe-inline'"),
+    (b"x-frame-options", b"DENY"),
+    (b"x-content-type-options", b"nosniff"),
+    (b"referrer-policy", b"no-referrer"),
+]
 
 
 class BodyLimitMiddleware:
-    """Reject bodies above ``max_bytes`` with 413, by header or while streaming."""
+    """Reject bodies above ``max_bytes`` with a 413 problem document, by header or while streaming."""
 
     def __init__(self, app, max_bytes: int):
         self.app, self.max_bytes = app, max_bytes
@@ -21,25 +37,22 @@ class BodyLimitMiddleware:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        headers = dict(scope.get("headers") or [])
-        length = headers.get(b"content-length")
-        if length is not None and length.isdigit() and int(length) > self.max_bytes:
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None and (not length.isdigit() or len(length) > 18 or int(length) > self.max_bytes):
             return await self._reject(send)
-        seen = 0
-
-        async def limited_receive():
-            nonlocal seen
+        chunks, seen, more = [], 0, True
+        while more:
             message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
-                    raise _BodyTooLarge
-            return message
-
-        try:
-            await self.app(scope, limited_receive, send)
-        except _BodyTooLarge:
-            await self._reject(send)
+            if message["type"] != "http.request":  # the client went away
+                return await self.app(scope, _replay([message]), send)
+            chunk = message.get("body", b"")
+            seen += len(chunk)
+            if seen > self.max_bytes:
+                return await self._reject(send)
+            chunks.append(chunk)
+            more = message.get("more_body", False)
+        body = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+        await self.app(scope, _replay([body], receive), send)
 
     async def _reject(self, send):
         body = json.dumps(
@@ -57,42 +70,74 @@ class BodyLimitMiddleware:
                 "headers": [
                     (b"content-type", b"application/problem+json"),
                     (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
                 ],
             }
         )
         await send({"type": "http.response.body", "body": body})
 
 
-class _BodyTooLarge(Exception):
-    pass
+def _replay(messages: list[dict], then=None):
+    """A receive callable that hands out ``messages`` first, then defers to ``then`` (disconnects)."""
+    pending = list(messages)
+
+    async def receive():
+        if pending:
+            return pending.pop(0)
+        if then is not None:
+            return await then()
+        return {"type": "http.disconnect"}
+
+    return receive
 
 
-def observe(metrics: Metrics):
-    """An ``http`` middleware counting requests per route and logging each (never the token or the body)."""
+class ObserveMiddleware:
+    """Metrics, access log, request id and HTML security headers (module docstring)."""
 
-    async def middleware(request, call_next):
+    def __init__(self, app, metrics: Metrics):
+        self.app, self.metrics = app, metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
         request_id = uuid.uuid4().hex[:12]
         t0 = time.perf_counter()
-        response = await call_next(request)
-        seconds = time.perf_counter() - t0
-        route = request.scope.get("route")
+        status = {"code": 500}
+
+        async def send_wrapper(message):
+            if message["type"] == "http.response.start":
+                status["code"] = message["status"]
+                headers = list(message.get("headers", []))
+                headers.append((b"x-request-id", request_id.encode()))
+                content_type = dict(headers).get(b"content-type", b"")
+                if content_type.startswith(b"text/html"):
+                    headers += HTML_HEADERS
+                message = {**message, "headers": headers}
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_wrapper)
+        finally:
+            self._record(scope, status["code"], time.perf_counter() - t0, request_id)
+
+    def _record(self, scope, status: int, seconds: float, request_id: str) -> None:
+        route = scope.get("route")
         route_path = getattr(route, "path", "unmatched")
-        metrics.requests.labels(request.method, route_path, str(response.status_code)).inc()
-        metrics.request_seconds.labels(route_path).observe(seconds)
+        method = scope.get("method", "")
+        label = method if method in METHODS else "other"
+        self.metrics.requests.labels(label, route_path, str(status)).inc()
+        self.metrics.request_seconds.labels(route_path).observe(seconds)
+        client = scope.get("client")
         access_log.info(
             "request",
             extra={
                 "fields": {
                     "request_id": request_id,
-                    "method": request.method,
-                    "path": request.url.path,
-                    "status": response.status_code,
+                    "method": label,
+                    "path": scope.get("path", ""),
+                    "status": status,
                     "duration_ms": round(seconds * 1e3, 2),
-                    "client": request.client.host if request.client else None,
+                    "client": client[0] if client else None,
                 }
             },
         )
-        response.headers["X-Request-ID"] = request_id
-        return response
-
-    return middleware

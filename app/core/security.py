@@ -12,7 +12,10 @@ import hashlib
 import hmac
 import logging
 import os
+import re
 import secrets
+import stat
+import threading
 import time
 from pathlib import Path
 
@@ -27,6 +30,10 @@ def load_or_create_token(data_dir: Path, configured: str | None) -> str:
         return configured
     path = data_dir / "api_token"
     if path.exists():
+        mode = stat.S_IMODE(path.stat().st_mode)
+        if mode & 0o077:
+            os.chmod(path, 0o600)
+            log.warning("api token file %s was readable by others (mode %o); set to 0600", path, mode)
         token = path.read_text().strip()
         if token:
             log.info("api token read from %s", path)
@@ -55,12 +62,30 @@ def make_session_cookie(token: str, now: float | None = None) -> str:
     return f"{expiry}.{sig}"
 
 
+_COOKIE = re.compile(r"^([0-9]{1,12})\.([0-9a-f]{64})$")  # ASCII digits only: int() of other digits fails
+_revoked: dict[str, int] = {}  # cookie -> expiry, for cookies ended by logout before their time
+_revoked_lock = threading.Lock()
+
+
+def revoke_session_cookie(value: str | None) -> None:
+    """End a browser session now (logout); remembered by this server process until the cookie expires."""
+    match = _COOKIE.match(value or "")
+    if match:
+        with _revoked_lock:
+            now = time.time()
+            for cookie, expiry in list(_revoked.items()):
+                if expiry < now:
+                    del _revoked[cookie]
+            _revoked[value] = int(match.group(1))
+
+
 def session_cookie_valid(value: str | None, token: str, now: float | None = None) -> bool:
-    """True for an unexpired cookie signed with ``token``."""
-    if not value or "." not in value:
+    """True for an unexpired, unrevoked cookie signed with ``token`` (anything malformed is simply invalid)."""
+    match = _COOKIE.match(value or "")
+    if not match:
         return False
-    expiry_text, sig = value.split(".", 1)
-    if not expiry_text.isdigit() or int(expiry_text) < (now or time.time()):
+    expiry_text, sig = match.groups()
+    if int(expiry_text) < (now or time.time()) or value in _revoked:
         return False
     expected = hmac.new(token.encode(), f"session:{expiry_text}".encode(), hashlib.sha256).hexdigest()
     return hmac.compare_digest(sig, expected)

@@ -170,10 +170,10 @@ class Dispatcher:
                 )
                 broken = True
         if broken:
-            # restart the pool; jobs that were running in it go back to the queue
+            # restart the pool; the other jobs running in it are innocent: back to the queue, no attempt spent
             self._kill_pool()
             for job_id in list(self._running):
-                queue.release(self.factory, job_id, self.worker_id, "pool restarted")
+                queue.release(self.factory, job_id, self.worker_id, "pool restarted", count_attempt=False)
                 del self._running[job_id]
             self._pool = self._new_pool()
 

@@ -10,15 +10,17 @@ time is queued again, so a killed server or worker loses nothing.
 
 from __future__ import annotations
 
+import threading
 from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import func, select, text, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import CalibrationJob, utcnow
 
 MAX_ATTEMPTS = 3
+ENQUEUE_LOCK_KEY = 0x5B_CA_1  # advisory lock of the count-and-insert (PostgreSQL)
 
 
 class QueueFull(Exception):
@@ -30,16 +32,29 @@ def queue_length(db: Session) -> int:
     return int(db.scalar(select(func.count()).select_from(CalibrationJob).where(CalibrationJob.status == "queued")))
 
 
+_enqueue_lock = threading.Lock()
+
+
 def enqueue(
     db: Session, session_id: int, actuator_id: int, options: dict[str, Any], queue_limit: int
 ) -> CalibrationJob:
-    """Add a queued job (committed); raises QueueFull beyond ``queue_limit``."""
-    if queue_length(db) >= queue_limit:
-        raise QueueFull
-    job = CalibrationJob(session_id=session_id, actuator_id=actuator_id, status="queued", options=options, attempts=0)
-    db.add(job)
-    db.commit()
-    return job
+    """Add a queued job (committed); raises QueueFull beyond ``queue_limit``.
+
+    The count and the insert are one atomic step: a lock within this process, and for
+    PostgreSQL (several API processes) a transaction-scoped advisory lock as well.
+    """
+    with _enqueue_lock:
+        if db.get_bind().dialect.name == "postgresql":
+            db.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": ENQUEUE_LOCK_KEY})
+        if queue_length(db) >= queue_limit:
+            db.rollback()
+            raise QueueFull
+        job = CalibrationJob(
+            session_id=session_id, actuator_id=actuator_id, status="queued", options=options, attempts=0
+        )
+        db.add(job)
+        db.commit()
+        return job
 
 
 def claim_next(factory: sessionmaker, worker_id: str) -> CalibrationJob | None:
@@ -120,12 +135,17 @@ def finish(
         return bool(n)
 
 
-def release(factory: sessionmaker, job_id: int, worker_id: str, reason: str) -> None:
-    """Give a running job back to the queue (its worker process died), or fail it after MAX_ATTEMPTS."""
+def release(factory: sessionmaker, job_id: int, worker_id: str, reason: str, count_attempt: bool = True) -> None:
+    """Give a running job back to the queue (its worker process died), or fail it after MAX_ATTEMPTS.
+
+    ``count_attempt`` False: the job did nothing wrong (another job's time-out restarted the pool).
+    """
     with factory() as db:
         job = db.get(CalibrationJob, job_id)
         if job is None or job.status != "running" or job.worker_id != worker_id:
             return
+        if not count_attempt:
+            job.attempts = max(0, job.attempts - 1)
         if job.attempts >= MAX_ATTEMPTS:
             job.status, job.finished_at = "failed", utcnow()
             job.error = {
@@ -138,11 +158,24 @@ def release(factory: sessionmaker, job_id: int, worker_id: str, reason: str) -> 
 
 
 def requeue_stale(factory: sessionmaker, lease_s: float, everything: bool = False) -> int:
-    """Queue again running jobs whose heartbeat is older than ``lease_s`` (all of them if ``everything``)."""
+    """Queue again running jobs whose heartbeat is older than ``lease_s`` (all of them if ``everything``).
+
+    A job that has used up its MAX_ATTEMPTS fails instead (it may be what brings its workers down).
+    """
     with factory() as db:
-        stmt = update(CalibrationJob).where(CalibrationJob.status == "running")
+        stale = CalibrationJob.status == "running"
         if not everything:
-            stmt = stmt.where(CalibrationJob.heartbeat_at < utcnow() - timedelta(seconds=lease_s))
-        n = db.execute(stmt.values(status="queued", worker_id=None)).rowcount
+            stale = stale & (CalibrationJob.heartbeat_at < utcnow() - timedelta(seconds=lease_s))
+        db.execute(
+            update(CalibrationJob)
+            .where(stale, CalibrationJob.attempts >= MAX_ATTEMPTS)
+            .values(
+                status="failed",
+                worker_id=None,
+                finished_at=utcnow(),
+                error={"title": "Calibration failed", "detail": f"its worker stopped {MAX_ATTEMPTS} times"},
+            )
+        )
+        n = db.execute(update(CalibrationJob).where(stale).values(status="queued", worker_id=None)).rowcount
         db.commit()
         return int(n)

@@ -8,12 +8,32 @@ from typing import Any
 
 
 def init_worker() -> None:
-    """Process-pool initializer: one BLAS thread per process, imports warmed."""
+    """Process-pool initializer: one BLAS thread per process, exit with the parent, imports warmed."""
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    _exit_with_parent()
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")
     import factors.solver  # noqa: F401  (import cost paid before the first job)
+
+
+def _exit_with_parent() -> None:
+    """A solver process must not outlive the server (kill -9 of the server included).
+
+    A watcher thread notices the re-parenting within a second and exits. (Not PR_SET_PDEATHSIG:
+    it fires when the *thread* that started the process ends, which would kill healthy workers.)
+    """
+    import threading
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def warm_up() -> bool:

@@ -100,6 +100,9 @@ def test_login_index_report(browser, server):
 
 
 def test_report_needs_a_session(browser, server):
+    from selenium.webdriver.support import expected_conditions as ec
+
     browser.delete_all_cookies()
     browser.get(server.url + "/v1/calibrations/1/report")
-    assert "missing or wrong bearer token" in browser.page_source
+    _wait(browser, ec.url_contains("/login"))  # a browser without a session is sent to sign in
+    assert "API token" in browser.page_source

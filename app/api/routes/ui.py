@@ -9,7 +9,14 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app import crud
 from app.api.deps import SessionDep, TokenDep
-from app.core.security import SESSION_COOKIE, SESSION_SECONDS, make_session_cookie, session_cookie_valid, token_matches
+from app.core.security import (
+    SESSION_COOKIE,
+    SESSION_SECONDS,
+    make_session_cookie,
+    revoke_session_cookie,
+    session_cookie_valid,
+    token_matches,
+)
 from app.db.models import CalibrationJob
 
 router = APIRouter(include_in_schema=False)
@@ -67,11 +74,18 @@ def login(request: Request, real: TokenDep, token: str = Form(...)) -> Response:
 
 
 @router.post("/logout")
-def logout() -> Response:
-    """End the browser session."""
+def logout(request: Request) -> Response:
+    """End the browser session (the cookie is revoked on the server, not only deleted in the browser)."""
+    revoke_session_cookie(request.cookies.get(SESSION_COOKIE))
     response = RedirectResponse("/login", status_code=303)
     response.delete_cookie(SESSION_COOKIE)
     return response
+
+
+@router.get("/")
+def root() -> Response:
+    """The browser's start page."""
+    return RedirectResponse("/ui", status_code=307)
 
 
 def _status(job: CalibrationJob) -> str:
