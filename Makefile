@@ -3,18 +3,24 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SERVE_STAMP := $(VENV)/.installed-serve
 
 export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: serve test lint format bench clean
 
-$(STAMP): pyproject.toml
+# serving needs the product only; testing adds the test tools
+$(SERVE_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(SERVE_STAMP)
+
+$(STAMP): pyproject.toml $(SERVE_STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-serve: $(STAMP)
+serve: $(SERVE_STAMP)
 	$(BIN)/subcal serve --host $${SUBCAL_HOST:-127.0.0.1} --port $${SUBCAL_PORT:-8000}
 
 test: $(STAMP)

@@ -28,8 +28,10 @@ from app.cli_files import (
 )
 from app.formats import parse_column_map, rows_from_doc
 from kinematics.errors import InputError
-from kinematics.geometry import get_preset
+from kinematics.geometry import get_preset, workspace_for
+from kinematics.rotations import poses_deg_to_rad
 from kinematics.session import Noise
+from kinematics.simulate import simulate_campaign
 
 NOISE_LEVELS = ("high", "low", "mid")
 EXIT_NOT_USABLE = 3  # the result and report are written, marked not usable
@@ -85,11 +87,12 @@ def truth_document(campaign, scale: float, seed: int) -> dict[str, Any]:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from kinematics.simulate import noise_for_level, simulate_campaign
-
     preset = wrap("--preset", get_preset, args.preset, "preset")
+    noise = wrap("--noise-level", noise_for_level_checked, args.noise_level, args.sigma_reading)
+    poses = None
+    if args.poses:
+        poses = poses_deg_to_rad(wrap(args.poses, rows_from_doc, read_json(args.poses), "poses"))
     try:
-        noise = noise_for_level(args.noise_level, args.sigma_reading)
         campaign = simulate_campaign(
             preset.geometry,
             preset.workspace,
@@ -99,26 +102,70 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             scale=args.scale,
             seed=args.seed,
             impulse_probability=args.impulse_probability,
+            calibration_poses=poses,
+            true_parameters=_truth_parameters(args.truth_in),
         )
     except ValueError as exc:
         raise DocumentError("arguments", "", str(exc)) from None
     meta = {"preset": preset.name, "noise_level": args.noise_level, "sigma_reading": args.sigma_reading}
-    session = campaign.session.to_dict()
-    session["geometry"] = {"preset": preset.name}
-    session["metadata"].update(meta)
-    write_json(session, args.output)
+    frame = _tracker_frame(args)
+    for session, path in ((campaign.session, args.output), (campaign.validation, args.validation)):
+        if path:
+            doc = (frame(session) if frame else session).to_dict()
+            doc["geometry"] = {"preset": preset.name}
+            doc["metadata"].update(meta)
+            write_json(doc, path)
     if args.truth:
         write_json(truth_document(campaign, args.scale, args.seed), args.truth)
-    if args.validation:
-        validation = campaign.validation.to_dict()
-        validation["geometry"] = {"preset": preset.name}
-        validation["metadata"].update(meta)
-        write_json(validation, args.validation)
     note(
-        f"simulated {args.samples} samples of the {preset.name!r} preset (scale {args.scale:g}, {args.noise_level} "
-        f"noise, seed {args.seed})" + (f" -> {args.output}" if args.output not in (None, "-") else "")
+        f"simulated {campaign.session.n_samples} samples of the {preset.name!r} preset (scale {args.scale:g}, "
+        f"{args.noise_level} noise, seed {args.seed}{', tracker frame' if frame else ''})"
+        + (f" -> {args.output}" if args.output not in (None, "-") else "")
     )
     return 0
+
+
+def noise_for_level_checked(level: str, reading: int):
+    """The paper's noise level as 1-sigma noise (InputError for a bad level)."""
+    from kinematics.simulate import noise_for_level
+
+    try:
+        return noise_for_level(level, reading)
+    except ValueError as exc:
+        raise InputError("--noise-level", str(exc)) from None
+
+
+def _truth_parameters(path: str | None):
+    if not path:
+        return None
+    import numpy as np
+
+    doc = read_json(path)
+    try:
+        return np.array([p["value"] for p in doc["parameters"]], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        raise DocumentError(path, "parameters", "not a truth file (write one with subcal simulate --truth)") from None
+
+
+def _tracker_frame(args: argparse.Namespace):
+    """A function mapping a base-frame session to the tracker's view of it, or None."""
+    if not args.tracker_pose:
+        return None
+    from dataclasses import replace
+
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+
+    def pose(text: str, option: str):
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            values = []
+        if len(values) != 6:
+            raise DocumentError(option, "", "expected x,y,z,roll,pitch,yaw in mm and deg")
+        return pose_matrix(poses_deg_to_rad(values))
+
+    X, Y = pose(args.tracker_pose, "--tracker-pose"), pose(args.target_pose, "--target-pose")
+    return lambda s: replace(s, poses=matrix_pose(invert(X) @ pose_matrix(s.poses) @ Y), frame="tracker")
 
 
 def _noise_from_args(args: argparse.Namespace) -> Noise | None:
@@ -236,18 +283,16 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from kinematics.simulate import noise_for_level
-
-    preset = wrap("--preset", get_preset, args.preset, "preset")
-    noise = noise_for_level(args.noise_level, args.sigma_reading)
+    geometry = load_model(args.model) if args.model else wrap("--preset", get_preset, args.preset, "preset").geometry
+    noise = noise_for_level_checked(args.noise_level, args.sigma_reading)
     stroke = None
     if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
         stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
     doc = wrap(
         "arguments",
         services.design,
-        preset.geometry,
-        preset.workspace,
+        geometry,
+        workspace_for(geometry),
         noise,
         args.samples,
         scale=args.scale,

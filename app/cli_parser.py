@@ -41,6 +41,13 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", default="-")
     p.add_argument("--truth", help="write the true parameters and geometry here")
+    p.add_argument("--truth-in", help="simulate this machine again (a --truth file): another campaign of it")
+    p.add_argument("--poses", help='measure at these poses ({"poses": [[6] ...]}, e.g. from subcal design)')
+    p.add_argument(
+        "--tracker-pose",
+        help="write a tracker-frame session: base_T_tracker as x,y,z,roll,pitch,yaw (mm, deg)",
+    )
+    p.add_argument("--target-pose", default="0,0,0,0,0,0", help="with --tracker-pose: platform_T_target")
     p.add_argument("--validation", help="write held-out validation samples here")
     p.set_defaults(fn=commands["simulate"])
 
@@ -92,7 +99,8 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.set_defaults(fn=commands["report"])
 
     p = sub.add_parser("design", help="choose poses that identify the parameters best")
-    p.add_argument("--preset", default="paper")
+    p.add_argument("--preset", default="paper", help="a preset name (or use --model)")
+    p.add_argument("--model", help="Geometry or Result file, or a preset name (overrides --preset)")
     p.add_argument("--samples", type=int, default=50)
     p.add_argument("--scale", type=float, default=1.0, help="workspace scale of the measurable region")
     p.add_argument("--criterion", choices=("d-optimal", "validation"), default="d-optimal")

@@ -83,13 +83,16 @@ def parse_csv_session(
     other columns of the file (timestamps, comments) are then ignored.
     """
     columns = columns or {}
+    text = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n").strip()  # BOM; CR-only exports
+    first = text.split("\n", 1)[0]
+    delimiter = ";" if first.count(";") > first.count(",") else ","  # European exports use ;
     try:
-        rows = list(csv.reader(io.StringIO(text.strip())))
+        rows = list(csv.reader(io.StringIO(text), delimiter=delimiter))
     except csv.Error as exc:
         raise InputError(field or "body", f"unreadable CSV: {exc}") from None
     if not rows:
         raise InputError(field or "body", "empty CSV")
-    header = [h.strip() for h in rows[0]]
+    header = _header(rows[0], columns)
     name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
     euler = all(name_of[c] in header for c in ("roll", "pitch", "yaw"))
     wanted = [*CSV_COLUMNS[:9], *(CSV_COLUMNS[9:] if euler else QUATERNION_COLUMNS)]
@@ -99,9 +102,11 @@ def parse_csv_session(
         raise InputError(
             "header",
             f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles, or a column map); "
-            f"missing {missing}, unknown {extra}",
+            f"missing {missing}, unknown [{', '.join(_did_you_mean(h) for h in extra)}]",
         )
     index = [header.index(name_of[c]) for c in wanted]
+    if delimiter == ";":  # decimal commas go with semicolons
+        rows = [rows[0]] + [[v.replace(",", ".") for v in row] for row in rows[1:]]
     samples = []
     for k, row in enumerate(rows[1:]):
         if len(row) != len(header):
@@ -116,6 +121,27 @@ def parse_csv_session(
             pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
         samples.append({"leg_lengths": values[:6], "pose": pose})
     return Session.from_dict({"geometry": geometry.to_dict(), "noise": noise.to_dict(), "samples": samples})
+
+
+def _did_you_mean(name: str) -> str:
+    import difflib
+
+    match = difflib.get_close_matches(name.lower(), [*CSV_COLUMNS, *QUATERNION_COLUMNS], 1)
+    return f"{name!r} (did you mean {match[0]!r}?)" if match else repr(name)
+
+
+def _header(raw: list[str], columns: dict[str, str]) -> list[str]:
+    """The header, our own column names matched case-insensitively; duplicates refused."""
+    header = [h.strip() for h in raw]
+    mapped = set(columns.values())
+    known = {c.lower(): c for c in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
+    out = [h if h in mapped else known.get(h.lower(), h) for h in header]
+    seen = set()
+    for h in out:
+        if h in seen:
+            raise InputError("header", f"column {h!r} appears twice")
+        seen.add(h)
+    return out
 
 
 def rows_from_doc(doc: Any, key: str = "poses") -> np.ndarray:

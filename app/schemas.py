@@ -198,7 +198,8 @@ class SessionCreate(Strict):
 
 
 class SessionPublic(BaseModel):
-    """A stored session: its parsed document (mm, deg); the body as uploaded is kept beside it."""
+    """A stored session: its parsed, validated document (mm, deg; encoder readings converted, poses as
+    Euler angles). The body as uploaded is kept on the server beside it."""
 
     id: int
     actuator_id: int
@@ -206,9 +207,10 @@ class SessionPublic(BaseModel):
     content_type: str
     created_at: UtcDatetime
     document: dict[str, Any] | None = Field(None, description="the parsed Session document (GET of one session)")
+    warnings: list[str] = Field(default_factory=list, description="the input checks' warnings (upload answer)")
 
     @classmethod
-    def of(cls, stored: Any, with_document: bool) -> SessionPublic:
+    def of(cls, stored: Any, with_document: bool, warnings: list[str] | None = None) -> SessionPublic:
         """The client view of a stored session (its parsed document only when asked)."""
         return cls(
             id=stored.id,
@@ -217,6 +219,7 @@ class SessionPublic(BaseModel):
             content_type=stored.content_type,
             created_at=stored.created_at,
             document=stored.document if with_document else None,
+            warnings=warnings or [],
         )
 
 

@@ -110,6 +110,17 @@ def design(
     return design_document(d)
 
 
+def check_session(session: Session) -> list[str]:
+    """The input checks a calibration runs first, without solving: warnings, or InputError naming field and sample.
+
+    Run at upload, so that a session that cannot calibrate is refused before it is stored.
+    """
+    from factors.checks import check_input
+    from factors.solver import build_problem
+
+    return check_input(build_problem(session, CalibrationOptions()))
+
+
 def calibrate(session: Session, options: CalibrationOptions | None = None) -> CalibrationResult:
     """Calibrate a session (:func:`factors.solver.calibrate`)."""
     from factors.solver import calibrate as solve

@@ -83,6 +83,18 @@ class Workspace:
         return cls(tuple(map(float, mm)), tuple(map(float, deg)))
 
 
+def _check_joint_layout(joints: np.ndarray, field_name: str) -> None:
+    """Refuse coincident joints and joints all on one line: no platform moves on those."""
+    size = max(float(np.max(np.linalg.norm(joints - joints.mean(axis=0), axis=1))), 1e-300)
+    distances = np.linalg.norm(joints[:, None] - joints[None], axis=-1) + np.eye(N_LEGS) * size
+    if distances.min() < 1e-6 * size:
+        i, j = np.unravel_index(np.argmin(distances), distances.shape)
+        raise InputError(f"{field_name}[{max(i, j)}]", f"coincides with {field_name}[{min(i, j)}] (mm)")
+    spread = np.linalg.svd(joints - joints.mean(axis=0), compute_uv=False)
+    if spread[1] < 1e-6 * spread[0]:
+        raise InputError(field_name, "all six joints lie on one line: not a Stewart platform (mm)")
+
+
 def _stroke(value: Any) -> np.ndarray:
     """(6, 2) [min, max] commanded leg lengths (mm) from [min, max] or one pair per leg."""
     arr = np.asarray(value, dtype=float)
@@ -135,6 +147,8 @@ class Geometry:
         if np.any(scales <= 0.5) or np.any(scales >= 2.0):
             raise InputError("length_scales", "must lie in (0.5, 2) (mm of leg per mm commanded)")
         object.__setattr__(self, "length_scales", scales)
+        for name in ("platform_joints", "base_joints"):
+            _check_joint_layout(getattr(self, name), name)
         if self.stroke_mm is not None:
             object.__setattr__(self, "stroke_mm", _stroke(self.stroke_mm))
             self.stroke_mm.setflags(write=False)

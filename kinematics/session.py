@@ -15,6 +15,8 @@ from kinematics.errors import InputError
 from kinematics.geometry import N_LEGS, Geometry
 from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
 
+MIN_SIGMA = 1e-9  # mm or deg
+
 
 @dataclass(frozen=True)
 class Noise:
@@ -31,13 +33,19 @@ class Noise:
     leg_length_mm: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("position_mm", "orientation_deg"):
+        # beyond these bounds no instrument measures a subreflector: a unit mistake or a typo
+        for name, unit, high in (("position_mm", "mm", 1e3), ("orientation_deg", "deg", 90.0)):
             value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise InputError(f"noise.{name}", f"must be a positive 1-sigma value, got {value}")
-        if not np.isfinite(self.leg_length_mm) or self.leg_length_mm < 0:
+            if not np.isfinite(value) or not MIN_SIGMA <= value <= high:
+                raise InputError(
+                    f"noise.{name}", f"must be a 1-sigma value in [{MIN_SIGMA:g}, {high:g}] {unit}, got {value}"
+                )
+        if not np.isfinite(self.leg_length_mm) or not (
+            self.leg_length_mm == 0 or MIN_SIGMA <= self.leg_length_mm <= 1e3
+        ):
             raise InputError(
-                "noise.leg_length_mm", f"must be a non-negative 1-sigma value in mm, got {self.leg_length_mm}"
+                "noise.leg_length_mm",
+                f"must be 0 or a 1-sigma value in [{MIN_SIGMA:g}, 1000] mm, got {self.leg_length_mm}",
             )
 
     @property

@@ -142,6 +142,7 @@ def simulate_campaign(
     parameter_range_mm: float = 1.0,
     validation_scale: float | None = None,
     calibration_poses: np.ndarray | None = None,
+    true_parameters: np.ndarray | None = None,
 ) -> SimulatedCampaign:
     """Simulate one trial of the accuracy protocol (docs/formats.md).
 
@@ -159,6 +160,8 @@ def simulate_campaign(
             1 gives the "calibrate small, validate full" extrapolation case).
         calibration_poses: (N, 6) poses (mm, rad) to measure instead of a Latin
             hypercube (e.g. a designed set); ``n_samples`` is then ignored.
+        true_parameters: (42,) the machine to simulate (mm), e.g. another campaign of a
+            machine simulated before; default drawn from the seed.
 
     Returns:
         A :class:`SimulatedCampaign`.
@@ -169,6 +172,8 @@ def simulate_campaign(
         raise ValueError(f"scale: must be in (0, 10], got {scale}")
     rng = np.random.default_rng(seed)
     theta = rng.uniform(-parameter_range_mm, parameter_range_mm, N_PARAMS)
+    if true_parameters is not None:  # drawn all the same, so that the rest of the draws do not shift
+        theta = np.asarray(true_parameters, dtype=float)
     truth = nominal.with_parameters(theta)
     cal_poses = reachable_poses(nominal, workspace, n_samples, scale, rng, truth)
     if calibration_poses is not None:

@@ -20,6 +20,7 @@ from app.db.models import Actuator, CalibrationJob, MeasurementSession
 from app.jobs.interactive import InteractivePool
 from app.schemas import Id
 from factors.result import CalibrationResult
+from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 
 
@@ -56,6 +57,31 @@ def require_token(request: Request, token: TokenDep) -> None:
         # a browser navigating without a session: to the login page, not a JSON 401
         raise HTTPException(303, "sign in first", headers={"Location": "/login"})
     raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
+
+
+_ALLOWED_QUERY: dict[int, frozenset[str]] = {}
+
+
+def _query_names(dependant) -> set[str]:
+    """Query parameter names a route declares, its dependencies' included."""
+    names = {p.alias for p in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _query_names(sub)
+    return names
+
+
+def reject_unknown_query(request: Request) -> None:
+    """Unknown query parameters are refused, as unknown JSON fields are (a typo must not pass silently)."""
+    route = request.scope.get("route")
+    if route is None or not request.query_params:
+        return
+    allowed = _ALLOWED_QUERY.get(id(route))
+    if allowed is None:
+        allowed = frozenset(_query_names(route.dependant))
+        _ALLOWED_QUERY[id(route)] = allowed
+    extra = sorted(set(request.query_params) - allowed)
+    if extra:
+        raise InputError(extra[0], f"unknown query parameter; this route takes {sorted(allowed) or 'none'}")
 
 
 def wake_dispatcher(request: Request):

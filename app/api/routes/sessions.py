@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from app import crud
+from app import crud, services
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
 from app.api.problems import validation_input_error
 from app.formats import parse_column_map, parse_csv_session, sanitize
@@ -43,6 +43,12 @@ def parse_session_json(text: str, default_geometry: Geometry, max_samples: int) 
     if len(body.samples) > max_samples:
         raise InputError("samples", f"{len(body.samples)} samples exceed the limit of {max_samples}")
     return Session.from_dict(body.model_dump(mode="json", exclude_unset=True), default_geometry=default_geometry)
+
+
+def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
+    """Parse a body and run the calibration's input checks on it (refused before anything is stored)."""
+    session = parse(*args)
+    return session, services.check_session(session)
 
 
 def parse_session_csv(text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int) -> Session:
@@ -80,7 +86,7 @@ async def upload_session(
         raise HTTPException(415, f"content type {content_type!r}: send application/json or text/csv")
     body = await request.body()
     try:
-        text = body.decode("utf-8")
+        text = body.decode("utf-8-sig")  # a BOM is accepted
     except UnicodeDecodeError:
         raise InputError("body", "must be UTF-8 text") from None
     if not text.strip():
@@ -93,9 +99,13 @@ async def upload_session(
                 "position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)"
             )
         noise = Noise(position_mm, orientation_deg, leg_length_mm)
-        session = await run_in_threadpool(parse_session_csv, text, geometry, noise, columns, settings.max_samples)
+        session, warnings = await run_in_threadpool(
+            parse_and_check, parse_session_csv, text, geometry, noise, columns, settings.max_samples
+        )
     else:
-        session = await run_in_threadpool(parse_session_json, text, geometry, settings.max_samples)
+        session, warnings = await run_in_threadpool(
+            parse_and_check, parse_session_json, text, geometry, settings.max_samples
+        )
     stored = await run_in_threadpool(
         crud.create_session,
         db,
@@ -105,7 +115,7 @@ async def upload_session(
         sanitize(session.to_dict()),
         session.n_samples,
     )
-    return SessionPublic.of(stored, with_document=False)
+    return SessionPublic.of(stored, with_document=False, warnings=warnings)
 
 
 @router.get("/sessions/{session_id}", response_model=SessionPublic)
