@@ -50,14 +50,17 @@ def _cmd_presets(args: argparse.Namespace) -> int:
 def _cmd_ik(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     poses = wrap(args.poses, rows_from_doc, read_json(args.poses), "poses")
-    write_json(wrap(args.poses, services.inverse_kinematics, model, poses), args.output)
+    doc = wrap(args.poses, services.inverse_kinematics, model, poses, allow_outside_limits=args.allow_outside_limits)
+    write_json(doc, args.output)
     return 0
 
 
 def _cmd_fk(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     lengths = wrap(args.leg_lengths, rows_from_doc, read_json(args.leg_lengths), "leg_lengths")
-    doc = wrap(args.leg_lengths, services.forward_kinematics, model, lengths)
+    doc = wrap(
+        args.leg_lengths, services.forward_kinematics, model, lengths, allow_outside_limits=args.allow_outside_limits
+    )
     write_json(doc, args.output)
     bad = [k for k, ok in enumerate(doc["converged"]) if not ok]
     if bad:
@@ -316,6 +319,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from app.export import export_model
+
+    result = load_result(args.result)
+    text, _ = wrap("--format", export_model, result, args.format)
+    write_text(text, args.output)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     # The benchmarks are not part of the product: run them as their own module.
     command = [sys.executable, "-m", "benchmarks", *args.bench_args]
@@ -352,6 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
             "report": _cmd_report,
             "design": _cmd_design,
             "compare": _cmd_compare,
+            "export": _cmd_export,
             "bench": _cmd_bench,
             "serve": _cmd_serve,
             "worker": _cmd_worker,

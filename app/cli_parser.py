@@ -21,12 +21,14 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p = sub.add_parser("ik", help="inverse kinematics: poses (mm, deg) -> leg lengths (mm)")
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--poses", required=True, help='{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
+    p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["ik"])
 
     p = sub.add_parser("fk", help="forward kinematics: leg lengths (mm) -> poses (mm, deg)")
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--leg-lengths", required=True, help='{"leg_lengths": [[l1, ..., l6], ...]}')
+    p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["fk"])
 
@@ -118,6 +120,12 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("b", help="later Result")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["compare"])
+
+    p = sub.add_parser("export", help="the calibrated model for a control system: json, csv or yaml (with sigmas)")
+    p.add_argument("result")
+    p.add_argument("--format", choices=("json", "csv", "yaml"), default="json")
+    p.add_argument("-o", "--output", default="-")
+    p.set_defaults(fn=commands["export"])
 
     p = sub.add_parser(
         "bench",

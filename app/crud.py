@@ -126,3 +126,10 @@ def result_summary(job: CalibrationJob) -> tuple[bool | None, float | None]:
     result = job.result or {}
     validation = result.get("validation") or {}
     return result.get("converged"), (validation.get("position_mm") or {}).get("mean")
+
+
+def store_result(db: Session, job: CalibrationJob, result: dict[str, Any]) -> CalibrationJob:
+    """Replace a job's stored result (a validation added to it), committed."""
+    job.result = result
+    db.commit()
+    return job

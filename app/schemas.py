@@ -278,31 +278,6 @@ class CalibrationSummary(BaseModel):
     validation_position_mm: float | None = None
 
 
-class PosesIn(Strict):
-    """Poses for inverse kinematics (mm, deg)."""
-
-    poses: list[Vector6] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
-
-
-class LegLengthsOut(BaseModel):
-    """Commanded leg lengths (mm)."""
-
-    leg_lengths: list[list[float]]
-
-
-class LegLengthsIn(Strict):
-    """Leg lengths for forward kinematics (mm)."""
-
-    leg_lengths: list[Vector6] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
-
-
-class PosesOut(BaseModel):
-    """Poses (mm, deg); null where no pose reaches the leg lengths."""
-
-    poses: list[list[float] | None]
-    converged: list[bool]
-
-
 class PresetPublic(BaseModel):
     """A geometry preset and its workspace (mm, deg)."""
 
@@ -318,71 +293,3 @@ class Health(BaseModel):
     status: Literal["ok", "degraded"]
     version: str
     database: str
-
-
-class DesignCreate(Strict):
-    """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
-
-    samples: int = Field(50, ge=7, le=200)
-    scale: float = Field(1.0, ge=1e-3, le=2, description="workspace scale of the measurable region")
-    criterion: Literal["d-optimal", "validation"] = "d-optimal"
-    noise: NoiseDoc | None = Field(None, description="default: the paper's mid level, +- read as 3 sigma")
-    stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")
-    candidates: int = Field(2000, ge=50, le=3000)
-    seed: int = Field(0, ge=0, le=2**32 - 1)
-
-
-class DesignPublic(BaseModel):
-    """A designed pose set (mm, deg), the document ``subcal ik --poses`` reads."""
-
-    poses: list[list[float]]
-    criterion: str
-    log_det_information: float
-    predicted_rms_position_error_mm: float
-    candidates: int
-    exchanges: int
-
-
-class DriftParameter(BaseModel):
-    """One parameter's change between two calibrations (mm)."""
-
-    name: str
-    a: float
-    b: float
-    difference: float
-    std: float
-    z: float
-    significant: bool
-
-
-class DriftPublic(BaseModel):
-    """Drift between two calibrations of one actuator."""
-
-    from_calibration: int
-    to_calibration: int
-    mahalanobis: float
-    mahalanobis_squared: float
-    dof: int
-    p_value: float
-    changed: bool
-    z_threshold: float
-    significant: list[str]
-    parameters: list[DriftParameter]
-
-
-class RegistrationCreate(Strict):
-    """Body of ``POST /v1/calibrations/{id}/registrations``: a tracker-frame session of the moved tracker."""
-
-    session_id: int = Field(ge=1, le=MAX_ID, description="a stored tracker-frame session (6 poses or more)")
-    estimate_target: bool = Field(False, description="also re-estimate platform_T_target")
-
-
-class ReregistrationPublic(BaseModel):
-    """The tracker's new registration, the model fixed, and the held-out accuracy through it."""
-
-    registration: dict[str, Any]
-    leg_rms_before_mm: float | None
-    leg_rms_after_mm: float
-    rejected_components: int
-    estimated_target: bool
-    validation: dict[str, Any] = Field(description="measured-basis validation of the session through it")

@@ -36,40 +36,64 @@ def presets() -> list[dict[str, Any]]:
     ]
 
 
-def inverse_kinematics(model: Geometry, poses_deg: np.ndarray, field: str = "poses") -> dict[str, Any]:
-    """``{"leg_lengths": [[6] ...]}`` (mm) that put ``model`` at poses (N, 6; mm, deg).
+def inverse_kinematics(
+    model: Geometry, poses_deg: np.ndarray, field: str = "poses", allow_outside_limits: bool = False
+) -> dict[str, Any]:
+    """``{"leg_lengths": [[6] ...]}`` (mm) that put ``model`` at poses (N, 6; mm, deg): commands for hardware.
+
+    Poses outside the declared workspace and legs outside the declared stroke are refused, naming
+    the pose, the axis or leg and the limit; without declared limits, clearly impossible requests
+    (legs <= 0, a pose more than 1 m from home) are refused and the answer says no limits are set.
+    ``allow_outside_limits`` skips the declared limits (for experts; logged).
 
     Raises:
-        InputError: naming the pose whose legs overflow.
+        InputError: naming the pose (``poses[k]``), the leg or axis, and the limit.
     """
     from kinematics.inverse import leg_lengths
+    from kinematics.limits import check_command
 
+    poses = poses_deg_to_rad(poses_deg)
     with np.errstate(all="ignore"):
-        lengths = leg_lengths(model, poses_deg_to_rad(poses_deg))
-    bad = np.flatnonzero(~np.all(np.isfinite(lengths), axis=1))
-    if bad.size:
-        raise InputError(f"{field}[{bad[0]}]", "values too large: the leg lengths overflow (mm, deg expected)")
-    return {"leg_lengths": lengths.tolist()}
+        lengths = leg_lengths(model, poses)
+    check_command(model, poses, lengths, field, allow_outside_limits)
+    return {"leg_lengths": lengths.tolist(), **_limits_note(model, allow_outside_limits)}
 
 
-def forward_kinematics(model: Geometry, lengths_mm: np.ndarray, field: str = "leg_lengths") -> dict[str, Any]:
+def forward_kinematics(
+    model: Geometry, lengths_mm: np.ndarray, field: str = "leg_lengths", allow_outside_limits: bool = False
+) -> dict[str, Any]:
     """``{"poses": [[6] | null ...], "converged": [...]}`` (mm, deg) the model reaches with the legs (N, 6; mm).
 
+    Legs outside the declared stroke (or <= 0) are refused, and so are poses outside the declared
+    workspace, unless ``allow_outside_limits``.
+
     Raises:
-        InputError: for non-positive leg lengths.
+        InputError: naming the row, the leg or axis, and the limit.
     """
     from kinematics.forward import forward_kinematics as fk
+    from kinematics.limits import check_command
 
     if np.any(lengths_mm <= 0):
         k = int(np.argmax(np.any(lengths_mm <= 0, axis=1)))
         raise InputError(f"{field}[{k}]", "leg lengths must be positive (mm)")
     with np.errstate(all="ignore"):
         result = fk(model, lengths_mm)
+    reached = np.where(result.converged[:, None], result.poses, model.home_pose)
+    check_command(model, reached, lengths_mm, field, allow_outside_limits)
     poses = poses_rad_to_deg(result.poses)
     return {
         "poses": [p.tolist() if ok else None for p, ok in zip(poses, result.converged, strict=True)],
         "converged": result.converged.tolist(),
+        **_limits_note(model, allow_outside_limits),
     }
+
+
+def _limits_note(model: Geometry, allowed: bool) -> dict[str, Any]:
+    if allowed:
+        return {"limits": "not checked (allow_outside_limits)"}
+    if model.stroke_mm is None and model.workspace is None:
+        return {"limits": "none declared for this actuator: only impossible requests were refused"}
+    return {"limits": "checked against the declared stroke and workspace"}
 
 
 def design(
@@ -108,6 +132,28 @@ def design(
         field, _, message = str(exc).partition(": ")
         raise InputError(field, message) from None
     return design_document(d)
+
+
+def same_geometry(a: Geometry, b: Geometry) -> bool:
+    """Whether two geometries describe the same nominal actuator (joints, offsets, scales, limits)."""
+
+    def close(x, y) -> bool:
+        if x is None or y is None:
+            return x is None and y is None
+        return bool(np.allclose(x, y, rtol=0, atol=1e-9))
+
+    same_workspace = (a.workspace is None) == (b.workspace is None) and (
+        a.workspace is None or close(a.workspace.half_range, b.workspace.half_range)
+    )
+    return (
+        close(a.platform_joints, b.platform_joints)
+        and close(a.base_joints, b.base_joints)
+        and close(a.length_offsets, b.length_offsets)
+        and close(a.length_scales, b.length_scales)
+        and close(a.home_height, b.home_height)
+        and close(a.stroke_mm, b.stroke_mm)
+        and same_workspace
+    )
 
 
 def check_session(session: Session) -> list[str]:

@@ -71,15 +71,25 @@ class ErrorSummary:
 
 @dataclass(frozen=True)
 class MeasuredErrors:
-    """FK of the measured legs against the measured poses: a summary (None if nothing converged)."""
+    """FK of the measured legs against the measured poses: a summary (None if nothing converged).
+
+    Attributes:
+        per_sample_position_mm, per_sample_orientation_deg: each sample's errors (NaN where unreachable).
+    """
 
     summary: ErrorSummary | None
     unreachable_samples: tuple[int, ...] = ()
+    per_sample_position_mm: tuple[float, ...] = ()
+    per_sample_orientation_deg: tuple[float, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """The summary's fields plus ``unreachable_samples``."""
+        """The summary's fields, ``unreachable_samples`` and ``per_sample`` errors."""
         out = self.summary.to_dict() if self.summary else {}
-        return {**out, "unreachable_samples": list(self.unreachable_samples)}
+        per_sample = {
+            "position_mm": list(self.per_sample_position_mm),
+            "orientation_deg": list(self.per_sample_orientation_deg),
+        }
+        return {**out, "unreachable_samples": list(self.unreachable_samples), "per_sample": per_sample}
 
     @classmethod
     def from_dict(cls, doc: Any, where: str) -> MeasuredErrors:
@@ -87,7 +97,17 @@ class MeasuredErrors:
         if not isinstance(doc, dict):
             raise InputError(where, "expected an object")
         summary = ErrorSummary.from_dict(doc, where) if "position_mm" in doc else None
-        return cls(summary, tuple(int(i) for i in doc.get("unreachable_samples", [])))
+        per = doc.get("per_sample") or {}
+
+        def values(key: str) -> tuple[float, ...]:
+            return tuple(float("nan") if v is None else float(v) for v in per.get(key, []))
+
+        return cls(
+            summary,
+            tuple(int(i) for i in doc.get("unreachable_samples", [])),
+            values("position_mm"),
+            values("orientation_deg"),
+        )
 
 
 @dataclass(frozen=True)
@@ -144,7 +164,12 @@ def measured_errors(model: Geometry, session: Session) -> MeasuredErrors:
     fk = forward_kinematics(model, session.leg_lengths, initial=session.poses)
     pos, ang = pose_errors(fk.poses, session.poses)
     summary = ErrorSummary.of(pos[fk.converged], ang[fk.converged]) if fk.converged.any() else None
-    return MeasuredErrors(summary, tuple(int(i) for i in np.flatnonzero(~fk.converged)))
+    return MeasuredErrors(
+        summary,
+        tuple(int(i) for i in np.flatnonzero(~fk.converged)),
+        tuple(float(v) for v in pos),
+        tuple(float(v) for v in np.rad2deg(ang)),
+    )
 
 
 def to_base_frame(session: Session, registration: Registration | None) -> Session:

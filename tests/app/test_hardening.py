@@ -260,7 +260,7 @@ def test_12_private_files_security_headers_and_logout(srv, tmp_path):
         ),
         (lambda d: d.__setitem__("noise", {"position_mm": 1e-300, "orientation_deg": 0.001}), "noise.position_mm"),
         (lambda d: d.__setitem__("noise", {"position_mm": 1e300, "orientation_deg": 0.001}), "noise.position_mm"),
-        (lambda d: d.__setitem__("geometry", {**PAPER.geometry.to_dict(), "stroke_mm": [650, 660]}), "samples["),
+        (lambda d: d.__setitem__("geometry", {**PAPER.geometry.to_dict(), "stroke_mm": [650, 660]}), "geometry"),
         (
             lambda d: d.__setitem__(
                 "geometry", {**PAPER.geometry.to_dict(), "base_joints": [PAPER.geometry.base_joints[0].tolist()] * 6}
@@ -277,6 +277,17 @@ def test_13_sessions_that_cannot_calibrate_are_refused_at_upload(srv, actuator, 
         r = _upload(c, actuator, doc)
         assert r.status_code == 422 and r.json()["field"].startswith(field), r.text
         assert len(c.get(f"/v1/actuators/{actuator}/sessions").json()) == before  # nothing stored
+
+
+def test_13_legs_outside_the_actuators_stroke_are_refused_at_upload(srv):
+    with srv.client() as c:
+        geometry = {**PAPER.geometry.to_dict(), "stroke_mm": [600, 700]}
+        a = c.post("/v1/actuators", json={"name": "short stroke", "geometry": geometry}).json()["id"]
+        doc = _doc()
+        del doc["geometry"]  # the actuator's
+        r = _upload(c, a, doc)
+        assert r.status_code == 422 and "outside its declared stroke [600, 700]" in r.json()["detail"], r.text
+        assert r.json()["field"].startswith("samples[")
 
 
 def test_14_csv_and_query_strictness_and_field_paths(srv, actuator):

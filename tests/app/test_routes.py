@@ -147,3 +147,52 @@ def test_ui_overview_uses_a_fixed_number_of_queries(client, campaign):
         event.remove(engine, "before_cursor_execute", listener)
     assert len(rows) == 4 and all(n == 1 for _, n, _ in rows)
     assert len(statements) == 3  # actuators, session counts, latest calibrations: not one per actuator
+
+
+def _succeeded(client, campaign, name):
+    from app.db.models import CalibrationJob
+    from app.formats import sanitize
+
+    a = client.post("/v1/actuators", json={"name": name, "geometry": "paper"}).json()["id"]
+    sid = client.post(f"/v1/actuators/{a}/sessions", json=campaign.session.to_dict()).json()["id"]
+    job_id = client.post(f"/v1/sessions/{sid}/calibrations").json()["id"]
+    result = calibrate(campaign.session)
+    with client.app.state.sessionmaker() as db:
+        job = db.get(CalibrationJob, job_id)
+        job.status, job.result = "succeeded", sanitize(result.to_dict())
+        db.commit()
+    return a, job_id, result
+
+
+def test_operator_routes_safe_ik_validation_export_and_geometry_consistency(client, campaign):
+    import yaml
+
+    a, job_id, result = _succeeded(client, campaign, "operator")
+    # a session whose geometry differs from its actuator's is refused, nothing stored
+    other = campaign.session.to_dict()
+    other["geometry"] = {**other["geometry"], "home_height": 570.0}
+    r = client.post(f"/v1/actuators/{a}/sessions", json=other)
+    assert r.status_code == 422 and r.json()["field"] == "geometry" and "new actuator" in r.json()["detail"]
+    # IK refuses a pose in metres, naming the pose and the limit; experts may override
+    ik = f"/v1/calibrations/{job_id}/inverse-kinematics"
+    r = client.post(ik, json={"poses": [[0, 0, 564.124, 0, 0, 0], [0, 0, 0.564, 0, 0, 0]]})
+    assert r.status_code == 422 and r.json()["field"] == "poses[1]" and "workspace +-50 mm" in r.json()["detail"]
+    r = client.post(ik, json={"poses": [[0, 0, 0.564, 0, 0, 0]], "allow_outside_limits": True})
+    assert r.status_code == 200 and "not checked" in r.json()["limits"]
+    # a held-out session validates the calibration; the figures are stored with it
+    held = client.post(f"/v1/actuators/{a}/sessions", json=campaign.validation.to_dict()).json()["id"]
+    v = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": held}).json()
+    assert v["basis"] == "measured" and len(v["measured"]["model"]["per_sample"]["position_mm"]) == 30
+    # measured basis: includes the held-out poses' own noise and 5 % impulses; the nominal is 20x worse
+    assert 20 * v["position_mm"]["mean"] < v["nominal"]["position_mm"]["mean"]
+    history = client.get(f"/v1/actuators/{a}/calibrations").json()
+    assert history[0]["validation_position_mm"] == pytest.approx(v["position_mm"]["mean"])
+    # the model for control systems
+    doc = client.get(f"/v1/calibrations/{job_id}/model").json()
+    np.testing.assert_allclose(doc["base_joints"], result.model.base_joints.tolist())
+    csv_text = client.get(f"/v1/calibrations/{job_id}/model", params={"format": "csv"}).text
+    assert csv_text.splitlines()[0].startswith("leg,px_mm") and len(csv_text.splitlines()) == 7
+    legs = yaml.safe_load(client.get(f"/v1/calibrations/{job_id}/model", params={"format": "yaml"}).text)
+    leg3 = legs["subcal_model"]["legs"][2]
+    assert leg3["length_offset_sigma_mm"] == pytest.approx(result.std[3 * 7 - 4])  # dl3
+    assert client.get(f"/v1/calibrations/{job_id}/model", params={"format": "xml"}).status_code == 422

@@ -287,3 +287,55 @@ def test_quality_gate_and_tracker_reregistration_over_http(server, paper):
         assert doc["leg_rms_before_mm"] > 10 > 0.1 > doc["leg_rms_after_mm"]
         assert doc["validation"]["position_mm"]["mean"] < 0.05
         assert c.post(f"/v1/calibrations/{job['id']}/registrations", json={"session_id": 999999}).status_code == 404
+
+
+def test_python_client_runs_a_campaign_against_the_live_server(server, paper):
+    from app.client import Subcal, SubcalError
+    from tests.local_server import TOKEN
+
+    camp = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid", 3), n_samples=40, seed=44)
+    with Subcal(server.url, TOKEN) as api:
+        assert api.health()["status"] == "ok"
+        actuator = api.create_actuator("client campaign", "paper")["id"]
+        session = api.upload_session(actuator, camp.session.to_dict())["id"]
+        job = api.calibrate(session, {"method": "robust"}, wait=True, timeout=120)
+        assert job["status"] == "succeeded" and job["result"]["quality"]["usable"]
+        legs = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])
+        back = api.forward_kinematics(job["id"], legs)
+        np.testing.assert_allclose(back["poses"][0], [0, 0, 564.124, 0, 0, 0], atol=1e-8)
+        held = api.upload_session(actuator, camp.validation.to_dict())["id"]
+        assert api.validate(job["id"], held)["basis"] == "measured"
+        assert api.history(actuator)[0]["validation_position_mm"] is not None
+        assert "subcal_model" in api.model(job["id"], "yaml")
+        assert "<html" in api.report(job["id"]).lower()
+        try:
+            api.inverse_kinematics(job["id"], [[0, 0, 0.564, 0, 0, 0]])
+        except SubcalError as exc:
+            assert exc.status == 422 and exc.field == "poses[0]" and "workspace" in exc.detail
+        else:
+            raise AssertionError("a pose in metres was commanded")
+    with Subcal(server.url, "wrong-token") as bad:
+        try:
+            bad.actuators()
+        except SubcalError as exc:
+            assert exc.status == 401
+        else:
+            raise AssertionError("a wrong token was accepted")
+
+
+def test_python_client_retries_a_full_queue(tmp_path):
+    """503 with Retry-After is retried (here against a stub transport that is full twice)."""
+    import httpx
+
+    from app.client import Subcal
+
+    answers = iter([503, 503, 202])
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        status = next(answers)
+        if status == 503:
+            return httpx.Response(503, headers={"Retry-After": "0"}, json={"title": "Queue full", "detail": "x"})
+        return httpx.Response(202, json={"id": 5, "status": "queued", "url": "/v1/calibrations/5"})
+
+    with Subcal("http://stub", "t", backoff_s=0.01, transport=httpx.MockTransport(handler)) as api:
+        assert api.calibrate(1, wait=False)["id"] == 5

@@ -61,3 +61,15 @@ def test_different_nominals_are_refused(paper):
         compare(a, b)
     with pytest.raises(InputError, match="not a calibration Result"):
         compare(CalibrationResult.from_dict({"x": 1}), a)
+
+
+def test_a_slipped_leg_3_encoder_is_attributed_to_leg_3(paper):
+    theta = np.random.default_rng(4).uniform(-1, 1, 42)
+    moved = theta.copy()
+    moved[2 * 7 + 3] += 0.2  # dl3
+    d = compare(_result(paper, theta, 320), _result(paper, moved, 321)).to_dict()
+    assert d["changed"] and d["attribution"]["leg"] == 3 and d["attribution"]["explains"], d["attribution"]
+    assert abs(d["attribution"]["change"]["dl3"] - 0.2) < 3 * d["attribution"]["std"]["dl3"]
+    assert d["command_change"]["position_mm"]["mean"] > 3 * d["command_change"]["position_mm"]["noise_mean"]
+    same = compare(_result(paper, theta, 330), _result(paper, theta, 331)).to_dict()
+    assert not same["attribution"]["explains"] or not same["changed"]

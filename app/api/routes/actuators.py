@@ -8,14 +8,16 @@ from fastapi import APIRouter, HTTPException, Query
 
 from app import crud, services
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep
+from app.operation_schemas import (
+    DesignCreate,
+    DesignPublic,
+    DriftPublic,
+)
 from app.schemas import (
     MAX_ID,
     ActuatorCreate,
     ActuatorPublic,
     CalibrationSummary,
-    DesignCreate,
-    DesignPublic,
-    DriftPublic,
     SessionPublic,
     geometry_document,
 )
@@ -65,11 +67,13 @@ def drift(
     from_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="earlier calibration")] = None,
     to_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="later calibration")] = None,
 ) -> DriftPublic:
-    """Has the actuator changed? Compares two succeeded calibrations (default: the last two)."""
+    """Has the actuator changed? Compares two succeeded calibrations (default: the last two of different sessions)."""
     done = {job.id: job for job in crud.succeeded_calibrations(db, actuator.id)}
     order = list(done)
     to_id = to_id if to_id is not None else (order[0] if order else None)
-    from_id = from_id if from_id is not None else (order[1] if len(order) > 1 else None)
+    if from_id is None and to_id in done:  # not a re-run of the same session with other options
+        earlier = [j for j in order if j < to_id and done[j].session_id != done[to_id].session_id]
+        from_id = earlier[0] if earlier else None
     if from_id is None or to_id is None:
         raise HTTPException(409, "drift needs two succeeded calibrations of this actuator")
     for cid in (from_id, to_id):

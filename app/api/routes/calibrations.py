@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Body, HTTPException, Response
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
 
 from app import crud, services
@@ -17,15 +19,18 @@ from app.api.deps import (
 )
 from app.formats import sanitize
 from app.jobs.queue import enqueue
-from app.schemas import (
-    CalibrationAccepted,
-    CalibrationPublic,
+from app.operation_schemas import (
     LegLengthsIn,
     LegLengthsOut,
     PosesIn,
     PosesOut,
     RegistrationCreate,
     ReregistrationPublic,
+    ValidationCreate,
+)
+from app.schemas import (
+    CalibrationAccepted,
+    CalibrationPublic,
 )
 from factors.options import CalibrationOptions
 from kinematics.errors import InputError
@@ -88,7 +93,7 @@ def inverse_kinematics(calibration: SucceededCalibrationDep, body: PosesIn, sett
     import numpy as np
 
     poses = np.array(_rows(body.poses, "poses", settings.max_samples), dtype=float)
-    return services.inverse_kinematics(calibration.model, poses)
+    return services.inverse_kinematics(calibration.model, poses, allow_outside_limits=body.allow_outside_limits)
 
 
 @router.post("/calibrations/{calibration_id}/forward-kinematics", response_model=PosesOut)
@@ -97,7 +102,48 @@ def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn,
     import numpy as np
 
     lengths = np.array(_rows(body.leg_lengths, "leg_lengths", settings.max_samples), dtype=float)
-    return services.forward_kinematics(calibration.model, lengths)
+    return services.forward_kinematics(calibration.model, lengths, allow_outside_limits=body.allow_outside_limits)
+
+
+@router.get(
+    "/calibrations/{calibration_id}/model",
+    responses={200: {"content": {"application/json": {}, "text/csv": {}, "application/yaml": {}}}},
+)
+def model(
+    calibration: SucceededCalibrationDep,
+    format: Annotated[Literal["json", "csv", "yaml"], Query(description="json, csv or yaml (with sigmas)")] = "json",
+) -> Response:
+    """The calibrated model for a control system (docs/formats.md; CSV and YAML carry the 1-sigma values)."""
+    from app.export import export_model
+
+    text, media_type = export_model(calibration.result, format)
+    return Response(text, media_type=media_type)
+
+
+def _held_out(db, calibration, session_id: int):
+    from kinematics.session import Session
+
+    stored = crud.get_session(db, session_id)
+    if stored is None or stored.actuator_id != calibration.job.actuator_id:
+        raise HTTPException(404, f"session {session_id} is not a session of this calibration's actuator")
+    return Session.from_dict(stored.document)
+
+
+@router.post("/calibrations/{calibration_id}/validations", response_model=dict[str, Any])
+def validate(calibration: SucceededCalibrationDep, body: ValidationCreate, db: SessionDep) -> dict:
+    """Accuracy on a held-out session (measured basis: FK of its legs against its poses, the nominal beside it,
+    per-sample errors), stored with the calibration: its report, history and UI show it from then on.
+
+    Tracker-frame sessions from another campaign: ``reregister`` re-fits the tracker's pose first.
+    """
+    session = _held_out(db, calibration, body.session_id)
+    result = calibration.result
+    if body.reregister:
+        result = services.reregistered(result, session)
+    validation = services.validate(result, session)
+    stored = calibration.result.with_validation(validation)
+    crud.store_result(db, calibration.job, sanitize(stored.to_dict()))
+    return sanitize({**validation.to_dict(), "session_id": body.session_id, "reregistered": body.reregister})
 
 
 @router.post("/calibrations/{calibration_id}/registrations", response_model=ReregistrationPublic)
@@ -106,12 +152,7 @@ def reregister(calibration: SucceededCalibrationDep, body: RegistrationCreate, d
 
     Answers the registration (not stored) and the session's measured-basis validation through it.
     """
-    from kinematics.session import Session
-
-    stored = crud.get_session(db, body.session_id)
-    if stored is None or stored.actuator_id != calibration.job.actuator_id:
-        raise HTTPException(404, f"session {body.session_id} is not a session of this calibration's actuator")
-    session = Session.from_dict(stored.document)
+    session = _held_out(db, calibration, body.session_id)
     result = calibration.result
     fit = services.reregister(result, session, body.estimate_target)
     moved = services.reregistered(result, session, body.estimate_target)

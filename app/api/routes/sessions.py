@@ -48,6 +48,14 @@ def parse_session_json(text: str, default_geometry: Geometry, max_samples: int) 
 def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
     """Parse a body and run the calibration's input checks on it (refused before anything is stored)."""
     session = parse(*args)
+    geometry = args[1]  # the actuator's
+    if not services.same_geometry(session.geometry, geometry):
+        raise InputError(
+            "geometry",
+            "differs from the actuator's nominal geometry: a changed actuator is a new actuator (register it "
+            "under a new name, e.g. with a revision suffix), so that its calibrations and drift stay comparable; "
+            "or leave geometry out to use the actuator's",
+        )
     return session, services.check_session(session)
 
 

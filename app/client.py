@@ -1,0 +1,217 @@
+"""A Python client of the subcal REST API for control software (httpx).
+
+    from app.client import Subcal
+
+    with Subcal("http://subcal:8000", token) as api:
+        actuator = api.create_actuator("QTT subreflector", "paper")["id"]
+        session = api.upload_session(actuator, session_document)["id"]
+        job = api.calibrate(session, wait=True, timeout=120)
+        legs = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])
+
+Units are mm and deg. Every call sends the bearer token; a 503 (queue full) is
+retried after its ``Retry-After`` (with exponential backoff, ``retries`` times);
+any other error is raised as :class:`SubcalError` carrying the problem
+document's status, title, detail and field.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import httpx
+
+
+class SubcalError(Exception):
+    """An error answer of the API (an RFC 9457 problem document)."""
+
+    def __init__(self, status: int, title: str, detail: str, field: str | None = None):
+        self.status, self.title, self.detail, self.field = status, title, detail, field
+        super().__init__(f"{status} {title}: {detail}")
+
+
+class CalibrationTimeout(SubcalError):
+    """The calibration did not end within the time the caller waited."""
+
+
+class Subcal:
+    """The API's calls as methods (see the module docstring)."""
+
+    def __init__(
+        self,
+        base_url: str,
+        token: str,
+        timeout_s: float = 60.0,
+        retries: int = 5,
+        backoff_s: float = 0.5,
+        transport: httpx.BaseTransport | None = None,
+    ):
+        self.retries, self.backoff_s = retries, backoff_s
+        self._http = httpx.Client(
+            base_url=base_url.rstrip("/"),
+            headers={"Authorization": f"Bearer {token}"},
+            timeout=timeout_s,
+            transport=transport,
+        )
+
+    def __enter__(self) -> Subcal:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the connection pool."""
+        self._http.close()
+
+    # --- transport --------------------------------------------------------------------------------
+    def _request(self, method: str, path: str, **kwargs) -> httpx.Response:
+        delay = self.backoff_s
+        for attempt in range(self.retries + 1):
+            response = self._http.request(method, path, **kwargs)
+            if response.status_code != 503 or attempt == self.retries:
+                break
+            wait = float(response.headers.get("retry-after", delay))
+            time.sleep(min(max(wait, delay), 60.0))
+            delay *= 2
+        if response.status_code >= 400:
+            raise _error(response)
+        return response
+
+    def _json(self, method: str, path: str, **kwargs) -> Any:
+        return self._request(method, path, **kwargs).json()
+
+    # --- resources ---------------------------------------------------------------------------------
+    def health(self) -> dict:
+        """Liveness and database status (no token needed)."""
+        return self._json("GET", "/health")
+
+    def presets(self) -> list[dict]:
+        """Geometry presets with their workspaces."""
+        return self._json("GET", "/v1/presets")
+
+    def create_actuator(self, name: str, geometry: dict | str, priors: dict | None = None) -> dict:
+        """Register an actuator (a Geometry document or a preset name; tolerance priors, 1 sigma)."""
+        body: dict[str, Any] = {"name": name, "geometry": geometry}
+        if priors:
+            body["priors"] = priors
+        return self._json("POST", "/v1/actuators", json=body)
+
+    def actuators(self, limit: int = 100, offset: int = 0) -> list[dict]:
+        """Actuators, oldest first."""
+        return self._json("GET", "/v1/actuators", params={"limit": limit, "offset": offset})
+
+    def actuator(self, actuator_id: int) -> dict:
+        """One actuator."""
+        return self._json("GET", f"/v1/actuators/{actuator_id}")
+
+    def upload_session(self, actuator_id: int, session: dict) -> dict:
+        """Upload a Session document (its warnings are in the answer)."""
+        return self._json("POST", f"/v1/actuators/{actuator_id}/sessions", json=session)
+
+    def upload_csv(self, actuator_id: int, text: str, position_mm: float, orientation_deg: float, **query) -> dict:
+        """Upload a CSV session with its 1-sigma noise (and e.g. ``columns=`` for a tracker export)."""
+        params = {"position_mm": position_mm, "orientation_deg": orientation_deg, **query}
+        return self._json(
+            "POST",
+            f"/v1/actuators/{actuator_id}/sessions",
+            content=text.encode(),
+            params=params,
+            headers={"content-type": "text/csv"},
+        )
+
+    def sessions(self, actuator_id: int) -> list[dict]:
+        """An actuator's sessions, newest first."""
+        return self._json("GET", f"/v1/actuators/{actuator_id}/sessions")
+
+    def session(self, session_id: int) -> dict:
+        """A stored session with its parsed document."""
+        return self._json("GET", f"/v1/sessions/{session_id}")
+
+    def calibrate(
+        self,
+        session_id: int,
+        options: dict | None = None,
+        wait: bool = True,
+        timeout: float = 600.0,
+        poll_s: float = 0.2,
+    ) -> dict:
+        """Queue a calibration; with ``wait`` poll until it ends and return the job (``status``, ``result``).
+
+        Raises:
+            CalibrationTimeout: still not ended after ``timeout`` seconds.
+        """
+        job = self._json("POST", f"/v1/sessions/{session_id}/calibrations", json=options or {})
+        if not wait:
+            return job
+        deadline = time.monotonic() + timeout
+        while True:
+            doc = self.calibration(job["id"])
+            if doc["status"] in ("succeeded", "failed"):
+                return doc
+            if time.monotonic() > deadline:
+                raise CalibrationTimeout(408, "Timeout", f"calibration {job['id']} still {doc['status']}")
+            time.sleep(poll_s)
+
+    def calibration(self, calibration_id: int) -> dict:
+        """A calibration job and, once ended, its result."""
+        return self._json("GET", f"/v1/calibrations/{calibration_id}")
+
+    def history(self, actuator_id: int) -> list[dict]:
+        """An actuator's calibrations, newest first."""
+        return self._json("GET", f"/v1/actuators/{actuator_id}/calibrations")
+
+    def report(self, calibration_id: int) -> str:
+        """The HTML report."""
+        return self._request("GET", f"/v1/calibrations/{calibration_id}/report").text
+
+    def model(self, calibration_id: int, format: str = "json") -> str:
+        """The calibrated model for a control system: ``json``, ``csv`` or ``yaml`` (with sigmas)."""
+        return self._request("GET", f"/v1/calibrations/{calibration_id}/model", params={"format": format}).text
+
+    def inverse_kinematics(
+        self, calibration_id: int, poses: list[list[float]], allow_outside_limits: bool = False
+    ) -> list[list[float]]:
+        """Leg commands (mm) for poses (mm, deg), checked against the declared stroke and workspace."""
+        body = {"poses": poses, "allow_outside_limits": allow_outside_limits}
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/inverse-kinematics", json=body)["leg_lengths"]
+
+    def forward_kinematics(self, calibration_id: int, leg_lengths: list[list[float]]) -> dict:
+        """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm)."""
+        body = {"leg_lengths": leg_lengths}
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/forward-kinematics", json=body)
+
+    def validate(self, calibration_id: int, session_id: int, reregister: bool = False) -> dict:
+        """Accuracy on a held-out session, stored with the calibration."""
+        body = {"session_id": session_id, "reregister": reregister}
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/validations", json=body)
+
+    def register(self, calibration_id: int, session_id: int, estimate_target: bool = False) -> dict:
+        """Re-register a moved tracker on a new tracker-frame session, the model fixed."""
+        body = {"session_id": session_id, "estimate_target": estimate_target}
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/registrations", json=body)
+
+    def drift(self, actuator_id: int, from_id: int | None = None, to_id: int | None = None) -> dict:
+        """Drift between two calibrations (default: the last two of different sessions)."""
+        params = {k: v for k, v in (("from_id", from_id), ("to_id", to_id)) if v is not None}
+        return self._json("GET", f"/v1/actuators/{actuator_id}/drift", params=params)
+
+    def design(self, actuator_id: int, samples: int = 50, scale: float = 1.0, **options) -> dict:
+        """A pose set worth measuring (mm, deg)."""
+        body = {"samples": samples, "scale": scale, **options}
+        return self._json("POST", f"/v1/actuators/{actuator_id}/designs", json=body)
+
+
+def _error(response: httpx.Response) -> SubcalError:
+    try:
+        doc = response.json()
+    except ValueError:
+        doc = {}
+    if not isinstance(doc, dict):
+        doc = {}
+    return SubcalError(
+        response.status_code,
+        str(doc.get("title", response.reason_phrase)),
+        str(doc.get("detail", response.text[:200])),
+        doc.get("field"),
+    )

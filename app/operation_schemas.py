@@ -1,0 +1,117 @@
+"""Schemas of the operations on a calibration or actuator: kinematics, design, drift, registration, validation."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from app.schemas import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, NoiseDoc, Strict, Vector6
+
+
+class PosesIn(Strict):
+    """Poses for inverse kinematics (mm, deg)."""
+
+    poses: list[Vector6] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
+    allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
+
+
+class LegLengthsOut(BaseModel):
+    """Commanded leg lengths (mm)."""
+
+    leg_lengths: list[list[float]]
+    limits: str = Field(description="which limits were checked")
+
+
+class LegLengthsIn(Strict):
+    """Leg lengths for forward kinematics (mm)."""
+
+    leg_lengths: list[Vector6] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
+    allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
+
+
+class PosesOut(BaseModel):
+    """Poses (mm, deg); null where no pose reaches the leg lengths."""
+
+    poses: list[list[float] | None]
+    converged: list[bool]
+    limits: str = Field(description="which limits were checked")
+
+
+class DesignCreate(Strict):
+    """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
+
+    samples: int = Field(50, ge=7, le=200)
+    scale: float = Field(1.0, ge=1e-3, le=2, description="workspace scale of the measurable region")
+    criterion: Literal["d-optimal", "validation"] = "d-optimal"
+    noise: NoiseDoc | None = Field(None, description="default: the paper's mid level, +- read as 3 sigma")
+    stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")
+    candidates: int = Field(2000, ge=50, le=3000)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+
+
+class DesignPublic(BaseModel):
+    """A designed pose set (mm, deg), the document ``subcal ik --poses`` reads."""
+
+    poses: list[list[float]]
+    criterion: str
+    log_det_information: float
+    predicted_rms_position_error_mm: float
+    candidates: int
+    exchanges: int
+
+
+class DriftParameter(BaseModel):
+    """One parameter's change between two calibrations (mm)."""
+
+    name: str
+    a: float
+    b: float
+    difference: float
+    std: float
+    z: float
+    significant: bool
+
+
+class DriftPublic(BaseModel):
+    """Drift between two calibrations of one actuator."""
+
+    from_calibration: int
+    to_calibration: int
+    mahalanobis: float
+    mahalanobis_squared: float
+    dof: int
+    p_value: float
+    changed: bool
+    z_threshold: float
+    significant: list[str]
+    parameters: list[DriftParameter]
+    attribution: dict[str, Any] | None = Field(None, description="the leg whose offset explains the change best")
+    legs: list[dict[str, Any]] = Field(default_factory=list, description="per-leg likelihood-ratio tests")
+    directions: list[dict[str, Any]] = Field(default_factory=list, description="best-determined combinations")
+    command_change: dict[str, Any] | None = Field(None, description="the change as command error over the workspace")
+
+
+class RegistrationCreate(Strict):
+    """Body of ``POST /v1/calibrations/{id}/registrations``: a tracker-frame session of the moved tracker."""
+
+    session_id: int = Field(ge=1, le=MAX_ID, description="a stored tracker-frame session (6 poses or more)")
+    estimate_target: bool = Field(False, description="also re-estimate platform_T_target")
+
+
+class ReregistrationPublic(BaseModel):
+    """The tracker's new registration, the model fixed, and the held-out accuracy through it."""
+
+    registration: dict[str, Any]
+    leg_rms_before_mm: float | None
+    leg_rms_after_mm: float
+    rejected_components: int
+    estimated_target: bool
+    validation: dict[str, Any] = Field(description="measured-basis validation of the session through it")
+
+
+class ValidationCreate(Strict):
+    """Body of ``POST /v1/calibrations/{id}/validations``: a held-out session of the same actuator."""
+
+    session_id: int = Field(ge=1, le=MAX_ID, description="a stored session with held-out poses")
+    reregister: bool = Field(False, description="tracker frame: re-fit the tracker's pose first (a new campaign)")

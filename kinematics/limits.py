@@ -1,0 +1,87 @@
+"""What may be commanded: the declared stroke and workspace of an actuator, and what is never possible.
+
+Anything that produces leg lengths for hardware checks them here. With limits
+declared on the geometry (``stroke_mm``, ``workspace``), a pose outside the
+workspace or a leg outside its stroke is refused; with none declared only the
+clearly impossible is (legs <= 0 or not finite, a pose more than ``MAX_OFFSET_MM``
+from home). Errors name the row (``poses[k]``), the axis or leg and the limit.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from kinematics.errors import InputError
+from kinematics.geometry import Geometry
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+MAX_OFFSET_MM = 1000.0
+log = logging.getLogger("subcal.limits")
+
+
+def check_command(
+    model: Geometry, poses: np.ndarray, lengths: np.ndarray, field: str, allow_outside_limits: bool = False
+) -> None:
+    """Refuse commands outside the declared limits (poses (N, 6) mm, rad; lengths (N, 6) mm).
+
+    Raises:
+        InputError: for the first offending row.
+    """
+    bad = np.flatnonzero(~np.all(np.isfinite(lengths), axis=1) | np.any(lengths <= 0, axis=1))
+    if bad.size:
+        raise InputError(f"{field}[{bad[0]}]", "no leg lengths command this: they overflow or are not positive (mm)")
+    if allow_outside_limits:
+        if model.stroke_mm is not None or model.workspace is not None:
+            log.warning("commands computed outside the declared limits (allow_outside_limits) for %d rows", len(poses))
+        return
+    offset = poses - model.home_pose
+    if model.workspace is not None:
+        half = model.workspace.half_range
+        outside = np.abs(offset) > half * (1 + 1e-9)
+        if outside.any():
+            k, a = (int(v) for v in np.argwhere(outside)[0])
+            unit, scale = ("mm", 1.0) if a < 3 else ("deg", np.rad2deg(1.0))
+            raise InputError(
+                f"{field}[{k}]",
+                f"{AXES[a]} is {offset[k, a] * scale:+.3f} {unit} from home, outside the declared workspace "
+                f"+-{half[a] * scale:g} {unit} (allow_outside_limits overrides)",
+            )
+    if model.stroke_mm is not None:
+        low, high = model.stroke_mm[:, 0], model.stroke_mm[:, 1]
+        outside = (lengths < low) | (lengths > high)
+        if outside.any():
+            k, i = (int(v) for v in np.argwhere(outside)[0])
+            raise InputError(
+                f"{field}[{k}]",
+                f"leg {i + 1} would be {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] "
+                "mm (allow_outside_limits overrides)",
+            )
+    if model.workspace is None and model.stroke_mm is None:
+        far = np.flatnonzero(np.linalg.norm(offset[:, :3], axis=1) > MAX_OFFSET_MM)
+        if far.size:
+            k = int(far[0])
+            raise InputError(
+                f"{field}[{k}]",
+                f"is {np.linalg.norm(offset[k, :3]):.0f} mm from home: no actuator of this kind goes there (mm "
+                "expected; no stroke or workspace is declared for this actuator)",
+            )
+
+
+def commanded_leg_lengths(model: Geometry, poses: np.ndarray, allow_outside_limits: bool = False) -> np.ndarray:
+    """(N, 6) leg commands (mm) for poses (N, 6; mm, rad), checked against the declared limits.
+
+    The library's entry point for commands that go to hardware (``leg_lengths`` itself is the
+    unchecked kinematics the estimator uses).
+
+    Raises:
+        InputError: naming the pose, the axis or leg, and the limit (see :func:`check_command`).
+    """
+    from kinematics.inverse import leg_lengths
+
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    with np.errstate(all="ignore"):
+        lengths = leg_lengths(model, poses)
+    check_command(model, poses, lengths, "poses", allow_outside_limits)
+    return lengths
