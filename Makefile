@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SERVE_STAMP := $(VENV)/.installed-serve
+TOOLS := .venv-tools
+TOOLS_STAMP := $(TOOLS)/.installed
 
 export OPENBLAS_NUM_THREADS ?= 1
 
@@ -20,10 +22,16 @@ $(STAMP): pyproject.toml $(SERVE_STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# the client generator for tests/app/test_generated_client.py, apart from the service's httpx
+$(TOOLS_STAMP): requirements-tools.txt
+	test -x $(TOOLS)/bin/python || $(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/python -m pip install --quiet -r requirements-tools.txt
+	touch $(TOOLS_STAMP)
+
 serve: $(SERVE_STAMP)
 	$(BIN)/subcal serve --host $${SUBCAL_HOST:-127.0.0.1} --port $${SUBCAL_PORT:-8000}
 
-test: $(STAMP)
+test: $(STAMP) $(TOOLS_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest
@@ -40,4 +48,4 @@ bench: $(STAMP)
 	$(BIN)/subcal bench kinematics --markdown BENCHMARKS.md
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(TOOLS) build *.egg-info

@@ -226,7 +226,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         result = result.with_validation(wrap(args.validation, services.validate, result, validation, truth))
     write_json(result.to_dict(), args.output)
     if args.report:
-        write_text(services.report_html(result), args.report)
+        context = {"session": args.session, "metadata": session.metadata}
+        write_text(services.report_html(result, None, context), args.report)
     for warning in result.warnings:
         note(f"warning: {warning}")
     rejected = int((result.weights == 0).sum())

@@ -108,13 +108,17 @@ def succeeded_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob
 
 
 def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | None:
-    """The newest succeeded calibration of the same actuator before ``job``, or None."""
+    """The newest succeeded calibration of the same actuator before ``job`` from another session, or None.
+
+    Another session: a re-run of the same measurements with other options is not a drift baseline.
+    """
     return db.scalar(
         select(CalibrationJob)
         .where(
             CalibrationJob.actuator_id == job.actuator_id,
             CalibrationJob.status == "succeeded",
             CalibrationJob.id < job.id,
+            CalibrationJob.session_id != job.session_id,
         )
         .order_by(CalibrationJob.id.desc())
         .limit(1)

@@ -6,6 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
+from app.result_schemas import RegistrationPublic, ValidationPublic
 from app.schemas import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, NoiseDoc, Strict, Vector6
 
 
@@ -102,12 +103,12 @@ class RegistrationCreate(Strict):
 class ReregistrationPublic(BaseModel):
     """The tracker's new registration, the model fixed, and the held-out accuracy through it."""
 
-    registration: dict[str, Any]
+    registration: RegistrationPublic
     leg_rms_before_mm: float | None
     leg_rms_after_mm: float
     rejected_components: int
     estimated_target: bool
-    validation: dict[str, Any] = Field(description="measured-basis validation of the session through it")
+    validation: ValidationPublic = Field(description="measured-basis validation of the session through it")
 
 
 class ValidationCreate(Strict):

@@ -1,245 +1,221 @@
-"""Self-contained HTML report of a calibration Result (figures inline as PNG).
+"""Self-contained HTML report of a calibration result (Jinja2 template, figures inline as PNG).
 
-Figures: parameter estimates with 2-sigma bars, correlation heat map,
-per-sample whitened residuals with outliers marked, singular values, and the
-predicted position/orientation uncertainty over the workspace. Units mm, deg.
+The first screen answers: which actuator and session, when and with what
+instrument, usable or not and why, accuracy before and after, which samples to
+re-measure, and whether the actuator drifted since the previous calibration.
+The figures and the detailed lists follow (the lists collapsed). Units mm, deg.
 """
 
 from __future__ import annotations
 
 import base64
-import html
+import csv
 import io
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from jinja2 import Environment, FileSystemLoader, select_autoescape
 
-from factors.result import CalibrationResult
-from factors.robust import OUTLIER_NORM_6D
-from kinematics.bound import expected_validation_errors
-from kinematics.geometry import Geometry, workspace_for
-from kinematics.simulate import latin_hypercube_poses
+from app import report_figures as figs
+from factors.result import POSE_COMPONENTS, CalibrationResult
 
-
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+_env = Environment(loader=FileSystemLoader(TEMPLATES), autoescape=select_autoescape(["html"]))
 
 
-def _figure_parameters(names: list[str], values: np.ndarray, std: np.ndarray) -> str:
-    fig, ax = plt.subplots(figsize=(11, 3.2))
-    mm = np.array([not n.startswith("ds") for n in names])
-    x = np.arange(values.size)
-    ax.errorbar(x[mm], values[mm], yerr=2 * std[mm], fmt="o", ms=3, capsize=2)
-    ax.axhline(0, color="0.6", lw=0.8)
-    ax.set_xticks(x, names, rotation=90, fontsize=7)
-    ax.set_ylabel("estimate +- 2 sigma (mm)")
-    if not mm.all():  # scale errors, dimensionless: on their own axis, in ppm
-        twin = ax.twinx()
-        twin.errorbar(x[~mm], 1e6 * values[~mm], yerr=2e6 * std[~mm], fmt="s", ms=3, capsize=2, color="tab:orange")
-        twin.set_ylabel("ds +- 2 sigma (ppm)", color="tab:orange")
-    ax.set_title("Parameter estimates")
-    return _png(fig)
+MAX_METADATA_ROWS = 12
 
 
-def _figure_correlation(names: list[str], cov: np.ndarray) -> str:
-    s = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
-    corr = cov / np.outer(s, s)
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    im = ax.imshow(corr, cmap="RdBu_r", vmin=-1, vmax=1)
-    step = len(names) // 6
-    ticks = range(0, len(names), step)
-    ax.set_xticks(ticks, [names[i] for i in ticks], rotation=90, fontsize=7)
-    ax.set_yticks(ticks, [names[i] for i in ticks], fontsize=7)
-    fig.colorbar(im, ax=ax, label="correlation")
-    ax.set_title("Parameter correlation")
-    return _png(fig)
+@dataclass
+class ReportContext:
+    """What the report says about where the result came from (all optional).
 
+    Attributes:
+        actuator: the actuator's name.
+        session: the session's name or id.
+        date: when the calibration ran (text).
+        metadata: the session's metadata (instrument, elevation, temperature, ...).
+    """
 
-def _figure_residuals(result: CalibrationResult) -> str:
-    norms = np.linalg.norm(result.whitened_residuals, axis=1)
-    outlier = result.outliers
-    fig, ax = plt.subplots(figsize=(11, 3))
-    idx = np.arange(norms.size)
-    ax.bar(idx[~outlier], norms[~outlier], color="tab:blue", label="inlier")
-    ax.bar(idx[outlier], norms[outlier], color="tab:red", label="outlier")
-    ax.axhline(OUTLIER_NORM_6D, color="tab:red", ls="--", lw=0.8, label="99.9 % chi(6)")
-    if np.nanmax(norms) > 20 * OUTLIER_NORM_6D:
-        ax.set_yscale("log")
-    ax.set_xlabel("sample")
-    ax.set_ylabel("whitened residual norm")
-    ax.legend(fontsize=8)
-    ax.set_title("Per-sample residuals")
-    return _png(fig)
-
-
-def _figure_singular_values(sv: list[float]) -> str:
-    fig, ax = plt.subplots(figsize=(5.5, 3))
-    ax.semilogy(np.arange(1, len(sv) + 1), np.clip(np.asarray(sv, dtype=float), 1e-17, None), "o-", ms=3)
-    ax.set_xlabel("index")
-    ax.set_ylabel("relative singular value")
-    ax.set_title("Identifiability (column-scaled Jacobian)")
-    return _png(fig)
-
-
-def _figure_uncertainty(model: Geometry, cov: np.ndarray) -> str:
-    ws = workspace_for(model)
-    poses = latin_hypercube_poses(ws, model.home_pose, 300, 1.0, np.random.default_rng(0))
-    pos, ang = expected_validation_errors(model, poses, cov, n_draws=1000)
-    dist = np.linalg.norm(poses[:, :3] - model.home_pose[:3], axis=1)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
-    axes[0].scatter(dist, pos * 1e3, s=8)
-    axes[0].set_ylabel("expected position error (um)")
-    axes[1].scatter(dist, np.rad2deg(ang) * 1e3, s=8, color="tab:orange")
-    axes[1].set_ylabel("expected orientation error (mdeg)")
-    for ax in axes:
-        ax.set_xlabel("distance of the pose from home (mm)")
-    fig.suptitle("Predicted command accuracy over the workspace (from the covariance)")
-    return _png(fig)
+    actuator: str | None = None
+    session: str | None = None
+    date: str | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
-    if value is None:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "-"
     if isinstance(value, float):
         return f"{value:.{digits}g}"
-    return html.escape(str(value))
+    return str(value)
 
 
-def _drift_section(result: CalibrationResult, previous: CalibrationResult | None) -> str:
-    if previous is None:
-        return ""
-    from factors.drift import compare
-
-    d = compare(previous, result).to_dict()
-    verdict = "changed" if d["changed"] else "no significant change"
-    rows = "".join(
-        f"<tr><td>{html.escape(p['name'])}</td><td>{p['difference']:+.4f}</td><td>{p['std']:.4f}</td>"
-        f"<td>{p['z']:+.2f}</td></tr>"
-        for p in sorted(d["parameters"], key=lambda p: -abs(p["z"]))[:10]
-    )
-    return (
-        f"<h2>Drift since the previous calibration</h2><p><b>{verdict}</b>: Mahalanobis distance "
-        f"{d['mahalanobis']:.2f} over {d['dof']} dof (p = {d['p_value']:.3g}); parameters beyond |z| = "
-        f"{d['z_threshold']:.2f}: {html.escape(', '.join(d['significant']) or 'none')}.</p>"
-        "<table><tr><th>parameter</th><th>change (mm)</th><th>std (mm)</th><th>z</th></tr>" + rows + "</table>"
-    )
+def _data_url(text: str, media_type: str) -> str:
+    return f"data:{media_type};base64," + base64.b64encode(text.encode()).decode()
 
 
-def _verdict(result: CalibrationResult) -> str:
-    """The usable / not usable banner at the top of the report."""
-    if result.usable:
-        return '<p class="ok"><b>Usable</b>: the quality gate passed.</p>'
-    reasons = "".join(f"<li>{html.escape(r)}</li>" for r in result.quality.reasons)
-    banner = "<p><b>NOT USABLE</b>: do not command the actuator with this model.</p>"
-    return f'<div class="warn" id="verdict">{banner}<ul>{reasons}</ul></div>'
+def _csv(header: list[str], rows: list[list[Any]]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return out.getvalue()
 
 
-def _figure_list(result: CalibrationResult) -> list[tuple[str, str]]:
-    """(title, data URL) of the report's figures."""
-    names, cov, ident = list(result.names), result.covariance, result.identifiability
-    figures = [
-        ("Parameters", _figure_parameters(names, result.theta, result.std)),
-        ("Residuals", _figure_residuals(result)),
-    ]
-    if np.all(np.isfinite(cov)):
-        figures.append(("Correlation", _figure_correlation(names, cov)))
-        if result.layout.n_params == result.layout.n_kinematic:  # the pose sensitivity is the kinematic model's
-            figures.append(("Predicted uncertainty", _figure_uncertainty(result.model, cov)))
-    if ident.get("singular_values"):
-        figures.append(("Singular values", _figure_singular_values(ident["singular_values"])))
-    return figures
-
-
-def _summary_rows(result: CalibrationResult) -> list[tuple[str, Any]]:
-    """(label, value) rows of the summary table."""
-    ident = result.identifiability
-    rows = [
-        ("method", result.options.method),
-        ("converged", result.converged),
-        ("LM iterations", result.iterations),
-        ("final error", result.final_error),
-        ("variance factor", result.variance_factor),
-        ("samples", result.weights.shape[0]),
-        ("outlier samples", int(result.outliers.sum())),
-        ("rank", ident.get("rank")),
-        ("condition number", ident.get("condition_number")),
-    ]
-    reg = result.registration.to_dict() if result.registration else None
-    if reg:
-        rows += [
-            ("base_T_tracker (mm, deg)", " ".join(f"{v:.4f}" for v in reg["base_T_tracker"])),
-            ("platform_T_target (mm, deg)", " ".join(f"{v:.4f}" for v in reg["platform_T_target"])),
-            ("gauge", reg["gauge"]),
-        ]
+def _accuracy(result: CalibrationResult) -> list[tuple[str, str, str]]:
+    """Rows of the before / after table: validation when present, else leg misfit and prediction."""
+    rows = []
     val = result.validation
     if val is not None and val.model is not None:
-        rows += [
+        basis = "true machine" if val.basis == "truth" else "held-out measurements"
+        nominal = val.nominal
+        rows.append(
             (
-                f"validation position mean / max (mm, {val.basis})",
+                f"command position error, mean / max (mm, {basis})",
+                f"{_fmt(nominal.position_mean_mm)} / {_fmt(nominal.position_max_mm)}" if nominal else "-",
                 f"{_fmt(val.model.position_mean_mm)} / {_fmt(val.model.position_max_mm)}",
-            ),
+            )
+        )
+        rows.append(
             (
-                f"validation orientation mean / max (deg, {val.basis})",
+                f"command orientation error, mean / max (deg, {basis})",
+                f"{_fmt(nominal.orientation_mean_deg)} / {_fmt(nominal.orientation_max_deg)}" if nominal else "-",
                 f"{_fmt(val.model.orientation_mean_deg)} / {_fmt(val.model.orientation_max_deg)}",
-            ),
-        ]
-        if val.nominal is not None:
-            rows.append(("nominal model position mean (mm)", _fmt(val.nominal.position_mean_mm)))
+            )
+        )
+    kept = result.weights.min(axis=1) > 0  # samples with every component kept
+    after = float(np.sqrt(np.mean(result.leg_residuals_mm[kept] ** 2))) if kept.any() else float("nan")
+    before = "-"
+    if result.poses is not None and kept.any():
+        from kinematics.inverse import leg_lengths
+
+        # the nominal's misfit: the calibrated residual plus the change of the model's legs
+        change = leg_lengths(result.model, result.poses) - leg_lengths(result.nominal, result.poses)
+        before = _fmt(float(np.sqrt(np.mean((result.leg_residuals_mm + change)[kept] ** 2))))
+    rows.append(("leg misfit on the calibration samples, RMS of clean samples (mm)", before, _fmt(after)))
+    predicted = result.predicted_command_error_mm()
+    if predicted is not None:
+        rows.append(("predicted command position error over the workspace (mm)", "-", _fmt(predicted)))
     return rows
 
 
-def render_report(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
-    """HTML text of the report of a result, with a drift section against ``previous``
-    (an earlier result of the same actuator) when given."""
-    names = list(result.names)
-    values, std, ident = result.theta, result.std, result.identifiability
-    figures = _figure_list(result)
-    rows = _summary_rows(result)
-    summary = "".join(f"<tr><th>{html.escape(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in rows)
-    warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.warnings)
-    corr = "".join(
-        f"<li>{html.escape(c['a'])} / {html.escape(c['b'])}: r = {c['r']:+.3f}</li>"
-        for c in result.correlation_warnings()
+def _facts(result: CalibrationResult, context: ReportContext) -> list[tuple[str, str]]:
+    meta = context.metadata or {}
+    rows = [
+        ("method", result.options.method),
+        ("converged", f"{result.converged} ({_iterations_text(result)})"),
+        ("parameters", f"{result.n_params}, rank {result.identifiability.get('rank', '-')}"),
+        ("variance factor", _fmt(result.variance_factor)),
+    ]
+    if result.noise is not None:
+        ratio = ", ".join(f"{g} {r:.2f}x" for g, r in result.noise.ratios().items())
+        rows.append(("noise: estimated / declared", ratio if result.noise.learned else "declared (not learned)"))
+    scalars = [(k, v) for k, v in meta.items() if isinstance(v, str | int | float | bool)]
+    for key, value in scalars[:MAX_METADATA_ROWS]:  # instrument and conditions, as the session declared them
+        rows.append((str(key).replace("_", " "), _fmt(value)))
+    if result.registration is not None:
+        reg = result.registration.to_dict()
+        rows.append(("base_T_tracker (mm, deg)", " ".join(f"{v:.3f}" for v in reg["base_T_tracker"])))
+    return rows
+
+
+def _drift(result: CalibrationResult, previous: CalibrationResult | None) -> tuple[str, str, list]:
+    if previous is None:
+        return "no previous calibration to compare with.", "", []
+    from factors.drift import compare
+
+    try:
+        d = compare(previous, result).to_dict()
+    except Exception as exc:  # a model of another shape: say so rather than fail the report
+        return f"not comparable ({exc}).", "", []
+    verdict = "changed" if d["changed"] else "no significant change"
+    attribution = d.get("attribution") or {}
+    where = ""
+    if d["changed"] and attribution.get("explains"):
+        change = ", ".join(f"{k} {v:+.4f} mm" for k, v in attribution["change"].items())
+        where = f"; explained by leg {attribution['leg']} ({change})"
+    command = d.get("command_change") or {}
+    moved = command.get("position_mm", {})
+    detail = (
+        f"Mahalanobis distance {d['mahalanobis']:.2f} over {d['dof']} dof ({_p_text(d['p_value'])}); parameters "
+        f"beyond |z| = {d['z_threshold']:.2f}: {', '.join(d['significant']) or 'none'}; commanded poses move by "
+        f"{_fmt(moved.get('mean'))} mm on average (noise alone: {_fmt(moved.get('noise_mean'))} mm)."
     )
-    params = "".join(
-        f"<tr><td>{html.escape(n)}</td><td>{_fmt(float(v))}</td><td>{_fmt(float(sd))}</td></tr>"
-        for n, v, sd in zip(names, values, std, strict=True)
+    rows = sorted(d["parameters"], key=lambda p: -abs(p["z"]))[:10]
+    return f"{verdict} ({_p_text(d['p_value'])}){where}.", detail, rows  # Jinja reads p.name from the dicts
+
+
+def _figures(result: CalibrationResult) -> list[tuple[str, str]]:
+    names, cov, ident = list(result.names), result.covariance, result.identifiability
+    out = [
+        ("Residuals per axis against pose index", figs.figure_residuals(result, "index")),
+    ]
+    if np.all(np.isfinite(result.distances_mm)):
+        out.append(("Residuals per axis against distance from home", figs.figure_residuals(result, "distance")))
+    if np.all(np.isfinite(cov)) and result.layout.n_params == result.layout.n_kinematic:
+        out.append(("Predicted command accuracy over the workspace", figs.figure_uncertainty(result.model, cov)))
+    out.append(("Parameter estimates +- 2 sigma", figs.figure_parameters(names, result.theta, result.std)))
+    if np.all(np.isfinite(cov)):
+        out.append(("Parameter correlation", figs.figure_correlation(names, cov)))
+    if ident.get("singular_values"):
+        out.append(("Identifiability", figs.figure_singular_values(ident["singular_values"])))
+    return out
+
+
+def render_report(
+    result: CalibrationResult, previous: CalibrationResult | None = None, context: ReportContext | None = None
+) -> str:
+    """HTML text of the report of a result; ``previous`` (an earlier result of the same actuator) adds drift."""
+    from factors.identifiability import describe_direction
+
+    context = context or ReportContext()
+    title = " / ".join(p for p in (context.actuator, context.session) if p) or "calibration"
+    subtitle = ", ".join(p for p in (context.date, str(context.metadata.get("instrument", "")) or None) if p)
+    drift_verdict, drift_detail, drift_rows = _drift(result, previous)
+    rejected = result.weights == 0
+    remeasure = [int(i) for i in np.flatnonzero(rejected.sum(axis=1) >= 3)]
+    gate = result.quality
+    parameters = [[name, float(v), float(s)] for name, v, s in zip(result.names, result.theta, result.std, strict=True)]
+    residual_rows = [
+        [n, *result.leg_residuals_mm[n].tolist(), *result.whitened_residuals[n].tolist(), *result.weights[n].tolist()]
+        for n in range(result.weights.shape[0])
+    ]
+    header = ["sample", *(f"leg{i}_mm" for i in range(1, 7))]
+    header += [f"whitened_{a}" for a in POSE_COMPONENTS] + [f"weight_{a}" for a in POSE_COMPONENTS]
+    return _env.get_template("report.html").render(
+        title=title,
+        subtitle=subtitle or "",
+        usable=result.usable,
+        gate_reasons=list(gate.reasons) if gate else [],
+        accuracy=_accuracy(result),
+        facts=_facts(result, context),
+        n_samples=result.weights.shape[0],
+        rejected_components=int(rejected.sum()),
+        rejected_percent=100.0 * float(rejected.mean()),
+        remeasure=remeasure,
+        drift_verdict=drift_verdict,
+        drift_detail=drift_detail,
+        drift_rows=drift_rows,
+        warnings=result.warnings,
+        parameters_csv=_data_url(_csv(["name", "value", "std"], parameters), "text/csv"),
+        residuals_csv=_data_url(_csv(header, residual_rows), "text/csv"),
+        figures=_figures(result),
+        weak=[describe_direction(d) for d in result.identifiability.get("weak_directions", [])],
+        correlations=result.correlation_warnings(),
+        parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],
+        version=result.software_version,
     )
-    weak = "".join(
-        "<li>"
-        + html.escape(" ".join(f"{t['coefficient']:+.2f} {t['name']}" for t in d["combination"]))
-        + f" (relative singular value {d['singular_value']:.2e}"
-        + (f"; set by the {d['prior']['group']} prior" if d.get("prior") else "")
-        + ")</li>"
-        for d in ident.get("weak_directions", [])
-    )
-    figs = "".join(f'<h2>{html.escape(t)}</h2><img alt="{html.escape(t)}" src="{src}">' for t, src in figures)
-    version = result.software_version
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>subcal calibration report</title>
-<style>
-body {{ font-family: system-ui, sans-serif; margin: 2em; max-width: 1100px; color: #222; }}
-table {{ border-collapse: collapse; margin-bottom: 1em; }}
-th, td {{ border: 1px solid #ccc; padding: 3px 8px; text-align: left; font-size: 14px; }}
-img {{ max-width: 100%; }}
-.warn {{ color: #a33; }} .ok {{ color: #176117; }}
-</style></head><body>
-<h1>Calibration report</h1>
-{_verdict(result)}
-<p>subcal {html.escape(str(version))}: {result.n_params} parameters (mm), angles in degrees.</p>
-<table>{summary}</table>
-<h2>Warnings</h2><ul class="warn">{warnings or "<li>none</li>"}</ul>
-<h2>Strong correlations (|r| &gt; 0.9)</h2><ul>{corr or "<li>none</li>"}</ul>
-<h2>Weakest parameter combinations</h2><ul>{weak or "<li>none</li>"}</ul>
-{_drift_section(result, previous)}
-{figs}
-<h2>Parameter table</h2><table><tr><th>name</th><th>value (mm)</th><th>std (mm)</th></tr>{params}</table>
-</body></html>
-"""
+
+
+def _p_text(p: float) -> str:
+    """A p-value as text; below double precision's resolution it is a bound, not 0."""
+    return "p < 1e-12" if p < 1e-12 else f"p = {p:.3g}"
+
+
+def _iterations_text(result: CalibrationResult) -> str:
+    """Iterations per stage; the final LM often needs none after the robust stages converged."""
+    stages = result.stage_iterations or {"lm": result.iterations}
+    return ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in stages.items()) + " iterations"

@@ -58,6 +58,7 @@ class SampleReport(Open):
     whitened_residual: list[Number] | None = None
     component_weights: list[float]
     rejected_components: list[str]
+    pose: list[float] | None = Field(None, description="the measured pose in the base frame (mm, deg)")
 
 
 class Term(Open):
@@ -120,6 +121,13 @@ class ValidationPublic(ErrorSummaryPublic):
     basis: Literal["truth", "measured"]
     nominal: ErrorSummaryPublic
     measured: MeasuredPublic
+
+
+class ValidationRunPublic(ValidationPublic):
+    """A validation run over HTTP: the validation block, the held-out session and whether it was re-registered."""
+
+    session_id: int
+    reregistered: bool
 
 
 class RegistrationPublic(Open):

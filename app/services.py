@@ -188,11 +188,16 @@ def drift(a: CalibrationResult, b: CalibrationResult) -> dict[str, Any]:
     return compare(a, b).to_dict()
 
 
-def report_html(result: CalibrationResult, previous: CalibrationResult | None = None) -> str:
-    """The self-contained HTML report of a result (with a drift section against ``previous``)."""
-    from app.report import render_report
+def report_html(
+    result: CalibrationResult, previous: CalibrationResult | None = None, context: dict | None = None
+) -> str:
+    """The self-contained HTML report of a result (with a drift section against ``previous``).
 
-    return render_report(result, previous)
+    ``context``: ``{"actuator", "session", "date", "metadata"}`` for the report's first lines.
+    """
+    from app.report import ReportContext, render_report
+
+    return render_report(result, previous, ReportContext(**(context or {})))
 
 
 def reregister(result: CalibrationResult, session: Session, estimate_target: bool = False):

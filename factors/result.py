@@ -24,6 +24,7 @@ from kinematics import __version__
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.parameters import ParameterLayout
+from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 
 POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 CORRELATION_WARNING = 0.9
@@ -54,6 +55,7 @@ class CalibrationResult:
         software_version: of the subcal that computed it.
         noise: the declared noise and the one the calibration used (learned from the data by default).
         quality: the quality gate's verdict (:mod:`factors.quality`).
+        poses: (N, 6) the measured poses in the base frame (mm, rad; tracker frame: mapped at the solution).
     """
 
     nominal: Geometry
@@ -79,6 +81,7 @@ class CalibrationResult:
     software_version: str = __version__
     noise: NoiseEstimate | None = None
     quality: Quality | None = None
+    poses: np.ndarray | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -111,6 +114,26 @@ class CalibrationResult:
         ]
 
     @property
+    def distances_mm(self) -> np.ndarray:
+        """(N,) distance of each measured pose from home (mm; NaN when the poses are not known)."""
+        if self.poses is None:
+            return np.full(self.weights.shape[0], np.nan)
+        return np.linalg.norm(self.poses[:, :3] - self.nominal.home_pose[:3], axis=1)
+
+    def predicted_command_error_mm(self, n_poses: int = 200) -> float | None:
+        """Mean commanded-position error over the workspace (mm) that the covariance predicts (42 parameters)."""
+        if self.layout.n_params != self.layout.n_kinematic or not np.all(np.isfinite(self.covariance)):
+            return None
+        from kinematics.bound import expected_validation_errors
+        from kinematics.geometry import workspace_for
+        from kinematics.simulate import latin_hypercube_poses
+
+        poses = latin_hypercube_poses(
+            workspace_for(self.model), self.model.home_pose, n_poses, 1.0, np.random.default_rng(0)
+        )
+        return float(expected_validation_errors(self.model, poses, self.covariance, n_draws=500)[0].mean())
+
+    @property
     def usable(self) -> bool:
         """Whether the quality gate passed (True for results without a verdict)."""
         return self.quality is None or self.quality.usable
@@ -124,6 +147,7 @@ class CalibrationResult:
         """Per-sample weight, outlier flag, residuals (the ``samples`` block)."""
         norms = np.linalg.norm(self.whitened_residuals, axis=1)
         outliers = self.outliers
+        poses_deg = None if self.poses is None else poses_rad_to_deg(self.poses)
         out = []
         for n in range(self.weights.shape[0]):
             rejected = [POSE_COMPONENTS[k] for k in range(6) if self.weights[n, k] == 0.0]
@@ -137,6 +161,7 @@ class CalibrationResult:
                     "whitened_residual": self.whitened_residuals[n].tolist(),
                     "component_weights": self.weights[n].tolist(),
                     "rejected_components": rejected,
+                    **({"pose": poses_deg[n].tolist()} if poses_deg is not None else {}),
                 }
             )
         return out
@@ -195,12 +220,7 @@ class CalibrationResult:
         n = layout.n_params
         covariance = read_matrix(doc, "covariance", where or "result", n)
         samples = doc.get("samples") or []
-        try:
-            weights = np.array([s["component_weights"] for s in samples], dtype=float).reshape(-1, 6)
-            residuals = np.array([s["residual_mm"] for s in samples], dtype=float).reshape(-1, 6)
-            whitened = np.array([s.get("whitened_residual", [np.nan] * 6) for s in samples], dtype=float).reshape(-1, 6)
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"{prefix}samples", "expected per-sample component_weights and residual_mm") from None
+        weights, residuals, whitened = _sample_arrays(samples, f"{prefix}samples")
         options_doc = dict(doc.get("options") or {})
         options = CalibrationOptions.from_dict(options_doc, f"{prefix}options")
         registration = doc.get("registration")
@@ -236,4 +256,26 @@ class CalibrationResult:
             software_version=str((doc.get("software") or {}).get("version", "")),
             noise=NoiseEstimate.from_dict(doc["noise"]) if doc.get("noise") else None,
             quality=Quality.from_dict(doc["quality"]) if doc.get("quality") else None,
+            poses=_sample_poses(samples),
         )
+
+
+def _sample_arrays(samples: list, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-sample component weights, leg residuals (mm) and whitened residuals, each (N, 6)."""
+    try:
+        weights = np.array([s["component_weights"] for s in samples], dtype=float).reshape(-1, 6)
+        residuals = np.array([s["residual_mm"] for s in samples], dtype=float).reshape(-1, 6)
+        whitened = np.array([s.get("whitened_residual", [np.nan] * 6) for s in samples], dtype=float).reshape(-1, 6)
+    except (KeyError, TypeError, ValueError):
+        raise InputError(where, "expected per-sample component_weights and residual_mm") from None
+    return weights, residuals, whitened
+
+
+def _sample_poses(samples: list) -> np.ndarray | None:
+    """(N, 6) poses (mm, rad) of the samples' ``pose`` fields, or None when the document has none."""
+    if not samples or "pose" not in samples[0]:
+        return None
+    try:
+        return poses_deg_to_rad(np.array([s["pose"] for s in samples], dtype=float))
+    except (KeyError, TypeError, ValueError):
+        raise InputError("samples", "expected a 6-number pose per sample") from None

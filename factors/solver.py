@@ -74,8 +74,7 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     Raises:
         InputError: too few samples, unit or frame mistakes, rank deficiency with priors off.
     """
-    options = options or CalibrationOptions()
-    clock = _Stopwatch()
+    options, clock = options or CalibrationOptions(), _Stopwatch()
     problem = build_problem(session, options)
     warnings = check_input(problem)
     check_identifiable_without_priors(problem)
@@ -114,6 +113,7 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
         registration=_registration(problem, lm, covariance),
         noise=robust.noise,
         quality=quality,
+        poses=problem.base_frame_poses(lm.state),
     )
 
 

@@ -26,7 +26,9 @@ class InteractiveTimeout(Exception):
     """The work did not finish within its time limit."""
 
 
-def render_report_document(result: dict[str, Any], previous: dict[str, Any] | None) -> str:
+def render_report_document(
+    result: dict[str, Any], previous: dict[str, Any] | None, context: dict[str, Any] | None = None
+) -> str:
     """HTML report of a stored Result document (and the previous one), in a pool process."""
     from app.services import report_html
     from factors.result import CalibrationResult
@@ -34,6 +36,7 @@ def render_report_document(result: dict[str, Any], previous: dict[str, Any] | No
     return report_html(
         CalibrationResult.from_dict(result, "result"),
         None if previous is None else CalibrationResult.from_dict(previous, "previous"),
+        context,
     )
 
 
@@ -76,13 +79,19 @@ class InteractivePool:
             self.close()
             raise InteractiveTimeout(f"the work did not finish within {timeout_s:g} s") from None
 
-    async def report(self, result: dict[str, Any], previous: dict[str, Any] | None, timeout_s: float = 120.0) -> str:
+    async def report(
+        self,
+        result: dict[str, Any],
+        previous: dict[str, Any] | None,
+        context: dict[str, Any] | None = None,
+        timeout_s: float = 120.0,
+    ) -> str:
         """The rendered report of a Result document, from the cache when its inputs are unchanged."""
-        key = hashlib.sha256(json.dumps([result, previous], sort_keys=True).encode()).hexdigest()
+        key = hashlib.sha256(json.dumps([result, previous, context], sort_keys=True, default=str).encode()).hexdigest()
         if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
-        html = await self.run(render_report_document, result, previous, timeout_s=timeout_s)
+        html = await self.run(render_report_document, result, previous, context, timeout_s=timeout_s)
         self._cache[key] = html
         while len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)

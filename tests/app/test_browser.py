@@ -11,9 +11,11 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from kinematics.geometry import PRESETS
+from kinematics.parameters import ParameterLayout
 from kinematics.simulate import noise_for_level, simulate_campaign
 from tests.local_server import TOKEN, Server, wait_for_job
 
@@ -54,11 +56,15 @@ def browser():
 def server(tmp_path_factory):
     srv = Server(tmp_path_factory.mktemp("browser")).start()
     paper = PRESETS["paper"]
-    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=50, seed=3)
     with srv.client() as client:
         actuator = client.post("/v1/actuators", json={"name": "QTT subreflector", "geometry": "paper"}).json()["id"]
-        sid = client.post(f"/v1/actuators/{actuator}/sessions", json=c.session.to_dict()).json()["id"]
-        wait_for_job(client, client.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+        truth = np.random.default_rng(3).uniform(-1, 1, ParameterLayout().n_params)  # one actuator, two campaigns
+        for seed in (3, 4):  # two calibrations: the actuator page draws a trend, the report a drift verdict
+            c = simulate_campaign(
+                paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=50, seed=seed, true_parameters=truth
+            )
+            sid = client.post(f"/v1/actuators/{actuator}/sessions", json=c.session.to_dict()).json()["id"]
+            wait_for_job(client, client.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
     yield srv
     srv.stop()
 
@@ -88,15 +94,40 @@ def test_login_index_report(browser, server):
     browser.find_element(By.LINK_TEXT, "QTT subreflector").click()
     _wait(browser, ec.presence_of_element_located((By.LINK_TEXT, "report")))
     assert "succeeded" in browser.page_source
+    trend = browser.find_element(By.ID, "trend")  # accuracy per calibration (dots), drift per campaign (squares)
+    assert len(trend.find_elements(By.TAG_NAME, "circle")) == 2 and trend.size["width"] > 300
+    assert len(trend.find_elements(By.TAG_NAME, "rect")) == 1
+    assert "no change, command moves" in browser.page_source  # the history table's drift column: same actuator
     (ROOT / "docs").mkdir(exist_ok=True)
     browser.save_screenshot(str(ROOT / "docs" / "ui-actuator.png"))
-    browser.find_element(By.LINK_TEXT, "report").click()
+    browser.find_elements(By.LINK_TEXT, "report")[0].click()  # newest first: it has a previous calibration
     _wait(browser, ec.text_to_be_present_in_element((By.TAG_NAME, "h1"), "Calibration report"))
+    verdict = browser.find_element(By.ID, "verdict")
+    assert verdict.text.startswith("Usable.") and verdict.location["y"] < 300  # the answer comes first
+    assert browser.find_element(By.ID, "accuracy").is_displayed()
+    assert "Drift since the previous calibration" in browser.page_source
     images = browser.find_elements(By.TAG_NAME, "img")
-    assert len(images) >= 5
+    assert len(images) >= 4
     # every inline figure decoded and laid out by the browser
     assert all(browser.execute_script("return arguments[0].naturalWidth", img) > 100 for img in images)
     browser.save_screenshot(str(ROOT / "docs" / "report.png"))
+
+
+def test_sign_out_revokes_the_session(browser, server):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as ec
+
+    browser.get(server.url + "/ui")
+    if "/login" in browser.current_url:
+        browser.find_element(By.ID, "token").send_keys(TOKEN)
+        browser.find_element(By.ID, "submit").click()
+        _wait(browser, ec.url_matches(r"/ui$"))
+    stolen = browser.get_cookie("subcal_session")["value"]
+    browser.find_element(By.ID, "logout").click()
+    _wait(browser, ec.url_contains("/login"))
+    browser.add_cookie({"name": "subcal_session", "value": stolen, "path": "/"})  # a copied cookie after sign-out
+    browser.get(server.url + "/ui")
+    _wait(browser, ec.url_contains("/login"))
 
 
 def test_report_needs_a_session(browser, server):

@@ -51,5 +51,10 @@ def test_campaign_walkthrough_runs_as_written(tmp_path):
     finally:
         srv.stop()
     assert "succeeded" in p.stdout and '"usable": true' in p.stdout
+    out = p.stdout
+    assert '"status": 422' in out and '"field": "geometry"' in out  # another geometry refused at upload
+    assert '"basis": "measured"' in out  # the held-out validation over HTTP
+    assert '"leg": 3' in out and '"explains": true' in out  # the 0.2 mm slip attributed to leg 3
+    assert '"field": "poses[0]"' in out and "subcal_model" in out  # IK refusal; the YAML export
     for name in ("report.html", "report-http.html", "tracker-result-day2.json", "commands-calibrated.json"):
         assert (tmp_path / name).stat().st_size > 0, name

@@ -107,13 +107,15 @@ def test_succeeded_calibration_serves_result_schema_ik_and_report(client, campai
     # report rendering runs in the interactive pool; stand in for it here
     seen = {}
 
-    async def fake_report(result_doc, previous):
+    async def fake_report(result_doc, previous, context):
         seen["parameters"] = len(result_doc["parameters"])
+        seen["actuator"] = context["actuator"]
         return "<html>report</html>"
 
     monkeypatch.setattr(client.app.state.interactive, "report", fake_report)
     r = client.get(f"/v1/calibrations/{job_id}/report")
     assert r.status_code == 200 and r.text == "<html>report</html>" and seen["parameters"] == 42
+    assert seen["actuator"] == "done"
 
 
 def test_openapi_describes_the_result_and_has_clean_operation_ids(client):
@@ -126,6 +128,15 @@ def test_openapi_describes_the_result_and_has_clean_operation_ids(client):
     ids = [op["operationId"] for path in schema["paths"].values() for op in path.values()]
     assert "actuators-create_actuator" in ids and not any(i.endswith("_post") or "_v1_" in i for i in ids)
     assert "CalibrationOptions" in schema["components"]["schemas"]
+    # every JSON success answer names its schema (no free-form objects for generated clients)
+    untyped = [
+        (method, path)
+        for path, ops in schema["paths"].items()
+        for method, op in ops.items()
+        for code, answer in op["responses"].items()
+        if code.startswith("2") and "$ref" not in str(answer.get("content", {}).get("application/json", {"$ref": 1}))
+    ]
+    assert untyped == [], untyped
 
 
 def test_ui_overview_uses_a_fixed_number_of_queries(client, campaign):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
@@ -28,6 +28,7 @@ from app.operation_schemas import (
     ReregistrationPublic,
     ValidationCreate,
 )
+from app.result_schemas import ValidationRunPublic
 from app.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
@@ -77,7 +78,14 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
     if not job.result:
         raise HTTPException(409, f"calibration {job.id} is {job.status}: no report yet")
     previous = crud.previous_succeeded(db, job)
-    html = await interactive.report(job.result, previous.result if previous else None)
+    stored = crud.get_session(db, job.session_id)
+    context = {
+        "actuator": stored.actuator.name if stored and stored.actuator else None,
+        "session": f"session {job.session_id}",
+        "date": f"{job.finished_at or job.created_at:%Y-%m-%d %H:%M} UTC",
+        "metadata": (stored.document or {}).get("metadata", {}) if stored else {},
+    }
+    html = await interactive.report(job.result, previous.result if previous else None, context)
     return HTMLResponse(html)
 
 
@@ -107,7 +115,16 @@ def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn,
 
 @router.get(
     "/calibrations/{calibration_id}/model",
-    responses={200: {"content": {"application/json": {}, "text/csv": {}, "application/yaml": {}}}},
+    responses={
+        200: {
+            "description": "the calibrated Geometry document (json) or a per-leg table with sigmas (csv, yaml)",
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/GeometryPublic"}},
+                "text/csv": {"schema": {"type": "string"}},
+                "application/yaml": {},  # a YAML document (docs/control-software.md), parsed by YAML-aware tools
+            },
+        }
+    },
 )
 def model(
     calibration: SucceededCalibrationDep,
@@ -129,7 +146,7 @@ def _held_out(db, calibration, session_id: int):
     return Session.from_dict(stored.document)
 
 
-@router.post("/calibrations/{calibration_id}/validations", response_model=dict[str, Any])
+@router.post("/calibrations/{calibration_id}/validations", response_model=ValidationRunPublic)
 def validate(calibration: SucceededCalibrationDep, body: ValidationCreate, db: SessionDep) -> dict:
     """Accuracy on a held-out session (measured basis: FK of its legs against its poses, the nominal beside it,
     per-sample errors), stored with the calibration: its report, history and UI show it from then on.

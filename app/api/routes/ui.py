@@ -18,6 +18,7 @@ from app.core.security import (
     token_matches,
 )
 from app.db.models import CalibrationJob
+from app.history import drift_text, history, trend_svg
 
 router = APIRouter(include_in_schema=False)
 
@@ -28,10 +29,13 @@ table { border-collapse: collapse; } th, td { border: 1px solid #ccc; padding: 4
 </style>"""
 
 
-def _page(title: str, body: str, status_code: int = 200) -> HTMLResponse:
+LOGOUT = '<form method="post" action="/logout" style="float:right"><button id="logout">Sign out</button></form>'
+
+
+def _page(title: str, body: str, status_code: int = 200, logout: bool = True) -> HTMLResponse:
     return HTMLResponse(
         f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>{STYLE}'
-        f"</head><body><h1>{html.escape(title)}</h1>{body}</body></html>",
+        f"</head><body>{LOGOUT if logout else ''}<h1>{html.escape(title)}</h1>{body}</body></html>",
         status_code=status_code,
     )
 
@@ -53,6 +57,7 @@ def login_page(error: str | None = None) -> HTMLResponse:
         f"""{note}<form method="post" action="/login">
 <label>API token <input type="password" name="token" id="token" autocomplete="current-password" required></label>
 <button type="submit" id="submit">Sign in</button></form>""",
+        logout=False,
     )
 
 
@@ -132,18 +137,23 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         f"<tr><td>{s.id}</td><td>{s.n_samples}</td><td>{s.created_at:%Y-%m-%d %H:%M}</td></tr>"
         for s in crud.list_sessions(db, actuator_id)
     )
+    jobs = crud.list_calibrations(db, actuator_id)
+    points = history(jobs)
     calibrations = []
-    for job in crud.list_calibrations(db, actuator_id):
-        link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.status == "succeeded" else ""
+    for job in jobs:
+        link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.result else ""
         error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
+        finished = f"{job.finished_at:%Y-%m-%d %H:%M}" if job.finished_at else "-"
         calibrations.append(
-            f"<tr><td>{job.id}</td><td>{job.session_id}</td><td>{_status(job)}</td>"
-            f"<td>{html.escape(_figures(job)) or error}</td><td>{link}</td></tr>"
+            f"<tr><td>{job.id}</td><td>{job.session_id}</td><td>{_status(job)}</td><td>{finished}</td>"
+            f"<td>{html.escape(_figures(job)) or error}</td><td>{html.escape(drift_text(points.get(job.id)))}</td>"
+            f"<td>{link}</td></tr>"
         )
     body = (
-        '<p><a href="/ui">all actuators</a></p><h2>Sessions</h2>'
-        "<table><tr><th>id</th><th>samples</th><th>uploaded (UTC)</th></tr>" + sessions + "</table>"
-        "<h2>Calibrations</h2><table><tr><th>id</th><th>session</th><th>status</th><th>key figures</th>"
-        "<th></th></tr>" + "".join(calibrations) + "</table>"
+        '<p><a href="/ui">all actuators</a></p><h2>Calibration history</h2>'
+        + trend_svg([points[job.id] for job in reversed(jobs)])
+        + "<table><tr><th>id</th><th>session</th><th>status</th><th>finished (UTC)</th><th>key figures</th>"
+        "<th>drift since the previous campaign</th><th></th></tr>" + "".join(calibrations) + "</table>"
+        "<h2>Sessions</h2><table><tr><th>id</th><th>samples</th><th>uploaded (UTC)</th></tr>" + sessions + "</table>"
     )
     return _page(f"subcal: {actuator.name}", body)

@@ -1,0 +1,131 @@
+"""The report answers first: names, date, conditions, verdict, accuracy before/after, re-measure list, drift."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import re
+from unittest import mock
+
+import numpy as np
+import pytest
+
+from app.report import ReportContext, render_report
+from app.services import validate
+from factors.options import CalibrationOptions
+from factors.solver import calibrate
+from kinematics.geometry import PRESETS
+from kinematics.parameters import ParameterLayout
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+CONTEXT = ReportContext(
+    actuator="QTT subreflector",
+    session="session 7",
+    date="2026-12-01 22:10 UTC",
+    metadata={"instrument": "Leica AT960", "temperature_c": -3.5, "wind_m_s": 4, "notes": {"nested": "skipped"}},
+)
+
+
+@pytest.fixture(scope="module")
+def campaigns():
+    paper = PRESETS["paper"]
+    truth = np.random.default_rng(8).uniform(-1, 1, ParameterLayout().n_params)
+    return [
+        simulate_campaign(
+            paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=50, seed=s, true_parameters=truth
+        )
+        for s in (21, 22)
+    ]
+
+
+@pytest.fixture(scope="module")
+def results(campaigns):
+    first, second = (calibrate(c.session) for c in campaigns)
+    return first, second.with_validation(validate(second, campaigns[1].validation))
+
+
+def _cells(html: str, table_id: str) -> list[list[str]]:
+    table = re.search(rf'<table id="{table_id}">(.*?)</table>', html, re.S).group(1)
+    return [re.findall(r"<t[hd][^>]*>(.*?)</t[hd]>", row, re.S) for row in re.findall(r"<tr>(.*?)</tr>", table, re.S)]
+
+
+def test_first_screen_answers_before_the_figures(results):
+    previous, result = results
+    html = render_report(result, previous, CONTEXT)
+    first_figure = html.index("<img")
+    for text in ("QTT subreflector / session 7", "2026-12-01 22:10 UTC", "Leica AT960", 'id="verdict"', "Usable."):
+        assert -1 < html.index(text) < first_figure, text
+    facts = dict(row for row in _cells(html, "facts") if len(row) == 2)
+    assert facts["temperature c"] == "-3.5" and facts["wind m s"] == "4" and "notes" not in facts
+    # validation present: before (nominal) and after (calibrated) on the held-out measurements, nominal far worse
+    accuracy = _cells(html, "accuracy")
+    held_out = next(row for row in accuracy if row[0].startswith("command position error"))
+    assert "held-out measurements" in held_out[0]
+    before, after = (float(cell.split(" / ")[0]) for cell in held_out[1:])
+    assert before > 10 * after > 0
+    assert result.validation.model.position_mean_mm == pytest.approx(after, rel=1e-3)
+    assert html.index("Drift</b> against the previous calibration") < first_figure
+    assert "no significant change" in html  # same machine, two campaigns
+    assert "Warnings" not in html or "No warnings" in html
+
+
+def test_rejected_samples_are_counted_and_listed_for_remeasuring(results):
+    _, result = results
+    rejected = result.weights == 0
+    html = render_report(result, None, CONTEXT)
+    assert f"{int(rejected.sum())} pose components rejected as outliers" in html
+    worst = [int(i) for i in np.flatnonzero(rejected.sum(axis=1) >= 3)]
+    if worst:
+        assert "Worth re-measuring: samples " + ", ".join(map(str, worst)) in html
+    else:
+        assert "No sample needs re-measuring" in html
+    assert "no previous calibration to compare with" in html
+
+
+def test_csv_downloads_carry_every_parameter_and_sample(results):
+    _, result = results
+    html = render_report(result, None, CONTEXT)
+    links = dict(re.findall(r'download="([^"]+)" href="data:text/csv;base64,([^"]+)"', html))
+    parameters = list(csv.DictReader(io.StringIO(base64.b64decode(links["parameters.csv"]).decode())))
+    assert [p["name"] for p in parameters] == list(result.names)
+    np.testing.assert_allclose([float(p["std"]) for p in parameters], result.std, rtol=1e-12)
+    residuals = list(csv.reader(io.StringIO(base64.b64decode(links["residuals.csv"]).decode())))
+    assert len(residuals) == 1 + result.weights.shape[0] and len(residuals[0]) == 1 + 6 + 6 + 6
+
+
+def test_lists_are_collapsed_below_the_figures_and_every_parameter_is_labelled(results):
+    import matplotlib.axes
+
+    _, result = results
+    labels = []
+    original = matplotlib.axes.Axes.set_yticks
+
+    def spy(self, ticks, tick_labels=None, **kwargs):
+        if tick_labels is not None:
+            labels.append(list(tick_labels))
+        return original(self, ticks, tick_labels, **kwargs)
+
+    with mock.patch.object(matplotlib.axes.Axes, "set_yticks", spy):
+        html = render_report(result, None, CONTEXT)
+    assert list(result.names) in labels  # the correlation matrix labels all parameters, not every 7th
+    last_figure = html.rindex("<img")
+    assert html.index("<details><summary>Weakest parameter combinations") > last_figure
+    assert html.index("<details><summary>Strong correlations") > last_figure
+
+
+def test_a_result_the_gate_rejects_says_not_usable_first():
+    from kinematics.session import Session
+
+    paper = PRESETS["paper"]
+    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("low"), n_samples=30, scale=0.1, seed=3)
+    doc = c.session.to_dict()
+    for sample in doc["samples"]:
+        sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
+    result = calibrate(Session.from_dict(doc), CalibrationOptions())
+    assert not result.usable
+    html = render_report(result, None, CONTEXT)
+    verdict = re.search(r'<div id="verdict"[^>]*>(.*?)</div>', html, re.S).group(1)
+    assert "NOT USABLE" in verdict and "radians" in verdict
+    assert all(reason.split(":")[0] in verdict for reason in result.quality.reasons)
+    assert html.index('id="verdict"') < html.index("<img")
