@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import math
 from dataclasses import dataclass
 
 from app.db.models import CalibrationJob
@@ -35,14 +36,12 @@ class HistoryPoint:
     drift_note: str = ""
 
 
-def _accuracy(job: CalibrationJob) -> tuple[float | None, bool]:
-    result = job.result or {}
-    measured = ((result.get("validation") or {}).get("position_mm") or {}).get("mean")
-    if measured is not None:
-        return float(measured), True
-    kept = [s for s in result.get("samples", []) if min(s.get("component_weights") or [0]) > 0]
-    legs = [r for s in kept for r in s.get("residual_mm", []) if r is not None]
-    return ((sum(r * r for r in legs) / len(legs)) ** 0.5 if legs else None), False
+def _accuracy(result) -> tuple[float | None, bool]:
+    validation = result.validation
+    if validation is not None and validation.model is not None:
+        return validation.model.position_mean_mm, True
+    rms = result.clean_leg_rms_mm()
+    return (None if math.isnan(rms) else rms), False
 
 
 def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
@@ -50,22 +49,24 @@ def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
     from factors.drift import compare
     from factors.result import CalibrationResult
 
-    parsed: dict[int, CalibrationResult] = {}
-
-    def result_of(job: CalibrationJob) -> CalibrationResult:
-        if job.id not in parsed:
-            parsed[job.id] = CalibrationResult.from_dict(job.result)
-        return parsed[job.id]
-
-    succeeded = [j for j in jobs if j.status == "succeeded" and j.result]
-    points = {}
+    results: dict[int, CalibrationResult | None] = {}
+    points: dict[int, HistoryPoint] = {}
+    for job in jobs:
+        try:
+            results[job.id] = CalibrationResult.from_dict(job.result) if job.result else None
+        except InputError as exc:  # a stored document this version cannot read: the row says so
+            points[job.id] = HistoryPoint(job.id, None, False, drift_note=f"result unreadable: {exc}")
+    succeeded = [j for j in jobs if j.status == "succeeded" and results.get(j.id) is not None]
     for k, job in enumerate(jobs):
-        accuracy, validated = _accuracy(job) if job.result else (None, False)
+        if job.id in points:
+            continue
+        result = results[job.id]
+        accuracy, validated = _accuracy(result) if result is not None else (None, False)
         point = HistoryPoint(job.id, accuracy, validated)
         previous = next((p for p in succeeded if p.id < job.id and p.session_id != job.session_id), None)
-        if job.status == "succeeded" and job.result and previous is not None and k < MAX_DRIFT_ROWS:
+        if job in succeeded and previous is not None and k < MAX_DRIFT_ROWS:
             try:
-                drift = compare(result_of(previous), result_of(job))
+                drift = compare(results[previous.id], result)
                 change = (drift.to_dict().get("command_change") or {}).get("position_mm") or {}
                 point = HistoryPoint(job.id, accuracy, validated, change.get("mean"), drift.changed)
             except InputError as exc:  # another geometry revision: not comparable, and the row says so

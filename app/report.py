@@ -87,7 +87,7 @@ def _accuracy(result: CalibrationResult) -> list[tuple[str, str, str]]:
             )
         )
     kept = result.weights.min(axis=1) > 0  # samples with every component kept
-    after = float(np.sqrt(np.mean(result.leg_residuals_mm[kept] ** 2))) if kept.any() else float("nan")
+    after = result.clean_leg_rms_mm()
     before = "-"
     if result.poses is not None and kept.any():
         from kinematics.inverse import leg_lengths

@@ -120,6 +120,11 @@ class CalibrationResult:
             return np.full(self.weights.shape[0], np.nan)
         return np.linalg.norm(self.poses[:, :3] - self.nominal.home_pose[:3], axis=1)
 
+    def clean_leg_rms_mm(self) -> float:
+        """RMS leg misfit (mm) over the samples with every pose component kept; NaN when there are none."""
+        kept = self.weights.min(axis=1) > 0
+        return float(np.sqrt(np.mean(self.leg_residuals_mm[kept] ** 2))) if kept.any() else float("nan")
+
     def predicted_command_error_mm(self, n_poses: int = 200) -> float | None:
         """Mean commanded-position error over the workspace (mm) that the covariance predicts (42 parameters)."""
         if self.layout.n_params != self.layout.n_kinematic or not np.all(np.isfinite(self.covariance)):

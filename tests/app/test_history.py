@@ -70,3 +70,12 @@ def test_trend_draws_one_mark_per_calibration(results):
     svg = trend_svg([points[1], points[2]])
     assert svg.count("<circle") == 2 and svg.count("<rect") == 1 and 'fill="#a33"' in svg
     assert trend_svg([points[1]]) == ""
+
+
+def test_an_unreadable_stored_result_is_named_not_a_server_error(results):
+    a, _ = results
+    points = history(
+        [_job(2, 2, {"parameters": [{"name": "bogus", "value": 1.0}], "covariance": [[1.0]]}), _job(1, 1, a)]
+    )
+    assert points[2].accuracy_mm is None and "result unreadable" in drift_text(points[2])
+    assert points[1].accuracy_mm is not None

@@ -85,17 +85,7 @@ def test_session_errors_name_the_sample(client):
 
 def test_succeeded_calibration_serves_result_schema_ik_and_report(client, campaign, monkeypatch):
     """A stored result (as a worker writes it) is served typed, drives IK and renders a report."""
-    from app.db.models import CalibrationJob
-    from app.formats import sanitize
-
-    a = client.post("/v1/actuators", json={"name": "done", "geometry": "paper"}).json()["id"]
-    sid = client.post(f"/v1/actuators/{a}/sessions", json=campaign.session.to_dict()).json()["id"]
-    job_id = client.post(f"/v1/sessions/{sid}/calibrations").json()["id"]
-    result = calibrate(campaign.session)
-    with client.app.state.sessionmaker() as db:
-        job = db.get(CalibrationJob, job_id)
-        job.status, job.result = "succeeded", sanitize(result.to_dict())
-        db.commit()
+    _, job_id, result = _succeeded(client, campaign, "done")
     doc = client.get(f"/v1/calibrations/{job_id}").json()
     assert doc["status"] == "succeeded" and len(doc["result"]["parameters"]) == 42
     legs = client.post(
