@@ -65,7 +65,7 @@ def _csv(header: list[str], rows: list[list[Any]]) -> str:
     return out.getvalue()
 
 
-def _accuracy(result: CalibrationResult) -> list[tuple[str, str, str]]:
+def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[str, str, str]]:
     """Rows of the before / after table: validation when present, else leg misfit and prediction."""
     rows = []
     val = result.validation
@@ -96,9 +96,8 @@ def _accuracy(result: CalibrationResult) -> list[tuple[str, str, str]]:
         change = leg_lengths(result.model, result.poses) - leg_lengths(result.nominal, result.poses)
         before = _fmt(float(np.sqrt(np.mean((result.leg_residuals_mm + change)[kept] ** 2))))
     rows.append(("leg misfit on the calibration samples, RMS of clean samples (mm)", before, _fmt(after)))
-    predicted = result.predicted_command_error_mm()
-    if predicted is not None:
-        rows.append(("predicted command position error over the workspace (mm)", "-", _fmt(predicted)))
+    if predicted is not None:  # the figure's poses and draws: table and plot agree
+        rows.append(("predicted command position error over the workspace (mm)", "-", _fmt(float(predicted[1].mean()))))
     return rows
 
 
@@ -148,15 +147,15 @@ def _drift(result: CalibrationResult, previous: CalibrationResult | None) -> tup
     return f"{verdict} ({_p_text(d['p_value'])}){where}.", detail, rows  # Jinja reads p.name from the dicts
 
 
-def _figures(result: CalibrationResult) -> list[tuple[str, str]]:
+def _figures(result: CalibrationResult, predicted: tuple | None) -> list[tuple[str, str]]:
     names, cov, ident = list(result.names), result.covariance, result.identifiability
     out = [
         ("Residuals per axis against pose index", figs.figure_residuals(result, "index")),
     ]
     if np.all(np.isfinite(result.distances_mm)):
         out.append(("Residuals per axis against distance from home", figs.figure_residuals(result, "distance")))
-    if np.all(np.isfinite(cov)) and result.layout.n_params == result.layout.n_kinematic:
-        out.append(("Predicted command accuracy over the workspace", figs.figure_uncertainty(result.model, cov)))
+    if predicted is not None:
+        out.append(("Predicted command accuracy over the workspace", figs.figure_uncertainty(result.model, *predicted)))
     out.append(("Parameter estimates +- 2 sigma", figs.figure_parameters(names, result.theta, result.std)))
     if np.all(np.isfinite(cov)):
         out.append(("Parameter correlation", figs.figure_correlation(names, cov)))
@@ -175,6 +174,7 @@ def render_report(
     title = " / ".join(p for p in (context.actuator, context.session) if p) or "calibration"
     subtitle = ", ".join(p for p in (context.date, str(context.metadata.get("instrument", "")) or None) if p)
     drift_verdict, drift_detail, drift_rows = _drift(result, previous)
+    predicted = result.predicted_command_errors()
     rejected = result.weights == 0
     remeasure = [int(i) for i in np.flatnonzero(rejected.sum(axis=1) >= 3)]
     gate = result.quality
@@ -190,7 +190,7 @@ def render_report(
         subtitle=subtitle or "",
         usable=result.usable,
         gate_reasons=list(gate.reasons) if gate else [],
-        accuracy=_accuracy(result),
+        accuracy=_accuracy(result, predicted),
         facts=_facts(result, context),
         n_samples=result.weights.shape[0],
         rejected_components=int(rejected.sum()),
@@ -202,7 +202,7 @@ def render_report(
         warnings=result.warnings,
         parameters_csv=_data_url(_csv(["name", "value", "std"], parameters), "text/csv"),
         residuals_csv=_data_url(_csv(header, residual_rows), "text/csv"),
-        figures=_figures(result),
+        figures=_figures(result, predicted),
         weak=[describe_direction(d) for d in result.identifiability.get("weak_directions", [])],
         correlations=result.correlation_warnings(),
         parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],

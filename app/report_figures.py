@@ -12,9 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from factors.result import CalibrationResult
-from kinematics.bound import expected_validation_errors
-from kinematics.geometry import Geometry, workspace_for
-from kinematics.simulate import latin_hypercube_poses
+from kinematics.geometry import Geometry
 
 
 def png(fig) -> str:
@@ -93,10 +91,8 @@ def figure_singular_values(sv: list[float]) -> str:
     return png(fig)
 
 
-def figure_uncertainty(model: Geometry, cov: np.ndarray) -> str:
-    ws = workspace_for(model)
-    poses = latin_hypercube_poses(ws, model.home_pose, 300, 1.0, np.random.default_rng(0))
-    pos, ang = expected_validation_errors(model, poses, cov, n_draws=1000)
+def figure_uncertainty(model: Geometry, poses: np.ndarray, pos: np.ndarray, ang: np.ndarray) -> str:
+    """Expected position (mm) and orientation (rad) error at ``poses`` (N, 6; mm, rad) against distance."""
     dist = np.linalg.norm(poses[:, :3] - model.home_pose[:3], axis=1)
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
     axes[0].scatter(dist, pos * 1e3, s=8)

@@ -125,8 +125,16 @@ class CalibrationResult:
         kept = self.weights.min(axis=1) > 0
         return float(np.sqrt(np.mean(self.leg_residuals_mm[kept] ** 2))) if kept.any() else float("nan")
 
-    def predicted_command_error_mm(self, n_poses: int = 200) -> float | None:
-        """Mean commanded-position error over the workspace (mm) that the covariance predicts (42 parameters)."""
+    def predicted_command_errors(
+        self, n_poses: int = 300, n_draws: int = 1000
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Command errors the covariance predicts over the workspace (42-parameter models only).
+
+        Returns:
+            ``(poses, position_mm, orientation_rad)``: (n_poses, 6) seeded Latin-hypercube poses
+            (mm, rad) and the expected position (mm) and orientation (rad) error at each, shape
+            (n_poses,); None for other layouts or a non-finite covariance.
+        """
         if self.layout.n_params != self.layout.n_kinematic or not np.all(np.isfinite(self.covariance)):
             return None
         from kinematics.bound import expected_validation_errors
@@ -136,7 +144,8 @@ class CalibrationResult:
         poses = latin_hypercube_poses(
             workspace_for(self.model), self.model.home_pose, n_poses, 1.0, np.random.default_rng(0)
         )
-        return float(expected_validation_errors(self.model, poses, self.covariance, n_draws=500)[0].mean())
+        position, orientation = expected_validation_errors(self.model, poses, self.covariance, n_draws=n_draws)
+        return poses, position, orientation
 
     @property
     def usable(self) -> bool:
