@@ -14,7 +14,7 @@ import numpy as np
 
 from factors.problem import CalibrationProblem, Evaluation, State
 from kinematics.jacobians import dl_dq
-from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian
+from kinematics.leg_residual import SampleArrays
 from kinematics.parameters import ParameterLayout
 from kinematics.session import Session
 
@@ -24,23 +24,14 @@ class BaseFrameProblem(CalibrationProblem):
 
     frame = "base"
 
-    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None):
-        super().__init__(session, layout, prior_sigmas)
+    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None, **kwargs):
+        super().__init__(session, layout, prior_sigmas, **kwargs)
         self.arrays = SampleArrays.build(session.geometry, session.leg_lengths, session.poses)
         self.set_noise(session.noise, self.initial_state())
 
     def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Residuals (N, 6) mm and per-leg Jacobians (N, 6, k) at ``state.theta``."""
-        a = self.arrays
-        r, G = leg_residual_and_jacobian(
-            a.R,
-            a.offset_vectors,
-            a.length_offsets,
-            a.measured_lengths,
-            self.layout.blocks(state.theta),
-            want_jacobian,
-            a.length_scales,
-        )
+        r, G = self.residuals(self.arrays.R, self.arrays.offset_vectors, state.theta, want_jacobian)
         return Evaluation(r, G, None)
 
     def measurement_jacobian(self, state: State) -> np.ndarray:

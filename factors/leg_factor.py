@@ -156,11 +156,11 @@ def _gauge_error(C: np.ndarray, T: np.ndarray, this, values: gtsam.Values, H) ->
     return C @ theta
 
 
-def _linear_prior_error(C: np.ndarray, this, values: gtsam.Values, H) -> np.ndarray:
+def _linear_prior_error(C: np.ndarray, mean: np.ndarray, this, values: gtsam.Values, H) -> np.ndarray:
     phi = values.atVector(this.keys()[0])
     if H is not None:
         H[0] = C
-    return C @ phi
+    return C @ (phi - mean)
 
 
 def build_graph(
@@ -180,16 +180,18 @@ def build_graph(
     if problem.prior_sigmas is not None:
         k = problem.layout.per_leg
         sigmas = problem.prior_sigmas.reshape(N_LEGS, k)
-        for key, T_i, sigma in zip(LEG_KEYS, evaluator.T, sigmas, strict=True):
+        means = problem.prior_mean.reshape(N_LEGS, k)
+        for key, T_i, sigma, mean in zip(LEG_KEYS, evaluator.T, sigmas, means, strict=True):
+            phi_mean = np.linalg.solve(T_i, mean)
             if np.all(np.isfinite(sigma)):
-                # theta_i ~ N(0, D^-1) is phi_i ~ N(0, (T_i^T D T_i)^-1)
+                # theta_i ~ N(m, D^-1) is phi_i ~ N(T_i^-1 m, (T_i^T D T_i)^-1)
                 information = T_i.T @ np.diag(1.0 / sigma**2) @ T_i
-                graph.add(gtsam.PriorFactorVector(key, np.zeros(k), gtsam.noiseModel.Gaussian.Information(information)))
+                graph.add(gtsam.PriorFactorVector(key, phi_mean, gtsam.noiseModel.Gaussian.Information(information)))
             elif np.any(np.isfinite(sigma)):  # only some parameters of this leg have a prior
                 rows = np.flatnonzero(np.isfinite(sigma))
                 C = np.diag(1.0 / sigma[rows]) @ np.eye(k)[rows] @ T_i
                 unit = gtsam.noiseModel.Unit.Create(rows.size)
-                graph.add(gtsam.CustomFactor(unit, [key], partial(_linear_prior_error, C)))
+                graph.add(gtsam.CustomFactor(unit, [key], partial(_linear_prior_error, C, phi_mean)))
     C = problem.gauge_matrix()
     if C is not None:
         sigma = gtsam.noiseModel.Isotropic.Sigma(C.shape[0], problem.gauge_sigma)

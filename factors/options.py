@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from factors.robust import HUBER_6D_K, HUBER_K, TUKEY_C
+from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS
 from kinematics.errors import InputError
 
 METHODS = ("robust", "huber", "least-squares")
@@ -74,6 +75,19 @@ class PriorSigmas(StrictModel):
     base_joints_mm: float | None = Field(None, ge=1e-6, le=1e6, description="db{i}: base joints, mm")
     length_offsets_mm: float | None = Field(None, ge=1e-6, le=1e6, description="dl{i}: leg-length offsets, mm")
     length_scales: float | None = Field(None, ge=1e-9, le=0.1, description="ds{i}: length scales (1)")
+    gravity_mm: float | None = Field(None, ge=1e-6, le=1e6, description="ga{i}, gb{i}: gravity terms, mm")
+    thermal_per_k: float | None = Field(
+        None, ge=1e-9, le=1e-2, description="ta{i}: expansion coefficients about their prior mean, 1/K"
+    )
+
+
+class ReferenceConditions(StrictModel):
+    """Conditions at which the condition terms vanish (default: the mean of the data)."""
+
+    field_prefix: ClassVar[str] = "options.reference_conditions"
+
+    elevation_deg: float = Field(ge=-90, le=180, description="deg")
+    temperature_c: float = Field(ge=-100, le=100, description="degrees Celsius")
 
 
 class CalibrationOptions(StrictModel):
@@ -100,6 +114,13 @@ class CalibrationOptions(StrictModel):
         quality_gate: a calibration that fails the quality gate (:mod:`factors.quality`) is not usable;
             false reports the reasons but keeps it usable.
         max_rejected_share: the gate's limit on the share of rejected pose components.
+        terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns)
+            and/or ``"thermal"`` (6); the sessions must carry conditions (docs/conditions.md).
+        reference_conditions: where the terms vanish; default the mean of the data's conditions.
+        thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
+        thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
+        term_test_level: a term is reported supported when its likelihood-ratio test's p-value is below this.
+        drop_unsupported_terms: refit without the unsupported terms (default); false keeps every requested term.
     """
 
     method: Literal["robust", "huber", "least-squares"] = "robust"
@@ -119,6 +140,29 @@ class CalibrationOptions(StrictModel):
     priors: PriorSigmas | None = Field(None, description="tolerance priors per group (1 sigma)")
     quality_gate: bool = Field(True, description="fail calibrations the quality gate finds not usable")
     max_rejected_share: float = Field(0.2, gt=0, le=1, description="quality gate: rejected components at most")
+    terms: list[Literal["gravity", "thermal"]] = Field(
+        default_factory=list, max_length=2, description="condition terms: gravity, thermal (docs/conditions.md)"
+    )
+    reference_conditions: ReferenceConditions | None = Field(
+        None, description="where the condition terms vanish (default: the data's mean)"
+    )
+    thermal_expansion_per_k: float = Field(
+        STEEL_EXPANSION_PER_K, ge=-1e-3, le=1e-3, description="prior mean of the expansion coefficients, 1/K"
+    )
+    thermal_prior_sigma_per_k: float = Field(
+        1e-5, ge=1e-9, le=1e-2, description="prior 1-sigma of the expansion coefficients, 1/K"
+    )
+    term_test_level: float = Field(0.01, gt=0, lt=1, description="p-value below which a term is supported")
+    drop_unsupported_terms: bool = Field(
+        True, description="refit without the terms the data do not support (their tests stay in the result)"
+    )
+
+    @field_validator("terms")
+    @classmethod
+    def _distinct_terms(cls, terms: list[str]) -> list[str]:
+        if len(set(terms)) != len(terms):
+            raise ValueError("each term at most once")
+        return [t for t in TERMS if t in terms]
 
     @property
     def effective_huber_k(self) -> float:

@@ -22,7 +22,10 @@ import gtsam
 import numpy as np
 
 from factors.normal_equations import normal_equations
+from kinematics.conditions import condition_features
+from kinematics.errors import InputError
 from kinematics.leg_noise import whitening_from_jacobians
+from kinematics.leg_residual import leg_residual_and_jacobian
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.session import Noise, Session
 
@@ -73,7 +76,11 @@ class CalibrationProblem:
         layout: which parameters each leg carries.
         noise: the 1-sigma noise currently used for whitening (declared, or estimated).
         W: (N, 6, 6) whitening matrices of the leg residuals for ``noise``.
-        prior_sigmas: (n_params,) 1-sigma of the zero-mean priors, or None (priors off).
+        prior_sigmas: (n_params,) 1-sigma of the priors, or None (priors off).
+        prior_mean: (n_params,) their means (zero but for the thermal expansion coefficients).
+        reference: (2,) reference conditions [deg, C] of the condition terms, or None.
+        features: (N, 3) condition features of the samples (:func:`kinematics.conditions.condition_features`),
+            or None without condition terms.
         pose_keys: GTSAM keys of the registration poses (empty in the base frame).
         pose_names: their frame-explicit names.
         n_gauge: directions no data fix, defined by a gauge (0 in the base frame).
@@ -84,13 +91,42 @@ class CalibrationProblem:
     pose_names: tuple[str, ...] = ()
     n_gauge = 0
 
-    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None):
+    def __init__(
+        self,
+        session: Session,
+        layout: ParameterLayout,
+        prior_sigmas: np.ndarray | None,
+        prior_mean: np.ndarray | None = None,
+        reference: np.ndarray | None = None,
+    ):
         self.session = session
         self.nominal = session.geometry
         self.layout = layout
         self.prior_sigmas = None if prior_sigmas is None else np.asarray(prior_sigmas, dtype=float)
+        self.prior_mean = np.zeros(layout.n_params) if prior_mean is None else np.asarray(prior_mean, dtype=float)
         self.noise = session.noise
         self.W = np.empty((session.n_samples, N_LEGS, N_LEGS))
+        self.reference = reference
+        self.features = None
+        if layout.terms:
+            if session.conditions is None or reference is None:
+                raise InputError("options.terms", "condition terms need sessions with conditions")
+            self.features = condition_features(session.conditions, reference)
+
+    def residuals(self, R: np.ndarray, offsets: np.ndarray, theta: np.ndarray, want_jacobian: bool):
+        """:func:`kinematics.leg_residual.leg_residual_and_jacobian` of the samples with this problem's layout."""
+        nominal = self.nominal
+        return leg_residual_and_jacobian(
+            R,
+            offsets,
+            nominal.length_offsets,
+            self.session.leg_lengths,
+            self.layout.blocks(theta),
+            want_jacobian,
+            nominal.length_scales,
+            self.layout,
+            self.features,
+        )
 
     # --- sizes --------------------------------------------------------------------------
     @property
@@ -116,7 +152,7 @@ class CalibrationProblem:
     # --- to be provided by a builder ----------------------------------------------------
     def initial_state(self) -> State:
         """Where the estimation starts (the nominal, and a registration guess)."""
-        return State(np.zeros(self.n_params))
+        return State(self.prior_mean.copy())
 
     def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Raw residuals (and Jacobians) of all samples at ``state``.
@@ -180,6 +216,11 @@ class CalibrationProblem:
         return 1e-3
 
     @property
+    def prior_offset(self) -> np.ndarray:
+        """(n_unknowns,) the priors' means: the gradient of the priors is ``P (x - prior_offset)``."""
+        return np.concatenate([self.prior_mean, np.zeros(6 * len(self.pose_keys))])
+
+    @property
     def prior_information(self) -> np.ndarray:
         """(n_unknowns, n_unknowns) information of the priors and the gauge (no data)."""
         P = np.zeros((self.n_unknowns, self.n_unknowns))
@@ -204,7 +245,7 @@ class CalibrationProblem:
         M = sw[:, :, None] * self.W
         H, g = normal_equations(M, ev.G, ev.P, sw * self.whiten(ev.r))
         P = self.prior_information
-        return H + P, g + P @ state.prior_vector(), ev
+        return H + P, g + P @ (state.prior_vector() - self.prior_offset), ev
 
     def preconditioners(self, state: State) -> np.ndarray:
         """(6, k, k) ``T_i = H_ii^-1/2`` of each leg's block of the information (data and priors) at ``state``.
@@ -229,13 +270,23 @@ class CalibrationProblem:
 
 def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:
     """(n_params,) prior 1-sigmas from the options: per group (``options.priors``), else
-    ``prior_sigma_mm`` for mm parameters and ``scale_prior_sigma`` for ``ds``; ``inf`` where a
-    group has no prior; None when no parameter has one (priors off)."""
+    ``prior_sigma_mm`` for mm parameters, ``scale_prior_sigma`` for ``ds`` and
+    ``thermal_prior_sigma_per_k`` for ``ta``; ``inf`` where a group has no prior; None when no
+    parameter has one (priors off). The thermal prior stays on with the others off: its mean is
+    physics (steel), not a tolerance."""
     groups = options.priors.model_dump() if options.priors is not None else {}
     default_mm = np.inf if options.prior_sigma_mm is None else float(options.prior_sigma_mm)
-    default_scale = np.inf if options.prior_sigma_mm is None else float(options.scale_prior_sigma)
-    sigmas = np.array(
-        [groups.get(group) or (default_scale if group == "length_scales" else default_mm) for group in layout.groups],
-        dtype=float,
-    )
+    defaults = {
+        "length_scales": np.inf if options.prior_sigma_mm is None else float(options.scale_prior_sigma),
+        "thermal_per_k": float(options.thermal_prior_sigma_per_k),
+    }
+    sigmas = np.array([groups.get(group) or defaults.get(group, default_mm) for group in layout.groups], dtype=float)
     return None if np.all(np.isinf(sigmas)) else sigmas
+
+
+def prior_mean_for(layout: ParameterLayout, options) -> np.ndarray:
+    """(n_params,) prior means: zero, but the expansion coefficients' (``thermal_expansion_per_k``)."""
+    mean = np.zeros(layout.n_params)
+    if layout.thermal:
+        mean[layout.term_indices("thermal")] = options.thermal_expansion_per_k
+    return mean

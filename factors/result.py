@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from factors.conditions_fit import ConditionsFit
 from factors.noise import NoiseEstimate
 from factors.options import CalibrationOptions
 from factors.quality import Quality
@@ -21,6 +22,7 @@ from factors.registration import Registration, read_matrix
 from factors.robust import OUTLIER_NORM_6D
 from factors.validation import Validation
 from kinematics import __version__
+from kinematics.conditions import ConditionTerms
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.parameters import ParameterLayout
@@ -56,6 +58,8 @@ class CalibrationResult:
         noise: the declared noise and the one the calibration used (learned from the data by default).
         quality: the quality gate's verdict (:mod:`factors.quality`).
         poses: (N, 6) the measured poses in the base frame (mm, rad; tracker frame: mapped at the solution).
+        conditions: reference, data range and tests of the condition terms, or None (docs/conditions.md).
+        sessions: per combined session ``{index, n_samples, conditions?, base_T_tracker?}``, or None (one).
     """
 
     nominal: Geometry
@@ -82,6 +86,27 @@ class CalibrationResult:
     noise: NoiseEstimate | None = None
     quality: Quality | None = None
     poses: np.ndarray | None = None
+    conditions: ConditionsFit | None = None
+    sessions: list[dict[str, Any]] | None = None
+
+    @property
+    def condition_terms(self) -> ConditionTerms | None:
+        """The estimated condition terms (reference, gravity a_i b_i mm, thermal alpha_i 1/K), or None."""
+        if self.conditions is None:
+            return None
+        blocks = self.layout.blocks(self.theta)
+        gravity = thermal = None  # terms the tests dropped are absent: the model has none
+        if self.layout.gravity:
+            gravity = blocks[:, [self.layout.column("ga"), self.layout.column("gb")]]
+        if self.layout.thermal:
+            thermal = blocks[:, self.layout.column("ta")]
+        return ConditionTerms(self.conditions.reference, gravity, thermal)
+
+    @property
+    def static_covariance(self) -> np.ndarray:
+        """(42 or 48, 42 or 48) covariance of the static parameters (what the model geometry holds), mm^2."""
+        idx = self.layout.static_indices()
+        return self.covariance[np.ix_(idx, idx)]
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -135,7 +160,8 @@ class CalibrationResult:
             (mm, rad) and the expected position (mm) and orientation (rad) error at each, shape
             (n_poses,); None for other layouts or a non-finite covariance.
         """
-        if self.layout.n_params != self.layout.n_kinematic or not np.all(np.isfinite(self.covariance)):
+        covariance = self.static_covariance
+        if self.layout.scale_factors or not np.all(np.isfinite(covariance)):
             return None
         from kinematics.bound import expected_validation_errors
         from kinematics.geometry import workspace_for
@@ -144,8 +170,32 @@ class CalibrationResult:
         poses = latin_hypercube_poses(
             workspace_for(self.model), self.model.home_pose, n_poses, 1.0, np.random.default_rng(0)
         )
-        position, orientation = expected_validation_errors(self.model, poses, self.covariance, n_draws=n_draws)
+        position, orientation = expected_validation_errors(self.model, poses, covariance, n_draws=n_draws)
         return poses, position, orientation
+
+    def predicted_squared_errors_at(
+        self, poses: np.ndarray, conditions: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Expected squared command errors the covariance predicts at poses and conditions.
+
+        Args:
+            poses: (N, 6) targets (mm, rad).
+            conditions: (N, 2) or (2,) [elevation deg, temperature C]; default the reference
+                conditions (ignored by a model without condition terms).
+
+        Returns:
+            ((N,) E|position error|^2 mm^2, (N,) E|angle errors|^2 rad^2), from all parameters'
+            covariance, the condition terms' included.
+        """
+        from kinematics.bound import condition_pose_sensitivity, expected_command_errors
+        from kinematics.conditions import condition_features
+
+        features = None
+        if self.conditions is not None:
+            c = self.condition_terms.broadcast(conditions, poses.shape[0])
+            features = condition_features(c, self.conditions.reference)
+        S = condition_pose_sensitivity(self.nominal, self.layout, self.theta, poses, features)
+        return expected_command_errors(S, self.covariance)
 
     @property
     def usable(self) -> bool:
@@ -213,6 +263,10 @@ class CalibrationResult:
             "timings_s": self.timings_s,
             "software": {"name": "subcal", "version": self.software_version},
         }
+        if self.conditions is not None:
+            doc["conditions"] = {**self.conditions.to_dict(), "estimates": self.condition_terms.to_dict()}
+        if self.sessions is not None:
+            doc["sessions"] = self.sessions
         return doc
 
     @classmethod
@@ -271,6 +325,8 @@ class CalibrationResult:
             noise=NoiseEstimate.from_dict(doc["noise"]) if doc.get("noise") else None,
             quality=Quality.from_dict(doc["quality"]) if doc.get("quality") else None,
             poses=_sample_poses(samples),
+            conditions=None if doc.get("conditions") is None else ConditionsFit.from_dict(doc["conditions"]),
+            sessions=doc.get("sessions"),
         )
 
 

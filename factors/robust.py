@@ -100,7 +100,7 @@ def irls(
     for _ in range(max_relinearizations):
         ev = problem.evaluate(state, want_jacobian=True)
         e0 = problem.whiten(ev.r)
-        x = state.prior_vector()
+        x = state.prior_vector() - problem.prior_offset
         d = np.zeros(problem.n_unknowns)
         w = weight_fn(e0)
         for _ in range(1 if fixed else max_iterations):

@@ -23,49 +23,66 @@ result (``converged``, ``warnings``), never hidden; impossible input raises
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 
 import gtsam
 import numpy as np
 
 from factors.base_frame import BaseFrameProblem
 from factors.checks import check_identifiable_without_priors, check_input
+from factors.conditions_fit import ConditionsFit, check_terms, reference_conditions, term_tests
 from factors.covariance import joint_covariance
 from factors.identifiability import WEAK_TOL, describe_direction, problem_identifiability
 from factors.leg_factor import BatchEvaluator, build_graph
 from factors.lm import LMOutcome, solve_lm
 from factors.options import METHODS, CalibrationOptions
-from factors.problem import CalibrationProblem, prior_sigmas_for
+from factors.problem import CalibrationProblem, prior_mean_for, prior_sigmas_for
 from factors.quality import assess
 from factors.registration import Registration
 from factors.result import CalibrationResult
 from factors.robust import huber_weights, robust_weights
 from factors.tracker_frame import GAUGE_DESCRIPTION, TrackerFrameProblem
+from kinematics.campaign import combine_sessions, session_slices
+from kinematics.conditions import TERMS, conditions_to_dict
 from kinematics.errors import InputError
 from kinematics.parameters import N_LEGS, ParameterLayout
+from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Session
+from kinematics.transforms import matrix_pose
 
 __all__ = ["METHODS", "CalibrationOptions", "CalibrationResult", "build_problem", "calibrate"]
 
 
-def build_problem(session: Session, options: CalibrationOptions) -> CalibrationProblem:
-    """The graph builder's problem for ``session`` (base or tracker frame) under ``options``."""
-    layout = ParameterLayout(scale_factors=options.scale_factors)
+def build_problem(
+    session: Session, options: CalibrationOptions, terms: Sequence[str] | None = None
+) -> CalibrationProblem:
+    """The graph builder's problem for ``session`` (base or tracker frame) under ``options``.
+
+    ``terms``: the condition terms to model (default ``options.terms``).
+    """
+    layout = ParameterLayout.for_terms(options.scale_factors, options.terms if terms is None else terms)
     priors = prior_sigmas_for(layout, options)
+    reference = reference_conditions(session, options) if layout.terms else None
     builder = TrackerFrameProblem if session.frame == "tracker" else BaseFrameProblem
-    return builder(session, layout, priors)
+    return builder(session, layout, priors, prior_mean=prior_mean_for(layout, options), reference=reference)
 
 
-def calibrate(session: Session, options: CalibrationOptions | None = None) -> CalibrationResult:
-    """Estimate the parameters of ``session`` and their covariance.
+def calibrate(session: Session | Sequence[Session], options: CalibrationOptions | None = None) -> CalibrationResult:
+    """Estimate the parameters of ``session`` (or of several sessions together) and their covariance.
 
     Minimises ``sum_n rho(M_n r_n(x)) + theta^T P theta / 2``: ``r_n`` (6,) the leg residuals of
     sample n (mm) whitened by the pose noise propagated into leg space (:mod:`kinematics.leg_noise`),
     ``rho`` the method's loss, ``P`` the priors (and the tracker frame's gauge), ``x`` the
     parameters (and, in the tracker frame, ``base_T_tracker`` and ``platform_T_target``).
 
+    With ``options.terms`` the condition terms (:mod:`kinematics.conditions`) are estimated
+    with the parameters, and each is tested (:mod:`factors.conditions_fit`).
+
     Args:
-        session: N samples with nominal geometry and noise.
-        options: method and solver options (defaults: robust, 10 mm priors).
+        session: N samples with nominal geometry and noise; or several sessions of one actuator,
+            which share the parameters (tracker frame: each its own ``base_T_tracker``).
+        options: method and solver options (defaults: robust, 10 mm priors, no condition terms).
 
     Returns:
         A :class:`CalibrationResult`; ``converged`` False and ``warnings`` when LM did not
@@ -74,9 +91,33 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     Raises:
         InputError: too few samples, unit or frame mistakes, rank deficiency with priors off.
     """
-    options, clock = options or CalibrationOptions(), _Stopwatch()
-    problem = build_problem(session, options)
-    warnings = check_input(problem)
+    options = options or CalibrationOptions()
+    session = session if isinstance(session, Session) else combine_sessions(session)
+    term_warnings = check_terms(session, tuple(options.terms))
+    result = _calibrate(session, options, options.terms, term_warnings)
+    if result.conditions is None:
+        return result
+    unsupported = [t for t in result.conditions.tests if not t.supported]
+    if unsupported and options.drop_unsupported_terms:
+        kept = [t for t in result.conditions.terms if t not in {u.term for u in unsupported}]
+        refit = _calibrate(session, options, kept, term_warnings)
+        result = select_terms(result, refit)
+    for t in unsupported:
+        result.warnings.append(
+            f"the data do not support the {t.term} term (likelihood ratio {t.lr_statistic:.3g} on "
+            f"{t.n_parameters} parameters, p = {t.p_value:.2g}): "
+            + ("dropped from the model" if options.drop_unsupported_terms else "consider calibrating without it")
+        )
+    return result
+
+
+def _calibrate(
+    session: Session, options: CalibrationOptions, terms: Sequence[str], term_warnings: list[str]
+) -> CalibrationResult:
+    """The pipeline on one (combined) session with the condition terms ``terms``."""
+    clock = _Stopwatch()
+    problem = build_problem(session, options, terms)
+    warnings = check_input(problem) + term_warnings
     check_identifiable_without_priors(problem)
     clock.lap("build")
     robust = robust_weights(problem, problem.initial_state(), options)
@@ -91,9 +132,10 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
     covariance, covariance_method = _covariance(graph, lm, evaluator, warnings)
     clock.lap("covariance")
     variance_factor, quality = _verdict(problem, options, e, weights, ident, lm, robust, warnings)
+    conditions = _conditions(problem, lm.state, weights, options)
     return CalibrationResult(
         nominal=session.geometry,
-        model=session.geometry.with_parameters(lm.state.theta),
+        model=session.geometry.with_parameters(problem.layout.static_part(lm.state.theta)),
         layout=problem.layout,
         theta=lm.state.theta,
         covariance=covariance[: problem.n_params, : problem.n_params],
@@ -114,7 +156,48 @@ def calibrate(session: Session, options: CalibrationOptions | None = None) -> Ca
         noise=robust.noise,
         quality=quality,
         poses=problem.base_frame_poses(lm.state),
+        conditions=conditions,
+        sessions=_sessions(problem, lm.state),
     )
+
+
+def _conditions(problem: CalibrationProblem, state, weights, options) -> ConditionsFit | None:
+    """The conditions block: reference, data range and the test of each term."""
+    if not problem.layout.terms:
+        return None
+    tests = term_tests(problem, state, weights, options.term_test_level)
+    return ConditionsFit.of(problem.session, problem.reference, tests, tuple(options.terms))
+
+
+def select_terms(full: CalibrationResult, refit: CalibrationResult) -> CalibrationResult:
+    """``refit`` (the model with the supported terms only) carrying the tests of the terms ``full`` dropped."""
+    kept = refit.conditions.tests if refit.conditions is not None else ()
+    dropped = tuple(t for t in full.conditions.tests if t.term not in {k.term for k in kept})
+    conditions = replace(
+        full.conditions,
+        terms=tuple(t.term for t in kept),
+        tests=tuple(sorted((*kept, *dropped), key=lambda t: TERMS.index(t.term))),
+        dropped=tuple(t.term for t in dropped),
+    )
+    timings = {**refit.timings_s, "total": refit.timings_s["total"] + full.timings_s["total"]}
+    return replace(refit, conditions=conditions, timings_s=timings)
+
+
+def _sessions(problem: CalibrationProblem, state) -> list[dict] | None:
+    """Per combined session: samples, mean conditions and (tracker frame) its base_T_tracker; None for one."""
+    session = problem.session
+    if session.n_sessions == 1:
+        return None
+    out = []
+    frames = [state.poses[0], *state.poses[2:]] if problem.pose_keys else []
+    for k, rows in enumerate(session_slices(session)):
+        entry: dict = {"index": k, "n_samples": int(rows.size)}
+        if session.conditions is not None:
+            entry["conditions"] = conditions_to_dict(session.conditions[rows].mean(axis=0))
+        if frames:
+            entry["base_T_tracker"] = poses_rad_to_deg(matrix_pose(frames[k].matrix())).tolist()
+        out.append(entry)
+    return out
 
 
 def _covariance(graph, lm: LMOutcome, evaluator: BatchEvaluator, warnings: list[str]) -> tuple[np.ndarray, str]:
@@ -224,7 +307,7 @@ def _registration(problem: CalibrationProblem, lm: LMOutcome, covariance: np.nda
     if not problem.pose_keys:
         return None
     n = problem.n_params
-    base_T_tracker, platform_T_target = (p.matrix() for p in lm.state.poses)
+    base_T_tracker, platform_T_target = (p.matrix() for p in lm.state.poses[:2])
     return Registration(
         base_T_tracker=base_T_tracker,
         platform_T_target=platform_T_target,

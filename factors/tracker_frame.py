@@ -28,7 +28,6 @@ from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
 from kinematics.jacobians import dl_dq
-from kinematics.leg_residual import leg_residual_and_jacobian
 from kinematics.parameters import KINEMATIC_COLUMNS, N_LEGS, ParameterLayout
 from kinematics.session import Session
 from kinematics.transforms import hand_eye, invert, matrix_pose, pose_matrix, skew
@@ -74,36 +73,49 @@ def tracker_measurement_jacobian(
 
 
 class TrackerFrameProblem(CalibrationProblem):
-    """Leg-length residuals of tracker-frame samples; unknowns theta, base_T_tracker, platform_T_target."""
+    """Leg-length residuals of tracker-frame samples; unknowns theta, base_T_tracker, platform_T_target.
+
+    Combined sessions (:func:`kinematics.campaign.combine_sessions`) share the parameters and
+    ``platform_T_target`` (the target stays on the platform) and each has its own
+    ``base_T_tracker``: the poses are ordered ``(base_T_tracker of session 0, platform_T_target,
+    base_T_tracker of session 1, ...)``.
+    """
 
     frame = "tracker"
-    pose_keys = (KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET)
-    pose_names = ("base_T_tracker", "platform_T_target")
     n_gauge = 12
 
-    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None):
-        super().__init__(session, layout, prior_sigmas)
+    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None, **kwargs):
+        super().__init__(session, layout, prior_sigmas, **kwargs)
         self.tracker_T_target = pose_matrix(session.poses)
         self._initial: State | None = None
         self._gauge = gauge_matrix(self.nominal, layout)
+        n = session.n_sessions
+        self.sample_session = np.zeros(session.n_samples, int) if n == 1 else session.session_index
+        self.pose_keys = (KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET, *(gtsam.symbol("x", k) for k in range(1, n)))
+        self.pose_names = ("base_T_tracker", "platform_T_target", *(f"base_T_tracker[{k}]" for k in range(1, n)))
 
     def initial_state(self) -> State:
-        """theta = 0 and the hand-eye registration from the nominal FK of the commanded legs.
+        """theta = 0 and the hand-eye registration (per session) from the nominal FK of the commanded legs.
 
         Raises:
             InputError: when the nominal reaches no pose for a sample's legs, or there are too few samples.
         """
         if self._initial is None:
-            if self.n_samples < 3:
-                raise InputError("samples", f"{self.n_samples} samples: the hand-eye start needs at least 3")
             fk = forward_kinematics(self.nominal, self.session.leg_lengths)
             if not fk.converged.all():
                 k = int(np.flatnonzero(~fk.converged)[0])
                 raise InputError(
                     f"samples[{k}].leg_lengths", "no pose of the nominal model reaches these leg lengths (mm)"
                 )
-            X0, Y0 = hand_eye(pose_matrix(fk.poses), self.tracker_T_target)
-            self._initial = State(np.zeros(self.n_params), (gtsam.Pose3(X0), gtsam.Pose3(Y0)))
+            fits = []
+            for k in range(len(self.pose_keys) - 1):
+                rows = self.sample_session == k
+                if rows.sum() < 3:
+                    where = "samples" if len(self.pose_keys) == 2 else f"sessions[{k}].samples"
+                    raise InputError(where, f"{int(rows.sum())} samples: the hand-eye start needs at least 3")
+                fits.append(hand_eye(pose_matrix(fk.poses[rows]), self.tracker_T_target[rows]))
+            X = [gtsam.Pose3(fit[0]) for fit in fits]
+            self._initial = State(self.prior_mean.copy(), (X[0], gtsam.Pose3(fits[0][1]), *X[1:]))
             self.set_noise(self.session.noise, self._initial)
         return self._initial
 
@@ -111,24 +123,33 @@ class TrackerFrameProblem(CalibrationProblem):
         """(12, n_params) the gauge rows (module docstring)."""
         return self._gauge
 
+    def _frames(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 4, 4) each sample's base_T_tracker, (4, 4) platform_T_target)."""
+        X = [state.poses[0].matrix(), *(p.matrix() for p in state.poses[2:])]
+        return np.stack(X)[self.sample_session], state.poses[1].matrix()
+
     def base_frame_poses(self, state: State) -> np.ndarray:
         """(N, 6) ``X M_n Y^-1`` (mm, rad)."""
-        X, Y = (p.matrix() for p in state.poses)
+        X, Y = self._frames(state)
         return matrix_pose(X @ self.tracker_T_target @ invert(Y))
 
     def measurement_jacobian(self, state: State) -> np.ndarray:
         """(N, 6, 6) d(model legs)/d(tracker-frame measurement) at the state's model and registration."""
-        X, Y = (p.matrix() for p in state.poses)
-        model = self.nominal.with_parameters(state.theta)
-        return tracker_measurement_jacobian(model, X, Y, self.tracker_T_target)
+        X, Y = self._frames(state)
+        model = self.nominal.with_parameters(self.layout.static_part(state.theta))
+        J = np.empty((self.n_samples, N_LEGS, 6))
+        for k in range(len(self.pose_keys) - 1):
+            rows = self.sample_session == k
+            J[rows] = tracker_measurement_jacobian(model, X[rows][0], Y, self.tracker_T_target[rows])
+        return J
 
     def update_whitening(self, state: State) -> None:
         """Whiten at the current estimate: the hand-eye start may be off by a degree."""
         self.set_noise(self.noise, state)
 
     def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
-        """Residuals (N, 6) mm; per-leg Jacobians (N, 6, k) and the (N, 6, 12) Jacobian on the X, Y tangents."""
-        Xm, Ym = (p.matrix() for p in state.poses)
+        """Residuals (N, 6) mm; per-leg Jacobians (N, 6, k) and the (N, 6, 6 n_poses) Jacobian on the tangents."""
+        Xm, Ym = self._frames(state)
         XM = Xm @ self.tracker_T_target  # (N, 4, 4) base_T_target
         base_T_platform = XM @ invert(Ym)
         R = base_T_platform[:, :3, :3]
@@ -136,31 +157,32 @@ class TrackerFrameProblem(CalibrationProblem):
         nominal = self.nominal
         offsets = t[:, None, :] + np.einsum("njk,ik->nij", R, nominal.platform_joints) - nominal.base_joints
         blocks = self.layout.blocks(state.theta)
-        r, G = leg_residual_and_jacobian(
-            R,
-            offsets,
-            nominal.length_offsets,
-            self.session.leg_lengths,
-            blocks,
-            want_jacobian,
-            nominal.length_scales,
-        )
+        r, G = self.residuals(R, offsets, state.theta, want_jacobian)
         if not want_jacobian:
             return Evaluation(r)
         scale = nominal.length_scales.copy()
         if self.layout.scale_factors:
             scale = scale * (1.0 + blocks[:, self.layout.column("ds")])
+        if self.layout.thermal:  # d|L| enters the command times (1 - alpha dT)
+            scale = scale / (1.0 - self.features[:, 2:3] * blocks[:, self.layout.column("ta")])
         platform = nominal.platform_joints + blocks[:, 0:3]  # joints in the platform frame
         joints = np.einsum("nij,kj->nki", R, platform) + t[:, None, :]  # ... in the base frame
         L = joints - (nominal.base_joints + blocks[:, 4 : len(KINEMATIC_COLUMNS)])
         u = L / np.linalg.norm(L, axis=-1, keepdims=True)
-        R_X, t_X = Xm[:3, :3], Xm[:3, 3]
-        in_tracker = (joints - t_X) @ R_X  # joints in the tracker frame
+        R_X, t_X = Xm[:, :3, :3], Xm[:, :3, 3]
+        in_tracker = np.einsum("nkc,ncd->nkd", joints - t_X[:, None, :], R_X)  # joints in the tracker frame
         in_target = (platform - Ym[:3, 3]) @ Ym[:3, :3]  # joints in the target frame
-        u_X = u @ R_X
+        u_X = np.einsum("nkc,ncd->nkd", u, R_X)
         u_Y = np.einsum("nic,ncd->nid", u, XM[:, :3, :3])
         # d r / d xi for xi = [rotation, translation] of X and of Y (GTSAM's Pose3 tangent)
-        dX = np.concatenate([np.cross(u_X, in_tracker), -u_X], axis=-1)
-        dY = np.concatenate([-np.cross(u_Y, in_target[None]), u_Y], axis=-1)
-        P = np.concatenate([dX, dY], axis=-1) / scale[None, :, None]
+        dX = np.concatenate([np.cross(u_X, in_tracker), -u_X], axis=-1) / np.broadcast_to(scale, r.shape)[..., None]
+        dY = (
+            np.concatenate([-np.cross(u_Y, in_target[None]), u_Y], axis=-1) / np.broadcast_to(scale, r.shape)[..., None]
+        )
+        P = np.zeros((self.n_samples, N_LEGS, 6 * len(self.pose_keys)))
+        P[:, :, 6:12] = dY
+        column = np.where(self.sample_session == 0, 0, 6 * (self.sample_session + 1))
+        for c in np.unique(column):
+            rows = column == c
+            P[rows, :, c : c + 6] = dX[rows]
         return Evaluation(r, G, P)

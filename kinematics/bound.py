@@ -97,3 +97,41 @@ def _euler_rate_matrix(rpy: np.ndarray) -> np.ndarray:
     E[:, 0, 1], E[:, 1, 1] = -sy, cy
     E[:, 2, 2] = 1.0
     return E
+
+
+def condition_pose_sensitivity(
+    geometry: Geometry, layout, theta: np.ndarray, targets: np.ndarray, features: np.ndarray | None
+) -> np.ndarray:
+    """(N, 6, n_params) first-order change of the reached pose per error of every parameter of ``layout``.
+
+    As :func:`pose_sensitivity`, for models with condition terms: ``features`` (N, 3) are the
+    targets' condition features (:func:`kinematics.conditions.condition_features`), ``theta``
+    the model's full parameter vector (the point of linearisation) and ``geometry`` the nominal.
+    """
+    from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
+
+    a = SampleArrays.build(geometry, np.zeros((targets.shape[0], 6)), targets)
+    _, G = leg_residual_and_jacobian(
+        a.R,
+        a.offset_vectors,
+        a.length_offsets,
+        a.measured_lengths,
+        layout.blocks(theta),
+        True,
+        a.length_scales,
+        layout,
+        features,
+    )
+    model = geometry.with_parameters(layout.static_part(theta))
+    return np.linalg.solve(dl_dq(model, targets), stacked_jacobian(G))
+
+
+def expected_command_errors(sensitivity: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Expected squared command errors per target from a sensitivity (N, 6, n) and covariance (n, n).
+
+    Returns:
+        ((N,) E|d position|^2 mm^2, (N,) E|d orientation angles|^2 rad^2), exact (no draws).
+    """
+    SC = sensitivity @ covariance
+    second = np.einsum("nij,nij->ni", SC, sensitivity)  # (N, 6) variances of each pose component
+    return second[:, :3].sum(axis=1), second[:, 3:].sum(axis=1)

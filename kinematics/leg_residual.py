@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics.geometry import N_LEGS, PARAMS_PER_LEG, Geometry
+from kinematics.parameters import ParameterLayout
 from kinematics.rotations import rpy_to_matrix
 
 
@@ -53,28 +54,39 @@ def leg_residual_and_jacobian(
     theta: np.ndarray,
     want_jacobian: bool = True,
     length_scales: np.ndarray | None = None,
+    layout: ParameterLayout | None = None,
+    features: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Residuals ``l - l_model`` and their per-leg Jacobians.
+
+    With condition terms (:mod:`kinematics.conditions`) the model's command is
+    ``(|L| (1 - alpha dT) - offset - dl - a dcos - b dsin) / s``.
 
     Args:
         R: (..., 3, 3) measured rotations.
         offset_vectors: (..., 6, 3) mm.
         length_offsets: (6,) mm.
         measured_lengths: (..., 6) mm.
-        theta: (6, 7) per-leg parameters, mm; (6, 8) with ``ds_i`` last.
+        theta: (6, k) per-leg parameters in ``layout``'s column order (default: 7, or 8 with ``ds_i``).
         want_jacobian: also return the Jacobian.
         length_scales: (6,) nominal length scales (default ones).
+        layout: the parameter layout (default: inferred from k, without condition terms).
+        features: (..., 3) ``[cos el - cos el_ref, sin el - sin el_ref, T - T_ref]`` per sample
+            (:func:`kinematics.conditions.condition_features`); required with condition terms.
 
     Returns:
-        ((..., 6) residuals mm, (..., 6, 7 or 8) ``d r_i / d theta_i`` (mm/mm) or None).
+        ((..., 6) residuals mm, (..., 6, k) ``d r_i / d theta_i`` (per unit of each column) or None).
     """
+    layout = layout or ParameterLayout(scale_factors=theta.shape[1] == PARAMS_PER_LEG + 1)
+    if layout.terms and features is None:
+        raise ValueError("features: condition terms need the per-sample condition features")
     L = offset_vectors + theta[:, 0:3] @ np.swapaxes(R, -1, -2) - theta[:, 4:7]
     norm = np.sqrt(np.sum(L * L, axis=-1))
     scale = np.ones(N_LEGS) if length_scales is None else length_scales
-    with_scale = theta.shape[1] == PARAMS_PER_LEG + 1
-    if with_scale:
-        scale = scale * (1.0 + theta[:, 7])
-    extension = norm - length_offsets - theta[:, 3]
+    if layout.scale_factors:
+        scale = scale * (1.0 + theta[:, layout.column("ds")])
+    shrink, gravity = _condition_parts(layout, theta, features)
+    extension = norm * shrink - length_offsets - theta[:, 3] - gravity
     residual = measured_lengths - extension / scale
     if not want_jacobian:
         return residual, None
@@ -83,10 +95,28 @@ def leg_residual_and_jacobian(
     G[..., 0:3] = -(u @ R)
     G[..., 3] = 1.0
     G[..., 4:7] = u
-    G[..., :7] /= scale[:, None]
-    if with_scale:
-        G[..., 7] = extension / (scale * (1.0 + theta[:, 7]))
+    if layout.thermal:
+        G[..., 0:3] *= shrink[..., None]
+        G[..., 4:7] *= shrink[..., None]
+        G[..., layout.column("ta")] = features[..., 2:3] * norm
+    if layout.gravity:
+        G[..., layout.column("ga")] = features[..., 0:1]
+        G[..., layout.column("gb")] = features[..., 1:2]
+    G /= scale[:, None]
+    if layout.scale_factors:  # not per unit of command: d r / d ds = extension / (s (1 + ds))
+        G[..., layout.column("ds")] = extension / (scale * (1.0 + theta[:, layout.column("ds")]))
     return residual, G
+
+
+def _condition_parts(layout: ParameterLayout, theta: np.ndarray, features: np.ndarray | None):
+    """(thermal factor ``1 - alpha dT``, gravity offset ``a dcos + b dsin`` mm), each (..., 6) or a scalar."""
+    shrink, gravity = 1.0, 0.0
+    if layout.gravity:
+        a, b = theta[:, layout.column("ga")], theta[:, layout.column("gb")]
+        gravity = features[..., 0:1] * a + features[..., 1:2] * b
+    if layout.thermal:
+        shrink = 1.0 - features[..., 2:3] * theta[:, layout.column("ta")]
+    return shrink, gravity
 
 
 def stacked_jacobian(G: np.ndarray) -> np.ndarray:

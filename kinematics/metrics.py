@@ -56,3 +56,31 @@ def summarize(position_mm: np.ndarray, angle_rad: np.ndarray) -> dict[str, dict[
         "orientation_deg": {"mean": float(np.mean(deg)), "max": float(np.max(deg))},
         "n_poses": int(np.size(position_mm)),
     }
+
+
+def commanded_pose_errors_at(
+    model: Geometry,
+    model_terms,
+    truth: Geometry,
+    truth_terms,
+    targets: np.ndarray,
+    conditions: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`commanded_pose_errors` at operating conditions (:mod:`kinematics.conditions`).
+
+    Args:
+        model, model_terms: the geometry and condition terms that command (terms None: a static model).
+        truth, truth_terms: the real machine and its condition terms (None: it has none).
+        targets: (N, 6) target poses (mm, rad).
+        conditions: (N, 2) or (2,) [elevation deg, temperature C] at which each target is commanded.
+
+    Returns:
+        ((N,) position error mm, (N,) orientation error rad); NaN where the FK did not converge.
+    """
+    c = np.broadcast_to(np.asarray(conditions, dtype=float), (targets.shape[0], 2))
+    commands = leg_lengths(model, targets)
+    if model_terms is not None:
+        commands = model_terms.commands_from_static(model, commands, c)
+    effective = commands if truth_terms is None else truth_terms.static_from_commands(truth, commands, c)
+    reached = forward_kinematics(truth, effective, initial=targets)
+    return pose_errors(reached.poses, targets)

@@ -6,6 +6,11 @@ seven kinematic parameters ``dp{i}x, dp{i}y, dp{i}z, dl{i}, db{i}x, db{i}y,
 db{i}z`` (mm); optional columns follow:
 
 * ``ds{i}``: length-scale error (dimensionless), the 48-parameter model;
+* ``ga{i}``, ``gb{i}``: gravity term coefficients ``a_i``, ``b_i`` (mm), see :mod:`kinematics.conditions`;
+* ``ta{i}``: thermal expansion coefficient ``alpha_i`` (1/K).
+
+The kinematic columns and ``ds`` are the *static* part (what a Geometry holds);
+the condition columns follow them.
 
 Sizes are derived from the layout (``per_leg``, ``n_params``); nothing else
 should spell 42 or 48.
@@ -30,12 +35,17 @@ KINEMATIC_COLUMNS: tuple[tuple[str, str], ...] = (
     ("db{}z", "mm"),
 )
 SCALE_COLUMNS: tuple[tuple[str, str], ...] = (("ds{}", "1"),)
+GRAVITY_COLUMNS: tuple[tuple[str, str], ...] = (("ga{}", "mm"), ("gb{}", "mm"))
+THERMAL_COLUMNS: tuple[tuple[str, str], ...] = (("ta{}", "1/K"),)
 # Parameter groups, for priors and reports: column index within a leg block -> group name.
 GROUP_OF_COLUMN = {
     "dp": "platform_joints_mm",
     "db": "base_joints_mm",
     "dl": "length_offsets_mm",
     "ds": "length_scales",
+    "ga": "gravity_mm",
+    "gb": "gravity_mm",
+    "ta": "thermal_per_k",
 }
 
 
@@ -45,14 +55,38 @@ class ParameterLayout:
 
     Attributes:
         scale_factors: the leg carries a length-scale error ``ds{i}`` (48-parameter model).
+        gravity: the leg carries the gravity term's ``ga{i}``, ``gb{i}`` (mm).
+        thermal: the leg carries the thermal term's ``ta{i}`` (1/K).
     """
 
     scale_factors: bool = False
+    gravity: bool = False
+    thermal: bool = False
+
+    @classmethod
+    def for_terms(cls, scale_factors: bool, terms: tuple[str, ...] | list[str]) -> ParameterLayout:
+        """The layout of a model with ``terms`` (a subset of ``("gravity", "thermal")``)."""
+        return cls(scale_factors, "gravity" in terms, "thermal" in terms)
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        """The condition terms this layout carries."""
+        return tuple(t for t, on in (("gravity", self.gravity), ("thermal", self.thermal)) if on)
+
+    @property
+    def static(self) -> ParameterLayout:
+        """The layout without condition terms (42 or 48 parameters: what a Geometry holds)."""
+        return ParameterLayout(self.scale_factors)
 
     @property
     def columns(self) -> tuple[tuple[str, str], ...]:
         """(name pattern, unit) of each column of a leg block, in order."""
-        return KINEMATIC_COLUMNS + (SCALE_COLUMNS if self.scale_factors else ())
+        return (
+            KINEMATIC_COLUMNS
+            + (SCALE_COLUMNS if self.scale_factors else ())
+            + (GRAVITY_COLUMNS if self.gravity else ())
+            + (THERMAL_COLUMNS if self.thermal else ())
+        )
 
     @property
     def per_leg(self) -> int:
@@ -102,6 +136,21 @@ class ParameterLayout:
         """(42,) kinematic parameters of a full (n_params,) vector."""
         return self.blocks(theta)[:, : len(KINEMATIC_COLUMNS)].reshape(-1)
 
+    def static_indices(self) -> np.ndarray:
+        """(n_static,) indices of the static parameters (kinematic and ``ds``) in a full vector."""
+        k = self.static.per_leg
+        return np.array([self.per_leg * i + j for i in range(N_LEGS) for j in range(k)])
+
+    def static_part(self, theta: np.ndarray) -> np.ndarray:
+        """(42 or 48,) the static parameters of a full (n_params,) vector (what ``Geometry.with_parameters`` takes)."""
+        return np.asarray(theta, dtype=float)[self.static_indices()]
+
+    def term_indices(self, term: str) -> np.ndarray:
+        """Indices in a full vector of one condition term's parameters (``"gravity"``: 12, ``"thermal"``: 6)."""
+        prefixes = ("ga", "gb") if term == "gravity" else ("ta",)
+        cols = [self.column(p) for p in prefixes]
+        return np.array([self.per_leg * i + c for i in range(N_LEGS) for c in cols])
+
     @classmethod
     def from_names(cls, names: list[str] | tuple[str, ...], field_name: str = "parameters") -> ParameterLayout:
         """The layout whose names are ``names`` (as listed in a Result document).
@@ -109,7 +158,7 @@ class ParameterLayout:
         Raises:
             InputError: when no known layout has these names.
         """
-        for layout in (cls(), cls(scale_factors=True)):
+        for layout in _all_layouts():
             if tuple(names) == layout.names:
                 return layout
         raise InputError(field_name, f"unknown parameter layout ({len(names)} names, starting {list(names[:3])})")
@@ -121,3 +170,7 @@ class ParameterLayout:
             if layout.n_params == n_params:
                 return layout
         raise InputError(field_name, f"no parameter layout has {n_params} parameters")
+
+
+def _all_layouts() -> tuple[ParameterLayout, ...]:
+    return tuple(ParameterLayout(s, g, t) for g in (False, True) for t in (False, True) for s in (False, True))

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from kinematics.conditions import conditions_to_dict, parse_conditions
 from kinematics.errors import InputError
 from kinematics.geometry import N_LEGS, Geometry
 from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
@@ -204,17 +205,22 @@ def _fast_samples(
     return legs, poses
 
 
-def _checked_samples(samples: list, scale: np.ndarray | None, zero: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Sample by sample, raising InputError naming the sample and field."""
+def _checked_samples(
+    samples: list, scale: np.ndarray | None, zero: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample by sample, raising InputError naming the sample and field; conditions NaN where not given."""
     legs = np.empty((len(samples), N_LEGS))
     poses = np.empty((len(samples), 6))
+    conditions = np.full((len(samples), 2), np.nan)
     for k, sample in enumerate(samples):
         where = f"samples[{k}]"
         if not isinstance(sample, dict):
             raise InputError(where, "expected an object {leg_lengths, pose}")
-        extra = set(sample) - {"leg_lengths", "pose"}
+        extra = set(sample) - {"leg_lengths", "pose", "conditions"}
         if extra:
-            raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['leg_lengths', 'pose']")
+            raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['conditions', 'leg_lengths', 'pose']")
+        if "conditions" in sample:
+            conditions[k] = parse_conditions(sample["conditions"], f"{where}.conditions")
         for key in ("leg_lengths", "pose"):
             if key not in sample:
                 raise InputError(f"{where}.{key}", "required field is missing")
@@ -228,7 +234,7 @@ def _checked_samples(samples: list, scale: np.ndarray | None, zero: np.ndarray |
         if np.any(legs[k] <= 0):
             raise InputError(f"{where}.leg_lengths", "leg lengths must be positive (mm, after unit conversion)")
         poses[k] = parse_pose(sample["pose"], f"{where}.pose")
-    return legs, poses
+    return legs, poses, conditions
 
 
 @dataclass(frozen=True)
@@ -243,6 +249,9 @@ class Session:
             ``frame == "tracker"`` the target in the tracker's frame.
         metadata: free-form JSON object.
         frame: ``"base"`` or ``"tracker"``.
+        conditions: (N, 2) ``[elevation_deg, temperature_c]`` per sample, or None (no conditions given).
+        session_index: (N,) which of several combined sessions each sample came from, or None (one session;
+            see :func:`kinematics.campaign.combine_sessions`).
     """
 
     geometry: Geometry
@@ -251,6 +260,13 @@ class Session:
     poses: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
     frame: str = "base"
+    conditions: np.ndarray | None = None
+    session_index: np.ndarray | None = None
+
+    @property
+    def n_sessions(self) -> int:
+        """Number of combined sessions (1 for an uploaded one)."""
+        return 1 if self.session_index is None else int(self.session_index.max()) + 1
 
     @property
     def n_samples(self) -> int:
@@ -269,6 +285,12 @@ class Session:
             ],
             "metadata": self.metadata,
         }
+        if self.conditions is not None:
+            if np.all(self.conditions == self.conditions[0]):
+                doc["conditions"] = conditions_to_dict(self.conditions[0])
+            else:
+                for sample, c in zip(doc["samples"], self.conditions, strict=True):
+                    sample["conditions"] = conditions_to_dict(c)
         if self.frame != "base":
             doc["frame"] = self.frame
         return doc
@@ -287,7 +309,7 @@ class Session:
         """
         if not isinstance(doc, dict):
             raise InputError("", "expected a Session object {geometry, noise, samples, metadata}")
-        allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame"}
+        allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame", "conditions"}
         extra = set(doc) - allowed
         if extra:
             raise InputError("", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
@@ -314,8 +336,28 @@ class Session:
         if max_samples is not None and len(samples) > max_samples:
             raise InputError("samples", f"{len(samples)} samples exceed the limit of {max_samples}")
         parsed = _fast_samples(samples, scale, zero)
-        legs, poses = parsed if parsed is not None else _checked_samples(samples, scale, zero)
+        if parsed is not None:
+            legs, poses = parsed
+            conditions = np.full((len(samples), 2), np.nan)
+        else:
+            legs, poses, conditions = _checked_samples(samples, scale, zero)
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):
             raise InputError("metadata", "expected a JSON object")
-        return cls(geometry, noise, legs, poses, metadata, frame)
+        return cls(geometry, noise, legs, poses, metadata, frame, _session_conditions(doc, conditions))
+
+
+def _session_conditions(doc: dict, per_sample: np.ndarray) -> np.ndarray | None:
+    """(N, 2) conditions: per sample where given, else the session's; None when none are given."""
+    given = ~np.isnan(per_sample[:, 0])
+    if "conditions" in doc:
+        per_sample[~given] = parse_conditions(doc["conditions"], "conditions")
+    elif given.any() and not given.all():
+        k = int(np.flatnonzero(~given)[0])
+        raise InputError(
+            f"samples[{k}].conditions",
+            "missing: give conditions for every sample, or once for the session ({elevation_deg, temperature_c})",
+        )
+    elif not given.any():
+        return None
+    return per_sample

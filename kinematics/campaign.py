@@ -1,0 +1,76 @@
+"""Several sessions of one actuator as one calibration input.
+
+Sessions measured on different days, at different elevations and temperatures,
+share the actuator's parameters; each keeps its own conditions and (tracker
+frame) its own ``base_T_tracker``. :func:`combine_sessions` stacks them into one
+:class:`kinematics.session.Session` whose ``session_index`` says where each
+sample came from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from kinematics.errors import InputError
+from kinematics.session import Session
+
+
+def _same_geometry(a, b) -> bool:
+    da, db = a.to_dict(), b.to_dict()
+    return da == db
+
+
+def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") -> Session:
+    """One Session of the samples of ``sessions`` (in order), with ``session_index`` set.
+
+    A single session is returned unchanged. The first session's noise is the declared one
+    (the calibration learns the noise from the data by default).
+
+    Raises:
+        InputError: no sessions, different nominal geometries or frames, or conditions given for
+            some sessions only (naming ``sessions[k]``).
+    """
+    if not sessions:
+        raise InputError(field_name, "expected one or more sessions")
+    if len(sessions) == 1:
+        return sessions[0]
+    first = sessions[0]
+    with_conditions = [s.conditions is not None for s in sessions]
+    for k, s in enumerate(sessions[1:], start=1):
+        if s.frame != first.frame:
+            raise InputError(
+                f"{field_name}[{k}].frame",
+                f"is {s.frame!r} but {field_name}[0] is {first.frame!r}: calibrate sessions of one frame together",
+            )
+        if not _same_geometry(s.geometry, first.geometry):
+            raise InputError(
+                f"{field_name}[{k}].geometry", f"differs from {field_name}[0]'s: sessions of one actuator share it"
+            )
+    if any(with_conditions) and not all(with_conditions):
+        k = with_conditions.index(False)
+        raise InputError(
+            f"{field_name}[{k}].conditions",
+            "missing: give every session its conditions ({elevation_deg, temperature_c}) or none of them",
+        )
+    index = np.concatenate([np.full(s.n_samples, k) for k, s in enumerate(sessions)])
+    conditions = np.concatenate([s.conditions for s in sessions]) if all(with_conditions) else None
+    metadata = {**first.metadata, "sessions": [s.metadata for s in sessions]}
+    return Session(
+        first.geometry,
+        first.noise,
+        np.concatenate([s.leg_lengths for s in sessions]),
+        np.concatenate([s.poses for s in sessions]),
+        metadata,
+        first.frame,
+        conditions,
+        index,
+    )
+
+
+def session_slices(session: Session) -> list[np.ndarray]:
+    """Sample indices (N_k,) of each combined session, in order (one array for a single session)."""
+    if session.session_index is None:
+        return [np.arange(session.n_samples)]
+    return [np.flatnonzero(session.session_index == k) for k in range(session.n_sessions)]
