@@ -13,25 +13,25 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
-from typing import Any
 
 from app import services
 from app.cli_files import (
     DocumentError,
     load_model,
+    load_model_and_terms,
     load_result,
     load_session,
+    load_truth,
     read_json,
     wrap,
     write_json,
     write_text,
 )
+from app.cli_simulate import cmd_simulate, noise_for_level_checked
 from app.formats import parse_column_map, rows_from_doc
 from kinematics.errors import InputError
 from kinematics.geometry import get_preset, workspace_for
-from kinematics.rotations import poses_deg_to_rad
 from kinematics.session import Noise
-from kinematics.simulate import simulate_campaign
 
 NOISE_LEVELS = ("high", "low", "mid")
 EXIT_NOT_USABLE = 3  # the result and report are written, marked not usable
@@ -47,19 +47,47 @@ def _cmd_presets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _conditions_from_args(args: argparse.Namespace):
+    """(2,) conditions of ``--elevation-deg`` and ``--temperature-c``, or None when neither is given."""
+    from kinematics.conditions import parse_conditions
+
+    if args.elevation_deg is None and args.temperature_c is None:
+        return None
+    if args.elevation_deg is None or args.temperature_c is None:
+        raise DocumentError("arguments", "", "give both --elevation-deg (deg) and --temperature-c (degrees Celsius)")
+    doc = {"elevation_deg": args.elevation_deg, "temperature_c": args.temperature_c}
+    return wrap("arguments", parse_conditions, doc, "conditions")
+
+
 def _cmd_ik(args: argparse.Namespace) -> int:
-    model = load_model(args.model)
+    model, terms = load_model_and_terms(args.model)
     poses = wrap(args.poses, rows_from_doc, read_json(args.poses), "poses")
-    doc = wrap(args.poses, services.inverse_kinematics, model, poses, allow_outside_limits=args.allow_outside_limits)
+    doc = wrap(
+        args.poses,
+        services.inverse_kinematics,
+        model,
+        poses,
+        allow_outside_limits=args.allow_outside_limits,
+        terms=terms,
+        conditions=_conditions_from_args(args),
+    )
     write_json(doc, args.output)
+    if "conditions" in doc:
+        note(doc["conditions"]["note"])
     return 0
 
 
 def _cmd_fk(args: argparse.Namespace) -> int:
-    model = load_model(args.model)
+    model, terms = load_model_and_terms(args.model)
     lengths = wrap(args.leg_lengths, rows_from_doc, read_json(args.leg_lengths), "leg_lengths")
     doc = wrap(
-        args.leg_lengths, services.forward_kinematics, model, lengths, allow_outside_limits=args.allow_outside_limits
+        args.leg_lengths,
+        services.forward_kinematics,
+        model,
+        lengths,
+        allow_outside_limits=args.allow_outside_limits,
+        terms=terms,
+        conditions=_conditions_from_args(args),
     )
     write_json(doc, args.output)
     bad = [k for k, ok in enumerate(doc["converged"]) if not ok]
@@ -70,105 +98,6 @@ def _cmd_fk(args: argparse.Namespace) -> int:
             f"no pose of the model reaches these leg lengths (mm); {len(bad)} of {len(doc['converged'])} unreachable",
         )
     return 0
-
-
-def truth_document(campaign, scale: float, seed: int) -> dict[str, Any]:
-    """The ``--truth`` file of a simulated campaign: true parameters and geometry (mm)."""
-    from kinematics.geometry import PARAMETER_NAMES
-    from kinematics.rotations import poses_rad_to_deg
-
-    return {
-        "geometry": campaign.truth.to_dict(),
-        "parameters": [
-            {"name": n, "value": float(v)} for n, v in zip(PARAMETER_NAMES, campaign.true_parameters, strict=True)
-        ],
-        "calibration_poses": poses_rad_to_deg(campaign.calibration_poses).tolist(),
-        "validation_poses": poses_rad_to_deg(campaign.validation_poses).tolist(),
-        "seed": seed,
-        "scale": scale,
-    }
-
-
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    preset = wrap("--preset", get_preset, args.preset, "preset")
-    noise = wrap("--noise-level", noise_for_level_checked, args.noise_level, args.sigma_reading)
-    poses = None
-    if args.poses:
-        poses = poses_deg_to_rad(wrap(args.poses, rows_from_doc, read_json(args.poses), "poses"))
-    try:
-        campaign = simulate_campaign(
-            preset.geometry,
-            preset.workspace,
-            noise,
-            n_samples=args.samples,
-            n_validation=args.validation_samples,
-            scale=args.scale,
-            seed=args.seed,
-            impulse_probability=args.impulse_probability,
-            calibration_poses=poses,
-            true_parameters=_truth_parameters(args.truth_in),
-        )
-    except ValueError as exc:
-        raise DocumentError("arguments", "", str(exc)) from None
-    meta = {"preset": preset.name, "noise_level": args.noise_level, "sigma_reading": args.sigma_reading}
-    frame = _tracker_frame(args)
-    for session, path in ((campaign.session, args.output), (campaign.validation, args.validation)):
-        if path:
-            doc = (frame(session) if frame else session).to_dict()
-            doc["geometry"] = {"preset": preset.name}
-            doc["metadata"].update(meta)
-            write_json(doc, path)
-    if args.truth:
-        write_json(truth_document(campaign, args.scale, args.seed), args.truth)
-    note(
-        f"simulated {campaign.session.n_samples} samples of the {preset.name!r} preset (scale {args.scale:g}, "
-        f"{args.noise_level} noise, seed {args.seed}{', tracker frame' if frame else ''})"
-        + (f" -> {args.output}" if args.output not in (None, "-") else "")
-    )
-    return 0
-
-
-def noise_for_level_checked(level: str, reading: int):
-    """The paper's noise level as 1-sigma noise (InputError for a bad level)."""
-    from kinematics.simulate import noise_for_level
-
-    try:
-        return noise_for_level(level, reading)
-    except ValueError as exc:
-        raise InputError("--noise-level", str(exc)) from None
-
-
-def _truth_parameters(path: str | None):
-    if not path:
-        return None
-    import numpy as np
-
-    doc = read_json(path)
-    try:
-        return np.array([p["value"] for p in doc["parameters"]], dtype=float)
-    except (KeyError, TypeError, ValueError):
-        raise DocumentError(path, "parameters", "not a truth file (write one with subcal simulate --truth)") from None
-
-
-def _tracker_frame(args: argparse.Namespace):
-    """A function mapping a base-frame session to the tracker's view of it, or None."""
-    if not args.tracker_pose:
-        return None
-    from dataclasses import replace
-
-    from kinematics.transforms import invert, matrix_pose, pose_matrix
-
-    def pose(text: str, option: str):
-        try:
-            values = [float(v) for v in text.split(",")]
-        except ValueError:
-            values = []
-        if len(values) != 6:
-            raise DocumentError(option, "", "expected x,y,z,roll,pitch,yaw in mm and deg")
-        return pose_matrix(poses_deg_to_rad(values))
-
-    X, Y = pose(args.tracker_pose, "--tracker-pose"), pose(args.target_pose, "--target-pose")
-    return lambda s: replace(s, poses=matrix_pose(invert(X) @ pose_matrix(s.poses) @ Y), frame="tracker")
 
 
 def _noise_from_args(args: argparse.Namespace) -> Noise | None:
@@ -202,7 +131,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     geometry = load_model(args.geometry) if args.geometry else None
     columns = wrap("--csv-columns", parse_column_map, args.csv_columns, "--csv-columns")
-    session = load_session(args.session, geometry, _noise_from_args(args), columns)
+    sessions = [load_session(path, geometry, _noise_from_args(args), columns) for path in args.session]
     prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
     options = wrap(
         "arguments",
@@ -214,25 +143,32 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "scale_factors": args.scale_factors,
             "estimate_noise": not args.declared_noise,
             "quality_gate": not args.no_quality_gate,
+            "terms": [t.strip() for t in args.terms.split(",") if t.strip()] if args.terms else [],
             **({"priors": _priors_from_arg(args.priors)} if args.priors else {}),
         },
     )
-    if sys.stderr.isatty() and session.n_samples > 2000:
-        note(f"calibrating {session.n_samples} samples ({options.method}) ...")
-    result = wrap(args.session, services.calibrate, session, options)
+    n_samples = sum(s.n_samples for s in sessions)
+    if sys.stderr.isatty() and n_samples > 2000:
+        note(f"calibrating {n_samples} samples ({options.method}) ...")
+    result = _calibrate_files(args.session, sessions, options)
     if args.validation:
         validation = load_session(args.validation)
-        truth = load_model(args.truth) if args.truth else None
-        result = result.with_validation(wrap(args.validation, services.validate, result, validation, truth))
+        truth, truth_terms = load_truth(args.truth)
+        result = result.with_validation(
+            wrap(args.validation, services.validate, result, validation, truth, truth_terms)
+        )
     write_json(result.to_dict(), args.output)
     if args.report:
-        context = {"session": args.session, "metadata": session.metadata}
+        context = {"session": ", ".join(args.session), "metadata": sessions[0].metadata}
         write_text(services.report_html(result, None, context), args.report)
     for warning in result.warnings:
         note(f"warning: {warning}")
     rejected = int((result.weights == 0).sum())
+    if result.conditions is not None:
+        note(_terms_line(result))
     note(
-        f"calibrated {session.n_samples} samples ({options.method}): "
+        f"calibrated {n_samples} samples{f' of {len(sessions)} sessions' if len(sessions) > 1 else ''} "
+        f"({options.method}): "
         f"{'converged' if result.converged else 'NOT converged'}, {rejected} of {result.weights.size} pose "
         f"components rejected, variance factor {result.variance_factor:.3g}"
         + (f" -> {args.output}" if args.output not in (None, "-") else "")
@@ -241,6 +177,30 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         note("error: the calibration is not usable: " + "; ".join(result.quality.reasons))
         return EXIT_NOT_USABLE
     return 0
+
+
+def _calibrate_files(paths: list[str], sessions: list, options):
+    """Calibrate the sessions; an error about ``sessions[k]`` is reported against file k."""
+    try:
+        return services.calibrate(sessions[0] if len(sessions) == 1 else sessions, options)
+    except InputError as exc:
+        import re
+
+        match = re.match(r"sessions\[(\d+)\]\.?(.*)", exc.field)
+        if match and len(paths) > 1:
+            raise DocumentError(paths[int(match.group(1))], match.group(2), exc.message) from None
+        raise DocumentError(paths[0] if len(paths) == 1 else ", ".join(paths), exc.field, exc.message) from None
+
+
+def _terms_line(result) -> str:
+    """One line on the condition terms: kept, dropped, and their tests."""
+    c = result.conditions
+    tests = ", ".join(
+        f"{t.term} {'supported' if t.supported else 'not supported'} (LR {t.lr_statistic:.3g}, p = {t.p_value:.2g})"
+        for t in c.tests
+    )
+    ref = f"reference {c.reference[0]:.1f} deg, {c.reference[1]:.1f} C"
+    return f"condition terms: {', '.join(c.terms) or 'none kept'} ({ref}); tests: {tests}"
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -257,10 +217,10 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         write_json(validation.to_dict(), args.output)
         return 0
     session = load_session(args.validation)
-    truth = load_model(args.truth) if args.truth else None
+    truth, truth_terms = load_truth(args.truth)
     if args.reregister:
         result = wrap(args.validation, services.reregistered, result, session, args.estimate_target)
-    write_json(wrap(args.validation, services.validate, result, session, truth).to_dict(), args.output)
+    write_json(wrap(args.validation, services.validate, result, session, truth, truth_terms).to_dict(), args.output)
     return 0
 
 
@@ -321,11 +281,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from app.export import export_model
+    from app.export import export_model, terms_header
 
     result = load_result(args.result)
     text, _ = wrap("--format", export_model, result, args.format)
     write_text(text, args.output)
+    if terms_header(result) and args.format in ("json", "csv"):
+        note(f"condition terms {terms_header(result)}")
     return 0
 
 
@@ -358,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
             "presets": _cmd_presets,
             "ik": _cmd_ik,
             "fk": _cmd_fk,
-            "simulate": _cmd_simulate,
+            "simulate": cmd_simulate,
             "calibrate": _cmd_calibrate,
             "validate": _cmd_validate,
             "register": _cmd_register,

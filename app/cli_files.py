@@ -87,6 +87,32 @@ def load_model(spec: str) -> Geometry:
     return wrap(spec, Geometry.from_dict, doc, "")
 
 
+def load_model_and_terms(spec: str):
+    """(Geometry, condition terms or None) of a model spec (:func:`load_model`); terms come from a Result."""
+    from kinematics.conditions import ConditionTerms
+
+    model = load_model(spec)
+    if spec in PRESETS and not Path(spec).exists():
+        return model, None
+    doc = read_json(spec)
+    block = doc.get("conditions") if isinstance(doc, dict) and "parameters" in doc else None
+    if block is None:
+        return model, None
+    return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates")
+
+
+def load_truth(path: str | None):
+    """(Geometry, condition terms or None) of a ``--truth`` file; (None, None) without one."""
+    from kinematics.conditions import ConditionTerms
+
+    if not path:
+        return None, None
+    doc = read_json(path)
+    terms = doc.get("condition_terms") if isinstance(doc, dict) else None
+    terms = None if terms is None else wrap(path, ConditionTerms.from_dict, terms, "condition_terms")
+    return load_model(path), terms
+
+
 def load_result(path: str) -> CalibrationResult:
     """A calibration Result file."""
     return wrap(path, CalibrationResult.from_dict, read_json(path))

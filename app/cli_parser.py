@@ -22,6 +22,8 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--poses", required=True, help='{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
     p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
+    p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
+    p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["ik"])
 
@@ -29,6 +31,8 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--leg-lengths", required=True, help='{"leg_lengths": [[l1, ..., l6], ...]}')
     p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
+    p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
+    p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["fk"])
 
@@ -51,10 +55,23 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     )
     p.add_argument("--target-pose", default="0,0,0,0,0,0", help="with --tracker-pose: platform_T_target")
     p.add_argument("--validation", help="write held-out validation samples here")
+    p.add_argument(
+        "--conditions",
+        help="one machine at several conditions: elevation_deg:temperature_c per session, e.g. 20:15,45:5,70:20,88:10",
+    )
+    p.add_argument(
+        "--held-out-conditions",
+        default="30:12,60:18",
+        help="with --conditions: conditions of the --validation sessions",
+    )
+    p.add_argument(
+        "--true-terms", default="gravity,thermal", help="with --conditions: condition terms the machine has ('' none)"
+    )
     p.set_defaults(fn=commands["simulate"])
 
-    p = sub.add_parser("calibrate", help="estimate the parameters of a session")
-    p.add_argument("session", help="Session JSON (or .csv, or - for stdin)")
+    p = sub.add_parser("calibrate", help="estimate the parameters of one session, or of several together")
+    p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
+    p.add_argument("--terms", help="condition terms to estimate: gravity,thermal (sessions need conditions)")
     p.add_argument("-o", "--output", default="-")
     p.add_argument("--method", choices=("robust", "huber", "least-squares"), default="robust")
     p.add_argument("--prior-sigma-mm", type=float, default=10.0, help="0 switches the priors off")
@@ -123,13 +140,13 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
 
     p = sub.add_parser("export", help="the calibrated model for a control system: json, csv or yaml (with sigmas)")
     p.add_argument("result")
-    p.add_argument("--format", choices=("json", "csv", "yaml"), default="json")
+    p.add_argument("--format", choices=("json", "csv", "yaml", "compensation"), default="json")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["export"])
 
     p = sub.add_parser(
         "bench",
-        help="benchmarks: kinematics, speed, paper, service, memory, design (python -m benchmarks --help)",
+        help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)

@@ -142,6 +142,27 @@ class Subcal:
             CalibrationTimeout: still not ended after ``timeout`` seconds.
         """
         job = self._json("POST", f"/v1/sessions/{session_id}/calibrations", json=options or {})
+        return self._wait(job, wait, timeout, poll_s)
+
+    def calibrate_sessions(
+        self,
+        actuator_id: int,
+        session_ids: list[int],
+        options: dict | None = None,
+        wait: bool = True,
+        timeout: float = 600.0,
+        poll_s: float = 0.2,
+    ) -> dict:
+        """Queue one calibration of several sessions of an actuator (e.g. ``{"terms": ["gravity", "thermal"]}``).
+
+        Raises:
+            CalibrationTimeout: still not ended after ``timeout`` seconds.
+        """
+        body = {"sessions": session_ids, "options": options or {}}
+        job = self._json("POST", f"/v1/actuators/{actuator_id}/calibrations", json=body)
+        return self._wait(job, wait, timeout, poll_s)
+
+    def _wait(self, job: dict, wait: bool, timeout: float, poll_s: float) -> dict:
         if not wait:
             return job
         deadline = time.monotonic() + timeout
@@ -170,15 +191,29 @@ class Subcal:
         return self._request("GET", f"/v1/calibrations/{calibration_id}/model", params={"format": format}).text
 
     def inverse_kinematics(
-        self, calibration_id: int, poses: list[list[float]], allow_outside_limits: bool = False
+        self,
+        calibration_id: int,
+        poses: list[list[float]],
+        allow_outside_limits: bool = False,
+        conditions: dict | None = None,
     ) -> list[list[float]]:
-        """Leg commands (mm) for poses (mm, deg), checked against the declared stroke and workspace."""
+        """Leg commands (mm) for poses (mm, deg), checked against the declared stroke and workspace.
+
+        ``conditions``: ``{"elevation_deg", "temperature_c"}`` to command a model with condition terms at
+        (default: its reference conditions).
+        """
         body = {"poses": poses, "allow_outside_limits": allow_outside_limits}
+        if conditions is not None:
+            body["conditions"] = conditions
         return self._json("POST", f"/v1/calibrations/{calibration_id}/inverse-kinematics", json=body)["leg_lengths"]
 
-    def forward_kinematics(self, calibration_id: int, leg_lengths: list[list[float]]) -> dict:
-        """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm)."""
-        body = {"leg_lengths": leg_lengths}
+    def forward_kinematics(
+        self, calibration_id: int, leg_lengths: list[list[float]], conditions: dict | None = None
+    ) -> dict:
+        """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm) at ``conditions``."""
+        body: dict = {"leg_lengths": leg_lengths}
+        if conditions is not None:
+            body["conditions"] = conditions
         return self._json("POST", f"/v1/calibrations/{calibration_id}/forward-kinematics", json=body)
 
     def validate(self, calibration_id: int, session_id: int, reregister: bool = False) -> dict:

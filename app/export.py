@@ -16,7 +16,12 @@ from factors.result import CalibrationResult
 from kinematics.errors import InputError
 from kinematics.parameters import N_LEGS
 
-FORMATS = {"json": "application/json", "csv": "text/csv", "yaml": "application/yaml"}
+FORMATS = {
+    "json": "application/json",
+    "csv": "text/csv",
+    "yaml": "application/yaml",
+    "compensation": "application/json",
+}
 
 
 def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
@@ -50,6 +55,8 @@ def export_model(result: CalibrationResult, fmt: str) -> tuple[str, str]:
         raise InputError("format", f"unknown format {fmt!r}; known {sorted(FORMATS)}")
     if fmt == "json":
         return json.dumps(result.model.to_dict(), indent=1) + "\n", FORMATS[fmt]
+    if fmt == "compensation":
+        return json.dumps(compensation_document(result), indent=1) + "\n", FORMATS[fmt]
     legs = _legs(result)
     if fmt == "csv":
         out = io.StringIO()
@@ -71,6 +78,99 @@ def export_model(result: CalibrationResult, fmt: str) -> tuple[str, str]:
             "commanded_length": "(|t + R p_i - b_i| - length_offset_i) / length_scale_i",
             "usable": result.usable,
             "legs": legs,
+            **_terms_block(result),
         }
     }
     return yaml.safe_dump(doc, sort_keys=False), FORMATS[fmt]
+
+
+def terms_header(result: CalibrationResult) -> str | None:
+    """A one-line warning for exports of a model with condition terms (None without terms)."""
+    terms = result.condition_terms
+    if terms is None or not terms.terms:
+        return None
+    return (
+        f"{','.join(terms.terms)}; the Geometry is the model at its reference conditions "
+        f"({terms.reference[0]:.6g} deg, {terms.reference[1]:.6g} C): yaml carries the terms, compensation a table"
+    )
+
+
+def _terms_block(result: CalibrationResult) -> dict[str, Any]:
+    """The condition terms with their sigmas, for the YAML model (empty without terms)."""
+    terms = result.condition_terms
+    if terms is None or not terms.terms:
+        return {}
+    std = result.layout.blocks(result.std)
+    layout = result.layout
+    legs = []
+    for i in range(N_LEGS):
+        leg: dict[str, Any] = {"leg": i + 1}
+        if terms.gravity is not None:
+            leg["gravity_a_mm"], leg["gravity_b_mm"] = terms.gravity[i].tolist()
+            leg["gravity_a_sigma_mm"] = float(std[i, layout.column("ga")])
+            leg["gravity_b_sigma_mm"] = float(std[i, layout.column("gb")])
+        if terms.thermal is not None:
+            leg["thermal_per_k"] = float(terms.thermal[i])
+            leg["thermal_sigma_per_k"] = float(std[i, layout.column("ta")])
+        legs.append(leg)
+    return {
+        "condition_terms": {
+            "reference": {"elevation_deg": float(terms.reference[0]), "temperature_c": float(terms.reference[1])},
+            "commanded_length_at_conditions": "(|L_i| (1 - alpha_i dT) - length_offset_i - a_i (cos el - cos el_ref)"
+            " - b_i (sin el - sin el_ref)) / length_scale_i, dT = T - T_ref (docs/conditions.md)",
+            "legs": legs,
+        }
+    }
+
+
+def compensation_document(result: CalibrationResult, n_workspace_poses: int = 100) -> dict[str, Any]:
+    """The ``compensation`` export: per-axis polynomials in elevation and temperature at home (docs/conditions.md).
+
+    Raises:
+        InputError: for a model without condition terms.
+    """
+    import numpy as np
+
+    from kinematics.compensation import AXES, BASIS, compensation_table
+    from kinematics.geometry import workspace_for
+    from kinematics.simulate import latin_hypercube_poses
+
+    terms = result.condition_terms
+    if terms is None or not terms.terms:
+        raise InputError("format", "the model has no condition terms: there is nothing to compensate")
+    model = result.model
+    poses = latin_hypercube_poses(
+        workspace_for(model), model.home_pose, n_workspace_poses, 1.0, np.random.default_rng(0)
+    )
+    table = compensation_table(model, terms, poses)
+    ref = terms.reference
+
+    def per_axis(values) -> dict[str, float]:
+        return {axis: float(v) for axis, v in zip(AXES, values, strict=True)}
+
+    return {
+        "subcal_compensation": {
+            "software": f"subcal {result.software_version}",
+            "apply": "command target + correction (per axis) with the model at its reference conditions "
+            "(format=json or yaml without the condition terms)",
+            "reference_pose": {
+                "pose": [*table.reference_pose[:3].tolist(), *np.rad2deg(table.reference_pose[3:]).tolist()],
+                "units": "mm, deg",
+            },
+            "reference_conditions": {"elevation_deg": float(ref[0]), "temperature_c": float(ref[1])},
+            "basis": list(BASIS),
+            "variables": {"e": f"(elevation_deg - {ref[0]:.6g}) / 90", "t": f"temperature_c - {ref[1]:.6g}"},
+            "coefficients": {axis: c.tolist() for axis, c in zip(AXES, table.coefficients, strict=True)},
+            "elevation_range_deg": table.elevation_range_deg.tolist(),
+            "temperature_range_c": table.temperature_range_c.tolist(),
+            "calibrated_range": terms.to_dict().get("range"),
+            "fit_max_at_reference_pose": per_axis(table.fit_max),
+            "workspace_residual": {
+                "rms": per_axis(table.workspace_rms),
+                "max": per_axis(table.workspace_max),
+                "n_poses": table.n_workspace_poses,
+                "note": "the table is fitted at the reference pose only: elsewhere in the workspace it misses "
+                "the model's correction by this much (mm, deg)",
+            },
+        }
+    }

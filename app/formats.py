@@ -24,6 +24,7 @@ from kinematics.session import Noise, Session
 
 CSV_COLUMNS = ("l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw")
 QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
+CONDITION_COLUMNS = ("elevation_deg", "temperature_c")  # optional, per sample
 
 
 def _reject_constant(token: str) -> float:
@@ -61,7 +62,7 @@ def parse_column_map(text: str | None, field: str = "columns") -> dict[str, str]
     """``"l1=Leg 1,x=X [mm],..."`` -> {"l1": "Leg 1", "x": "X [mm]"}: our column names to the file's."""
     if not text:
         return {}
-    known = set(CSV_COLUMNS) | set(QUATERNION_COLUMNS)
+    known = set(CSV_COLUMNS) | set(QUATERNION_COLUMNS) | set(CONDITION_COLUMNS)
     mapping = {}
     for part in text.split(","):
         ours, sep, theirs = part.partition("=")
@@ -78,7 +79,8 @@ def parse_csv_session(
     """Session from CSV (mm, deg).
 
     The header names the columns ``l1..l6,x,y,z`` and either ``roll,pitch,yaw``
-    (deg) or a unit quaternion ``qx,qy,qz,qw``. ``columns`` maps these names to
+    (deg) or a unit quaternion ``qx,qy,qz,qw``, and optionally the sample's
+    conditions ``elevation_deg,temperature_c`` (both). ``columns`` maps these names to
     the file's own headers (a tracker export's ``Leg 1``, ``X [mm]``, ...);
     other columns of the file (timestamps, comments) are then ignored.
     """
@@ -93,9 +95,12 @@ def parse_csv_session(
     if not rows:
         raise InputError(field or "body", "empty CSV")
     header = _header(rows[0], columns)
-    name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
+    name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS, *CONDITION_COLUMNS)}
     euler = all(name_of[c] in header for c in ("roll", "pitch", "yaw"))
     wanted = [*CSV_COLUMNS[:9], *(CSV_COLUMNS[9:] if euler else QUATERNION_COLUMNS)]
+    with_conditions = any(name_of[c] in header for c in CONDITION_COLUMNS)
+    if with_conditions:
+        wanted += list(CONDITION_COLUMNS)
     missing = [name_of[c] for c in wanted if name_of[c] not in header]
     extra = [h for h in header if h not in {name_of[c] for c in wanted}]
     if missing or (extra and not columns):
@@ -115,18 +120,23 @@ def parse_csv_session(
             values = [float(row[i]) for i in index]
         except ValueError:
             raise InputError(f"samples[{k}]", f"row {k + 2} has a field that is not a number") from None
+        conditions = values[-2:] if with_conditions else None
+        values = values[:-2] if with_conditions else values
         if euler:
             pose: Any = values[6:]
         else:
             pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
-        samples.append({"leg_lengths": values[:6], "pose": pose})
+        sample = {"leg_lengths": values[:6], "pose": pose}
+        if conditions is not None:
+            sample["conditions"] = dict(zip(CONDITION_COLUMNS, conditions, strict=True))
+        samples.append(sample)
     return Session.from_dict({"geometry": geometry.to_dict(), "noise": noise.to_dict(), "samples": samples})
 
 
 def _did_you_mean(name: str) -> str:
     import difflib
 
-    match = difflib.get_close_matches(name.lower(), [*CSV_COLUMNS, *QUATERNION_COLUMNS], 1)
+    match = difflib.get_close_matches(name.lower(), [*CSV_COLUMNS, *QUATERNION_COLUMNS, *CONDITION_COLUMNS], 1)
     return f"{name!r} (did you mean {match[0]!r}?)" if match else repr(name)
 
 
@@ -134,7 +144,7 @@ def _header(raw: list[str], columns: dict[str, str]) -> list[str]:
     """The header, our own column names matched case-insensitively; duplicates refused."""
     header = [h.strip() for h in raw]
     mapped = set(columns.values())
-    known = {c.lower(): c for c in (*CSV_COLUMNS, *QUATERNION_COLUMNS)}
+    known = {c.lower(): c for c in (*CSV_COLUMNS, *QUATERNION_COLUMNS, *CONDITION_COLUMNS)}
     out = [h if h in mapped else known.get(h.lower(), h) for h in header]
     seen = set()
     for h in out:

@@ -7,7 +7,16 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field
 
 from app.result_schemas import RegistrationPublic, ValidationPublic
-from app.schemas import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, NoiseDoc, Strict, Vector6
+from app.schemas import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, ConditionsDoc, NoiseDoc, Strict, Vector6
+
+
+class ConditionsUsed(BaseModel):
+    """The conditions the answer is for, and how they were chosen."""
+
+    elevation_deg: float
+    temperature_c: float
+    terms: list[str] = Field(default_factory=list, description="the model's condition terms")
+    note: str
 
 
 class PosesIn(Strict):
@@ -15,6 +24,7 @@ class PosesIn(Strict):
 
     poses: list[Vector6] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
     allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
+    conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
 
 
 class LegLengthsOut(BaseModel):
@@ -22,6 +32,7 @@ class LegLengthsOut(BaseModel):
 
     leg_lengths: list[list[float]]
     limits: str = Field(description="which limits were checked")
+    conditions: ConditionsUsed | None = None
 
 
 class LegLengthsIn(Strict):
@@ -29,6 +40,7 @@ class LegLengthsIn(Strict):
 
     leg_lengths: list[Vector6] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
     allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
+    conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
 
 
 class PosesOut(BaseModel):
@@ -37,6 +49,7 @@ class PosesOut(BaseModel):
     poses: list[list[float] | None]
     converged: list[bool]
     limits: str = Field(description="which limits were checked")
+    conditions: ConditionsUsed | None = None
 
 
 class DesignCreate(Strict):

@@ -19,6 +19,7 @@ import numpy as np
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
 from app import report_figures as figs
+from app.report_conditions import conditions_section
 from factors.result import POSE_COMPONENTS, CalibrationResult
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -207,6 +208,7 @@ def render_report(
         correlations=result.correlation_warnings(),
         parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],
         version=result.software_version,
+        conditions=conditions_section(result),
     )
 
 

@@ -24,7 +24,7 @@ def png(fig) -> str:
 
 def figure_parameters(names: list[str], values: np.ndarray, std: np.ndarray) -> str:
     fig, ax = plt.subplots(figsize=(11, 3.2))
-    mm = np.array([not n.startswith("ds") for n in names])
+    mm = np.array([not n.startswith(("ds", "ta")) for n in names])
     x = np.arange(values.size)
     ax.errorbar(x[mm], values[mm], yerr=2 * std[mm], fmt="o", ms=3, capsize=2)
     ax.axhline(0, color="0.6", lw=0.8)
@@ -33,7 +33,7 @@ def figure_parameters(names: list[str], values: np.ndarray, std: np.ndarray) -> 
     if not mm.all():  # scale errors, dimensionless: on their own axis, in ppm
         twin = ax.twinx()
         twin.errorbar(x[~mm], 1e6 * values[~mm], yerr=2e6 * std[~mm], fmt="s", ms=3, capsize=2, color="tab:orange")
-        twin.set_ylabel("ds +- 2 sigma (ppm)", color="tab:orange")
+        twin.set_ylabel("ds (ppm), ta (ppm/K) +- 2 sigma", color="tab:orange")
     ax.set_title("Parameter estimates")
     return png(fig)
 

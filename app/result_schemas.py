@@ -171,6 +171,56 @@ class Software(Open):
     version: str
 
 
+class TermTestPublic(Open):
+    """The likelihood-ratio test of one condition term."""
+
+    term: Literal["gravity", "thermal"]
+    n_parameters: int
+    lr_statistic: Number
+    p_value: Number
+    delta_aic: Number
+    delta_bic: Number
+    supported: bool
+
+
+class ConditionRangePublic(Open):
+    """[min, max] of the calibrated conditions."""
+
+    elevation_deg: list[Number]
+    temperature_c: list[Number]
+
+
+class ConditionTermsPublic(Open):
+    """The estimated condition terms (docs/conditions.md)."""
+
+    reference: dict[str, Number] = Field(description="elevation_deg, temperature_c where the terms vanish")
+    gravity_mm: dict[str, list[Number]] | None = Field(None, description="a and b per leg, mm")
+    thermal_per_k: list[Number] | None = Field(None, description="alpha per leg, 1/K")
+    range: ConditionRangePublic | None = None
+
+
+class ConditionsPublic(Open):
+    """The ``conditions`` block of a Result with condition terms."""
+
+    terms: list[Literal["gravity", "thermal"]] = Field(description="terms in the model")
+    requested: list[Literal["gravity", "thermal"]]
+    dropped: list[Literal["gravity", "thermal"]] = Field(description="requested, unsupported by the tests")
+    reference: dict[str, Number]
+    range: ConditionRangePublic
+    tests: list[TermTestPublic]
+    estimates: ConditionTermsPublic
+
+
+class SessionSummaryPublic(Open):
+    """One of the sessions calibrated together."""
+
+    index: int
+    n_samples: int
+    conditions: dict[str, Number] | None = None
+    base_T_tracker: list[Number] | None = Field(None, description="x, y, z, roll, pitch, yaw (mm, deg)")
+    session_id: int | None = Field(None, description="the stored session (REST)")
+
+
 class ResultPublic(Open):
     """The calibration Result document (docs/formats.md)."""
 
@@ -196,3 +246,5 @@ class ResultPublic(Open):
     options: dict[str, Any] = Field(description="the CalibrationOptions used (huber_k as applied)")
     timings_s: dict[str, float]
     software: Software
+    conditions: ConditionsPublic | None = None
+    sessions: list[SessionSummaryPublic] | None = None

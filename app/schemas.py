@@ -18,7 +18,7 @@ from fastapi import Path
 from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from app.result_schemas import GeometryPublic, ResultPublic
-from factors.options import PriorSigmas
+from factors.options import CalibrationOptions, PriorSigmas
 
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
@@ -148,6 +148,13 @@ Pose = Annotated[
 ]
 
 
+class ConditionsDoc(Strict):
+    """Operating conditions (docs/conditions.md)."""
+
+    elevation_deg: float = Field(ge=-90, le=180, description="telescope elevation, deg")
+    temperature_c: float = Field(ge=-100, le=100, description="leg temperature, degrees Celsius")
+
+
 class SampleDoc(Strict):
     """One sample: commanded leg lengths (mm, or encoder units with a ``legs`` block) and the measured pose."""
 
@@ -156,6 +163,7 @@ class SampleDoc(Strict):
         examples=[POSE_EXAMPLE],
         description="[x, y, z, roll, pitch, yaw] (mm, deg), or {position, quaternion{x,y,z,w}} or {position, rotation}",
     )
+    conditions: ConditionsDoc | None = Field(None, description="this sample's conditions (overrides the session's)")
 
 
 class LegUnits(Strict):
@@ -193,6 +201,7 @@ class SessionCreate(Strict):
     )
     legs: LegUnits | None = None
     noise: NoiseDoc
+    conditions: ConditionsDoc | None = Field(None, description="the session's elevation and temperature")
     samples: list[SampleDoc] = Field(min_length=1)
     metadata: Metadata = Field(default_factory=dict, description=f"free-form, at most {METADATA_MAX_DEPTH} levels")
 
@@ -233,6 +242,15 @@ class Problem(BaseModel):
     field: str | None = None
 
 
+class MultiCalibrationCreate(Strict):
+    """Body of ``POST /v1/actuators/{id}/calibrations``: several sessions calibrated together."""
+
+    sessions: list[Annotated[int, Field(ge=1, le=MAX_ID)]] = Field(
+        min_length=1, max_length=50, description="ids of the actuator's sessions; they share the parameters"
+    )
+    options: CalibrationOptions | None = Field(None, description='e.g. {"terms": ["gravity", "thermal"]}')
+
+
 class CalibrationAccepted(BaseModel):
     """Answer of a calibration request (202)."""
 
@@ -256,6 +274,7 @@ class CalibrationPublic(BaseModel):
 
     id: int
     session_id: int
+    session_ids: list[int] | None = Field(None, description="sessions calibrated together (first: session_id)")
     actuator_id: int
     status: Literal["queued", "running", "succeeded", "failed"]
     result: ResultPublic | None = None

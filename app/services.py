@@ -17,6 +17,7 @@ from app.formats import design_document
 from factors.options import CalibrationOptions
 from factors.result import CalibrationResult
 from factors.validation import Validation
+from kinematics.conditions import ConditionTerms
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry, Workspace
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
@@ -37,35 +38,52 @@ def presets() -> list[dict[str, Any]]:
 
 
 def inverse_kinematics(
-    model: Geometry, poses_deg: np.ndarray, field: str = "poses", allow_outside_limits: bool = False
+    model: Geometry,
+    poses_deg: np.ndarray,
+    field: str = "poses",
+    allow_outside_limits: bool = False,
+    terms: ConditionTerms | None = None,
+    conditions: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """``{"leg_lengths": [[6] ...]}`` (mm) that put ``model`` at poses (N, 6; mm, deg): commands for hardware.
 
     Poses outside the declared workspace and legs outside the declared stroke are refused, naming
     the pose, the axis or leg and the limit; without declared limits, clearly impossible requests
     (legs <= 0, a pose more than 1 m from home) are refused and the answer says no limits are set.
-    ``allow_outside_limits`` skips the declared limits (for experts; logged).
+    ``allow_outside_limits`` skips the declared limits (for experts; logged). A model with
+    condition ``terms`` commands at ``conditions`` ((2,) [elevation deg, temperature C]), or at
+    its reference conditions when none are given; the answer says which.
 
     Raises:
         InputError: naming the pose (``poses[k]``), the leg or axis, and the limit.
     """
-    from kinematics.inverse import leg_lengths
+    from kinematics.inverse import leg_lengths_at
     from kinematics.limits import check_command
 
     poses = poses_deg_to_rad(poses_deg)
     with np.errstate(all="ignore"):
-        lengths = leg_lengths(model, poses)
+        lengths = leg_lengths_at(model, poses, terms, conditions)
     check_command(model, poses, lengths, field, allow_outside_limits)
-    return {"leg_lengths": lengths.tolist(), **_limits_note(model, allow_outside_limits)}
+    return {
+        "leg_lengths": lengths.tolist(),
+        **_limits_note(model, allow_outside_limits),
+        **_conditions_note(terms, conditions),
+    }
 
 
 def forward_kinematics(
-    model: Geometry, lengths_mm: np.ndarray, field: str = "leg_lengths", allow_outside_limits: bool = False
+    model: Geometry,
+    lengths_mm: np.ndarray,
+    field: str = "leg_lengths",
+    allow_outside_limits: bool = False,
+    terms: ConditionTerms | None = None,
+    conditions: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """``{"poses": [[6] | null ...], "converged": [...]}`` (mm, deg) the model reaches with the legs (N, 6; mm).
 
     Legs outside the declared stroke (or <= 0) are refused, and so are poses outside the declared
-    workspace, unless ``allow_outside_limits``.
+    workspace, unless ``allow_outside_limits``. Condition ``terms`` and ``conditions``: as
+    :func:`inverse_kinematics`.
 
     Raises:
         InputError: naming the row, the leg or axis, and the limit.
@@ -76,8 +94,11 @@ def forward_kinematics(
     if np.any(lengths_mm <= 0):
         k = int(np.argmax(np.any(lengths_mm <= 0, axis=1)))
         raise InputError(f"{field}[{k}]", "leg lengths must be positive (mm)")
+    static = lengths_mm
+    if terms is not None:
+        static = terms.static_from_commands(model, lengths_mm, terms.broadcast(conditions, len(lengths_mm)))
     with np.errstate(all="ignore"):
-        result = fk(model, lengths_mm)
+        result = fk(model, static)
     reached = np.where(result.converged[:, None], result.poses, model.home_pose)
     check_command(model, reached, lengths_mm, field, allow_outside_limits)
     poses = poses_rad_to_deg(result.poses)
@@ -85,7 +106,33 @@ def forward_kinematics(
         "poses": [p.tolist() if ok else None for p, ok in zip(poses, result.converged, strict=True)],
         "converged": result.converged.tolist(),
         **_limits_note(model, allow_outside_limits),
+        **_conditions_note(terms, conditions),
     }
+
+
+def _conditions_note(terms: ConditionTerms | None, conditions: np.ndarray | None) -> dict[str, Any]:
+    """The answer's ``conditions`` block: which conditions the commands are for, and how they were found."""
+    from kinematics.conditions import conditions_to_dict
+
+    if terms is None:
+        if conditions is None:
+            return {}
+        return {
+            "conditions": {
+                **conditions_to_dict(conditions),
+                "note": "the model has no condition terms: the commands do not depend on the conditions",
+            }
+        }
+    used = terms.reference if conditions is None else np.asarray(conditions, dtype=float)
+    if conditions is None:
+        note = "no conditions given: commanded at the model's reference conditions"
+    elif terms.extrapolated(used):
+        note = "outside the calibrated range of conditions: the condition terms are extrapolated"
+    else:
+        note = "commanded at the given conditions"
+    if not terms.terms:
+        note += " (the calibration's tests dropped every condition term)"
+    return {"conditions": {**conditions_to_dict(used), "terms": list(terms.terms), "note": note}}
 
 
 def _limits_note(model: Geometry, allowed: bool) -> dict[str, Any]:
@@ -167,18 +214,28 @@ def check_session(session: Session) -> list[str]:
     return check_input(build_problem(session, CalibrationOptions()))
 
 
-def calibrate(session: Session, options: CalibrationOptions | None = None) -> CalibrationResult:
-    """Calibrate a session (:func:`factors.solver.calibrate`)."""
+def calibrate(session: Session | list[Session], options: CalibrationOptions | None = None) -> CalibrationResult:
+    """Calibrate a session, or several sessions of one actuator together (:func:`factors.solver.calibrate`)."""
     from factors.solver import calibrate as solve
 
     return solve(session, options)
 
 
-def validate(result: CalibrationResult, session: Session, truth: Geometry | None = None) -> Validation:
-    """Accuracy of a result's model on held-out samples (tracker-frame ones through its registration)."""
+def validate(
+    result: CalibrationResult,
+    session: Session,
+    truth: Geometry | None = None,
+    truth_terms: ConditionTerms | None = None,
+) -> Validation:
+    """Accuracy of a result's model on held-out samples (tracker-frame ones through its registration).
+
+    With conditions on the session, the model commands at them (its condition terms applied) and
+    the truth, when given, reacts with ``truth_terms``.
+    """
     from factors.validation import validate_model
 
-    return validate_model(result.model, result.nominal, session, truth, result.registration)
+    terms = result.condition_terms
+    return validate_model(result.model, result.nominal, session, truth, result.registration, terms, truth_terms)
 
 
 def drift(a: CalibrationResult, b: CalibrationResult) -> dict[str, Any]:

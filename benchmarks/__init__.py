@@ -22,6 +22,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.design_bench import main
         elif args.which == "realrig":
             from benchmarks.real_rig import main
+        elif args.which == "conditions":
+            from benchmarks.conditions_bench import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -7,7 +7,7 @@ import sys
 
 from benchmarks import run_bench
 
-WHICH = ("kinematics", "speed", "paper", "service", "memory", "design", "realrig")
+WHICH = ("kinematics", "speed", "paper", "service", "memory", "design", "realrig", "conditions")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -100,7 +100,7 @@ class CalibrationResult:
             gravity = blocks[:, [self.layout.column("ga"), self.layout.column("gb")]]
         if self.layout.thermal:
             thermal = blocks[:, self.layout.column("ta")]
-        return ConditionTerms(self.conditions.reference, gravity, thermal)
+        return ConditionTerms(self.conditions.reference, gravity, thermal, self.conditions.data_range)
 
     @property
     def static_covariance(self) -> np.ndarray:

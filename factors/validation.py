@@ -19,7 +19,7 @@ from factors.registration import Registration
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
-from kinematics.metrics import commanded_pose_errors, pose_errors
+from kinematics.metrics import commanded_pose_errors, commanded_pose_errors_at, pose_errors
 from kinematics.session import Session
 from kinematics.transforms import matrix_pose, pose_matrix
 
@@ -188,8 +188,13 @@ def validate_model(
     validation: Session,
     truth: Geometry | None = None,
     registration: Registration | None = None,
+    terms=None,
+    truth_terms=None,
 ) -> Validation:
     """The validation block of a result: the model's figures, the nominal's beside them.
+
+    A model with condition ``terms`` (:class:`kinematics.conditions.ConditionTerms`) is
+    validated at the session's conditions (its reference conditions when the session has none).
 
     Args:
         model: the calibrated model.
@@ -197,9 +202,19 @@ def validate_model(
         validation: held-out samples (base frame, or tracker frame with ``registration``).
         truth: the true machine, when known (simulation): adds the paper's metric.
         registration: maps a tracker-frame session into the base frame.
+        terms, truth_terms: condition terms of the model and of the truth (None: none).
     """
     validation = to_base_frame(validation, registration)
-    measured_model, measured_nominal = measured_errors(model, validation), measured_errors(nominal, validation)
+    at_conditions = validation
+    if terms is not None:
+        c = terms.broadcast(validation.conditions, validation.n_samples)
+        at_conditions = replace(validation, leg_lengths=terms.static_from_commands(model, validation.leg_lengths, c))
+    measured_model, measured_nominal = measured_errors(model, at_conditions), measured_errors(nominal, validation)
+    if truth is not None and validation.conditions is not None:
+        c, q = validation.conditions, validation.poses
+        model_fig = ErrorSummary.of(*commanded_pose_errors_at(model, terms, truth, truth_terms, q, c))
+        nominal_fig = ErrorSummary.of(*commanded_pose_errors_at(nominal, None, truth, truth_terms, q, c))
+        return Validation("truth", model_fig, nominal_fig, measured_model, measured_nominal)
     if truth is not None:
         model_fig = ErrorSummary.of(*commanded_pose_errors(model, truth, validation.poses))
         nominal_fig = ErrorSummary.of(*commanded_pose_errors(nominal, truth, validation.poses))

@@ -83,11 +83,20 @@ class ConditionTerms:
         reference: (2,) reference conditions [elevation deg, temperature C], where the terms vanish.
         gravity: (6, 2) ``[a_i, b_i]`` mm, or None (no gravity term).
         thermal: (6,) ``alpha_i`` 1/K, or None (no thermal term).
+        data_range: (2, 2) [[el min, el max], [T min, T max]] the terms were calibrated over, or None.
     """
 
     reference: np.ndarray
     gravity: np.ndarray | None = None
     thermal: np.ndarray | None = None
+    data_range: np.ndarray | None = None
+
+    def extrapolated(self, conditions: np.ndarray) -> bool:
+        """Whether any of (N, 2) conditions lies outside the calibrated range (False when it is unknown)."""
+        if self.data_range is None:
+            return False
+        c = np.atleast_2d(conditions)
+        return bool(np.any((c < self.data_range[:, 0] - 1e-9) | (c > self.data_range[:, 1] + 1e-9)))
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -130,6 +139,8 @@ class ConditionTerms:
             doc["gravity_mm"] = {"a": self.gravity[:, 0].tolist(), "b": self.gravity[:, 1].tolist()}
         if self.thermal is not None:
             doc["thermal_per_k"] = self.thermal.tolist()
+        if self.data_range is not None:
+            doc["range"] = {"elevation_deg": self.data_range[0].tolist(), "temperature_c": self.data_range[1].tolist()}
         return doc
 
     @classmethod
@@ -148,8 +159,13 @@ class ConditionTerms:
                 thermal = np.asarray(doc["thermal_per_k"], dtype=float)
                 if thermal.shape != (6,):
                     raise ValueError
+            data_range = None
+            if doc.get("range") is not None:
+                data_range = np.array([doc["range"]["elevation_deg"], doc["range"]["temperature_c"]], dtype=float)
+                if data_range.shape != (2, 2):
+                    raise ValueError
         except (KeyError, TypeError, ValueError):
             raise InputError(
                 field_name, "gravity_mm needs a and b (6 numbers each, mm), thermal_per_k 6 numbers (1/K)"
             ) from None
-        return cls(reference, gravity, thermal)
+        return cls(reference, gravity, thermal, data_range)

@@ -42,3 +42,24 @@ def leg_lengths(geometry: Geometry, poses: np.ndarray) -> np.ndarray:
     """
     L = leg_vectors(geometry, poses)
     return (np.sqrt(np.einsum("...k,...k->...", L, L)) - geometry.length_offsets) / geometry.length_scales
+
+
+def leg_lengths_at(
+    geometry: Geometry, poses: np.ndarray, terms=None, conditions: np.ndarray | None = None
+) -> np.ndarray:
+    """Commanded leg lengths that put the model at ``poses`` at operating conditions.
+
+    Args:
+        geometry: the model (for a calibration with condition terms: ``result.model``, its reference conditions).
+        poses: (N, 6) poses (mm, rad).
+        terms: the model's :class:`kinematics.conditions.ConditionTerms` (``result.condition_terms``), or None.
+        conditions: (2,) or (N, 2) [elevation deg, temperature C]; None commands at the reference conditions.
+
+    Returns:
+        (N, 6) leg lengths, mm (:func:`leg_lengths` when ``terms`` is None).
+    """
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    static = leg_lengths(geometry, poses)
+    if terms is None:
+        return static
+    return terms.commands_from_static(geometry, static, terms.broadcast(conditions, poses.shape[0]))

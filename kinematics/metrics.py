@@ -11,7 +11,7 @@ import numpy as np
 
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
-from kinematics.inverse import leg_lengths
+from kinematics.inverse import leg_lengths, leg_lengths_at
 from kinematics.rotations import geodesic_angle, rpy_to_matrix
 
 
@@ -78,9 +78,7 @@ def commanded_pose_errors_at(
         ((N,) position error mm, (N,) orientation error rad); NaN where the FK did not converge.
     """
     c = np.broadcast_to(np.asarray(conditions, dtype=float), (targets.shape[0], 2))
-    commands = leg_lengths(model, targets)
-    if model_terms is not None:
-        commands = model_terms.commands_from_static(model, commands, c)
+    commands = leg_lengths_at(model, targets, model_terms, c)
     effective = commands if truth_terms is None else truth_terms.static_from_commands(truth, commands, c)
     reached = forward_kinematics(truth, effective, initial=targets)
     return pose_errors(reached.poses, targets)

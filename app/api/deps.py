@@ -141,6 +141,14 @@ class Succeeded:
         return Geometry.from_dict(self.job.result["model"], "result.model")
 
     @property
+    def terms(self):
+        """The model's condition terms (:class:`kinematics.conditions.ConditionTerms`), or None."""
+        from kinematics.conditions import ConditionTerms
+
+        block = self.job.result.get("conditions")
+        return None if block is None else ConditionTerms.from_dict(block["estimates"], "result.conditions.estimates")
+
+    @property
     def result(self) -> CalibrationResult:
         """The typed Result."""
         if self._result is None:

@@ -52,6 +52,8 @@ class CalibrationJob(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
+    # several sessions calibrated together (session_id is the first); None for one
+    session_ids: Mapped[list | None] = mapped_column(JSON, nullable=True)
     actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
     status: Mapped[str] = mapped_column(String(20), default="queued")
     options: Mapped[dict] = mapped_column(JSON, default=dict)

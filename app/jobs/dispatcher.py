@@ -120,8 +120,10 @@ class Dispatcher:
             if job is None:
                 return
             with self.factory() as db:
-                stored = db.get(MeasurementSession, job.session_id)
-                document = stored.document if stored else None
+                ids = job.session_ids or [job.session_id]
+                stored = [db.get(MeasurementSession, i) for i in ids]
+                documents = [s.document for s in stored] if all(stored) else None
+            document = None if documents is None else (documents[0] if len(documents) == 1 else documents)
             if document is None:
                 queue.finish(
                     self.factory,

@@ -36,9 +36,16 @@ _enqueue_lock = threading.Lock()
 
 
 def enqueue(
-    db: Session, session_id: int, actuator_id: int, options: dict[str, Any], queue_limit: int
+    db: Session,
+    session_id: int,
+    actuator_id: int,
+    options: dict[str, Any],
+    queue_limit: int,
+    session_ids: list[int] | None = None,
 ) -> CalibrationJob:
     """Add a queued job (committed); raises QueueFull beyond ``queue_limit``.
+
+    ``session_ids``: several sessions calibrated together (``session_id`` is the first).
 
     The count and the insert are one atomic step: a lock within this process, and for
     PostgreSQL (several API processes) a transaction-scoped advisory lock as well.
@@ -50,7 +57,12 @@ def enqueue(
             db.rollback()
             raise QueueFull
         job = CalibrationJob(
-            session_id=session_id, actuator_id=actuator_id, status="queued", options=options, attempts=0
+            session_id=session_id,
+            session_ids=session_ids,
+            actuator_id=actuator_id,
+            status="queued",
+            options=options,
+            attempts=0,
         )
         db.add(job)
         db.commit()

@@ -41,8 +41,8 @@ def warm_up() -> bool:
     return True
 
 
-def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
-    """Calibrate a stored Session document.
+def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate a stored Session document (or several, together).
 
     Returns:
         ``{"ok": True, "result": <Result document>, "seconds": float}`` (plus ``not_usable``, the
@@ -57,7 +57,10 @@ def solve(session_doc: dict[str, Any], options: dict[str, Any]) -> dict[str, Any
 
     t0 = time.perf_counter()
     try:
-        session = Session.from_dict(session_doc)
+        if isinstance(session_doc, list):
+            session = [Session.from_dict(doc) for doc in session_doc]
+        else:
+            session = Session.from_dict(session_doc)
         result = calibrate(session, CalibrationOptions.from_dict(options))
     except InputError as exc:
         return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}

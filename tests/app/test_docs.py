@@ -56,5 +56,11 @@ def test_campaign_walkthrough_runs_as_written(tmp_path):
     assert '"basis": "measured"' in out  # the held-out validation over HTTP
     assert '"leg": 3' in out and '"explains": true' in out  # the 0.2 mm slip attributed to leg 3
     assert '"field": "poses[0]"' in out and "subcal_model" in out  # IK refusal; the YAML export
+    assert "three or more distinct elevations" in out  # gravity from two sessions refused
+    assert '"terms":["gravity","thermal"]' in out.replace(" ", "").replace("\n", "")  # terms kept and tested
+    assert '"note":"commanded at the given conditions"' in out  # jq -c of the IK answer
     for name in ("report.html", "report-http.html", "tracker-result-day2.json", "commands-calibrated.json"):
         assert (tmp_path / name).stat().st_size > 0, name
+    for name in ("report-conditions.html", "commands-30deg-12C.json", "compensation.json"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert "Conditions: elevation and temperature" in (tmp_path / "report-conditions.html").read_text()

@@ -20,7 +20,7 @@ from factors.problem import State, prior_mean_for, prior_sigmas_for
 from factors.result import CalibrationResult
 from factors.solver import build_problem, calibrate
 from kinematics.campaign import combine_sessions
-from kinematics.conditions import ConditionTerms
+from kinematics.conditions import ConditionTerms, condition_features
 from kinematics.errors import InputError
 from kinematics.geometry import get_preset
 from kinematics.inverse import leg_lengths
@@ -293,3 +293,25 @@ def test_large_stroke_tracker_rig_recovers_terms_and_per_session_tracker_poses()
     sigma = r.std[r.layout.term_indices("thermal")]
     error = np.abs(r.condition_terms.thermal - c.true_terms.thermal)
     assert np.all(error < 4 * sigma) and np.all(sigma < 0.25 * 1.2e-5), (error, sigma)
+
+
+def test_library_ik_at_conditions_matches_the_model_definition(paper, rng):
+    from kinematics.inverse import leg_lengths_at
+
+    r = calibrate(_campaign(n=20).sessions, BOTH)
+    poses = latin_hypercube_poses(paper.workspace, paper.geometry.home_pose, 4, 1.0, rng)
+    terms = r.condition_terms
+    at_ref = leg_lengths_at(r.model, poses, terms)
+    np.testing.assert_allclose(at_ref, leg_lengths(r.model, poses), atol=1e-12)
+    cold = leg_lengths_at(r.model, poses, terms, np.array([10.0, -5.0]))
+    # the definition: |L| (1 - alpha dT) - offset - a dcos - b dsin, with |L| the model's geometric length
+    norm = r.model.length_offsets + leg_lengths(r.model, poses)
+    f = condition_features(np.array([[10.0, -5.0]]), terms.reference)[0]
+    expected = (
+        norm * (1 - terms.thermal * f[2])
+        - r.model.length_offsets
+        - terms.gravity[:, 0] * f[0]
+        - terms.gravity[:, 1] * f[1]
+    )
+    np.testing.assert_allclose(cold, expected, atol=1e-9)
+    assert terms.extrapolated(np.array([10.0, -5.0])) and not terms.extrapolated(np.array([30.0, 12.0]))

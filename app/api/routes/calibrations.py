@@ -9,6 +9,7 @@ from fastapi.responses import HTMLResponse
 
 from app import crud, services
 from app.api.deps import (
+    ActuatorDep,
     CalibrationDep,
     InteractiveDep,
     SessionDep,
@@ -32,6 +33,7 @@ from app.result_schemas import ValidationRunPublic
 from app.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
+    MultiCalibrationCreate,
 )
 from factors.options import CalibrationOptions
 from kinematics.errors import InputError
@@ -49,10 +51,45 @@ def start_calibration(
     options: CalibrationOptions | None = Body(None),
 ) -> CalibrationAccepted:
     """Queue a calibration of the session; answers at once with the job's URL (poll it)."""
-    chosen = (options or CalibrationOptions()).model_dump(mode="json")
-    if chosen["priors"] is None and stored.actuator is not None and stored.actuator.priors:
-        chosen["priors"] = stored.actuator.priors  # the actuator's tolerance priors are the default
+    chosen = _with_actuator_priors(options, stored.actuator)
     job = enqueue(db, stored.id, stored.actuator_id, chosen, settings.queue_limit)
+    return _accepted(job, response, wake)
+
+
+@router.post("/actuators/{actuator_id}/calibrations", status_code=202, response_model=CalibrationAccepted)
+def start_multi_session_calibration(
+    actuator: ActuatorDep,
+    body: MultiCalibrationCreate,
+    response: Response,
+    db: SessionDep,
+    settings: SettingsDep,
+    wake: WakeDep,
+) -> CalibrationAccepted:
+    """Queue one calibration of several sessions of the actuator (days, elevations, temperatures).
+
+    They share the kinematic parameters (and the condition terms of ``options.terms``); each
+    tracker-frame session keeps its own ``base_T_tracker`` (docs/conditions.md).
+    """
+    if len(set(body.sessions)) != len(body.sessions):
+        raise InputError("sessions", "each session at most once")
+    for k, session_id in enumerate(body.sessions):
+        stored = crud.get_session(db, session_id)
+        if stored is None or stored.actuator_id != actuator.id:
+            raise InputError(f"sessions[{k}]", f"session {session_id} is not a session of actuator {actuator.id}")
+    chosen = _with_actuator_priors(body.options, actuator)
+    ids = body.sessions if len(body.sessions) > 1 else None
+    job = enqueue(db, body.sessions[0], actuator.id, chosen, settings.queue_limit, session_ids=ids)
+    return _accepted(job, response, wake)
+
+
+def _with_actuator_priors(options: CalibrationOptions | None, actuator) -> dict:
+    chosen = (options or CalibrationOptions()).model_dump(mode="json")
+    if chosen["priors"] is None and actuator is not None and actuator.priors:
+        chosen["priors"] = actuator.priors  # the actuator's tolerance priors are the default
+    return chosen
+
+
+def _accepted(job, response: Response, wake) -> CalibrationAccepted:
     wake()
     url = f"/v1/calibrations/{job.id}"
     response.headers["Location"] = url
@@ -81,7 +118,9 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
     stored = crud.get_session(db, job.session_id)
     context = {
         "actuator": stored.actuator.name if stored and stored.actuator else None,
-        "session": f"session {job.session_id}",
+        "session": f"sessions {', '.join(map(str, job.session_ids))}"
+        if job.session_ids
+        else f"session {job.session_id}",
         "date": f"{job.finished_at or job.created_at:%Y-%m-%d %H:%M} UTC",
         "metadata": (stored.document or {}).get("metadata", {}) if stored else {},
     }
@@ -101,7 +140,13 @@ def inverse_kinematics(calibration: SucceededCalibrationDep, body: PosesIn, sett
     import numpy as np
 
     poses = np.array(_rows(body.poses, "poses", settings.max_samples), dtype=float)
-    return services.inverse_kinematics(calibration.model, poses, allow_outside_limits=body.allow_outside_limits)
+    return services.inverse_kinematics(
+        calibration.model,
+        poses,
+        allow_outside_limits=body.allow_outside_limits,
+        terms=calibration.terms,
+        conditions=_conditions(body.conditions),
+    )
 
 
 @router.post("/calibrations/{calibration_id}/forward-kinematics", response_model=PosesOut)
@@ -110,7 +155,19 @@ def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn,
     import numpy as np
 
     lengths = np.array(_rows(body.leg_lengths, "leg_lengths", settings.max_samples), dtype=float)
-    return services.forward_kinematics(calibration.model, lengths, allow_outside_limits=body.allow_outside_limits)
+    return services.forward_kinematics(
+        calibration.model,
+        lengths,
+        allow_outside_limits=body.allow_outside_limits,
+        terms=calibration.terms,
+        conditions=_conditions(body.conditions),
+    )
+
+
+def _conditions(body):
+    import numpy as np
+
+    return None if body is None else np.array([body.elevation_deg, body.temperature_c])
 
 
 @router.get(
@@ -123,18 +180,34 @@ def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn,
                 "text/csv": {"schema": {"type": "string"}},
                 "application/yaml": {},  # a YAML document (docs/control-software.md), parsed by YAML-aware tools
             },
+            "headers": {
+                "X-Subcal-Condition-Terms": {
+                    "description": "set when the model has condition terms: the json Geometry is the model at its "
+                    "reference conditions; yaml carries the terms, compensation a pose-space table",
+                    "schema": {"type": "string"},
+                }
+            },
         }
     },
 )
 def model(
     calibration: SucceededCalibrationDep,
-    format: Annotated[Literal["json", "csv", "yaml"], Query(description="json, csv or yaml (with sigmas)")] = "json",
+    format: Annotated[
+        Literal["json", "csv", "yaml", "compensation"],
+        Query(description="json, csv or yaml (with sigmas); compensation: a pose-space table (condition terms)"),
+    ] = "json",
 ) -> Response:
-    """The calibrated model for a control system (docs/formats.md; CSV and YAML carry the 1-sigma values)."""
-    from app.export import export_model
+    """The calibrated model for a control system (docs/formats.md; CSV and YAML carry the 1-sigma values).
 
-    text, media_type = export_model(calibration.result, format)
-    return Response(text, media_type=media_type)
+    ``compensation`` (models with condition terms): per-axis polynomial pose corrections in elevation
+    and temperature at home, with their residual over the workspace (docs/conditions.md).
+    """
+    from app.export import export_model, terms_header
+
+    result = calibration.result
+    text, media_type = export_model(result, format)
+    header = terms_header(result)
+    return Response(text, media_type=media_type, headers={"X-Subcal-Condition-Terms": header} if header else None)
 
 
 def _held_out(db, calibration, session_id: int):
