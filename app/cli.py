@@ -144,6 +144,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "estimate_noise": not args.declared_noise,
             "quality_gate": not args.no_quality_gate,
             "terms": [t.strip() for t in args.terms.split(",") if t.strip()] if args.terms else [],
+            "share_base_T_tracker": args.share_base_T_tracker,
             **({"priors": _priors_from_arg(args.priors)} if args.priors else {}),
         },
     )

@@ -72,6 +72,9 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p = sub.add_parser("calibrate", help="estimate the parameters of one session, or of several together")
     p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
     p.add_argument("--terms", help="condition terms to estimate: gravity,thermal (sessions need conditions)")
+    p.add_argument(
+        "--share-base-T-tracker", action="store_true", help="tracker-frame sessions measured from one tracker position"
+    )
     p.add_argument("-o", "--output", default="-")
     p.add_argument("--method", choices=("robust", "huber", "least-squares"), default="robust")
     p.add_argument("--prior-sigma-mm", type=float, default=10.0, help="0 switches the priors off")

@@ -182,6 +182,7 @@ def _simulate_conditions(args: argparse.Namespace) -> int:
             impulse_probability=args.impulse_probability,
             scale=args.scale,
             true_parameters=_truth_parameters(args.truth_in),
+            true_terms=_truth_terms(args.truth_in),
         )
     except ValueError as exc:
         raise DocumentError("arguments", "", str(exc)) from None
@@ -207,6 +208,17 @@ def _simulate_conditions(args: argparse.Namespace) -> int:
         f"{args.conditions} (deg:C), true terms {', '.join(terms) or 'none'} -> {', '.join(written)}"
     )
     return 0
+
+
+def _truth_terms(path: str | None):
+    """The condition terms of a ``--truth`` file written with ``--conditions`` (None otherwise)."""
+    if not path:
+        return None
+    from kinematics.conditions import ConditionTerms
+
+    doc = read_json(path)
+    block = doc.get("condition_terms") if isinstance(doc, dict) else None
+    return None if block is None else wrap(path, ConditionTerms.from_dict, block, "condition_terms")
 
 
 def _parameter_list(theta) -> list[dict[str, Any]]:

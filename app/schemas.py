@@ -290,6 +290,7 @@ class CalibrationSummary(BaseModel):
 
     id: int
     session_id: int
+    session_ids: list[int] | None = Field(None, description="sessions calibrated together (first: session_id)")
     status: Literal["queued", "running", "succeeded", "failed"]
     created_at: UtcDatetime
     finished_at: UtcDatetime | None = None

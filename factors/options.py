@@ -121,6 +121,9 @@ class CalibrationOptions(StrictModel):
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
         term_test_level: a term is reported supported when its likelihood-ratio test's p-value is below this.
         drop_unsupported_terms: refit without the unsupported terms (default); false keeps every requested term.
+        share_base_T_tracker: several tracker-frame sessions measured from one tracker position share one
+            ``base_T_tracker`` (default: one per session). Per session, a per-leg length change is nearly a
+            rigid motion of the tracker, so condition terms are far better determined with it shared.
     """
 
     method: Literal["robust", "huber", "least-squares"] = "robust"
@@ -155,6 +158,9 @@ class CalibrationOptions(StrictModel):
     term_test_level: float = Field(0.01, gt=0, lt=1, description="p-value below which a term is supported")
     drop_unsupported_terms: bool = Field(
         True, description="refit without the terms the data do not support (their tests stay in the result)"
+    )
+    share_base_T_tracker: bool = Field(
+        False, description="tracker-frame sessions share one base_T_tracker (the tracker stayed in place)"
     )
 
     @field_validator("terms")

@@ -191,7 +191,15 @@ def _start(result, session, estimate_target: bool):
             f"{session.n_samples} samples: re-registering the tracker needs at least "
             f"{MIN_REREGISTRATION_SAMPLES} poses",
         )
-    problem = TrackerFrameProblem(replace(session, geometry=result.nominal), result.layout, None)
+    reference = None if result.conditions is None else result.conditions.reference
+    if result.layout.terms and session.conditions is None:  # taken at the model's reference conditions
+        session = replace(session, conditions=np.tile(reference, (session.n_samples, 1)))
+    problem = TrackerFrameProblem(
+        replace(session, geometry=result.nominal),
+        result.layout,
+        None,
+        reference=reference if result.layout.terms else None,
+    )
     fk = forward_kinematics(result.model, session.leg_lengths)
     if not fk.converged.all():
         k = int(np.flatnonzero(~fk.converged)[0])

@@ -64,8 +64,10 @@ def build_problem(
     layout = ParameterLayout.for_terms(options.scale_factors, options.terms if terms is None else terms)
     priors = prior_sigmas_for(layout, options)
     reference = reference_conditions(session, options) if layout.terms else None
-    builder = TrackerFrameProblem if session.frame == "tracker" else BaseFrameProblem
-    return builder(session, layout, priors, prior_mean=prior_mean_for(layout, options), reference=reference)
+    kwargs = {"prior_mean": prior_mean_for(layout, options), "reference": reference}
+    if session.frame == "tracker":
+        return TrackerFrameProblem(session, layout, priors, shared_registration=options.share_base_T_tracker, **kwargs)
+    return BaseFrameProblem(session, layout, priors, **kwargs)
 
 
 def calibrate(session: Session | Sequence[Session], options: CalibrationOptions | None = None) -> CalibrationResult:
@@ -92,8 +94,9 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
         InputError: too few samples, unit or frame mistakes, rank deficiency with priors off.
     """
     options = options or CalibrationOptions()
+    term_warnings = [] if isinstance(session, Session) else _noise_declarations(session)
     session = session if isinstance(session, Session) else combine_sessions(session)
-    term_warnings = check_terms(session, tuple(options.terms))
+    term_warnings += check_terms(session, tuple(options.terms))
     result = _calibrate(session, options, options.terms, term_warnings)
     if result.conditions is None:
         return result
@@ -108,7 +111,26 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
             f"{t.n_parameters} parameters, p = {t.p_value:.2g}): "
             + ("dropped from the model" if options.drop_unsupported_terms else "consider calibrating without it")
         )
+    if unsupported and session.frame == "tracker" and session.n_sessions > 1 and not options.share_base_T_tracker:
+        result.warnings.append(
+            "with a base_T_tracker per session, a per-leg length change is nearly a rigid motion of the tracker, "
+            "so each session's registration absorbs most of the condition terms: if the tracker stayed in place, "
+            "calibrate with share_base_T_tracker"
+        )
     return result
+
+
+def _noise_declarations(sessions: Sequence[Session]) -> list[str]:
+    """A warning when combined sessions declare different noise (one noise model serves them all)."""
+    declared = [s.noise for s in sessions]
+    if all(n == declared[0] for n in declared):
+        return []
+    k = next(k for k, n in enumerate(declared) if n != declared[0])
+    return [
+        f"sessions[{k}] declares other noise than sessions[0] ({declared[k].to_dict()} against "
+        f"{declared[0].to_dict()}): one noise model serves all sessions, sessions[0]'s as declared, learned "
+        "from the data per group unless estimate_noise is off"
+    ]
 
 
 def _calibrate(
@@ -190,6 +212,7 @@ def _sessions(problem: CalibrationProblem, state) -> list[dict] | None:
         return None
     out = []
     frames = [state.poses[0], *state.poses[2:]] if problem.pose_keys else []
+    frames = frames * session.n_sessions if len(frames) == 1 else frames  # one shared base_T_tracker
     for k, rows in enumerate(session_slices(session)):
         entry: dict = {"index": k, "n_samples": int(rows.size)}
         if session.conditions is not None:

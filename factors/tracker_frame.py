@@ -78,18 +78,26 @@ class TrackerFrameProblem(CalibrationProblem):
     Combined sessions (:func:`kinematics.campaign.combine_sessions`) share the parameters and
     ``platform_T_target`` (the target stays on the platform) and each has its own
     ``base_T_tracker``: the poses are ordered ``(base_T_tracker of session 0, platform_T_target,
-    base_T_tracker of session 1, ...)``.
+    base_T_tracker of session 1, ...)``; with ``shared_registration`` one ``base_T_tracker``
+    serves them all (the tracker stayed in place).
     """
 
     frame = "tracker"
     n_gauge = 12
 
-    def __init__(self, session: Session, layout: ParameterLayout, prior_sigmas: np.ndarray | None, **kwargs):
+    def __init__(
+        self,
+        session: Session,
+        layout: ParameterLayout,
+        prior_sigmas: np.ndarray | None,
+        shared_registration: bool = False,
+        **kwargs,
+    ):
         super().__init__(session, layout, prior_sigmas, **kwargs)
         self.tracker_T_target = pose_matrix(session.poses)
         self._initial: State | None = None
         self._gauge = gauge_matrix(self.nominal, layout)
-        n = session.n_sessions
+        n = 1 if shared_registration else session.n_sessions
         self.sample_session = np.zeros(session.n_samples, int) if n == 1 else session.session_index
         self.pose_keys = (KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET, *(gtsam.symbol("x", k) for k in range(1, n)))
         self.pose_names = ("base_T_tracker", "platform_T_target", *(f"base_T_tracker[{k}]" for k in range(1, n)))

@@ -315,3 +315,53 @@ def test_library_ik_at_conditions_matches_the_model_definition(paper, rng):
     )
     np.testing.assert_allclose(cold, expected, atol=1e-9)
     assert terms.extrapolated(np.array([10.0, -5.0])) and not terms.extrapolated(np.array([30.0, 12.0]))
+
+
+def test_tracker_kept_in_place_identifies_the_terms_a_moved_one_hardly_does():
+    """Per session, a per-leg length change is nearly a rigid motion of the tracker (paper workspace)."""
+    from factors.registration import reregister
+
+    c = _campaign(seed=9, n=30)
+    Y = pose_matrix(np.array([5.0, 2.0, 30.0, 0.0, 0.0, 0.2]))
+
+    def seen_from(s, x):
+        return replace(s, poses=matrix_pose(invert(pose_matrix(x)) @ pose_matrix(s.poses) @ Y), frame="tracker")
+
+    moved = [seen_from(s, np.array([1500.0, 100.0 * k, 300.0, 0.1, 0.0, 0.2 * k])) for k, s in enumerate(c.sessions)]
+    per_session = calibrate(moved, BOTH)
+    lr_moved = {t.term: t.lr_statistic for t in per_session.conditions.tests}
+    assert any("share_base_T_tracker" in w for w in per_session.warnings) and per_session.conditions.dropped
+    in_place = [seen_from(s, np.array([1500.0, 0.0, 300.0, 0.1, 0.0, 0.2])) for s in c.sessions]
+    shared = calibrate(in_place, BOTH.model_copy(update={"share_base_T_tracker": True}))
+    assert shared.conditions.terms == ("gravity", "thermal") and len(shared.sessions) == 4
+    lr_shared = {t.term: t.lr_statistic for t in shared.conditions.tests}
+    assert all(lr_shared[t] > 10 * lr_moved[t] for t in lr_shared), (lr_shared, lr_moved)
+    assert not any("share_base_T_tracker" in w for w in shared.warnings)
+    # a held-out session from a new tracker position registers with the model (and its terms) fixed:
+    # the new tracker pose relative to the calibrated one (free of the gauge) is recovered
+    X_new = np.array([1400.0, -200.0, 350.0, 0.0, 0.1, -0.3])
+    held = seen_from(c.held_out[0], X_new)
+    truth = matrix_pose(invert(pose_matrix(np.array([1500.0, 0.0, 300.0, 0.1, 0.0, 0.2]))) @ pose_matrix(X_new))
+
+    def relative_error(session):
+        fit = reregister(shared, session)
+        est = matrix_pose(invert(shared.registration.base_T_tracker) @ fit.registration.base_T_tracker)
+        return np.abs(est - truth)
+
+    error = relative_error(held)
+    assert error[:3].max() < 0.03 and error[3:].max() < 2e-5, error  # measured 0.009 mm, 4e-6 rad
+    # without conditions the session is taken at the reference conditions: the terms' effect at
+    # (30 deg, 12 C) then lands in the registration
+    assert relative_error(replace(held, conditions=None))[:3].max() > 3 * error[:3].max()
+
+
+def test_sessions_declaring_different_noise_are_warned_about():
+    c = _campaign(n=20)
+    sessions = [
+        c.sessions[0],
+        replace(c.sessions[1], noise=replace(c.sessions[1].noise, position_mm=0.05)),
+        *c.sessions[2:],
+    ]
+    r = calibrate(sessions, BOTH)
+    assert any("sessions[1] declares other noise" in w for w in r.warnings)
+    assert not any("declares other noise" in w for w in calibrate(c.sessions, BOTH).warnings)

@@ -60,3 +60,28 @@ def test_noise_free_calibration_recovers_truth(geometry, seed, scale, n):
     r = calibrate(exact, CalibrationOptions(prior_sigma_mm=None))
     assert r.converged
     assert np.abs(r.theta - c.true_parameters).max() < 1e-5
+
+
+@SETTINGS
+@given(
+    geometry=geometries(),
+    gravity=st.lists(st.floats(-0.5, 0.5), min_size=12, max_size=12),
+    alpha=st.floats(-3e-5, 3e-5),
+    reference=st.tuples(st.floats(0, 90), st.floats(-20, 30)),
+    condition=st.tuples(st.floats(-90, 180), st.floats(-100, 100)),
+)
+def test_commands_at_conditions_round_trip_through_forward_kinematics(geometry, gravity, alpha, reference, condition):
+    """IK at conditions, then FK at the same conditions, gives the pose back on any valid geometry."""
+    from kinematics.conditions import ConditionTerms
+    from kinematics.inverse import leg_lengths_at
+
+    terms = ConditionTerms(np.array(reference), np.array(gravity).reshape(6, 2), np.full(6, alpha))
+    poses = geometry.home_pose + np.array([[0.0] * 6, [3.0, -2.0, 1.0, 0.01, -0.02, 0.03]])
+    c = np.array(condition)
+    commands = leg_lengths_at(geometry, poses, terms, c)
+    static = terms.static_from_commands(geometry, commands, np.tile(c, (2, 1)))
+    np.testing.assert_allclose(static, leg_lengths(geometry, poses), atol=1e-9)
+    back = forward_kinematics(geometry, static, initial=poses)
+    assert back.converged.all()
+    position, angle = pose_errors(back.poses, poses)
+    assert position.max() < 1e-6 and angle.max() < 1e-8

@@ -115,6 +115,7 @@ def calibration_history(actuator: ActuatorDep, db: SessionDep) -> list[Calibrati
             CalibrationSummary(
                 id=job.id,
                 session_id=job.session_id,
+                session_ids=job.session_ids,
                 status=job.status,
                 created_at=job.created_at,
                 finished_at=job.finished_at,

@@ -145,7 +145,7 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
         finished = f"{job.finished_at:%Y-%m-%d %H:%M}" if job.finished_at else "-"
         calibrations.append(
-            f"<tr><td>{job.id}</td><td>{job.session_id}</td><td>{_status(job)}</td><td>{finished}</td>"
+            f"<tr><td>{job.id}</td><td>{_sessions_cell(job)}</td><td>{_status(job)}</td><td>{finished}</td>"
             f"<td>{html.escape(_figures(job)) or error}</td><td>{html.escape(drift_text(points.get(job.id)))}</td>"
             f"<td>{link}</td></tr>"
         )
@@ -157,3 +157,8 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         "<h2>Sessions</h2><table><tr><th>id</th><th>samples</th><th>uploaded (UTC)</th></tr>" + sessions + "</table>"
     )
     return _page(f"subcal: {actuator.name}", body)
+
+
+def _sessions_cell(job) -> str:
+    """The session (or the sessions calibrated together) of a calibration row."""
+    return ", ".join(map(str, job.session_ids)) if job.session_ids else str(job.session_id)
