@@ -214,6 +214,22 @@ def check_session(session: Session) -> list[str]:
     return check_input(build_problem(session, CalibrationOptions()))
 
 
+def check_sessions(documents: list[dict], options: CalibrationOptions) -> list[str]:
+    """Whether stored Session documents can be calibrated together with ``options``, without solving.
+
+    Frames and geometries must agree and the requested condition terms must be identifiable
+    from the sessions' conditions; returns the warnings (e.g. nearly collinear conditions).
+
+    Raises:
+        InputError: naming ``sessions[k]`` or ``options.terms``.
+    """
+    from factors.conditions_fit import check_terms
+    from kinematics.campaign import combine_sessions
+
+    sessions = [Session.from_dict(doc) for doc in documents]
+    return check_terms(combine_sessions(sessions), tuple(options.terms))
+
+
 def calibrate(session: Session | list[Session], options: CalibrationOptions | None = None) -> CalibrationResult:
     """Calibrate a session, or several sessions of one actuator together (:func:`factors.solver.calibrate`)."""
     from factors.solver import calibrate as solve

@@ -80,9 +80,17 @@ def test_multi_session_calibration_with_terms_commands_at_conditions(server, cam
                 assert exc.status == 422 and exc.field.startswith(field), (exc.field, exc.detail)
             else:
                 raise AssertionError(f"accepted {body}")
-        # two elevations cannot identify gravity: the job fails and says why
-        failed = api.calibrate_sessions(actuator, ids[:2], {"terms": ["gravity"]}, timeout=120)
-        assert failed["status"] == "failed" and "three or more distinct elevations" in failed["error"]["detail"]
+        # two elevations cannot identify gravity: refused at once, saying why, and nothing is queued
+        before = len(api.history(actuator))
+        try:
+            api.calibrate_sessions(actuator, ids[:2], {"terms": ["gravity"]}, timeout=120)
+        except SubcalError as exc:
+            assert (
+                exc.status == 422 and exc.field == "options.terms" and "three or more distinct elevations" in exc.detail
+            )
+        else:
+            raise AssertionError("gravity from two elevations was accepted")
+        assert len(api.history(actuator)) == before
         try:
             api.inverse_kinematics(
                 job["id"], [[0, 0, 564.124, 0, 0, 0]], conditions={"elevation_deg": 30, "temperature_c": 290}
@@ -91,3 +99,32 @@ def test_multi_session_calibration_with_terms_commands_at_conditions(server, cam
             assert exc.status == 422 and "temperature_c" in exc.field
         else:
             raise AssertionError("a temperature in Kelvin was accepted")
+
+
+def test_multi_session_requests_are_checked_before_queueing(tmp_path, campaign):
+    """In-process: the sample limit over all sessions, mixed frames, and what is queued (nothing)."""
+    from dataclasses import replace
+
+    from fastapi.testclient import TestClient
+
+    from app.api.deps import get_token, wake_dispatcher
+    from app.core.config import Settings
+    from app.main import create_app
+
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused", max_samples=70))
+    app.dependency_overrides[get_token] = lambda: "t"
+    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
+    with TestClient(app, headers={"Authorization": "Bearer t"}) as client:
+        a = client.post("/v1/actuators", json={"name": "limits", "geometry": "paper"}).json()["id"]
+        ids = [client.post(f"/v1/actuators/{a}/sessions", json=s.to_dict()).json()["id"] for s in campaign.sessions]
+        tracker = replace(campaign.sessions[3], frame="tracker").to_dict()
+        ids.append(client.post(f"/v1/actuators/{a}/sessions", json=tracker).json()["id"])
+        url = f"/v1/actuators/{a}/calibrations"
+        r = client.post(url, json={"sessions": ids[:3]})
+        assert r.status_code == 422 and r.json()["field"] == "sessions" and "limit of 70" in r.json()["detail"]
+        r = client.post(url, json={"sessions": [ids[0], ids[4]]})
+        assert r.status_code == 422 and r.json()["field"] == "sessions[1].frame", r.json()
+        assert client.get(f"/v1/actuators/{a}/calibrations").json() == []
+        r = client.post(url, json={"sessions": ids[:2]})
+        assert r.status_code == 202
+        assert client.get(r.json()["url"]).json()["session_ids"] == ids[:2]

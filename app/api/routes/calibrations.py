@@ -72,10 +72,17 @@ def start_multi_session_calibration(
     """
     if len(set(body.sessions)) != len(body.sessions):
         raise InputError("sessions", "each session at most once")
+    stored = []
     for k, session_id in enumerate(body.sessions):
-        stored = crud.get_session(db, session_id)
-        if stored is None or stored.actuator_id != actuator.id:
+        record = crud.get_session(db, session_id)
+        if record is None or record.actuator_id != actuator.id:
             raise InputError(f"sessions[{k}]", f"session {session_id} is not a session of actuator {actuator.id}")
+        stored.append(record)
+    total = sum(r.n_samples for r in stored)
+    if total > settings.max_samples:
+        raise InputError("sessions", f"{total} samples together exceed the limit of {settings.max_samples}")
+    options = body.options or CalibrationOptions()
+    services.check_sessions([r.document for r in stored], options)  # refused now, not as a failed job
     chosen = _with_actuator_priors(body.options, actuator)
     ids = body.sessions if len(body.sessions) > 1 else None
     job = enqueue(db, body.sessions[0], actuator.id, chosen, settings.queue_limit, session_ids=ids)
