@@ -285,7 +285,15 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from app.export import export_model, terms_header
 
     result = load_result(args.result)
-    text, _ = wrap("--format", export_model, result, args.format)
+    pose = None
+    if args.reference_pose:
+        try:
+            pose = [float(v) for v in args.reference_pose.split(",")]
+        except ValueError:
+            pose = []
+        if len(pose) != 6:
+            raise DocumentError("--reference-pose", "", "expected x,y,z,roll,pitch,yaw in mm and deg")
+    text, _ = wrap("--reference-pose" if pose else "--format", export_model, result, args.format, pose)
     write_text(text, args.output)
     if terms_header(result) and args.format in ("json", "csv"):
         note(f"condition terms {terms_header(result)}")

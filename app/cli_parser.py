@@ -144,6 +144,7 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p = sub.add_parser("export", help="the calibrated model for a control system: json, csv or yaml (with sigmas)")
     p.add_argument("result")
     p.add_argument("--format", choices=("json", "csv", "yaml", "compensation"), default="json")
+    p.add_argument("--reference-pose", help="compensation: fit at x,y,z,roll,pitch,yaw (mm, deg; default home)")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["export"])
 

@@ -186,9 +186,15 @@ class Subcal:
         """The HTML report."""
         return self._request("GET", f"/v1/calibrations/{calibration_id}/report").text
 
-    def model(self, calibration_id: int, format: str = "json") -> str:
-        """The calibrated model for a control system: ``json``, ``csv`` or ``yaml`` (with sigmas)."""
-        return self._request("GET", f"/v1/calibrations/{calibration_id}/model", params={"format": format}).text
+    def model(self, calibration_id: int, format: str = "json", reference_pose: list[float] | None = None) -> str:
+        """The calibrated model for a control system: ``json``, ``csv``, ``yaml`` (with sigmas) or ``compensation``.
+
+        ``reference_pose``: the compensation table's pose [x, y, z, roll, pitch, yaw] (mm, deg; default home).
+        """
+        params = {"format": format}
+        if reference_pose is not None:
+            params["reference_pose"] = ",".join(f"{v:.17g}" for v in reference_pose)
+        return self._request("GET", f"/v1/calibrations/{calibration_id}/model", params=params).text
 
     def inverse_kinematics(
         self,

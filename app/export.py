@@ -45,8 +45,10 @@ def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
     return legs
 
 
-def export_model(result: CalibrationResult, fmt: str) -> tuple[str, str]:
-    """(text, media type) of the calibrated model in ``fmt`` (``json``, ``csv`` or ``yaml``).
+def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -> tuple[str, str]:
+    """(text, media type) of the calibrated model in ``fmt`` (``json``, ``csv``, ``yaml`` or ``compensation``).
+
+    ``reference_pose_deg``: (6,) the compensation table's pose (mm, deg; default home).
 
     Raises:
         InputError: for an unknown format.
@@ -56,7 +58,7 @@ def export_model(result: CalibrationResult, fmt: str) -> tuple[str, str]:
     if fmt == "json":
         return json.dumps(result.model.to_dict(), indent=1) + "\n", FORMATS[fmt]
     if fmt == "compensation":
-        return json.dumps(compensation_document(result), indent=1) + "\n", FORMATS[fmt]
+        return json.dumps(compensation_document(result, reference_pose_deg), indent=1) + "\n", FORMATS[fmt]
     legs = _legs(result)
     if fmt == "csv":
         out = io.StringIO()
@@ -123,26 +125,39 @@ def _terms_block(result: CalibrationResult) -> dict[str, Any]:
     }
 
 
-def compensation_document(result: CalibrationResult, n_workspace_poses: int = 100) -> dict[str, Any]:
-    """The ``compensation`` export: per-axis polynomials in elevation and temperature at home (docs/conditions.md).
+def compensation_document(
+    result: CalibrationResult, reference_pose_deg=None, n_workspace_poses: int = 100
+) -> dict[str, Any]:
+    """The ``compensation`` export: per-axis polynomials in elevation and temperature (docs/conditions.md).
+
+    Args:
+        result: a calibration with condition terms.
+        reference_pose_deg: (6,) pose the table is fitted at (mm, deg); default home. Checked against
+            the declared workspace and stroke.
+        n_workspace_poses: Latin-hypercube poses the table's residual over the workspace is measured on.
 
     Raises:
-        InputError: for a model without condition terms.
+        InputError: for a model without condition terms, or a reference pose outside the limits.
     """
     import numpy as np
 
     from kinematics.compensation import AXES, BASIS, compensation_table
     from kinematics.geometry import workspace_for
+    from kinematics.inverse import leg_lengths
+    from kinematics.limits import check_command
+    from kinematics.rotations import poses_deg_to_rad
     from kinematics.simulate import latin_hypercube_poses
 
     terms = result.condition_terms
     if terms is None or not terms.terms:
         raise InputError("format", "the model has no condition terms: there is nothing to compensate")
     model = result.model
-    poses = latin_hypercube_poses(
-        workspace_for(model), model.home_pose, n_workspace_poses, 1.0, np.random.default_rng(0)
-    )
-    table = compensation_table(model, terms, poses)
+    q0 = model.home_pose if reference_pose_deg is None else poses_deg_to_rad(np.asarray(reference_pose_deg, float))
+    with np.errstate(all="ignore"):
+        check_command(model, q0[None], leg_lengths(model, q0[None]), "reference_pose")
+    rng = np.random.default_rng(0)
+    poses = latin_hypercube_poses(workspace_for(model), model.home_pose, n_workspace_poses, 1.0, rng)
+    table = compensation_table(model, terms, poses, reference_pose=q0)
     ref = terms.reference
 
     def per_axis(values) -> dict[str, float]:

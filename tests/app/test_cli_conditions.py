@@ -105,6 +105,13 @@ def test_compensation_export_states_its_residual(campaign):
     assert table["basis"] == ["1", "e", "e^2", "e^3", "t"] and len(table["coefficients"]["z_mm"]) == 5
     assert max(table["fit_max_at_reference_pose"].values()) < 1e-3
     assert 0 < table["workspace_residual"]["max"]["x_mm"] < 0.1
+    off_home = run("export", "R.json", "--format", "compensation", "--reference-pose", "20,0,570,0,1,0", cwd=campaign)
+    assert (
+        off_home.returncode == 0
+        and json.loads(off_home.stdout)["subcal_compensation"]["reference_pose"]["pose"][0] == 20
+    )
+    outside = run("export", "R.json", "--format", "compensation", "--reference-pose", "200,0,570,0,1,0", cwd=campaign)
+    assert outside.returncode == 2 and "reference_pose[0]" in outside.stderr and "workspace" in outside.stderr
     json_export = run("export", "R.json", "--format", "json", cwd=campaign)
     assert "reference conditions" in json_export.stderr  # the Geometry alone lacks the terms: said so
 

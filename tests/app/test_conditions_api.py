@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,14 @@ def test_multi_session_calibration_with_terms_commands_at_conditions(server, cam
         )
         assert "reference conditions" in r["conditions"]["note"]
         assert "compensation" in api.model(job["id"], "compensation")
+        table = json.loads(api.model(job["id"], "compensation", reference_pose=[10, 0, 566, 0, 0, 1]))
+        assert table["subcal_compensation"]["reference_pose"]["pose"] == [10, 0, 566, 0, 0, 1]
+        try:
+            api.model(job["id"], "compensation", reference_pose=[0, 0, 0.566, 0, 0, 0])
+        except SubcalError as exc:
+            assert exc.status == 422 and exc.field == "reference_pose[0]", exc.field
+        else:
+            raise AssertionError("a reference pose in metres was accepted")
         assert "Conditions" in api.report(job["id"])
         for body, field in (
             ({"sessions": [ids[0], 10_000]}, "sessions[1]"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
@@ -203,6 +204,13 @@ def model(
         Literal["json", "csv", "yaml", "compensation"],
         Query(description="json, csv or yaml (with sigmas); compensation: a pose-space table (condition terms)"),
     ] = "json",
+    reference_pose: Annotated[
+        str | None,
+        Query(
+            max_length=200,
+            description="compensation: the pose the table is fitted at, x,y,z,roll,pitch,yaw (mm, deg); default home",
+        ),
+    ] = None,
 ) -> Response:
     """The calibrated model for a control system (docs/formats.md; CSV and YAML carry the 1-sigma values).
 
@@ -212,7 +220,15 @@ def model(
     from app.export import export_model, terms_header
 
     result = calibration.result
-    text, media_type = export_model(result, format)
+    pose = None
+    if reference_pose is not None:
+        try:
+            pose = [float(v) for v in reference_pose.split(",")]
+        except ValueError:
+            pose = []
+        if len(pose) != 6 or not all(map(math.isfinite, pose)):
+            raise InputError("reference_pose", "expected x,y,z,roll,pitch,yaw: 6 finite numbers in mm and deg")
+    text, media_type = export_model(result, format, pose)
     header = terms_header(result)
     return Response(text, media_type=media_type, headers={"X-Subcal-Condition-Terms": header} if header else None)
 
