@@ -22,6 +22,7 @@ from app.cli_files import (
     load_result,
     load_session,
     load_truth,
+    note,
     read_json,
     wrap,
     write_json,
@@ -35,11 +36,6 @@ from kinematics.session import Noise
 
 NOISE_LEVELS = ("high", "low", "mid")
 EXIT_NOT_USABLE = 3  # the result and report are written, marked not usable
-
-
-def note(message: str) -> None:
-    """One line of information on stderr."""
-    print(f"subcal: {message}", file=sys.stderr)
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:

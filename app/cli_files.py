@@ -32,6 +32,11 @@ class DocumentError(Exception):
         super().__init__(f"{where}: {message}")
 
 
+def note(message: str) -> None:
+    """One line of information on stderr."""
+    print(f"subcal: {message}", file=sys.stderr)
+
+
 def wrap(source: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """Call ``fn`` and turn an InputError into a DocumentError for ``source``."""
     try:

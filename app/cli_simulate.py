@@ -12,19 +12,12 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.cli_files import DocumentError, read_json, wrap, write_json
+from app.cli_files import DocumentError, note, read_json, wrap, write_json
 from app.formats import rows_from_doc
 from kinematics.errors import InputError
 from kinematics.geometry import get_preset
 from kinematics.rotations import poses_deg_to_rad
 from kinematics.simulate import simulate_campaign
-
-
-def note(message: str) -> None:
-    """One line of information on stderr."""
-    import sys
-
-    print(f"subcal: {message}", file=sys.stderr)
 
 
 def truth_document(campaign, scale: float, seed: int) -> dict[str, Any]:

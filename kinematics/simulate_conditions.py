@@ -57,11 +57,31 @@ def draw_terms(
     )
 
 
-def _session(nominal, truth, terms, poses, condition, noise, rng, impulse_probability, metadata) -> Session:
-    c = np.tile(condition, (poses.shape[0], 1))
-    legs = terms.commands_from_static(truth, leg_lengths(truth, poses), c)
+def _within_stroke(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
+    """(N,) rows of commands (N, 6) mm inside the declared stroke (all rows without one)."""
+    if geometry.stroke_mm is None:
+        return np.ones(legs.shape[0], bool)
+    return np.all((legs >= geometry.stroke_mm[:, 0]) & (legs <= geometry.stroke_mm[:, 1]), axis=1)
+
+
+def _poses_and_commands(nominal, workspace, truth, terms, n, scale, condition, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 6) poses (mm, rad) and their commands (n, 6) mm at ``condition``, all inside the declared stroke."""
+    poses, legs = np.empty((0, 6)), np.empty((0, 6))
+    for _ in range(50):  # the condition terms move the commands: redraw the few they push out of the stroke
+        batch = reachable_poses(nominal, workspace, n, scale, rng, truth)
+        commands = terms.commands_from_static(truth, leg_lengths(truth, batch), np.tile(condition, (n, 1)))
+        keep = _within_stroke(nominal, commands)
+        poses, legs = np.concatenate([poses, batch[keep]]), np.concatenate([legs, commands[keep]])
+        if poses.shape[0] >= n:
+            return poses[:n], legs[:n]
+    raise ValueError("conditions: too few poses stay inside the declared stroke at these conditions")
+
+
+def _session(nominal, workspace, truth, terms, n, scale, condition, noise, rng, impulse_probability, metadata):
+    """(a Session at ``condition``, its true poses (n, 6; mm, rad))."""
+    poses, legs = _poses_and_commands(nominal, workspace, truth, terms, n, scale, condition, rng)
     measured, _ = add_measurement_noise(poses, noise, rng, impulse_probability)
-    return Session(nominal, noise, legs, measured, metadata, conditions=c)
+    return Session(nominal, noise, legs, measured, metadata, conditions=np.tile(condition, (n, 1))), poses
 
 
 def simulate_conditions_campaign(
@@ -100,21 +120,21 @@ def simulate_conditions_campaign(
     def sessions(conds, n, role):
         out, poses_out = [], []
         for k, condition in enumerate(conds):
-            poses = reachable_poses(nominal, workspace, n, scale, rng, truth)
             meta = {"simulated": True, "seed": seed, "session": k, "role": role}
-            out.append(
-                _session(
-                    nominal,
-                    truth,
-                    truth_terms,
-                    poses,
-                    np.array(condition, float),
-                    noise,
-                    rng,
-                    impulse_probability,
-                    meta,
-                )
+            session, poses = _session(
+                nominal,
+                workspace,
+                truth,
+                truth_terms,
+                n,
+                scale,
+                np.array(condition, float),
+                noise,
+                rng,
+                impulse_probability,
+                meta,
             )
+            out.append(session)
             poses_out.append(poses)
         return out, poses_out
 

@@ -365,3 +365,21 @@ def test_sessions_declaring_different_noise_are_warned_about():
     r = calibrate(sessions, BOTH)
     assert any("sessions[1] declares other noise" in w for w in r.warnings)
     assert not any("declares other noise" in w for w in calibrate(c.sessions, BOTH).warnings)
+
+
+def test_simulated_commands_stay_inside_the_declared_stroke_at_every_condition():
+    rig = get_preset("large-stroke").geometry
+    c = _campaign(seed=4, preset="large-stroke", n=40, conditions=((0.0, -30.0), (90.0, 45.0), (45.0, 10.0)))
+    low, high = rig.stroke_mm[:, 0], rig.stroke_mm[:, 1]
+    for s in (*c.sessions, *c.held_out):
+        assert np.all((s.leg_lengths >= low) & (s.leg_lengths <= high))
+
+
+def test_one_session_with_per_sample_conditions_is_the_same_calibration(paper):
+    """A night of measurements in one file, conditions per sample, equals the sessions uploaded apart."""
+    c = _campaign(seed=6, n=25)
+    one = Session.from_dict(combine_sessions(c.sessions).to_dict())  # per-sample conditions in the document
+    assert one.session_index is None and "conditions" in one.to_dict()["samples"][0]
+    a, b = calibrate(c.sessions, BOTH), calibrate(one, BOTH)
+    np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=1e-9)
+    assert a.conditions.terms == b.conditions.terms and b.sessions is None
