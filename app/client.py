@@ -90,11 +90,16 @@ class Subcal:
         """Geometry presets with their workspaces."""
         return self._json("GET", "/v1/presets")
 
-    def create_actuator(self, name: str, geometry: dict | str, priors: dict | None = None) -> dict:
-        """Register an actuator (a Geometry document or a preset name; tolerance priors, 1 sigma)."""
+    def create_actuator(
+        self, name: str, geometry: dict | str, priors: dict | None = None, condition_defaults: dict | None = None
+    ) -> dict:
+        """Register an actuator (a Geometry document or a preset name; tolerance priors, 1 sigma;
+        ``condition_defaults``: ``thermal_expansion_per_k``, ``reference_conditions`` of its calibrations)."""
         body: dict[str, Any] = {"name": name, "geometry": geometry}
         if priors:
             body["priors"] = priors
+        if condition_defaults:
+            body["condition_defaults"] = condition_defaults
         return self._json("POST", "/v1/actuators", json=body)
 
     def actuators(self, limit: int = 100, offset: int = 0) -> list[dict]:

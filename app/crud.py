@@ -19,9 +19,11 @@ class NameTaken(Exception):
     """An actuator with this name exists."""
 
 
-def create_actuator(db: Session, name: str, geometry: dict[str, Any], priors: dict | None = None) -> Actuator:
+def create_actuator(
+    db: Session, name: str, geometry: dict[str, Any], priors: dict | None = None, condition_defaults: dict | None = None
+) -> Actuator:
     """Store a new actuator (committed); raises NameTaken for a duplicate name."""
-    actuator = Actuator(name=name, geometry=geometry, priors=priors)
+    actuator = Actuator(name=name, geometry=geometry, priors=priors, condition_defaults=condition_defaults)
     db.add(actuator)
     try:
         db.commit()

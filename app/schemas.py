@@ -83,6 +83,18 @@ def geometry_document(value: GeometryIn) -> Any:
     return value if isinstance(value, str) else value.model_dump(exclude_none=True)
 
 
+class ConditionDefaults(Strict):
+    """What the actuator says about condition terms: the default of its calibrations (docs/conditions.md)."""
+
+    thermal_expansion_per_k: float | None = Field(
+        None, ge=-1e-3, le=1e-3, description="legs' expansion coefficient, 1/K (steel 1.2e-5, aluminium 2.3e-5)"
+    )
+    thermal_prior_sigma_per_k: float | None = Field(None, ge=1e-9, le=1e-2, description="its prior 1-sigma, 1/K")
+    reference_conditions: ConditionsDoc | None = Field(
+        None, description="fixed reference conditions, so that campaigns' length offsets compare (drift)"
+    )
+
+
 class ActuatorCreate(Strict):
     """Body of ``POST /v1/actuators``."""
 
@@ -90,6 +102,9 @@ class ActuatorCreate(Strict):
     geometry: GeometryIn = Field(examples=["paper"])
     priors: PriorSigmas | None = Field(
         None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
+    )
+    condition_defaults: ConditionDefaults | None = Field(
+        None, description="expansion coefficient and reference conditions: the default of its calibrations"
     )
 
 
@@ -100,6 +115,7 @@ class ActuatorPublic(BaseModel):
     name: str
     geometry: dict[str, Any]
     priors: dict[str, float | None] | None = None
+    condition_defaults: dict[str, Any] | None = None
     created_at: UtcDatetime
 
 

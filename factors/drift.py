@@ -129,17 +129,33 @@ class Drift:
         }
 
 
+def _check_same_reference(result_a: CalibrationResult, result_b: CalibrationResult) -> None:
+    """Models with condition terms compare only at the same reference conditions (their offsets are there)."""
+    if not result_a.layout.terms:
+        return
+    ra, rb = result_a.conditions.reference, result_b.conditions.reference
+    if not np.allclose(ra, rb, rtol=0, atol=1e-9):
+        raise InputError(
+            "b.conditions.reference",
+            f"the calibrations have different reference conditions ({ra[0]:g} deg, {ra[1]:g} C and {rb[0]:g} deg, "
+            f"{rb[1]:g} C): their length offsets hold the terms at different conditions. Calibrate both with the "
+            "same options.reference_conditions (or set them on the actuator's condition_defaults)",
+        )
+
+
 def compare(result_a: CalibrationResult, result_b: CalibrationResult) -> Drift:
     """Drift from calibration A to calibration B.
 
     Raises:
-        InputError: when the models differ, a covariance is not finite, or the nominal geometries differ.
+        InputError: when the models differ (or their condition terms' reference conditions), a covariance is
+            not finite, or the nominal geometries differ.
     """
     if result_a.names != result_b.names:
         raise InputError(
             "b.parameters",
             f"the calibrations use different models ({result_a.n_params} and {result_b.n_params} parameters)",
         )
+    _check_same_reference(result_a, result_b)
     for which, r in (("a", result_a), ("b", result_b)):
         if not np.all(np.isfinite(r.covariance)):
             raise InputError(f"{which}.covariance", "needs a finite covariance")

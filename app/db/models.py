@@ -26,6 +26,8 @@ class Actuator(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)
     geometry: Mapped[dict] = mapped_column(JSON)
     priors: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    # defaults of condition-term calibrations: thermal_expansion_per_k, reference_conditions
+    condition_defaults: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

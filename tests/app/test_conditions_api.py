@@ -138,3 +138,26 @@ def test_multi_session_requests_are_checked_before_queueing(tmp_path, campaign):
         r = client.post(url, json={"sessions": ids[:2]})
         assert r.status_code == 202
         assert client.get(r.json()["url"]).json()["session_ids"] == ids[:2]
+        # what the actuator says about its legs is the default of its calibrations; the request overrides it
+        defaults = {
+            "thermal_expansion_per_k": 2.3e-5,
+            "reference_conditions": {"elevation_deg": 45, "temperature_c": 10},
+        }
+        b = client.post(
+            "/v1/actuators", json={"name": "aluminium", "geometry": "paper", "condition_defaults": defaults}
+        )
+        assert b.status_code == 201 and b.json()["condition_defaults"]["thermal_expansion_per_k"] == 2.3e-5
+        sid = client.post(f"/v1/actuators/{b.json()['id']}/sessions", json=campaign.sessions[0].to_dict()).json()["id"]
+        from app.db.models import CalibrationJob
+
+        for body, expected in (({}, 2.3e-5), ({"thermal_expansion_per_k": 1.7e-5}, 1.7e-5)):
+            job = client.post(f"/v1/sessions/{sid}/calibrations", json=body).json()["id"]
+            with client.app.state.sessionmaker() as db:
+                options = db.get(CalibrationJob, job).options
+            assert options["thermal_expansion_per_k"] == expected
+            assert options["reference_conditions"] == {"elevation_deg": 45.0, "temperature_c": 10.0}
+        bad = client.post(
+            "/v1/actuators",
+            json={"name": "k", "geometry": "paper", "condition_defaults": {"thermal_expansion_per_k": 0.1}},
+        )
+        assert bad.status_code == 422

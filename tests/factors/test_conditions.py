@@ -383,3 +383,28 @@ def test_one_session_with_per_sample_conditions_is_the_same_calibration(paper):
     a, b = calibrate(c.sessions, BOTH), calibrate(one, BOTH)
     np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=1e-9)
     assert a.conditions.terms == b.conditions.terms and b.sessions is None
+
+
+def test_drift_between_models_with_terms_needs_the_same_reference_conditions():
+    from factors.drift import compare
+
+    c = _campaign(seed=12, n=25)
+    truth_again = simulate_conditions_campaign(  # the same machine measured again at other conditions
+        get_preset("paper").geometry,
+        get_preset("paper").workspace,
+        noise_for_level("mid"),
+        ((25.0, 12.0), (50.0, 2.0), (75.0, 18.0), (85.0, 8.0)),
+        n_samples=25,
+        seed=13,
+        true_parameters=c.true_parameters,
+        true_terms=c.true_terms,
+    )
+    a, b = calibrate(c.sessions, BOTH), calibrate(truth_again.sessions, BOTH)
+    with pytest.raises(InputError, match="different reference conditions"):
+        compare(a, b)
+    fixed = BOTH.model_copy(update={"reference_conditions": {"elevation_deg": 45.0, "temperature_c": 10.0}})
+    fixed = CalibrationOptions.model_validate(fixed.model_dump())
+    a, b = calibrate(c.sessions, fixed), calibrate(truth_again.sessions, fixed)
+    np.testing.assert_allclose(b.conditions.reference, [45.0, 10.0])
+    drift = compare(a, b)
+    assert not drift.changed  # the same machine at the same reference: no drift

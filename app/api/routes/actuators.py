@@ -32,8 +32,9 @@ def create_actuator(body: ActuatorCreate, db: SessionDep):
     """Register an actuator with its nominal geometry (a Geometry document or a preset name)."""
     geometry = Geometry.from_dict(geometry_document(body.geometry), "geometry")
     priors = body.priors.model_dump(exclude_none=True) if body.priors else None
+    defaults = body.condition_defaults.model_dump(exclude_none=True) if body.condition_defaults else None
     try:
-        return crud.create_actuator(db, body.name, geometry.to_dict(), priors or None)
+        return crud.create_actuator(db, body.name, geometry.to_dict(), priors or None, defaults or None)
     except crud.NameTaken:
         raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
 

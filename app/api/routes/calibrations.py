@@ -91,9 +91,14 @@ def start_multi_session_calibration(
 
 
 def _with_actuator_priors(options: CalibrationOptions | None, actuator) -> dict:
+    """The options to queue: the request's, the actuator's priors and condition defaults where it set none."""
     chosen = (options or CalibrationOptions()).model_dump(mode="json")
     if chosen["priors"] is None and actuator is not None and actuator.priors:
         chosen["priors"] = actuator.priors  # the actuator's tolerance priors are the default
+    given = options.model_fields_set if options is not None else set()
+    for key, value in ((actuator.condition_defaults or {}) if actuator is not None else {}).items():
+        if key not in given:
+            chosen[key] = value
     return chosen
 
 
