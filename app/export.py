@@ -125,6 +125,20 @@ def _terms_block(result: CalibrationResult) -> dict[str, Any]:
     }
 
 
+def _reference_pose(model, pose_deg):
+    """(6,) the compensation's pose (mm, rad): home, or ``pose_deg`` (mm, deg) checked against the limits."""
+    import numpy as np
+
+    from kinematics.inverse import leg_lengths
+    from kinematics.limits import check_command
+    from kinematics.rotations import poses_deg_to_rad
+
+    q0 = model.home_pose if pose_deg is None else poses_deg_to_rad(np.asarray(pose_deg, dtype=float))
+    with np.errstate(all="ignore"):
+        check_command(model, q0[None], leg_lengths(model, q0[None]), "reference_pose")
+    return q0
+
+
 def compensation_document(
     result: CalibrationResult, reference_pose_deg=None, n_workspace_poses: int = 100
 ) -> dict[str, Any]:
@@ -143,18 +157,13 @@ def compensation_document(
 
     from kinematics.compensation import AXES, BASIS, compensation_table
     from kinematics.geometry import workspace_for
-    from kinematics.inverse import leg_lengths
-    from kinematics.limits import check_command
-    from kinematics.rotations import poses_deg_to_rad
     from kinematics.simulate import latin_hypercube_poses
 
     terms = result.condition_terms
     if terms is None or not terms.terms:
         raise InputError("format", "the model has no condition terms: there is nothing to compensate")
     model = result.model
-    q0 = model.home_pose if reference_pose_deg is None else poses_deg_to_rad(np.asarray(reference_pose_deg, float))
-    with np.errstate(all="ignore"):
-        check_command(model, q0[None], leg_lengths(model, q0[None]), "reference_pose")
+    q0 = _reference_pose(model, reference_pose_deg)
     rng = np.random.default_rng(0)
     poses = latin_hypercube_poses(workspace_for(model), model.home_pose, n_workspace_poses, 1.0, rng)
     table = compensation_table(model, terms, poses, reference_pose=q0)

@@ -194,7 +194,7 @@ def check_identifiable_without_priors(problem: CalibrationProblem) -> None:
     Raises:
         InputError: naming how many combinations the pose set identifies.
     """
-    if problem.prior_sigmas is not None:
+    if not problem.tolerance_priors_off:
         return
     ident = problem_identifiability(problem, problem.initial_state(), np.ones((problem.n_samples, 6)))
     if ident["rank"] < problem.n_params:

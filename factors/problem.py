@@ -216,6 +216,17 @@ class CalibrationProblem:
         return 1e-3
 
     @property
+    def tolerance_priors_off(self) -> bool:
+        """No prior on the kinematic (and scale, gravity) parameters: only the data may identify them.
+
+        The thermal prior does not count: its mean is physics (steel), not a tolerance.
+        """
+        if self.prior_sigmas is None:
+            return True
+        tolerance = np.array([g != "thermal_per_k" for g in self.layout.groups])
+        return bool(np.all(np.isinf(self.prior_sigmas[tolerance])))
+
+    @property
     def prior_offset(self) -> np.ndarray:
         """(n_unknowns,) the priors' means: the gradient of the priors is ``P (x - prior_offset)``."""
         return np.concatenate([self.prior_mean, np.zeros(6 * len(self.pose_keys))])

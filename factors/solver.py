@@ -289,7 +289,7 @@ def _convergence_warnings(lm: LMOutcome, options: CalibrationOptions) -> list[st
 def _identifiability_warnings(problem: CalibrationProblem, ident: dict) -> list[str]:
     n = problem.n_params
     if ident["rank"] < n:
-        if problem.prior_sigmas is None:
+        if problem.tolerance_priors_off:
             raise InputError("samples", f"the kept samples identify only {ident['rank']} of {n} parameter combinations")
         weakest = "; ".join(describe_direction(d) for d in ident["weak_directions"][:2])
         return [
