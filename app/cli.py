@@ -151,6 +151,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.validation:
         validation = load_session(args.validation)
         truth, truth_terms = load_truth(args.truth)
+        _validation_note(result, validation)
         result = result.with_validation(
             wrap(args.validation, services.validate, result, validation, truth, truth_terms)
         )
@@ -200,6 +201,14 @@ def _terms_line(result) -> str:
     return f"condition terms: {', '.join(c.terms) or 'none kept'} ({ref}); tests: {tests}"
 
 
+def _validation_note(result, session) -> None:
+    """Say so when a model with condition terms is validated on a session without conditions."""
+    terms = result.condition_terms
+    if terms is not None and terms.terms and session.conditions is None:
+        ref = terms.reference
+        note(f"the validation session has no conditions: validated at the reference ({ref[0]:g} deg, {ref[1]:g} C)")
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     doc = read_json(args.result)
     if isinstance(doc, dict) and "parameters" in doc:
@@ -215,6 +224,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         return 0
     session = load_session(args.validation)
     truth, truth_terms = load_truth(args.truth)
+    _validation_note(result, session)
     if args.reregister:
         result = wrap(args.validation, services.reregistered, result, session, args.estimate_target)
     write_json(wrap(args.validation, services.validate, result, session, truth, truth_terms).to_dict(), args.output)

@@ -119,6 +119,10 @@ def _facts(result: CalibrationResult, context: ReportContext) -> list[tuple[str,
     if result.registration is not None:
         reg = result.registration.to_dict()
         rows.append(("base_T_tracker (mm, deg)", " ".join(f"{v:.3f}" for v in reg["base_T_tracker"])))
+    for s in result.sessions or []:  # sessions calibrated together
+        c = s.get("conditions")
+        at = f" at {c['elevation_deg']:.1f} deg, {c['temperature_c']:.1f} C" if c else ""
+        rows.append((f"session {s['index'] + 1}", f"{s['n_samples']} samples{at}"))
     return rows
 
 

@@ -64,6 +64,7 @@ def test_calibration_result_validation_and_report(campaign):
     assert r["validation"]["basis"] == "truth" and r["validation"]["position_mm"]["mean"] < 0.02
     html = (campaign / "R.html").read_text()
     assert "Conditions: elevation and temperature" in html and "extrapolated" in html
+    assert "30 samples at 20.0 deg, 15.0 C" in html  # the sessions calibrated together, in the facts
 
 
 def test_ik_at_conditions_differs_from_reference_and_round_trips_through_fk(campaign):
@@ -121,3 +122,11 @@ def test_unidentifiable_terms_name_the_files(campaign):
     assert p.returncode == 2 and "three or more distinct elevations" in p.stderr
     p = run("calibrate", "day-1.json", "day-2.json", "--terms", "wind", cwd=campaign)
     assert p.returncode == 2 and "options.terms" in p.stderr
+
+
+def test_validating_on_a_session_without_conditions_says_where(campaign):
+    doc = json.loads((campaign / "held-2.json").read_text())
+    del doc["conditions"]
+    (campaign / "held-bare.json").write_text(json.dumps(doc))
+    p = run("validate", "R.json", "held-bare.json", cwd=campaign)
+    assert p.returncode == 0 and "validated at the reference (55.75 deg, 12.5 C)" in p.stderr, p.stderr
