@@ -122,6 +122,9 @@ def _figures(job: CalibrationJob) -> str:
     )
     if validation_mm is not None:
         figures += f", validation {validation_mm:.4f} mm"
+    conditions = result.get("conditions")
+    if conditions:  # condition terms: which the tests kept
+        figures += f", condition terms {'+'.join(conditions.get('terms') or []) or 'none supported'}"
     return figures
 
 
