@@ -154,7 +154,8 @@ def _refit_without(
         H, g = normal_equations(sw[:, :, None] * problem.W, ev.G, ev.P, sw * problem.whiten(ev.r))
         H, g = H + P, g + P @ (current.prior_vector() - offset)
         step = np.zeros(problem.n_unknowns)
-        step[free] = -np.linalg.solve(H[np.ix_(free, free)], g[free])
+        # lstsq: a weakly identified remainder must not stop the test
+        step[free] = -np.linalg.lstsq(H[np.ix_(free, free)], g[free], rcond=1e-14)[0]
         current = current.retract(step)
         if np.max(np.abs(step)) < 1e-9:
             break

@@ -402,8 +402,9 @@ def test_drift_between_models_with_terms_needs_the_same_reference_conditions():
     a, b = calibrate(c.sessions, BOTH), calibrate(truth_again.sessions, BOTH)
     with pytest.raises(InputError, match="different reference conditions"):
         compare(a, b)
-    fixed = BOTH.model_copy(update={"reference_conditions": {"elevation_deg": 45.0, "temperature_c": 10.0}})
-    fixed = CalibrationOptions.model_validate(fixed.model_dump())
+    fixed = CalibrationOptions.from_dict(
+        {"terms": ["gravity", "thermal"], "reference_conditions": {"elevation_deg": 45.0, "temperature_c": 10.0}}
+    )
     a, b = calibrate(c.sessions, fixed), calibrate(truth_again.sessions, fixed)
     np.testing.assert_allclose(b.conditions.reference, [45.0, 10.0])
     drift = compare(a, b)
