@@ -29,7 +29,7 @@ from app.cli_files import (
     write_text,
 )
 from app.cli_simulate import cmd_simulate, noise_for_level_checked
-from app.formats import parse_column_map, rows_from_doc
+from app.formats import parse_column_map, pose_from_text, rows_from_doc
 from kinematics.errors import InputError
 from kinematics.geometry import get_preset, workspace_for
 from kinematics.session import Noise
@@ -293,12 +293,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     result = load_result(args.result)
     pose = None
     if args.reference_pose:
-        try:
-            pose = [float(v) for v in args.reference_pose.split(",")]
-        except ValueError:
-            pose = []
-        if len(pose) != 6:
-            raise DocumentError("--reference-pose", "", "expected x,y,z,roll,pitch,yaw in mm and deg")
+        pose = wrap("--reference-pose", pose_from_text, args.reference_pose, "reference_pose")
     text, _ = wrap("--reference-pose" if pose else "--format", export_model, result, args.format, pose)
     write_text(text, args.output)
     if terms_header(result) and args.format in ("json", "csv"):

@@ -188,3 +188,14 @@ def design_document(d) -> dict[str, Any]:
         "candidates": d.n_candidates,
         "exchanges": d.exchanges,
     }
+
+
+def pose_from_text(text: str, field: str) -> list[float]:
+    """``"x,y,z,roll,pitch,yaw"`` (mm, deg) -> 6 finite numbers; InputError naming ``field`` otherwise."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 6 or not all(np.isfinite(values)):
+        raise InputError(field, "expected x,y,z,roll,pitch,yaw: 6 finite numbers in mm and deg")
+    return values

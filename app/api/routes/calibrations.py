@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
@@ -19,7 +18,7 @@ from app.api.deps import (
     SucceededCalibrationDep,
     WakeDep,
 )
-from app.formats import sanitize
+from app.formats import pose_from_text, sanitize
 from app.jobs.queue import enqueue
 from app.operation_schemas import (
     LegLengthsIn,
@@ -227,12 +226,7 @@ def model(
     result = calibration.result
     pose = None
     if reference_pose is not None:
-        try:
-            pose = [float(v) for v in reference_pose.split(",")]
-        except ValueError:
-            pose = []
-        if len(pose) != 6 or not all(map(math.isfinite, pose)):
-            raise InputError("reference_pose", "expected x,y,z,roll,pitch,yaw: 6 finite numbers in mm and deg")
+        pose = pose_from_text(reference_pose, "reference_pose")
     text, media_type = export_model(result, format, pose)
     header = terms_header(result)
     return Response(text, media_type=media_type, headers={"X-Subcal-Condition-Terms": header} if header else None)
