@@ -62,3 +62,21 @@ def test_tracker_export_with_a_column_map(campaign):
 def test_bad_column_maps(bad):
     with pytest.raises(InputError, match="name=column"):
         parse_column_map(bad)
+
+
+def test_csv_conditions_columns_per_sample_and_mapped(campaign):
+    g, n = PRESETS["paper"].geometry, campaign.session.noise
+    base = _rows(campaign, ["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw"]).splitlines()
+    rows = [base[0] + ",Elevation_Deg,temperature_c"]
+    rows += [f"{line},{30 + k},{5 - 0.5 * k}" for k, line in enumerate(base[1:])]  # a night: both drift
+    s = parse_csv_session("\n".join(rows) + "\n", g, n)
+    np.testing.assert_allclose(s.conditions[:, 0], 30 + np.arange(12))
+    np.testing.assert_allclose(s.conditions[:, 1], 5 - 0.5 * np.arange(12))
+    mapped = [rows[0].replace("Elevation_Deg", "EL [deg]").replace("temperature_c", "T leg"), *rows[1:]]
+    m = parse_column_map("elevation_deg=EL [deg],temperature_c=T leg")
+    np.testing.assert_array_equal(parse_csv_session("\n".join(mapped) + "\n", g, n, m).conditions, s.conditions)
+    with pytest.raises(InputError, match=r"samples\[3\]\.conditions\.temperature_c.*Kelvin"):
+        bad = [*rows[:4], rows[4].rsplit(",", 1)[0] + ",290", *rows[5:]]
+        parse_csv_session("\n".join(bad) + "\n", g, n)
+    with pytest.raises(InputError, match=r"missing.*temperature_c"):
+        parse_csv_session("\n".join(line.rsplit(",", 1)[0] for line in rows) + "\n", g, n)
