@@ -136,10 +136,64 @@ def null_trial(seed: int) -> dict:
     }
 
 
+TRACKER = np.array([1500.0, 0.0, 300.0, 0.1, 0.0, 0.2])  # base_T_tracker, mm and rad
+TARGET = np.array([5.0, 2.0, 30.0, 0.0, 0.0, 0.2])  # platform_T_target
+
+
+def _seen_from(session, X: np.ndarray):
+    """The session as a tracker at ``X`` (4x4) sees a target at TARGET."""
+    from dataclasses import replace
+
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+
+    M = invert(X) @ pose_matrix(session.poses) @ pose_matrix(TARGET)
+    return replace(session, poses=matrix_pose(M), frame="tracker")
+
+
+def tracker_trial(seed: int) -> dict:
+    """Tracker frame: the tracker kept in place (one registration) against re-placed for every session.
+
+    Command error of held-out targets at the held-out conditions, reached by the true machine, with
+    targets and errors in the frame of the first session's tracker (gauge-free) and commanded through
+    that session's registration: what the model does at new conditions. (Re-registering the tracker on
+    the held-out session itself would let the registration absorb the conditions, as it does in
+    calibration, and flatter a model without terms.)
+    """
+    from kinematics.forward import forward_kinematics
+    from kinematics.inverse import leg_lengths_at
+    from kinematics.metrics import pose_errors
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+
+    c = simulate_conditions_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), PROTOCOL, seed=seed)
+    X = pose_matrix(TRACKER)
+    moved = [pose_matrix(TRACKER + np.r_[0.0, 100.0 * k, 0.0, 0.0, 0.0, 0.2 * k]) for k in range(len(PROTOCOL))]
+    Y = pose_matrix(TARGET)
+    out = {}
+    for name, frames, options in (
+        ("in place, both terms", [X] * 4, BOTH.model_copy(update={"share_base_T_tracker": True})),
+        ("re-placed per session, both terms asked", moved, BOTH),
+        ("in place, static", [X] * 4, CalibrationOptions(share_base_T_tracker=True)),
+    ):
+        r = calibrate([_seen_from(s, f) for s, f in zip(c.sessions, frames, strict=True)], options)
+        errors = []
+        reg, X_held = r.registration, frames[0]
+        for held, poses in zip(c.held_out, c.held_out_poses, strict=True):
+            M_target = invert(X_held) @ pose_matrix(poses) @ Y  # the targets as the tracker sees them
+            commanded = matrix_pose(reg.base_T_tracker @ M_target @ invert(reg.platform_T_target))
+            legs = leg_lengths_at(r.model, commanded, r.condition_terms, held.conditions)
+            static = c.true_terms.static_from_commands(c.truth, legs, held.conditions)
+            reached = forward_kinematics(c.truth, static, initial=poses).poses
+            errors.append(pose_errors(matrix_pose(invert(X_held) @ pose_matrix(reached) @ Y), matrix_pose(M_target))[0])
+        lr = {t.term: t.lr_statistic for t in r.conditions.tests} if r.conditions else {}
+        out[name] = {"held_out_mm": float(np.concatenate(errors).mean()), "kept": list(r.layout.terms), **lr}
+    return out
+
+
 def run(trials: int) -> dict:
     """Every number of the section."""
     rows = [trial(seed) for seed in range(trials)]
     nulls = [null_trial(1000 + seed) for seed in range(trials)]
+    trackers = [tracker_trial(2000 + seed) for seed in range(max(2, trials // 4))]
 
     def mean(key, source=rows):
         return float(np.mean([r[key] for r in source]))
@@ -167,7 +221,21 @@ def run(trials: int) -> dict:
         "null_supported_share": np.mean([n["supported"] for n in nulls], axis=0).tolist(),
         "null_cost": mean("cost", nulls),
         "null_cost_kept": mean("cost_kept", nulls),
+        "tracker": {
+            name: {
+                "held_out_mm": float(np.mean([t[name]["held_out_mm"] for t in trackers])),
+                "gravity_lr": float(np.mean([t[name].get("gravity", np.nan) for t in trackers])),
+                "thermal_lr": float(np.mean([t[name].get("thermal", np.nan) for t in trackers])),
+                "kept_share": float(np.mean([len(t[name]["kept"]) == 2 for t in trackers])),
+            }
+            for name in trackers[0]
+        },
+        "tracker_trials": len(trackers),
     }
+
+
+def _lr(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.0f}"
 
 
 def markdown(r: dict) -> str:
@@ -197,7 +265,19 @@ def markdown(r: dict) -> str:
 - time for 4 x 30 samples with both terms, covariance and tests included: median {r["seconds_median"]:.3f} s,
   max {r["seconds_max"]:.3f} s (target <= 0.2 s); the scipy fit of the same model in the same run, median
   {r["scipy_seconds_median"]:.3f} s (no covariance, no tests).
-"""
+
+Tracker frame ({r["tracker_trials"]} trials, the same protocol seen by a tracker 1.5 m away): mean command
+position error of held-out targets given in the tracker frame at the held-out conditions, on the true machine
+(mm; targets in the first session's tracker frame, commanded through its registration), and the terms'
+likelihood ratios (docs/conditions.md, "keep the tracker in place"):
+
+| tracker | held-out (mm) | gravity LR | thermal LR | both terms kept |
+|---|---|---|---|---|
+""" + "".join(
+        f"| {name} | {v['held_out_mm']:.4f} | {_lr(v['gravity_lr'])} | {_lr(v['thermal_lr'])} | "
+        f"{100 * v['kept_share']:.0f} % |\n"
+        for name, v in r["tracker"].items()
+    )
 
 
 def main(args: argparse.Namespace) -> int:

@@ -115,6 +115,7 @@ class TrackerFrameProblem(CalibrationProblem):
                 raise InputError(
                     f"samples[{k}].leg_lengths", "no pose of the nominal model reaches these leg lengths (mm)"
                 )
+            self.commanded_poses = fk.poses  # what the legs command on the nominal: for the workspace check
             fits = []
             for k in range(len(self.pose_keys) - 1):
                 rows = self.sample_session == k

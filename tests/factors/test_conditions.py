@@ -409,3 +409,21 @@ def test_drift_between_models_with_terms_needs_the_same_reference_conditions():
     np.testing.assert_allclose(b.conditions.reference, [45.0, 10.0])
     drift = compare(a, b)
     assert not drift.changed  # the same machine at the same reference: no drift
+
+
+def test_tracker_frame_poses_at_the_workspace_edge_are_not_refused():
+    """The workspace check of tracker-frame data uses the commanded poses, not the hand-eye start's
+    mapping (off by up to a degree): 4 x 30 poses reaching the +-5 deg limit calibrate (regression)."""
+    c = _campaign(seed=2000, n=30)
+    X = pose_matrix(np.array([1500.0, 0.0, 300.0, 0.1, 0.0, 0.2]))
+    Y = pose_matrix(np.array([5.0, 2.0, 30.0, 0.0, 0.0, 0.2]))
+    seen = [replace(s, poses=matrix_pose(invert(X) @ pose_matrix(s.poses) @ Y), frame="tracker") for s in c.sessions]
+    assert max(np.abs(np.rad2deg(s.poses[:, 4])).max() for s in c.sessions) > 4.9  # at the edge
+    r = calibrate(seen, BOTH.model_copy(update={"share_base_T_tracker": True}))
+    assert r.converged and r.conditions.terms == ("gravity", "thermal")
+    tilted = c.sessions[0].poses * [1, 1, 1, 3, 3, 3]  # +-15 deg: beyond the declared +-5 deg
+    beyond = replace(
+        seen[0], leg_lengths=leg_lengths(c.truth, tilted), poses=matrix_pose(invert(X) @ pose_matrix(tilted) @ Y)
+    )
+    with pytest.raises(InputError, match="workspace"):  # what the legs command outside it still is refused
+        calibrate([beyond, *seen[1:]], BOTH.model_copy(update={"share_base_T_tracker": True}))
