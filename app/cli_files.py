@@ -84,7 +84,11 @@ def load_model(spec: str) -> Geometry:
     """Geometry from a preset name, a Geometry file, a Result file (its ``model``) or a truth file."""
     if spec in PRESETS and not Path(spec).exists():
         return PRESETS[spec].geometry
-    doc = read_json(spec)
+    return _model_of(spec, read_json(spec))
+
+
+def _model_of(spec: str, doc: Any) -> Geometry:
+    """The Geometry a model file's document holds (see :func:`load_model`)."""
     if isinstance(doc, dict) and "model" in doc:
         return wrap(spec, Geometry.from_dict, doc["model"], "model")
     if isinstance(doc, dict) and "geometry" in doc and "samples" not in doc:  # a truth file
@@ -96,10 +100,10 @@ def load_model_and_terms(spec: str):
     """(Geometry, condition terms or None) of a model spec (:func:`load_model`); terms come from a Result."""
     from kinematics.conditions import ConditionTerms
 
-    model = load_model(spec)
     if spec in PRESETS and not Path(spec).exists():
-        return model, None
+        return PRESETS[spec].geometry, None
     doc = read_json(spec)
+    model = _model_of(spec, doc)
     block = doc.get("conditions") if isinstance(doc, dict) and "parameters" in doc else None
     if block is None:
         return model, None
@@ -115,7 +119,7 @@ def load_truth(path: str | None):
     doc = read_json(path)
     terms = doc.get("condition_terms") if isinstance(doc, dict) else None
     terms = None if terms is None else wrap(path, ConditionTerms.from_dict, terms, "condition_terms")
-    return load_model(path), terms
+    return _model_of(path, doc), terms
 
 
 def load_result(path: str) -> CalibrationResult:

@@ -156,17 +156,14 @@ def compensation_document(
     import numpy as np
 
     from kinematics.compensation import AXES, BASIS, compensation_table
-    from kinematics.geometry import workspace_for
-    from kinematics.simulate import latin_hypercube_poses
+    from kinematics.simulate import workspace_poses
 
     terms = result.condition_terms
     if terms is None or not terms.terms:
         raise InputError("format", "the model has no condition terms: there is nothing to compensate")
     model = result.model
     q0 = _reference_pose(model, reference_pose_deg)
-    rng = np.random.default_rng(0)
-    poses = latin_hypercube_poses(workspace_for(model), model.home_pose, n_workspace_poses, 1.0, rng)
-    table = compensation_table(model, terms, poses, reference_pose=q0)
+    table = compensation_table(model, terms, workspace_poses(model, n_workspace_poses), reference_pose=q0)
     ref = terms.reference
 
     def per_axis(values) -> dict[str, float]:

@@ -12,14 +12,6 @@ from factors.result import CalibrationResult
 from kinematics.parameters import N_LEGS
 
 
-def _workspace_poses(result: CalibrationResult, n: int = 40) -> np.ndarray:
-    from kinematics.geometry import workspace_for
-    from kinematics.simulate import latin_hypercube_poses
-
-    model = result.model
-    return latin_hypercube_poses(workspace_for(model), model.home_pose, n, 1.0, np.random.default_rng(0))
-
-
 def error_curves(result: CalibrationResult, conditions: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per condition (C, 2): predicted RMS command position error with the terms (mm), and the RMS position
     error the static model makes there by ignoring them (mm, as the estimated terms say), each (C,)."""
@@ -40,7 +32,9 @@ def _figure(result: CalibrationResult) -> str:
     from app.report_figures import png
 
     c = result.conditions
-    poses = _workspace_poses(result)
+    from kinematics.simulate import workspace_poses
+
+    poses = workspace_poses(result.model, 40)
     el = np.linspace(0.0, 90.0, 19)
     t_low, t_high = c.data_range[1]
     T = np.linspace(t_low - 10.0, t_high + 10.0, 15)

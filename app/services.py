@@ -181,28 +181,6 @@ def design(
     return design_document(d)
 
 
-def same_geometry(a: Geometry, b: Geometry) -> bool:
-    """Whether two geometries describe the same nominal actuator (joints, offsets, scales, limits)."""
-
-    def close(x, y) -> bool:
-        if x is None or y is None:
-            return x is None and y is None
-        return bool(np.allclose(x, y, rtol=0, atol=1e-9))
-
-    same_workspace = (a.workspace is None) == (b.workspace is None) and (
-        a.workspace is None or close(a.workspace.half_range, b.workspace.half_range)
-    )
-    return (
-        close(a.platform_joints, b.platform_joints)
-        and close(a.base_joints, b.base_joints)
-        and close(a.length_offsets, b.length_offsets)
-        and close(a.length_scales, b.length_scales)
-        and close(a.home_height, b.home_height)
-        and close(a.stroke_mm, b.stroke_mm)
-        and same_workspace
-    )
-
-
 def check_session(session: Session) -> list[str]:
     """The input checks a calibration runs first, without solving: warnings, or InputError naming field and sample.
 

@@ -161,8 +161,7 @@ def check_input(problem: CalibrationProblem) -> list[str]:
     if median > 10.0 * leg_noise_mm(problem):
         _unit_mistake(problem, poses, median)
     check_through_base(geometry, poses)
-    # tracker frame: the hand-eye start may be off by a degree, so check what the legs command instead
-    check_workspace(geometry, getattr(problem, "commanded_poses", poses))
+    check_workspace(geometry, problem.commanded_poses(problem.initial_state()))
     if median > plausible:
         hint = "check units (mm, deg), the leg-length zero and the frame of the poses"
         if problem.frame == "base" and (after := rigid_transform_explains(session, median)) is not None:

@@ -241,13 +241,11 @@ def _directions(d, evals, evecs, names, n: int = 5) -> tuple[dict, ...]:
 def _command_change(result: CalibrationResult, d, S, n_poses: int = 200, draws: int = 500) -> dict | None:
     """The change as commanded-pose error over the workspace (mm, deg): mean, max, and the mean's 1-sigma."""
     from kinematics.bound import pose_sensitivity
-    from kinematics.geometry import workspace_for
-    from kinematics.simulate import latin_hypercube_poses
+    from kinematics.simulate import workspace_poses
 
     layout = result.layout
     kinematic = np.array([k % layout.per_leg < 7 for k in range(layout.n_params)])
-    nominal = result.nominal
-    poses = latin_hypercube_poses(workspace_for(nominal), nominal.home_pose, n_poses, 1.0, np.random.default_rng(0))
+    poses = workspace_poses(result.nominal, n_poses)
     sens = pose_sensitivity(result.model, poses)  # (N, 6, 42)
     dq = sens @ d[kinematic]
 

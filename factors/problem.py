@@ -179,6 +179,10 @@ class CalibrationProblem:
         """(N, 6) the measured poses mapped into the base frame (mm, rad) at ``state``."""
         return self.session.poses
 
+    def commanded_poses(self, state: State) -> np.ndarray:
+        """(N, 6) the poses the samples' legs were commanded to (mm, rad), checked against the declared workspace."""
+        return self.base_frame_poses(state)
+
     def update_whitening(self, state: State) -> None:
         """Re-evaluate the whitening at ``state`` where it depends on the estimate (no-op by default)."""
 

@@ -164,12 +164,9 @@ class CalibrationResult:
         if self.layout.scale_factors or not np.all(np.isfinite(covariance)):
             return None
         from kinematics.bound import expected_validation_errors
-        from kinematics.geometry import workspace_for
-        from kinematics.simulate import latin_hypercube_poses
+        from kinematics.simulate import workspace_poses
 
-        poses = latin_hypercube_poses(
-            workspace_for(self.model), self.model.home_pose, n_poses, 1.0, np.random.default_rng(0)
-        )
+        poses = workspace_poses(self.model, n_poses)
         position, orientation = expected_validation_errors(self.model, poses, covariance, n_draws=n_draws)
         return poses, position, orientation
 

@@ -115,7 +115,7 @@ class TrackerFrameProblem(CalibrationProblem):
                 raise InputError(
                     f"samples[{k}].leg_lengths", "no pose of the nominal model reaches these leg lengths (mm)"
                 )
-            self.commanded_poses = fk.poses  # what the legs command on the nominal: for the workspace check
+            self._commanded = fk.poses
             fits = []
             for k in range(len(self.pose_keys) - 1):
                 rows = self.sample_session == k
@@ -127,6 +127,12 @@ class TrackerFrameProblem(CalibrationProblem):
             self._initial = State(self.prior_mean.copy(), (X[0], gtsam.Pose3(fits[0][1]), *X[1:]))
             self.set_noise(self.session.noise, self._initial)
         return self._initial
+
+    def commanded_poses(self, state: State) -> np.ndarray:
+        """(N, 6) the nominal's FK of the commanded legs: the hand-eye start may be off by a degree, so the
+        mapped measurements are no measure of where the legs were commanded."""
+        self.initial_state()
+        return self._commanded
 
     def gauge_matrix(self) -> np.ndarray:
         """(12, n_params) the gauge rows (module docstring)."""

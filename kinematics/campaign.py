@@ -14,12 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from kinematics.errors import InputError
+from kinematics.geometry import same_geometry
 from kinematics.session import Session
-
-
-def _same_geometry(a, b) -> bool:
-    da, db = a.to_dict(), b.to_dict()
-    return da == db
 
 
 def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") -> Session:
@@ -44,7 +40,7 @@ def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") 
                 f"{field_name}[{k}].frame",
                 f"is {s.frame!r} but {field_name}[0] is {first.frame!r}: calibrate sessions of one frame together",
             )
-        if not _same_geometry(s.geometry, first.geometry):
+        if not same_geometry(s.geometry, first.geometry):
             raise InputError(
                 f"{field_name}[{k}].geometry", f"differs from {field_name}[0]'s: sessions of one actuator share it"
             )

@@ -252,6 +252,28 @@ class Geometry:
         return blocks.reshape(N_PARAMS)
 
 
+def same_geometry(a: Geometry, b: Geometry) -> bool:
+    """Whether two geometries describe the same nominal actuator (joints, offsets, scales, limits)."""
+
+    def close(x, y) -> bool:
+        if x is None or y is None:
+            return x is None and y is None
+        return bool(np.allclose(x, y, rtol=0, atol=1e-9))
+
+    same_workspace = (a.workspace is None) == (b.workspace is None) and (
+        a.workspace is None or close(a.workspace.half_range, b.workspace.half_range)
+    )
+    return (
+        close(a.platform_joints, b.platform_joints)
+        and close(a.base_joints, b.base_joints)
+        and close(a.length_offsets, b.length_offsets)
+        and close(a.length_scales, b.length_scales)
+        and close(a.home_height, b.home_height)
+        and close(a.stroke_mm, b.stroke_mm)
+        and same_workspace
+    )
+
+
 def _default(value: Any, default: Any) -> Any:
     # an optional field given as null means its default
     return default if value is None else value

@@ -11,7 +11,7 @@ import numpy as np
 
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
-from kinematics.inverse import leg_lengths, leg_lengths_at
+from kinematics.inverse import leg_lengths_at
 from kinematics.rotations import geodesic_angle, rpy_to_matrix
 
 
@@ -43,9 +43,7 @@ def commanded_pose_errors(model: Geometry, truth: Geometry, targets: np.ndarray)
         ((N,) position error mm, (N,) orientation error rad); NaN where the
         true machine's FK did not converge.
     """
-    commands = leg_lengths(model, targets)
-    reached = forward_kinematics(truth, commands, initial=targets)
-    return pose_errors(reached.poses, targets)
+    return commanded_pose_errors_at(model, None, truth, None, targets)
 
 
 def summarize(position_mm: np.ndarray, angle_rad: np.ndarray) -> dict[str, dict[str, float]]:
@@ -64,7 +62,7 @@ def commanded_pose_errors_at(
     truth: Geometry,
     truth_terms,
     targets: np.ndarray,
-    conditions: np.ndarray,
+    conditions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`commanded_pose_errors` at operating conditions (:mod:`kinematics.conditions`).
 
@@ -72,13 +70,17 @@ def commanded_pose_errors_at(
         model, model_terms: the geometry and condition terms that command (terms None: a static model).
         truth, truth_terms: the real machine and its condition terms (None: it has none).
         targets: (N, 6) target poses (mm, rad).
-        conditions: (N, 2) or (2,) [elevation deg, temperature C] at which each target is commanded.
+        conditions: (N, 2) or (2,) [elevation deg, temperature C] at which each target is commanded;
+            None only when neither side has condition terms.
 
     Returns:
         ((N,) position error mm, (N,) orientation error rad); NaN where the FK did not converge.
     """
-    c = np.broadcast_to(np.asarray(conditions, dtype=float), (targets.shape[0], 2))
-    commands = leg_lengths_at(model, targets, model_terms, c)
-    effective = commands if truth_terms is None else truth_terms.static_from_commands(truth, commands, c)
+    if conditions is None and (model_terms is not None or truth_terms is not None):
+        raise ValueError("conditions: required when the model or the truth has condition terms")
+    commands = leg_lengths_at(model, targets, model_terms, conditions)
+    effective = commands
+    if truth_terms is not None:
+        effective = truth_terms.static_from_commands(truth, commands, truth_terms.broadcast(conditions, len(targets)))
     reached = forward_kinematics(truth, effective, initial=targets)
     return pose_errors(reached.poses, targets)

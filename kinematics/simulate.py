@@ -55,6 +55,13 @@ def latin_hypercube_poses(
     return qmc.scale(unit, lower, upper)
 
 
+def workspace_poses(geometry: Geometry, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 6) seeded Latin-hypercube poses (mm, rad) over the geometry's whole workspace (declared or default)."""
+    from kinematics.geometry import workspace_for
+
+    return latin_hypercube_poses(workspace_for(geometry), geometry.home_pose, n, 1.0, np.random.default_rng(seed))
+
+
 def reachable_poses(
     geometry: Geometry, workspace: Workspace, n: int, scale: float, rng: np.random.Generator, truth: Geometry
 ) -> np.ndarray:

@@ -14,7 +14,7 @@ from app.api.problems import validation_input_error
 from app.formats import parse_column_map, parse_csv_session, sanitize
 from app.schemas import SessionCreate, SessionPublic
 from kinematics.errors import InputError
-from kinematics.geometry import Geometry
+from kinematics.geometry import Geometry, same_geometry
 from kinematics.session import Noise, Session
 
 router = APIRouter(tags=["sessions"])
@@ -49,7 +49,7 @@ def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
     """Parse a body and run the calibration's input checks on it (refused before anything is stored)."""
     session = parse(*args)
     geometry = args[1]  # the actuator's
-    if not services.same_geometry(session.geometry, geometry):
+    if not same_geometry(session.geometry, geometry):
         raise InputError(
             "geometry",
             "differs from the actuator's nominal geometry: a changed actuator is a new actuator (register it "
