@@ -104,6 +104,14 @@ def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:
                 "gravity and thermal terms are confounded (large, correlated uncertainties); measure at "
                 "uncorrelated elevations and temperatures"
             )
+    elif _distinct(el).size >= 3 and _distinct(T).size >= 2:
+        r2 = elevation_explains_temperature(session.conditions)
+        if r2 > COLLINEAR_R2:
+            other = "gravity" if "thermal" in terms else "thermal"
+            warnings.append(
+                f"elevation explains {100 * r2:.0f} % of the temperature variation across the samples: an "
+                f"unmodelled {other} effect would be taken for the {terms[0]} term; ask for both terms"
+            )
     return warnings
 
 

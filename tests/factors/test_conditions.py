@@ -191,6 +191,8 @@ def test_nearly_collinear_conditions_are_warned_about():
     result = calibrate(_campaign(conditions=conditions, n=20).sessions, BOTH)
     assert any("confounded" in w for w in result.warnings)
     assert not any("confounded" in w for w in calibrate(_campaign(n=20).sessions, BOTH).warnings)
+    one = calibrate(_campaign(conditions=conditions, n=20).sessions, CalibrationOptions(terms=["thermal"]))
+    assert any("unmodelled gravity effect would be taken for the thermal term" in w for w in one.warnings)
 
 
 def test_result_with_conditions_round_trips(paper):
