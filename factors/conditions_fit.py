@@ -23,7 +23,7 @@ from scipy.stats import chi2
 
 from factors.normal_equations import normal_equations
 from factors.problem import CalibrationProblem, State
-from kinematics.conditions import conditions_to_dict, parse_conditions
+from kinematics.conditions import conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
 from kinematics.errors import InputError
 from kinematics.session import Session
 
@@ -225,7 +225,7 @@ class ConditionsFit:
             "requested": list(self.requested),
             "dropped": list(self.dropped),
             "reference": conditions_to_dict(self.reference),
-            "range": {"elevation_deg": self.data_range[0].tolist(), "temperature_c": self.data_range[1].tolist()},
+            "range": range_to_dict(self.data_range),
             "tests": [t.to_dict() for t in self.tests],
         }
 
@@ -234,7 +234,7 @@ class ConditionsFit:
         """Read :meth:`to_dict`'s form."""
         try:
             tests = tuple(TermTest(**t) for t in doc.get("tests", []))
-            data_range = np.array([doc["range"]["elevation_deg"], doc["range"]["temperature_c"]], dtype=float)
+            data_range = range_from_dict(doc["range"])
             return cls(
                 tuple(doc["terms"]),
                 parse_conditions(doc["reference"], f"{where}.reference"),

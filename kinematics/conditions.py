@@ -69,6 +69,19 @@ def conditions_to_dict(conditions: np.ndarray) -> dict[str, float]:
     return {"elevation_deg": float(conditions[0]), "temperature_c": float(conditions[1])}
 
 
+def range_to_dict(data_range: np.ndarray) -> dict[str, list[float]]:
+    """(2, 2) [[el min, el max], [T min, T max]] -> its JSON object (deg, C)."""
+    return {"elevation_deg": data_range[0].tolist(), "temperature_c": data_range[1].tolist()}
+
+
+def range_from_dict(doc: dict) -> np.ndarray:
+    """The inverse of :func:`range_to_dict`; ValueError (or KeyError, TypeError) when malformed."""
+    data_range = np.array([doc["elevation_deg"], doc["temperature_c"]], dtype=float)
+    if data_range.shape != (2, 2):
+        raise ValueError("range: expected [min, max] per condition")
+    return data_range
+
+
 def condition_features(conditions: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """(N, 3) ``[cos el - cos el_ref, sin el - sin el_ref, T - T_ref]`` of (N, 2) conditions (deg, C)."""
     el, el_ref = np.deg2rad(conditions[:, 0]), np.deg2rad(reference[0])
@@ -140,7 +153,7 @@ class ConditionTerms:
         if self.thermal is not None:
             doc["thermal_per_k"] = self.thermal.tolist()
         if self.data_range is not None:
-            doc["range"] = {"elevation_deg": self.data_range[0].tolist(), "temperature_c": self.data_range[1].tolist()}
+            doc["range"] = range_to_dict(self.data_range)
         return doc
 
     @classmethod
@@ -159,11 +172,7 @@ class ConditionTerms:
                 thermal = np.asarray(doc["thermal_per_k"], dtype=float)
                 if thermal.shape != (6,):
                     raise ValueError
-            data_range = None
-            if doc.get("range") is not None:
-                data_range = np.array([doc["range"]["elevation_deg"], doc["range"]["temperature_c"]], dtype=float)
-                if data_range.shape != (2, 2):
-                    raise ValueError
+            data_range = None if doc.get("range") is None else range_from_dict(doc["range"])
         except (KeyError, TypeError, ValueError):
             raise InputError(
                 field_name, "gravity_mm needs a and b (6 numbers each, mm), thermal_per_k 6 numbers (1/K)"

@@ -12,7 +12,7 @@ impulses; held-out sessions at other conditions for validation.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -141,8 +141,3 @@ def simulate_conditions_campaign(
     calibration, _ = sessions(conditions, n_samples, "calibration")
     held_out, held_out_poses = sessions(held_out_conditions, n_validation, "validation")
     return ConditionsCampaign(calibration, held_out, truth, theta, truth_terms, held_out_poses)
-
-
-def without_conditions(session: Session) -> Session:
-    """The session as a user without condition records would upload it."""
-    return replace(session, conditions=None)
