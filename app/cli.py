@@ -226,8 +226,13 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     truth, truth_terms = load_truth(args.truth)
     _validation_note(result, session)
     if args.reregister:
-        result = wrap(args.validation, services.reregistered, result, session, args.estimate_target)
-    write_json(wrap(args.validation, services.validate, result, session, truth, truth_terms).to_dict(), args.output)
+        result = wrap(args.validation, services.reregistered, result, session, None, args.estimate_target)
+    validation = wrap(
+        args.validation, services.validate, result, session, truth, truth_terms, args.in_sample, "samples"
+    )
+    write_json(validation.to_dict(), args.output)
+    if validation.in_sample:
+        note("in-sample check: these samples include the calibration's own; this is no held-out accuracy")
     return 0
 
 
@@ -235,7 +240,7 @@ def _cmd_register(args: argparse.Namespace) -> int:
     result = load_result(args.result)
     session = load_session(args.session)
     fit = wrap(args.session, services.reregister, result, session, args.estimate_target)
-    out = wrap(args.session, services.reregistered, result, session, args.estimate_target)
+    out = services.reregistered(result, session, fit)
     write_json(out.to_dict(), args.output)
     note(
         f"re-registered the tracker on {session.n_samples} samples: leg RMS {fit.leg_rms_before_mm:.3g} mm with "
@@ -279,11 +284,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     a, b = load_result(args.a), load_result(args.b)
     try:
-        doc = services.drift(a, b)
+        doc = services.drift(a, b, args.threshold_mm, args.threshold_deg)
     except InputError as exc:
-        source = args.a if exc.field.startswith("a") else args.b
-        raise DocumentError(source, exc.field, exc.message) from None
+        raise DocumentError(f"{args.a}, {args.b}", "", exc.message) from None
     write_json(doc, args.output)
+    note(doc["verdict"])
     return 0
 
 

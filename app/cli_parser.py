@@ -104,6 +104,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--truth", help="truth file: adds the paper's metric")
     p.add_argument("--reregister", action="store_true", help="tracker frame: re-fit the tracker's pose first")
     p.add_argument("--estimate-target", action="store_true", help="with --reregister: the target's pose too")
+    p.add_argument(
+        "--in-sample",
+        action="store_true",
+        help="accept samples the calibration used: stored as in_sample, not held out",
+    )
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["validate"])
 
@@ -138,6 +143,12 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p = sub.add_parser("compare", help="drift between two calibrations of one actuator")
     p.add_argument("a", help="earlier Result")
     p.add_argument("b", help="later Result")
+    p.add_argument(
+        "--threshold-mm",
+        type=float,
+        help="practical threshold on the mean command change (default: the larger predicted command error of the two)",
+    )
+    p.add_argument("--threshold-deg", type=float, help="the same for orientation")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=commands["compare"])
 

@@ -24,7 +24,7 @@ class HistoryPoint:
         validated: whether ``accuracy_mm`` is a held-out validation.
         drift_mm: predicted mean command position change over the workspace against the previous
             succeeded calibration of another session (mm), None when there is none or it is not comparable.
-        drift_changed: whether the joint chi-square test says the parameters changed.
+        drift_changed: the drift verdict (a significant command change above the practical threshold).
         drift_note: why there is no drift figure, or empty.
     """
 
@@ -38,7 +38,7 @@ class HistoryPoint:
 
 def _accuracy(result) -> tuple[float | None, bool]:
     validation = result.validation
-    if validation is not None and validation.model is not None:
+    if validation is not None and validation.model is not None and not validation.in_sample:
         return validation.model.position_mean_mm, True
     rms = result.clean_leg_rms_mm()
     return (None if math.isnan(rms) else rms), False
@@ -46,7 +46,6 @@ def _accuracy(result) -> tuple[float | None, bool]:
 
 def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
     """Accuracy and drift of each calibration in ``jobs`` (newest first, as listed), keyed by job id."""
-    from factors.drift import compare
     from factors.result import CalibrationResult
 
     results: dict[int, CalibrationResult | None] = {}
@@ -63,16 +62,26 @@ def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
         result = results[job.id]
         accuracy, validated = _accuracy(result) if result is not None else (None, False)
         point = HistoryPoint(job.id, accuracy, validated)
-        previous = next((p for p in succeeded if p.id < job.id and p.session_id != job.session_id), None)
-        if job in succeeded and previous is not None and k < MAX_DRIFT_ROWS:
-            try:
-                drift = compare(results[previous.id], result)
-                change = (drift.to_dict().get("command_change") or {}).get("position_mm") or {}
-                point = HistoryPoint(job.id, accuracy, validated, change.get("mean"), drift.changed)
-            except InputError as exc:  # another geometry revision: not comparable, and the row says so
-                point = HistoryPoint(job.id, accuracy, validated, drift_note=exc.message)
+        if job in succeeded and k < MAX_DRIFT_ROWS:
+            point = _with_drift(point, job, result, succeeded, results)
         points[job.id] = point
     return points
+
+
+def _with_drift(point: HistoryPoint, job, result, succeeded, results) -> HistoryPoint:
+    """The point with its drift against the previous comparable calibration of another session, if any."""
+    from factors.drift import comparable, compare
+
+    earlier = [p for p in succeeded if p.id < job.id and p.session_id != job.session_id]
+    previous = next((p for p in earlier if comparable(results[p.id], result) is None), None)
+    if previous is None:
+        note = "no earlier comparable calibration" if earlier else ""
+        if earlier:
+            note += f" ({comparable(results[earlier[0].id], result)})"
+        return HistoryPoint(job.id, point.accuracy_mm, point.validated, drift_note=note)
+    drift = compare(results[previous.id], result)
+    change = drift.command_change["position_mm"]["mean"]
+    return HistoryPoint(job.id, point.accuracy_mm, point.validated, change, drift.changed)
 
 
 def drift_text(point: HistoryPoint | None) -> str:

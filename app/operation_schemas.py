@@ -92,14 +92,19 @@ class DriftPublic(BaseModel):
 
     from_calibration: int
     to_calibration: int
+    changed: bool = Field(description="a significant command change that is also above the practical threshold")
+    verdict: str = Field(description="one sentence: changed or not, and why")
+    significant_change: bool = Field(description="the joint test rejects 'the commands did not change' at 1 %")
+    above_threshold: bool = Field(description="the mean commanded-pose change exceeds the practical threshold")
+    practical_threshold: dict[str, Any] = Field(description="position_mm, orientation_deg and their basis")
+    comparison: dict[str, Any] = Field(description="frame conventions and what the comparison is made on")
     mahalanobis: float
     mahalanobis_squared: float
     dof: int
     p_value: float
-    changed: bool
     z_threshold: float
-    significant: list[str]
-    parameters: list[DriftParameter]
+    significant: list[str] = Field(description="single parameters beyond z_threshold (same frame convention only)")
+    parameters: list[DriftParameter] = Field(description="per parameter (same frame convention only)")
     attribution: dict[str, Any] | None = Field(None, description="the leg whose offset explains the change best")
     legs: list[dict[str, Any]] = Field(default_factory=list, description="per-leg likelihood-ratio tests")
     directions: list[dict[str, Any]] = Field(default_factory=list, description="best-determined combinations")
@@ -129,3 +134,6 @@ class ValidationCreate(Strict):
 
     session_id: int = Field(ge=1, le=MAX_ID, description="a stored session with held-out poses")
     reregister: bool = Field(False, description="tracker frame: re-fit the tracker's pose first (a new campaign)")
+    in_sample: bool = Field(
+        False, description="accept a session the calibration used: stored as in_sample, never as held-out accuracy"
+    )

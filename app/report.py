@@ -72,6 +72,8 @@ def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[
     val = result.validation
     if val is not None and val.model is not None:
         basis = "true machine" if val.basis == "truth" else "held-out measurements"
+        if val.in_sample:
+            basis = "IN-SAMPLE: the calibration's own samples, not held out"
         nominal = val.nominal
         rows.append(
             (
@@ -129,27 +131,31 @@ def _facts(result: CalibrationResult, context: ReportContext) -> list[tuple[str,
 def _drift(result: CalibrationResult, previous: CalibrationResult | None) -> tuple[str, str, list]:
     if previous is None:
         return "no previous calibration to compare with.", "", []
-    from factors.drift import compare
+    from factors.drift import comparable, compare
 
-    try:
-        d = compare(previous, result).to_dict()
-    except Exception as exc:  # a model of another shape: say so rather than fail the report
-        return f"not comparable ({exc}).", "", []
-    verdict = "changed" if d["changed"] else "no significant change"
+    reason = comparable(previous, result)
+    if reason is not None:  # a model of another shape: say so rather than fail the report
+        return f"not comparable ({reason}).", "", []
+    d = compare(previous, result).to_dict()
     attribution = d.get("attribution") or {}
     where = ""
     if d["changed"] and attribution.get("explains"):
         change = ", ".join(f"{k} {v:+.4f} mm" for k, v in attribution["change"].items())
         where = f"; explained by leg {attribution['leg']} ({change})"
-    command = d.get("command_change") or {}
-    moved = command.get("position_mm", {})
+    moved = d["command_change"]["position_mm"]
+    parameters = (
+        f"parameters beyond |z| = {d['z_threshold']:.2f}: {', '.join(d['significant']) or 'none'}"
+        if d["parameters"]
+        else "single parameters not compared (the frame conventions differ)"
+    )
     detail = (
-        f"Mahalanobis distance {d['mahalanobis']:.2f} over {d['dof']} dof ({_p_text(d['p_value'])}); parameters "
-        f"beyond |z| = {d['z_threshold']:.2f}: {', '.join(d['significant']) or 'none'}; commanded poses move by "
-        f"{_fmt(moved.get('mean'))} mm on average (noise alone: {_fmt(moved.get('noise_mean'))} mm)."
+        f"Compared on {d['comparison']['basis']}; {d['comparison']['gauge']}. Mahalanobis distance "
+        f"{d['mahalanobis']:.2f} over {d['dof']} dof ({_p_text(d['p_value'])}); commanded poses move by "
+        f"{_fmt(moved.get('mean'))} mm on average (noise alone: {_fmt(moved.get('noise_mean'))} mm; practical "
+        f"threshold {_fmt(d['practical_threshold']['position_mm'])} mm); {parameters}."
     )
     rows = sorted(d["parameters"], key=lambda p: -abs(p["z"]))[:10]
-    return f"{verdict} ({_p_text(d['p_value'])}){where}.", detail, rows  # Jinja reads p.name from the dicts
+    return f"{d['verdict']}{where}.", detail, rows  # Jinja reads p.name from the dicts
 
 
 def _figures(result: CalibrationResult, predicted: tuple | None) -> list[tuple[str, str]]:

@@ -119,6 +119,7 @@ class ValidationPublic(ErrorSummaryPublic):
     """Accuracy on held-out samples: the model's figures, the nominal's beside them."""
 
     basis: Literal["truth", "measured"]
+    in_sample: bool = Field(False, description="the samples include the calibration's own: no held-out accuracy")
     nominal: ErrorSummaryPublic
     measured: MeasuredPublic
 

@@ -220,23 +220,36 @@ def validate(
     session: Session,
     truth: Geometry | None = None,
     truth_terms: ConditionTerms | None = None,
+    allow_in_sample: bool = False,
+    field: str = "session",
 ) -> Validation:
     """Accuracy of a result's model on held-out samples (tracker-frame ones through its registration).
 
     With conditions on the session, the model commands at them (its condition terms applied) and
-    the truth, when given, reacts with ``truth_terms``.
+    the truth, when given, reacts with ``truth_terms``. Samples the calibration used are refused
+    (InputError naming ``field``) unless ``allow_in_sample``; the validation then says ``in_sample``.
     """
-    from factors.validation import validate_model
+    from dataclasses import replace
 
+    from factors.validation import check_held_out, validate_model
+
+    in_sample = check_held_out(result, session, allow_in_sample, field)
     terms = result.condition_terms
-    return validate_model(result.model, result.nominal, session, truth, result.registration, terms, truth_terms)
+    v = validate_model(result.model, result.nominal, session, truth, result.registration, terms, truth_terms)
+    return replace(v, in_sample=in_sample)
 
 
-def drift(a: CalibrationResult, b: CalibrationResult) -> dict[str, Any]:
-    """The drift document from calibration ``a`` to ``b`` (:func:`factors.drift.compare`)."""
+def drift(
+    a: CalibrationResult, b: CalibrationResult, threshold_mm: float | None = None, threshold_deg: float | None = None
+) -> dict[str, Any]:
+    """The drift document from calibration ``a`` to ``b`` (:func:`factors.drift.compare`).
+
+    ``threshold_mm``, ``threshold_deg``: practical thresholds on the mean command change (default: the
+    larger predicted command error of the two calibrations).
+    """
     from factors.drift import compare
 
-    return compare(a, b).to_dict()
+    return compare(a, b, threshold_mm, threshold_deg).to_dict()
 
 
 def report_html(
@@ -261,13 +274,14 @@ def reregister(result: CalibrationResult, session: Session, estimate_target: boo
     return solve(result, session, estimate_target)
 
 
-def reregistered(result: CalibrationResult, session: Session, estimate_target: bool = False) -> CalibrationResult:
-    """The result with its registration replaced by the one of ``session`` (model and covariance unchanged)."""
+def reregistered(result: CalibrationResult, session: Session, fit=None, estimate_target: bool = False):
+    """The result with its registration replaced by the one of ``session`` (model and covariance unchanged).
+
+    ``fit``: the :class:`factors.registration.Reregistration` already solved for ``session`` (solved here
+    when None: each re-registration is solved once).
+    """
     from dataclasses import replace
 
-    fit = reregister(result, session, estimate_target)
-    note = (
-        f"re-registered on a tracker-frame session of {session.n_samples} samples: leg RMS "
-        f"{fit.leg_rms_before_mm:.3g} mm with the old registration, {fit.leg_rms_after_mm:.3g} mm with the new one"
-    )
-    return replace(result, registration=fit.registration, warnings=[*result.warnings, note])
+    fit = fit if fit is not None else reregister(result, session, estimate_target)
+    warnings = [*result.warnings, *fit.warnings, fit.note(session.n_samples)]
+    return replace(result, registration=fit.registration, warnings=warnings)

@@ -24,6 +24,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.real_rig import main
         elif args.which == "conditions":
             from benchmarks.conditions_bench import main
+        elif args.which == "verdicts":
+            from benchmarks.verdicts import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -7,7 +7,7 @@ import sys
 
 from benchmarks import run_bench
 
-WHICH = ("kinematics", "speed", "paper", "service", "memory", "design", "realrig", "conditions")
+WHICH = ("kinematics", "speed", "paper", "service", "memory", "design", "realrig", "conditions", "verdicts")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,22 +17,32 @@ import numpy as np
 
 from factors.identifiability import problem_identifiability
 from factors.problem import CalibrationProblem
+from factors.thresholds import COMPUTED_POSE_MM, COMPUTED_SHARE, UNIT_CHECK_SIGMA, UNIT_RATIO, WORKSPACE_MARGIN
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.inverse import leg_lengths, leg_vectors
 from kinematics.session import Session
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
-# A measured pose may lie outside the declared workspace by noise and parameter
-# errors; beyond this share of the half range (plus a floor) it was not commanded there.
-WORKSPACE_MARGIN = 0.1
-UNIT_RATIO = 0.2  # the other unit must fit the nominal at least 5x better to be called a mistake
 
 
 def median_nominal_residual(geometry: Geometry, lengths: np.ndarray, poses: np.ndarray) -> float:
     """Median |leg residual| (mm) of the model ``geometry`` at measured poses (N, 6; mm, rad)."""
     with np.errstate(all="ignore"):
         return float(np.median(np.abs(lengths - leg_lengths(geometry, poses))))
+
+
+def centred_nominal_misfit(geometry: Geometry, lengths: np.ndarray, poses: np.ndarray) -> float:
+    """Median |leg residual| (mm) of the nominal at poses (N, 6; mm, rad) after removing each leg's median.
+
+    Parameter errors of the size of the tolerances shift each leg by a nearly constant amount over a
+    workspace; a unit mistake does not. Centred, the two differ by orders of magnitude (measured over
+    both presets and workspace scales 0.1-1: conversions that undo a mistake fit 40x better or more,
+    wrong conversions of good data 400x worse or more).
+    """
+    with np.errstate(all="ignore"):
+        r = lengths - leg_lengths(geometry, poses)
+        return float(np.median(np.abs(r - np.median(r, axis=0))))
 
 
 def leg_noise_mm(problem: CalibrationProblem) -> float:
@@ -105,20 +115,57 @@ def check_through_base(geometry: Geometry, poses: np.ndarray, field: str = "samp
         )
 
 
-def _unit_mistake(problem: CalibrationProblem, poses: np.ndarray, median: float) -> None:
-    """Refuse when the poses read in another unit fit the nominal clearly (5x) better."""
+UNIT_MISTAKES = (
+    ("the angles are in radians where degrees are expected", np.r_[1, 1, 1, 180 / np.pi * np.ones(3)]),
+    ("the positions are in metres where millimetres are expected", np.r_[1e3, 1e3, 1e3, 1, 1, 1]),
+)
+
+
+def unit_mistake(problem: CalibrationProblem, poses: np.ndarray) -> tuple[str, float, float] | None:
+    """The unit mistake that explains the nominal's misfit: (sentence, centred misfit as given and after
+    conversion, mm), or None.
+
+    The one test of radians-for-degrees and metres-for-millimetres (the input checks refuse with it,
+    the quality gate names it as the likely cause): the poses (N, 6; mm, rad) read in the other unit
+    must fit the nominal at least ``1 / UNIT_RATIO`` times better than as given, each leg's median
+    removed (:func:`centred_nominal_misfit`).
+    """
     session, geometry = problem.session, problem.nominal
-    for label, scale in (
-        ("angles look like radians where degrees are expected", np.r_[1, 1, 1, 180 / np.pi * np.ones(3)]),
-        ("positions look like metres where millimetres are expected", np.r_[1e3, 1e3, 1e3, 1, 1, 1]),
-    ):
-        alternative = median_nominal_residual(geometry, session.leg_lengths, poses * scale)
-        if alternative < UNIT_RATIO * median:
-            raise InputError(
-                "samples",
-                f"{label}: read as given, legs and poses disagree with the nominal model by a median of "
-                f"{median:.2f} mm, but by {alternative:.2f} mm after conversion. Send mm and deg.",
-            )
+    as_given = centred_nominal_misfit(geometry, session.leg_lengths, poses)
+    best = None
+    for label, scale in UNIT_MISTAKES:
+        alternative = centred_nominal_misfit(geometry, session.leg_lengths, poses * scale)
+        if alternative < UNIT_RATIO * as_given and (best is None or alternative < best[2]):
+            best = (label, as_given, alternative)
+    return best
+
+
+def _refuse_unit_mistake(problem: CalibrationProblem, poses: np.ndarray) -> None:
+    """Refuse when the poses read in another unit fit the nominal clearly better (:func:`unit_mistake`)."""
+    found = unit_mistake(problem, poses)
+    if found is not None:
+        label, as_given, alternative = found
+        raise InputError(
+            "samples",
+            f"{label}: read as given, the nominal model's leg misfit varies by a median of {as_given:.3g} mm from "
+            f"pose to pose (each leg's constant part removed), but by {alternative:.3g} mm after conversion. "
+            "Send mm and deg.",
+        )
+
+
+def _refuse_computed_poses(problem: CalibrationProblem, poses: np.ndarray) -> None:
+    """Refuse poses that the nominal model fits to numerical precision: computed from the commands, not measured."""
+    session = problem.session
+    with np.errstate(all="ignore"):
+        misfit = np.abs(session.leg_lengths - leg_lengths(problem.nominal, poses))
+    exact = np.all(misfit < COMPUTED_POSE_MM, axis=1)
+    if exact.mean() > COMPUTED_SHARE:
+        raise InputError(
+            "samples",
+            f"{int(exact.sum())} of {session.n_samples} samples fit the nominal model to within "
+            f"{COMPUTED_POSE_MM:g} mm on every leg: these poses were computed from the commands (or the legs "
+            "from the poses), not measured. Send the poses the instrument measured (mm, deg)",
+        )
 
 
 def rigid_transform_explains(session: Session, median: float) -> float | None:
@@ -158,8 +205,9 @@ def check_input(problem: CalibrationProblem) -> list[str]:
     poses = problem.base_frame_poses(problem.initial_state())
     median = median_nominal_residual(geometry, session.leg_lengths, poses)
     plausible = plausible_misfit_mm(problem)
-    if median > 10.0 * leg_noise_mm(problem):
-        _unit_mistake(problem, poses, median)
+    _refuse_computed_poses(problem, poses)
+    if median > UNIT_CHECK_SIGMA * leg_noise_mm(problem):
+        _refuse_unit_mistake(problem, poses)
     check_through_base(geometry, poses)
     check_workspace(geometry, problem.commanded_poses(problem.initial_state()))
     if median > plausible:

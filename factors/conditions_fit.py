@@ -21,14 +21,12 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from factors.normal_equations import normal_equations
+from factors.gauss_newton import Loss, solve
 from factors.problem import CalibrationProblem, State
+from factors.thresholds import COLLINEAR_R2, MIN_ELEVATION_SPAN_DEG
 from kinematics.conditions import conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
 from kinematics.errors import InputError
 from kinematics.session import Session
-
-COLLINEAR_R2 = 0.9  # warn above this share of temperature explained by elevation
-MIN_ELEVATION_SPAN_DEG = 10.0  # below it gravity is weakly determined: warned
 
 
 def reference_conditions(session: Session, options) -> np.ndarray | None:
@@ -146,43 +144,52 @@ def _data_chi2(problem: CalibrationProblem, state: State, weights: np.ndarray) -
     return float(np.sum(weights * e**2))
 
 
-def _refit_without(
-    problem: CalibrationProblem, state: State, weights: np.ndarray, fixed: np.ndarray, iterations: int = 10
-) -> State:
+NEGATIVE_LR_ROUNDING = 1e-6  # chi-square units: a negative statistic smaller than this is rounding
+
+
+def _refit_without(problem: CalibrationProblem, state: State, weights: np.ndarray, fixed: np.ndarray):
     """Gauss-Newton from ``state`` with the parameters ``fixed`` held at zero (same weights, noise, priors)."""
     theta = state.theta.copy()
     theta[fixed] = 0.0
-    current = State(theta, state.poses)
     free = np.ones(problem.n_unknowns, bool)
     free[fixed] = False
-    P, offset = problem.prior_information, problem.prior_offset
-    sw = np.sqrt(weights)
-    for _ in range(iterations):
-        ev = problem.evaluate(current, want_jacobian=True)
-        H, g = normal_equations(sw[:, :, None] * problem.W, ev.G, ev.P, sw * problem.whiten(ev.r))
-        H, g = H + P, g + P @ (current.prior_vector() - offset)
-        step = np.zeros(problem.n_unknowns)
-        # lstsq: a weakly identified remainder must not stop the test
-        step[free] = -np.linalg.lstsq(H[np.ix_(free, free)], g[free], rcond=1e-14)[0]
-        current = current.retract(step)
-        if np.max(np.abs(step)) < 1e-9:
-            break
-    return current
+    # least squares: a weakly identified remainder must not stop the test
+    return solve(
+        problem,
+        State(theta, state.poses),
+        Loss("fixed", weights=weights),
+        free=free,
+        tol=1e-9,
+        max_linearizations=10,
+        rcond=1e-14,
+    )
 
 
-def term_tests(problem: CalibrationProblem, state: State, weights: np.ndarray, level: float) -> list[TermTest]:
-    """One :class:`TermTest` per condition term of the problem's layout, at the solution ``state``."""
+def term_tests(
+    problem: CalibrationProblem, state: State, weights: np.ndarray, level: float
+) -> tuple[list[TermTest], list[str]]:
+    """One :class:`TermTest` per condition term of the problem's layout at the solution ``state``, and warnings
+    (a refit that did not converge, a likelihood ratio that came out negative and was taken as 0)."""
     full = _data_chi2(problem, state, weights)
     n_kept = int((weights > 0).sum())
-    tests = []
+    tests, warnings = [], []
     for term in problem.layout.terms:
         fixed = problem.layout.term_indices(term)
-        reduced = _data_chi2(problem, _refit_without(problem, state, weights, fixed), weights)
+        refit = _refit_without(problem, state, weights, fixed)
+        if not refit.termination.converged:
+            warnings.append(f"the refit without the {term} term did not converge: {refit.termination.message}")
+        reduced = _data_chi2(problem, refit.state, weights)
         k = fixed.size
-        lr = max(reduced - full, 0.0)
+        lr = reduced - full
+        if lr < -NEGATIVE_LR_ROUNDING:
+            warnings.append(
+                f"the likelihood ratio of the {term} term came out negative ({lr:.3g}): the fit without it is no "
+                "worse, so the statistic is taken as 0 (not supported)"
+            )
+        lr = max(lr, 0.0)  # within rounding of zero: no term
         p = float(chi2.sf(lr, k))
         tests.append(TermTest(term, k, lr, p, lr - 2 * k, lr - k * np.log(n_kept), p < level))
-    return tests
+    return tests, warnings
 
 
 @dataclass(frozen=True)

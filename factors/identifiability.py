@@ -14,14 +14,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from factors.normal_equations import triangular_factor
+from factors.thresholds import RANK_TOL
 from kinematics.geometry import parameter_names
 
 if TYPE_CHECKING:
     from factors.problem import CalibrationProblem, State
-
-RANK_TOL = 1e-8
-# Directions this weak are identifiable but hardly: flagged in warnings.
-WEAK_TOL = 1e-4
 
 
 def identifiability(

@@ -29,18 +29,12 @@ from typing import Any
 import numpy as np
 
 from factors.problem import CalibrationProblem, State
+from factors.thresholds import MAD_TO_SIGMA, MIN_REDUNDANCY, NOISE_DIFFERENCE_WARNING, NOISE_RATIO_RANGE, NOISE_SETTLED
 from kinematics.parameters import N_LEGS
 from kinematics.session import Noise
 
 GROUPS = ("position", "orientation", "leg_length")
-MAD_TO_SIGMA = 1.4826
-MIN_REDUNDANCY = 10.0
-DIFFERENCE_WARNING = 0.3  # warn when estimated and declared differ by more than this share
 CHUNK = 1024
-SETTLED = 1e-3  # scales that move by less than this share are settled
-# Estimated over declared sigma stays in this range: beyond it the data say nothing sane about the
-# noise (noise-free, degenerate or absurd input) and the quality gate reports it.
-RATIO_RANGE = (1e-2, 1e2)
 
 
 @dataclass(frozen=True)
@@ -72,15 +66,30 @@ class NoiseEstimate:
         return out
 
     def warnings(self) -> list[str]:
-        """Sentences for groups whose estimate differs from the declared value by more than 30 %."""
+        """Sentences for groups whose estimate differs from the declared value by more than 30 %, whose estimate
+        is held at the limit of ``NOISE_RATIO_RANGE``, or whose sigma could not be learned (used unchecked)."""
         out = []
         units = {"position": "mm", "orientation": "deg", "leg_length": "mm"}
+        pairs = _pairs(self.declared, self.estimated)
         for group, ratio in self.ratios().items():
-            if abs(ratio - 1.0) > DIFFERENCE_WARNING and group not in self.fixed:
-                a, b = _pairs(self.declared, self.estimated)[group]
+            a, b = pairs[group]
+            unit = units[group]
+            if self.learned and group in self.fixed:
                 out.append(
-                    f"declared {group} noise {a:.3g} {units[group]} (1 sigma), the data say {b:.3g} "
-                    f"{units[group]} ({ratio:.2f}x): the estimate is used for outlier rejection and the covariance"
+                    f"the {group} noise could not be learned from these data (redundancy "
+                    f"{self.redundancy.get(group, 0.0):.3g} < {MIN_REDUNDANCY:g}): the declared {a:.3g} {unit} is "
+                    "used unchecked"
+                )
+            elif self.learned and ratio <= NOISE_RATIO_RANGE[0] * (1 + 1e-9):
+                out.append(
+                    f"the data scatter less than {NOISE_RATIO_RANGE[0]:g} times the declared {group} noise "
+                    f"{a:.3g} {unit}: the learned sigma is held at that limit ({b:.3g} {unit}), so the covariance "
+                    "is pessimistic; declare the instrument's real noise"
+                )
+            elif abs(ratio - 1.0) > NOISE_DIFFERENCE_WARNING and group not in self.fixed:
+                out.append(
+                    f"declared {group} noise {a:.3g} {unit} (1 sigma), the data say {b:.3g} "
+                    f"{unit} ({ratio:.2f}x): the estimate is used for outlier rejection and the covariance"
                 )
         return out
 
@@ -118,13 +127,13 @@ def _pairs(a: Noise, b: Noise) -> dict[str, tuple[float, float]]:
 
 
 def _scaled(noise: Noise, factors: dict[str, float], declared: Noise | None = None) -> Noise:
-    """``noise`` times per-group factors, the result held within RATIO_RANGE of ``declared``."""
+    """``noise`` times per-group factors, the result held within NOISE_RATIO_RANGE of ``declared``."""
     if declared is not None:
         current = _pairs(declared, noise)
         for g, f in list(factors.items()):
             a, b = current[g]
             if a > 0 and b > 0:
-                factors[g] = float(np.clip(f * b / a, *RATIO_RANGE)) * a / b
+                factors[g] = float(np.clip(f * b / a, *NOISE_RATIO_RANGE)) * a / b
     return Noise(
         position_mm=noise.position_mm * factors.get("position", 1.0),
         orientation_deg=noise.orientation_deg * factors.get("orientation", 1.0),
@@ -230,7 +239,7 @@ def update(
     new = _scaled(problem.noise, factors, declared)
     moved = [b / a - 1.0 for a, b in _pairs(problem.noise, new).values() if a > 0]
     problem.set_noise(new, state)
-    return all(abs(m) < SETTLED for m in moved), redundancy
+    return all(abs(m) < NOISE_SETTLED for m in moved), redundancy
 
 
 def fixed_groups(noise: Noise, redundancy: dict[str, float]) -> tuple[str, ...]:

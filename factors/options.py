@@ -12,7 +12,7 @@ from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from factors.robust import HUBER_6D_K, HUBER_K, TUKEY_C
+from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS
 from kinematics.errors import InputError
 
@@ -142,7 +142,9 @@ class CalibrationOptions(StrictModel):
     estimate_noise: bool = Field(True, description="learn the noise per group from the data (robust method)")
     priors: PriorSigmas | None = Field(None, description="tolerance priors per group (1 sigma)")
     quality_gate: bool = Field(True, description="fail calibrations the quality gate finds not usable")
-    max_rejected_share: float = Field(0.2, gt=0, le=1, description="quality gate: rejected components at most")
+    max_rejected_share: float = Field(
+        MAX_REJECTED_SHARE, gt=0, le=1, description="quality gate: rejected components at most"
+    )
     terms: list[Literal["gravity", "thermal"]] = Field(
         default_factory=list, max_length=2, description="condition terms: gravity, thermal (docs/conditions.md)"
     )
@@ -155,7 +157,7 @@ class CalibrationOptions(StrictModel):
     thermal_prior_sigma_per_k: float = Field(
         1e-5, ge=1e-9, le=1e-2, description="prior 1-sigma of the expansion coefficients, 1/K"
     )
-    term_test_level: float = Field(0.01, gt=0, lt=1, description="p-value below which a term is supported")
+    term_test_level: float = Field(TERM_TEST_LEVEL, gt=0, lt=1, description="p-value below which a term is supported")
     drop_unsupported_terms: bool = Field(
         True, description="refit without the terms the data do not support (their tests stay in the result)"
     )

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from factors.gauss_newton import Termination
 from kinematics.errors import InputError
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 from kinematics.transforms import invert, matrix_pose, pose_matrix
@@ -111,11 +112,13 @@ class Reregistration:
 
     Attributes:
         registration: the new ``base_T_tracker`` (and ``platform_T_target``); covariances include the
-            model's own uncertainty pushed through.
+            model's own uncertainty pushed through (NaN, stored as null, when the model has none).
         leg_rms_before_mm: RMS leg residual of the session with the result's old registration (nan if none).
         leg_rms_after_mm: ... with the new one (kept components).
         rejected_components: pose components rejected as outliers.
         estimated_target: whether ``platform_T_target`` was estimated too.
+        termination: how the final solve stopped (:class:`factors.gauss_newton.Termination`).
+        warnings: non-convergence of any of its solves, an unavailable covariance.
     """
 
     registration: Registration
@@ -123,6 +126,13 @@ class Reregistration:
     leg_rms_after_mm: float
     rejected_components: int
     estimated_target: bool
+    termination: Termination | None = None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def converged(self) -> bool:
+        """The final solve stopped by its tolerance."""
+        return self.termination is None or self.termination.converged
 
     def to_dict(self) -> dict[str, Any]:
         """The re-registration document (mm, deg)."""
@@ -132,7 +142,18 @@ class Reregistration:
             "leg_rms_after_mm": self.leg_rms_after_mm,
             "rejected_components": self.rejected_components,
             "estimated_target": self.estimated_target,
+            "converged": self.converged,
+            "termination": None if self.termination is None else self.termination.to_dict(),
+            "warnings": list(self.warnings),
         }
+
+    def note(self, n_samples: int) -> str:
+        """One sentence for the result's warnings: where the tracker was re-registered and how well."""
+        return (
+            f"re-registered on a tracker-frame session of {n_samples} samples: leg RMS "
+            f"{self.leg_rms_before_mm:.3g} mm with the old registration, {self.leg_rms_after_mm:.3g} mm with the "
+            "new one"
+        )
 
 
 MIN_REREGISTRATION_SAMPLES = 6
@@ -141,35 +162,53 @@ MIN_REREGISTRATION_SAMPLES = 6
 def reregister(result, session, estimate_target: bool = False) -> Reregistration:
     """Estimate where the tracker stood for a new tracker-frame ``session``, the model of ``result`` fixed.
 
-    Robust Gauss-Newton on the pose tangents only (Huber, then Tukey with the noise rescaled by
-    its MAD, kept set, polish): ``base_T_tracker``, and ``platform_T_target`` when
-    ``estimate_target`` (else the result's). The covariance is the data's plus the model's
-    (its covariance pushed through the registration's dependence on the parameters).
+    Robust Gauss-Newton (:func:`factors.gauss_newton.solve`) on the pose tangents only, with the
+    calibration's own robust options (method, ``huber_k``, ``tukey_c``, ``estimate_noise``,
+    ``irls_max_iterations``): Huber, then (robust) Tukey with the noise rescaled by its MAD, then the
+    kept set polished until it settles; ``base_T_tracker``, and ``platform_T_target`` when
+    ``estimate_target`` (else the result's). The covariance is the data's plus the model's (its
+    covariance pushed through the registration's dependence on the parameters).
 
     Raises:
         InputError: not a tracker-frame session, fewer than 6 poses, legs the model cannot reach.
     """
+    from factors.gauss_newton import Loss, solve
     from factors.noise import mad_start
-    from factors.robust import HUBER_K, TUKEY_C, huber_weights, kept_components, tukey_weights
     from factors.tracker_frame import GAUGE_DESCRIPTION
 
+    options = result.options
     problem, state = _start(result, session, estimate_target)
     old = result.registration
     before = float("nan") if old is None else _rms(problem, result.theta, old.base_T_tracker, old.platform_T_target)
-    cols = slice(0, 12 if estimate_target else 6)
-    state = _pose_irls(problem, state, lambda e: huber_weights(e, HUBER_K), cols)
-    problem.set_noise(mad_start(problem, state, session.noise), state)
-    state = _pose_irls(problem, state, lambda e: tukey_weights(e, TUKEY_C), cols)
-    weights = kept_components(problem.whitened(state), TUKEY_C)
-    state = _pose_irls(problem, state, lambda e: weights, cols)
-    cov = _pose_covariance(problem, state, weights, cols, result.covariance)
+    free = np.zeros(problem.n_unknowns, bool)
+    free[state.theta.size : state.theta.size + (12 if estimate_target else 6)] = True
+    kw = {"free": free, "tol": 1e-10, "max_linearizations": 50, "max_reweightings": options.irls_max_iterations}
+    stages = []
+    if options.method == "least-squares":
+        stages.append(solve(problem, state, Loss("fixed", weights=np.ones((session.n_samples, 6))), **kw))
+    else:
+        kind = "huber-norm" if options.method == "huber" else "huber"
+        stages.append(solve(problem, state, Loss(kind, options.effective_huber_k), **kw))
+    if options.method == "robust":
+        if options.estimate_noise:
+            problem.set_noise(mad_start(problem, stages[-1].state, session.noise), stages[-1].state)
+        stages.append(solve(problem, stages[-1].state, Loss("tukey", options.tukey_c), **kw))
+        stages.append(solve(problem, stages[-1].state, Loss("fixed"), kept_set_c=options.tukey_c, **kw))
+    final = stages[-1]
+    state, weights = final.state, final.weights if options.method == "robust" else np.ones((session.n_samples, 6))
+    warnings = [f"re-registration: {t.termination.message}" for t in stages if not t.termination.converged]
+    cov = _pose_covariance(problem, state, weights, free, result.covariance)
+    p = 12 if estimate_target else 6
+    if not np.all(np.isfinite(cov[:p, :p])):
+        warnings.append("re-registration: covariance unavailable (the model's covariance or the data's is singular)")
     r = problem.evaluate(state, False).r
     X, Y = (p.matrix() for p in state.poses)
     kept_Y = old.platform_T_target_covariance if old else np.full((6, 6), np.nan)
     cov_Y = cov[6:12, 6:12] if estimate_target else kept_Y
     registration = Registration(X, Y, cov[:6, :6], cov_Y, GAUGE_DESCRIPTION, state.poses[0].matrix())
     after = float(np.sqrt(np.mean(r[weights > 0] ** 2)))
-    return Reregistration(registration, before, after, int((weights == 0).sum()), estimate_target)
+    rejected = int((weights == 0).sum())
+    return Reregistration(registration, before, after, rejected, estimate_target, final.termination, tuple(warnings))
 
 
 def _start(result, session, estimate_target: bool):
@@ -233,37 +272,28 @@ def _mean_transform(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def _pose_irls(problem, state, weight_fn, cols: slice, iterations: int = 50):
-    """Reweighted Gauss-Newton on the registration tangents ``cols`` only (the parameters stay)."""
-    for _ in range(iterations):
-        ev = problem.evaluate(state, want_jacobian=True)
-        e = problem.whiten(ev.r)
-        sw = np.sqrt(weight_fn(e))
-        A = (problem.W @ ev.P[:, :, cols]) * sw[:, :, None]
-        H = np.einsum("nca,ncb->ab", A, A)
-        g = np.einsum("nca,nc->a", A, sw * e)
-        d = np.zeros(12)
-        d[cols] = -np.linalg.solve(H, g)
-        state = state.retract(np.concatenate([np.zeros(state.theta.size), d]))
-        if np.max(np.abs(d)) < 1e-10:
-            break
-    return state
+def _pose_covariance(problem, state, weights, free: np.ndarray, theta_covariance: np.ndarray) -> np.ndarray:
+    """(12, 12) covariance of the tangents: the data's, plus the model's covariance pushed through.
 
-
-def _pose_covariance(problem, state, weights, cols: slice, theta_covariance: np.ndarray) -> np.ndarray:
-    """(p, p) covariance of the tangents: the data's, plus the model's covariance pushed through."""
+    NaN where it is unavailable (a singular data information, or a model without a finite covariance):
+    never zeros, which would read as an exact frame.
+    """
     from factors.normal_equations import normal_equations
 
     ev = problem.evaluate(state, want_jacobian=True)
     sw = np.sqrt(weights)
+    n = state.theta.size
+    cols = free[n:]
     P = ev.P[:, :, cols]
     H, _ = normal_equations(sw[:, :, None] * problem.W, ev.G, P, sw * problem.whiten(ev.r))
-    n = state.theta.size
-    H_pp, H_pt = H[n:, n:], H[n:, :n]
-    data = np.linalg.inv(H_pp)
-    sensitivity = -data @ H_pt  # d tangent / d theta at the optimum
-    model = sensitivity @ np.nan_to_num(theta_covariance) @ sensitivity.T
-    p = cols.stop
     out = np.full((12, 12), np.nan)
+    H_pp, H_pt = H[n:, n:], H[n:, :n]
+    try:
+        data = np.linalg.inv(H_pp)
+    except np.linalg.LinAlgError:
+        return out
+    sensitivity = -data @ H_pt  # d tangent / d theta at the optimum
+    model = sensitivity @ theta_covariance @ sensitivity.T  # NaN when the model has no covariance
+    p = int(cols.sum())
     out[:p, :p] = data + model
     return out

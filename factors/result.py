@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 
 from factors.conditions_fit import ConditionsFit
+from factors.gauss_newton import Termination
 from factors.noise import NoiseEstimate
 from factors.options import CalibrationOptions
 from factors.quality import Quality
 from factors.registration import Registration, read_matrix
-from factors.robust import OUTLIER_NORM_6D
+from factors.thresholds import CORRELATION_WARNING, OUTLIER_NORM_6D
 from factors.validation import Validation
 from kinematics import __version__
 from kinematics.conditions import ConditionTerms
@@ -29,7 +30,6 @@ from kinematics.parameters import ParameterLayout
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 
 POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
-CORRELATION_WARNING = 0.9
 
 
 @dataclass
@@ -60,6 +60,8 @@ class CalibrationResult:
         poses: (N, 6) the measured poses in the base frame (mm, rad; tracker frame: mapped at the solution).
         conditions: reference, data range and tests of the condition terms, or None (docs/conditions.md).
         sessions: per combined session ``{index, n_samples, conditions?, base_T_tracker?}``, or None (one).
+        terminations: how each iterating stage stopped (``huber_irls``, ``tukey_irls``, ``gauss_newton``,
+            ``noise_rounds``, ``lm``; :class:`factors.gauss_newton.Termination`); ``converged`` is ``lm``'s.
     """
 
     nominal: Geometry
@@ -88,6 +90,7 @@ class CalibrationResult:
     poses: np.ndarray | None = None
     conditions: ConditionsFit | None = None
     sessions: list[dict[str, Any]] | None = None
+    terminations: dict[str, Termination] = field(default_factory=dict)
 
     @property
     def condition_terms(self) -> ConditionTerms | None:
@@ -246,6 +249,7 @@ class CalibrationResult:
             "converged": self.converged,
             "iterations": self.iterations,
             "stage_iterations": self.stage_iterations,
+            "termination": {stage: t.to_dict() for stage, t in self.terminations.items()},
             **({"registration": self.registration.to_dict()} if self.registration else {}),
             "final_error": self.final_error,
             "variance_factor": self.variance_factor,
@@ -324,7 +328,18 @@ class CalibrationResult:
             poses=_sample_poses(samples),
             conditions=None if doc.get("conditions") is None else ConditionsFit.from_dict(doc["conditions"]),
             sessions=doc.get("sessions"),
+            terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
         )
+
+
+def _terminations(doc: Any, where: str) -> dict[str, Termination]:
+    """The ``termination`` block (absent in documents of earlier versions: empty)."""
+    if doc is None:
+        return {}
+    try:
+        return {str(stage): Termination.from_dict(t) for stage, t in doc.items()}
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise InputError(where, "expected {stage: {status, message, ...}}") from None
 
 
 def _sample_arrays(samples: list, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,45 +13,41 @@ c = 4.0 1.02x, c = 3.5 0.97x; at mid noise all three are within 1 %.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from factors import noise
+from factors.gauss_newton import CONVERGED, ITERATION_LIMIT, Loss, Termination, kept_components, solve
 from factors.noise import NoiseEstimate
-from factors.normal_equations import apply_jacobian, normal_equations
 from factors.problem import CalibrationProblem, State
+from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_NOISE_ROUNDS, MAX_RESELECTIONS, OUTLIER_NORM_6D, TUKEY_C
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the options are passed in, never imported at run time (options import the thresholds)
     from factors.options import CalibrationOptions
 
-HUBER_K = 1.345
-TUKEY_C = 3.5
-# 6-D Huber acts on the whitened norm, which is chi(6)-distributed on clean
-# data (mean 2.35): a 1-D threshold would down-weight most clean samples.
-# sqrt(scipy.stats.chi2.ppf(0.95, 6)), a literal so that the CLI does not import scipy.stats (tested)
-HUBER_6D_K = 3.54846265920102
-# Samples whose whitened 6-D norm exceeds this are flagged as outliers.
-# sqrt(scipy.stats.chi2.ppf(0.999, 6)) (tested)
-OUTLIER_NORM_6D = 4.738960274662083
-# Times the kept set is decided again after a solve moved components across the threshold.
-MAX_RESELECTIONS = 5
-# Tukey, kept set and variance-component rounds while learning the noise.
-MAX_NOISE_ROUNDS = 8
+__all__ = [
+    "HUBER_6D_K",
+    "HUBER_K",
+    "MAX_RESELECTIONS",
+    "OUTLIER_NORM_6D",
+    "TUKEY_C",
+    "huber_weights",
+    "kept_components",
+    "robust_weights",
+    "tukey_weights",
+]
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
     """IRLS weights ``min(1, k / |e|)`` of whitened residuals ``e`` (any shape)."""
-    a = np.abs(e)
-    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
+    return Loss("huber", k).weight(e)
 
 
 def tukey_weights(e: np.ndarray, c: float = TUKEY_C) -> np.ndarray:
     """IRLS weights ``(1 - (e/c)^2)^2`` inside ``|e| < c``, zero beyond (any shape)."""
-    t = np.clip(1.0 - (e / c) ** 2, 0.0, None)
-    return t * t
+    return Loss("tukey", c).weight(e)
 
 
 # --- the robust-weights stage ---------------------------------------------------------------
@@ -64,61 +60,57 @@ class RobustOutcome:
     Attributes:
         state: the estimate on the kept components (Gauss-Newton polished).
         weights: (N, 6) component weights: 1 kept, 0 rejected (ones for non-robust methods).
-        iterations: IRLS iterations per sub-stage (``huber_irls``, ``tukey_irls``, ``gauss_newton``).
+        iterations: linear solves per sub-stage (``huber_irls``, ``tukey_irls``, ``gauss_newton``).
         noise: declared and estimated noise (what the later stages use is the problem's noise).
+        terminations: how each sub-stage stopped (:class:`factors.gauss_newton.Termination`); ``noise_rounds``
+            says whether the learned scales settled.
     """
 
     state: State
     weights: np.ndarray
     iterations: dict[str, int] = field(default_factory=dict)
     noise: NoiseEstimate | None = None
+    terminations: dict[str, Termination] = field(default_factory=dict)
+
+    @property
+    def settled(self) -> bool:
+        """The final kept set settled and its polish converged (ones for non-robust methods)."""
+        final = self.terminations.get("gauss_newton")
+        return final is None or final.converged
+
+    def warnings(self) -> list[str]:
+        """One sentence per sub-stage that did not stop by its tolerance."""
+        names = {
+            "huber_irls": "the Huber stage",
+            "tukey_irls": "the Tukey stage",
+            "gauss_newton": "the kept-set polish",
+            "noise_rounds": "learning the noise",
+        }
+        return [
+            f"{names.get(stage, stage)} did not converge: {t.message}"
+            for stage, t in self.terminations.items()
+            if not t.converged
+        ]
 
 
-def irls(
-    problem: CalibrationProblem,
-    state: State,
-    weights: Callable[[np.ndarray], np.ndarray] | np.ndarray,
-    max_iterations: int,
-    max_relinearizations: int = 8,
-    tol_mm: float = 1e-6,
-) -> tuple[State, np.ndarray, int]:
-    """Iteratively reweighted least squares on successive linearisations of ``problem``.
+class _Stages:
+    """Runs the kernel for the robust stage and records each sub-stage's solves and termination."""
 
-    Minimises ``sum rho(e) + priors`` with the weights ``weights(e)`` of the
-    whitened residuals ``e`` (N, 6). Each linearisation is solved to ``tol_mm``
-    in the unknowns (at most ``max_iterations`` reweightings), then the problem
-    is relinearised, until a step is below ``tol_mm``. Fixed weights, an (N, 6)
-    array, make this plain Gauss-Newton (one solve per linearisation).
+    def __init__(self, problem: CalibrationProblem, options: CalibrationOptions):
+        self.problem, self.options = problem, options
+        self.iterations: dict[str, int] = {"huber_irls": 0, "tukey_irls": 0, "gauss_newton": 0}
+        self.terminations: dict[str, Termination] = {}
 
-    Returns:
-        (the state, the (N, 6) weights at it, the number of solves).
-    """
-    fixed = isinstance(weights, np.ndarray)
-    weight_fn = (lambda e: weights) if fixed else weights
-    P = problem.prior_information
-    total = 0
-    for _ in range(max_relinearizations):
-        ev = problem.evaluate(state, want_jacobian=True)
-        e0 = problem.whiten(ev.r)
-        x = state.prior_vector() - problem.prior_offset
-        d = np.zeros(problem.n_unknowns)
-        w = weight_fn(e0)
-        for _ in range(1 if fixed else max_iterations):
-            sw = np.sqrt(w)
-            H, g = normal_equations(sw[:, :, None] * problem.W, ev.G, ev.P, sw * e0)
-            d_new = -np.linalg.solve(H + P, g + P @ x)
-            total += 1
-            change = np.max(np.abs(d_new - d))
-            d = d_new
-            if fixed:
-                break
-            w = weight_fn(e0 + apply_jacobian(problem.W, ev.G, ev.P, d))
-            if change < tol_mm:
-                break
-        state = state.retract(d)
-        if np.max(np.abs(d)) < tol_mm:
-            break
-    return state, weight_fn(problem.whitened(state)), total
+    def run(self, stage: str, state: State, loss: Loss, **kwargs: Any):
+        out = solve(self.problem, state, loss, max_reweightings=self.options.irls_max_iterations, **kwargs)
+        self.iterations[stage] += out.termination.solves
+        self.terminations[stage] = out.termination
+        return out
+
+    def settle(self, state: State, tol: float = 1e-9):
+        """The kept set at ``state``, polished by Gauss-Newton and decided again until it settles."""
+        c = self.options.tukey_c
+        return self.run("gauss_newton", state, Loss("fixed"), kept_set_c=c, tol=tol, max_linearizations=8)
 
 
 def robust_weights(problem: CalibrationProblem, state: State, options: CalibrationOptions) -> RobustOutcome:
@@ -132,61 +124,47 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
     noise scales are learned on the way (:mod:`factors.noise`): a MAD start after
     Huber, Tukey and the kept set at that scale, then variance-component steps,
     each followed by the kept set decided again, until the scales settle within 0.1 %.
-    Other methods keep every component and the declared noise.
+    Other methods keep every component and the declared noise. Every sub-stage is
+    :func:`factors.gauss_newton.solve`; how each stopped is in ``terminations``.
     """
     declared = problem.noise
     ones = np.ones((problem.n_samples, 6))
     if options.method != "robust":
         return RobustOutcome(state, ones, noise=NoiseEstimate(declared, declared, learned=False))
-    k, c, n_iter = options.effective_huber_k, options.tukey_c, options.irls_max_iterations
-    stages: dict[str, int] = {"tukey_irls": 0, "gauss_newton": 0}
+    stages = _Stages(problem, options)
     learn = options.estimate_noise
     # learning restarts Tukey at the learned scale: the Huber start need not be as tight
-    huber_tol = 1e-4 if learn else 1e-6
-    state, _, stages["huber_irls"] = irls(problem, state, lambda e: huber_weights(e, k), n_iter, tol_mm=huber_tol)
+    huber = stages.run("huber_irls", state, Loss("huber", options.effective_huber_k), tol=1e-4 if learn else 1e-6)
+    state = huber.state
     problem.update_whitening(state)
     if learn:
         problem.set_noise(noise.mad_start(problem, state, declared), state)
-    state, _, stages["tukey_irls"] = irls(problem, state, lambda e: tukey_weights(e, c), n_iter)
-    state, weights, stages["gauss_newton"] = _settle(problem, state, c, n_iter)
+    state = stages.run("tukey_irls", state, Loss("tukey", options.tukey_c)).state
+    settled = stages.settle(state)
+    state, weights = settled.state, settled.weights
     if not learn:
-        return RobustOutcome(state, weights, stages, NoiseEstimate(declared, declared, learned=False))
+        estimate = NoiseEstimate(declared, declared, learned=False)
+        return RobustOutcome(state, weights, stages.iterations, estimate, stages.terminations)
     redundancy: dict[str, float] = {}
-    rounds = 0
-    while rounds < MAX_NOISE_ROUNDS:
+    rounds, scales_settled = 0, False
+    while rounds < MAX_NOISE_ROUNDS and not scales_settled:
         rounds += 1
-        settled, redundancy = noise.update(problem, state, weights, declared)
+        scales_settled, redundancy = noise.update(problem, state, weights, declared)
         # the kept set decided again at the new scales, at the least-squares solution of the kept set
-        state, weights, solves = _settle(problem, state, c, n_iter, tol_mm=1e-6)
-        stages["gauss_newton"] += solves
-        if settled:
-            break
+        settled = stages.settle(state, tol=1e-6)
+        state, weights = settled.state, settled.weights
+    stages.terminations["noise_rounds"] = _noise_termination(scales_settled, rounds)
     fixed = noise.fixed_groups(declared, redundancy)
     if fixed:  # too little redundancy to learn these: back to the declared sigmas
         problem.set_noise(noise.restore(problem.noise, declared, fixed), state)
-    state, weights, solves = _settle(problem, state, c, n_iter)
-    stages["gauss_newton"] += solves
+    settled = stages.settle(state)
     estimate = NoiseEstimate(declared, problem.noise, True, redundancy, fixed, rounds)
-    return RobustOutcome(state, weights, stages, estimate)
+    return RobustOutcome(settled.state, settled.weights, stages.iterations, estimate, stages.terminations)
 
 
-def _settle(
-    problem: CalibrationProblem, state: State, c: float, n_iter: int, tol_mm: float = 1e-9
-) -> tuple[State, np.ndarray, int]:
-    """Kept set at ``state``, polished by Gauss-Newton (to ``tol_mm``) and decided again until it settles."""
-    weights = kept_components(problem.whitened(state), c)
-    total = 0
-    for _ in range(MAX_RESELECTIONS):
-        # polish on the kept set; components that cross c on the way are decided again
-        state, _, solves = irls(problem, state, weights, n_iter, tol_mm=tol_mm)
-        total += solves
-        settled = kept_components(problem.whitened(state), c)
-        if np.array_equal(settled, weights):
-            break
-        weights = settled
-    return state, weights, total
-
-
-def kept_components(e: np.ndarray, c: float) -> np.ndarray:
-    """(N, 6) binary weights: 1 where the whitened residual is within ``c``, else 0."""
-    return (np.abs(e) <= c).astype(float)
+def _noise_termination(settled: bool, rounds: int) -> Termination:
+    if settled:
+        return Termination(CONVERGED, f"the noise scales settled within 0.1 % in {rounds} rounds")
+    return Termination(
+        ITERATION_LIMIT, f"iteration limit: the noise scales still moved by more than 0.1 % after {rounds} rounds"
+    )

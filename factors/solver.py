@@ -32,16 +32,17 @@ import numpy as np
 from factors.base_frame import BaseFrameProblem
 from factors.checks import check_identifiable_without_priors, check_input
 from factors.conditions_fit import ConditionsFit, check_terms, reference_conditions, term_tests
-from factors.covariance import joint_covariance
-from factors.identifiability import WEAK_TOL, describe_direction, problem_identifiability
+from factors.covariance import MARGINALS, joint_covariance
+from factors.identifiability import describe_direction, problem_identifiability
 from factors.leg_factor import BatchEvaluator, build_graph
-from factors.lm import LMOutcome, solve_lm
+from factors.lm import LMOutcome, solve_lm, verdict_weights
 from factors.options import METHODS, CalibrationOptions
 from factors.problem import CalibrationProblem, prior_mean_for, prior_sigmas_for
-from factors.quality import assess
+from factors.quality import Evidence, assess
 from factors.registration import Registration
 from factors.result import CalibrationResult
-from factors.robust import huber_weights, robust_weights
+from factors.robust import robust_weights
+from factors.thresholds import WEAK_TOL
 from factors.tracker_frame import GAUGE_DESCRIPTION, TrackerFrameProblem
 from kinematics.campaign import combine_sessions, session_slices
 from kinematics.conditions import TERMS, conditions_to_dict
@@ -143,18 +144,23 @@ def _calibrate(
     check_identifiable_without_priors(problem)
     clock.lap("build")
     robust = robust_weights(problem, problem.initial_state(), options)
-    warnings += robust.noise.warnings()
+    warnings += robust.noise.warnings() + robust.warnings()
     clock.lap("robust_weights")
     graph, evaluator, lm = _solve(problem, robust, options)
-    warnings += _convergence_warnings(lm, options)
+    if not lm.converged:
+        warnings.append(f"the LM stage did not converge: {lm.termination.message}")
     clock.lap("lm")
-    e, weights = problem.whitened(lm.state), _final_weights(problem, lm, options)
+    e, weights = problem.whitened(lm.state), verdict_weights(problem, lm.state, lm.weights, options)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
     covariance, covariance_method = _covariance(graph, lm, evaluator, warnings)
     clock.lap("covariance")
-    variance_factor, quality = _verdict(problem, options, e, weights, ident, lm, robust, warnings)
-    conditions = _conditions(problem, lm.state, weights, options)
+    variance_factor, dof = _variance_factor(problem, e, weights)
+    evidence = Evidence(
+        weights, ident["rank"], lm.termination, robust.noise, options.priors is not None, variance_factor, dof
+    )
+    quality, gate_warnings = assess(problem, options, evidence)
+    conditions, test_warnings = _conditions(problem, lm.state, weights, options)
     return CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(problem.layout.static_part(lm.state.theta)),
@@ -169,7 +175,7 @@ def _calibrate(
         final_error=lm.final_error,
         variance_factor=variance_factor,
         identifiability=ident,
-        warnings=warnings,
+        warnings=warnings + gate_warnings + test_warnings,
         options=options,
         timings_s=clock.total(),
         covariance_method=covariance_method,
@@ -180,15 +186,16 @@ def _calibrate(
         poses=problem.base_frame_poses(lm.state),
         conditions=conditions,
         sessions=_sessions(problem, lm.state),
+        terminations={**robust.terminations, "lm": lm.termination},
     )
 
 
-def _conditions(problem: CalibrationProblem, state, weights, options) -> ConditionsFit | None:
-    """The conditions block: reference, data range and the test of each term."""
+def _conditions(problem: CalibrationProblem, state, weights, options) -> tuple[ConditionsFit | None, list[str]]:
+    """The conditions block (reference, data range and the test of each term), and the tests' warnings."""
     if not problem.layout.terms:
-        return None
-    tests = term_tests(problem, state, weights, options.term_test_level)
-    return ConditionsFit.of(problem.session, problem.reference, tests, tuple(options.terms))
+        return None, []
+    tests, warnings = term_tests(problem, state, weights, options.term_test_level)
+    return ConditionsFit.of(problem.session, problem.reference, tests, tuple(options.terms)), warnings
 
 
 def select_terms(full: CalibrationResult, refit: CalibrationResult) -> CalibrationResult:
@@ -224,19 +231,16 @@ def _sessions(problem: CalibrationProblem, state) -> list[dict] | None:
 
 
 def _covariance(graph, lm: LMOutcome, evaluator: BatchEvaluator, warnings: list[str]) -> tuple[np.ndarray, str]:
-    """Stage 4: the joint covariance (a warning appended when it is unavailable)."""
+    """Stage 4: the joint covariance (a warning appended when it is unavailable or came from the fallback)."""
     covariance, method = joint_covariance(graph, lm.values, evaluator)
     if not np.all(np.isfinite(covariance)):
-        warnings.append("covariance unavailable: the information matrix is singular")
+        warnings.append("covariance unavailable: the information matrix is singular (stored as null)")
+    elif method != MARGINALS and not method.startswith(MARGINALS):
+        warnings.append(
+            f"covariance by the fallback ({method}): gtsam.Marginals found the linearised system indeterminate; "
+            "check the identifiability block for the weakest combinations"
+        )
     return covariance, method
-
-
-def _verdict(problem, options, e, weights, ident, lm, robust, warnings: list[str]):
-    """The variance factor and the quality gate's verdict (residual warnings appended to ``warnings``)."""
-    variance_factor = _variance_factor(problem, e, weights)
-    warnings += _residual_warnings(variance_factor, weights)
-    declared = options.priors is not None
-    return variance_factor, assess(problem, options, weights, ident["rank"], lm.converged, robust.noise, declared)
 
 
 def _solve(problem: CalibrationProblem, robust, options: CalibrationOptions):
@@ -244,14 +248,6 @@ def _solve(problem: CalibrationProblem, robust, options: CalibrationOptions):
     evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
     graph = build_graph(evaluator, _noise_model(options))
     return graph, evaluator, solve_lm(graph, evaluator, robust.state, robust.weights, options)
-
-
-def _final_weights(problem: CalibrationProblem, lm: LMOutcome, options: CalibrationOptions) -> np.ndarray:
-    """(N, 6) the component weights of the solution (``huber``: GTSAM's weight of each 6-D factor)."""
-    if options.method != "huber":
-        return lm.weights
-    norms = np.linalg.norm(problem.whitened(lm.state), axis=1)
-    return np.repeat(huber_weights(norms, options.effective_huber_k)[:, None], N_LEGS, axis=1)
 
 
 class _Stopwatch:
@@ -278,14 +274,6 @@ def _noise_model(options: CalibrationOptions) -> gtsam.noiseModel.Base | None:
     )
 
 
-def _convergence_warnings(lm: LMOutcome, options: CalibrationOptions) -> list[str]:
-    if not (np.all(np.isfinite(lm.state.theta)) and np.isfinite(lm.final_error)):
-        return ["LM produced non-finite values: the result is not usable"]
-    if not lm.converged:
-        return [f"LM did not converge within {options.max_iterations} iterations"]
-    return []
-
-
 def _identifiability_warnings(problem: CalibrationProblem, ident: dict) -> list[str]:
     n = problem.n_params
     if ident["rank"] < n:
@@ -304,26 +292,12 @@ def _identifiability_warnings(problem: CalibrationProblem, ident: dict) -> list[
     return []
 
 
-def _variance_factor(problem: CalibrationProblem, e: np.ndarray, weights: np.ndarray) -> float:
-    """``sum(e_kept^2) / (n_kept - free unknowns)``, about 1 when the noise model is right."""
+def _variance_factor(problem: CalibrationProblem, e: np.ndarray, weights: np.ndarray) -> tuple[float, int]:
+    """(``sum(e_kept^2) / dof``, about 1 when the noise model is right (NaN without redundancy); ``dof`` = kept
+    components minus free unknowns)."""
     kept = weights > 0
     dof = int(kept.sum()) - (problem.n_unknowns - problem.n_gauge)
-    return float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan")
-
-
-def _residual_warnings(variance_factor: float, weights: np.ndarray) -> list[str]:
-    warnings = []
-    if np.isfinite(variance_factor) and variance_factor > 25.0:
-        warnings.append(
-            f"residuals are {np.sqrt(variance_factor):.1f} times the declared noise: the noise sigmas are too "
-            "small, the data contain outliers (method 'robust' rejects them), or errors the model lacks "
-            "(units, frame, compliance)"
-        )
-    kept = weights > 0
-    rejected = int((~kept).sum())
-    if rejected > 0.25 * kept.size:
-        warnings.append(f"{rejected} of {kept.size} pose components were rejected as outliers")
-    return warnings
+    return (float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan")), dof
 
 
 def _registration(problem: CalibrationProblem, lm: LMOutcome, covariance: np.ndarray) -> Registration | None:

@@ -118,6 +118,8 @@ class Validation:
         basis: ``"truth"`` (the paper's metric against a known machine) or ``"measured"``.
         model, nominal: the headline figures on that basis (None if no pose converged).
         measured_model, measured_nominal: FK of the measured legs against the measured poses.
+        in_sample: the samples include some the calibration used (accepted only when asked for): the
+            figures are then no held-out accuracy.
     """
 
     basis: str
@@ -125,6 +127,7 @@ class Validation:
     nominal: ErrorSummary | None
     measured_model: MeasuredErrors
     measured_nominal: MeasuredErrors
+    in_sample: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """The ``validation`` block: the model's figures at the top level, ``nominal`` and ``measured`` beside."""
@@ -137,6 +140,7 @@ class Validation:
         return {
             **top,
             "basis": self.basis,
+            "in_sample": self.in_sample,
             "nominal": nominal,
             "measured": {"model": self.measured_model.to_dict(), "nominal": self.measured_nominal.to_dict()},
         }
@@ -156,6 +160,7 @@ class Validation:
             nominal,
             MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
             MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
+            bool(doc.get("in_sample", False)),
         )
 
 
@@ -180,6 +185,39 @@ def to_base_frame(session: Session, registration: Registration | None) -> Sessio
         raise InputError("frame", "a tracker-frame validation session needs a result with a registration")
     poses = matrix_pose(registration.base_T_platform(pose_matrix(session.poses)))
     return replace(session, poses=poses, frame="base")
+
+
+def shared_samples(result, session: Session) -> np.ndarray:
+    """Indices of ``session``'s samples that ``result`` was calibrated on (in-sample, not held out).
+
+    A sample is shared when its pose, mapped into the base frame as the calibration maps its own
+    (tracker frame: through the result's registration), coincides with a calibration sample's to
+    1e-6 mm and 1e-9 rad: re-uploads of the same measurements are caught, new ones never coincide.
+    """
+    if result.poses is None or (session.frame == "tracker" and result.registration is None):
+        return np.zeros(0, int)
+    poses = to_base_frame(session, result.registration).poses
+    scale = np.r_[1e6, 1e6, 1e6, 1e9, 1e9, 1e9]
+    known = {tuple(row) for row in np.round(result.poses * scale).astype(np.int64)}
+    keys = np.round(poses * scale).astype(np.int64)
+    return np.array([k for k, row in enumerate(keys) if tuple(row) in known], dtype=int)
+
+
+def check_held_out(result, session: Session, allow_in_sample: bool, field: str = "session") -> bool:
+    """Whether validating ``result`` on ``session`` is in-sample; refused unless ``allow_in_sample``.
+
+    Raises:
+        InputError: naming ``field`` when samples are shared and ``allow_in_sample`` is false.
+    """
+    shared = shared_samples(result, session)
+    if shared.size and not allow_in_sample:
+        raise InputError(
+            field,
+            f"{shared.size} of {session.n_samples} samples (first: samples[{shared[0]}]) are samples the calibration "
+            "was computed from: that is no held-out accuracy. Validate on poses measured apart from the calibration, "
+            "or ask for an in-sample check explicitly (stored as in_sample)",
+        )
+    return bool(shared.size)
 
 
 def validate_model(

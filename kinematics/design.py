@@ -1,7 +1,10 @@
 """Pose-set design: choose N poses that carry the most information about the 42 parameters.
 
 Candidates: a Latin hypercube of ``n_candidates`` poses in the workspace box
-scaled by ``scale``, kept only where every leg stays inside the stroke limits.
+scaled by ``scale``, kept only where the pose lies inside the geometry's declared
+workspace and every leg it commands stays inside the declared stroke (per leg;
+narrowed further by an optional ``stroke_mm``): a design never proposes a pose
+the hardware may not be commanded to.
 Each pose contributes ``A_n^T A_n`` to the Fisher information, ``A_n = W_n G_n``
 (6 x 42, whitened leg-parameter Jacobian). Criteria:
 
@@ -29,6 +32,7 @@ from kinematics.geometry import N_PARAMS, Geometry, Workspace
 from kinematics.inverse import leg_lengths
 from kinematics.jacobians import dl_dq, dl_dtheta
 from kinematics.leg_noise import whitening_matrices
+from kinematics.limits import leg_limits
 from kinematics.session import Noise
 from kinematics.simulate import latin_hypercube_poses
 
@@ -100,6 +104,9 @@ def _remove(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
     return Finv + B.T @ np.linalg.solve(np.eye(6) - B @ A.T, B)
 
 
+MAX_CANDIDATE_BATCHES = 20  # a narrow stroke keeps few of the box's poses: draw again, up to this many times
+
+
 def _candidates(
     geometry: Geometry,
     workspace: Workspace,
@@ -108,16 +115,33 @@ def _candidates(
     stroke_mm: tuple[float, float] | None,
     seed: int,
 ) -> np.ndarray:
-    """(M, 6) Latin-hypercube poses inside the stroke limits and away from singular leg configurations."""
-    candidates = latin_hypercube_poses(workspace, geometry.home_pose, n, scale, np.random.default_rng(seed))
-    if stroke_mm is not None:
-        lo, hi = stroke_mm
-        legs = leg_lengths(geometry, candidates)
-        candidates = candidates[np.all((legs >= lo) & (legs <= hi), axis=1)]
-    # poses where the legs are degenerate (outside any real workspace) are no candidates
+    """(M, 6) Latin-hypercube poses inside the declared limits and away from singular leg configurations.
+
+    Batches of ``n`` are drawn until ``n`` candidates satisfy the limits (at most
+    ``MAX_CANDIDATE_BATCHES``): a narrow declared stroke thins the box, not the design.
+    """
+    low, high = leg_limits(geometry, stroke_mm)
+    rng = np.random.default_rng(seed)
+    kept: list[np.ndarray] = []
+    for _ in range(MAX_CANDIDATE_BATCHES):
+        batch = latin_hypercube_poses(workspace, geometry.home_pose, n, scale, rng)
+        kept.append(batch[_inside_limits(geometry, batch, low, high)])
+        if sum(len(k) for k in kept) >= n:
+            break
+    return np.concatenate(kept)[:n]
+
+
+def _inside_limits(geometry: Geometry, poses: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """(M,) bool: inside the declared workspace, every leg inside [low, high] mm, legs not degenerate."""
+    ok = np.ones(len(poses), bool)
+    if geometry.workspace is not None:
+        ok &= np.all(np.abs(poses - geometry.home_pose) <= geometry.workspace.half_range * (1 + 1e-12), axis=1)
     with np.errstate(all="ignore"):
-        J_cond = np.linalg.cond(dl_dq(geometry, candidates))
-    return candidates[np.isfinite(J_cond) & (J_cond < 1e8)]
+        legs = leg_lengths(geometry, poses)
+        ok &= np.all((legs >= low) & (legs <= high), axis=1)
+        # poses where the legs are degenerate (outside any real workspace) are no candidates
+        J_cond = np.linalg.cond(dl_dq(geometry, poses))
+    return ok & np.isfinite(J_cond) & (J_cond < 1e8)
 
 
 def _greedy(A: np.ndarray, P: np.ndarray, Q: np.ndarray | None, n_samples: int) -> tuple[list[int], np.ndarray]:
@@ -188,7 +212,7 @@ def design_poses(
         scale: workspace scale of the candidates (the measurable region).
         criterion: ``"d-optimal"`` or ``"validation"``.
         n_candidates: size of the candidate Latin hypercube.
-        stroke_mm: (min, max) commanded leg length; candidates outside are dropped.
+        stroke_mm: (min, max) commanded leg length narrowing the declared stroke; candidates outside are dropped.
         prior_sigma_mm: prior of the parameters (regularises the first steps).
         exchange_passes: passes of the exchange over all selected poses.
         seed: candidate draw.
@@ -206,7 +230,8 @@ def design_poses(
     candidates = _candidates(geometry, workspace, n_candidates, scale, stroke_mm, seed)
     if len(candidates) < n_samples:
         raise ValueError(
-            f"n_candidates: only {len(candidates)} candidates satisfy the stroke limits, {n_samples} needed"
+            f"n_candidates: only {len(candidates)} of {MAX_CANDIDATE_BATCHES * n_candidates} candidate poses lie "
+            f"inside the declared workspace and stroke, {n_samples} needed: check the stroke, or use a smaller scale"
         )
     A = information_blocks(geometry, candidates, noise)
     P = np.eye(N_PARAMS) / prior_sigma_mm**2

@@ -371,7 +371,7 @@ def workspace_for(geometry: Geometry) -> Workspace:
             preset.geometry.platform_joints, geometry.platform_joints, atol=20.0
         ):
             return preset.workspace
-    from kinematics.inverse import leg_lengths
-
-    size = 0.1 * float(np.mean(leg_lengths(geometry, geometry.home_pose)))
+    # the legs' length at home (identity rotation), without importing the kinematics built on this module
+    home_legs = geometry.platform_joints + geometry.home_pose[:3] - geometry.base_joints
+    size = 0.1 * float(np.mean(np.linalg.norm(home_legs, axis=1)))
     return Workspace((size, size, size), (5.0, 5.0, 5.0))

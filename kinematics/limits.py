@@ -85,3 +85,32 @@ def commanded_leg_lengths(model: Geometry, poses: np.ndarray, allow_outside_limi
         lengths = leg_lengths(model, poses)
     check_command(model, poses, lengths, "poses", allow_outside_limits)
     return lengths
+
+
+def leg_limits(
+    geometry: Geometry, stroke_mm: tuple[float, float] | None = None, field: str = "stroke_mm"
+) -> tuple[np.ndarray, np.ndarray]:
+    """(6,) lower and upper leg limits (mm): the declared stroke, narrowed by ``stroke_mm``; +-inf where none.
+
+    Raises:
+        InputError: naming ``field`` when the limits exclude the legs of the home pose (no stroke that
+            excludes home is accepted: the actuator could not even be commanded home).
+    """
+    from kinematics.inverse import leg_lengths
+
+    low, high = np.full(6, -np.inf), np.full(6, np.inf)
+    if geometry.stroke_mm is not None:
+        low, high = geometry.stroke_mm[:, 0].copy(), geometry.stroke_mm[:, 1].copy()
+    if stroke_mm is not None:
+        low, high = np.maximum(low, stroke_mm[0]), np.minimum(high, stroke_mm[1])
+    with np.errstate(all="ignore"):
+        home = leg_lengths(geometry, geometry.home_pose[None])[0]
+    outside = ~((home >= low) & (home <= high))
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
+        raise InputError(
+            field,
+            f"leg {i + 1} is {home[i]:.3f} mm at home (home height {geometry.home_height:g} mm), outside the stroke "
+            f"[{low[i]:g}, {high[i]:g}] mm: a stroke must include the home pose (mm)",
+        )
+    return low, high

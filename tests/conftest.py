@@ -35,3 +35,23 @@ def central_difference(fn, x, eps):
         dx[k] = eps
         cols.append((fn(x + dx) - fn(x - dx)) / (2 * eps))
     return np.stack(cols, axis=-1)
+
+
+def corrupted_session(seed: int = 3, share: float = 0.4, n_samples: int = 40):
+    """A paper-preset Session with ``share`` of its pose components spoiled by 1 mm / 0.1 deg impulses.
+
+    The robust stage rejects them, and the quality gate then finds the calibration not usable (more than
+    ``max_rejected_share`` of the components rejected): the tests' stand-in for a campaign gone wrong.
+    """
+    from dataclasses import replace
+
+    from kinematics.session import Noise
+    from kinematics.simulate import simulate_campaign
+
+    preset = PRESETS["paper"]
+    c = simulate_campaign(preset.geometry, preset.workspace, Noise(0.0167, 0.00167), n_samples=n_samples, seed=seed)
+    r = np.random.default_rng(seed)
+    poses = c.session.poses.copy()
+    spoiled = r.random(poses.shape) < share
+    poses += spoiled * r.choice([-1.0, 1.0], poses.shape) * np.r_[1.0, 1.0, 1.0, np.deg2rad([0.1, 0.1, 0.1])]
+    return replace(c.session, poses=poses)

@@ -8,15 +8,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCT = ("kinematics", "factors", "app")
 LAYER = {"kinematics": 0, "factors": 1, "app": 2}
+CHECKED = (*PRODUCT, "benchmarks")  # no cycles in the benchmark drivers either
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
 # declarative: argument tables, not logic
 DECLARATIVE = {("app/cli_parser.py", "parser")}
 
 
-def _modules() -> dict[str, Path]:
+def _modules(packages: tuple[str, ...] = PRODUCT) -> dict[str, Path]:
     out = {}
-    for package in PRODUCT:
+    for package in packages:
         for path in (ROOT / package).rglob("*.py"):
             if "migrations" in path.parts:
                 continue
@@ -25,13 +26,14 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _imports(path: Path, top_level_only: bool) -> set[str]:
-    tree = ast.parse(path.read_text())
-    nodes = tree.body if top_level_only else list(ast.walk(tree))
+def _imports(path: Path, modules: dict[str, Path] | None = None) -> set[str]:
+    """Every module ``path`` imports, at any level (functions, TYPE_CHECKING blocks included);
+    ``from package import module`` counts as importing the module."""
     found = set()
-    for node in nodes:
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.add(node.module)
+            found.update(f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in (modules or {}))
         elif isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
     return found
@@ -40,19 +42,17 @@ def _imports(path: Path, top_level_only: bool) -> set[str]:
 def test_imports_point_one_way_and_never_into_benchmarks_or_tests():
     for name, path in _modules().items():
         layer = LAYER[name.split(".")[0]]
-        for imported in _imports(path, top_level_only=False):
+        for imported in _imports(path):
             top = imported.split(".")[0]
             assert top not in ("benchmarks", "tests"), f"{name} imports {imported}"
             if top in LAYER:
                 assert LAYER[top] <= layer, f"{name} (layer {layer}) imports {imported}"
 
 
-def test_no_import_cycles_between_product_modules():
-    modules = _modules()
-    graph = {
-        name: {m for m in _imports(path, top_level_only=True) if m in modules and m != name}
-        for name, path in modules.items()
-    }
+def test_no_import_cycles_at_any_level():
+    # function-level imports count: a cycle hidden in a function is still a cycle between two concepts
+    modules = _modules(CHECKED)
+    graph = {name: {m for m in _imports(path, modules) if m in modules and m != name} for name, path in modules.items()}
     state: dict[str, int] = {}
 
     def visit(node: str, stack: list[str]) -> None:
@@ -67,6 +67,13 @@ def test_no_import_cycles_between_product_modules():
     for name in graph:
         if name not in state:
             visit(name, [])
+
+
+def test_a_cycle_in_a_function_is_found(tmp_path):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("import b\n")
+    b.write_text("def f():\n    from a import x\n")
+    assert "a" in _imports(b) and "b" in _imports(a)
 
 
 def test_modules_and_functions_stay_small():

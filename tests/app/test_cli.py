@@ -106,8 +106,9 @@ def test_calibrate_validate_report(campaign):
 def test_calibrate_from_stdin_and_csv(campaign):
     s = json.loads((campaign / "s.json").read_text())
     p = run("calibrate", "-", "--method", "least-squares", cwd=campaign, stdin=json.dumps(s))
-    assert p.returncode == 0, p.stderr
-    assert json.loads(p.stdout)["method"] == "least-squares"
+    # least squares keeps the session's 5 % impulses: the residuals do not fit the declared noise (exit 3)
+    assert p.returncode == 3 and "the declared noise does not fit the data" in p.stderr, p.stderr
+    assert json.loads(p.stdout)["method"] == "least-squares"  # the result is written all the same
     rows = ["l1,l2,l3,l4,l5,l6,x,y,z,roll,pitch,yaw"]
     rows += [",".join(str(v) for v in smp["leg_lengths"] + smp["pose"]) for smp in s["samples"]]
     (campaign / "s.csv").write_text("\n".join(rows) + "\n")
@@ -203,16 +204,20 @@ def test_a_calibration_the_gate_rejects_exits_3_and_still_writes_result_and_repo
     from kinematics.geometry import PRESETS
     from kinematics.session import Noise
     from kinematics.simulate import simulate_campaign
+    from tests.conftest import corrupted_session
 
     paper = PRESETS["paper"]
     c = simulate_campaign(paper.geometry, paper.workspace, Noise(0.0167, 0.00167), n_samples=30, scale=0.1, seed=3)
     doc = c.session.to_dict()
     for sample in doc["samples"]:
         sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
-    (tmp_path / "s.json").write_text(json.dumps(doc))
+    (tmp_path / "rad.json").write_text(json.dumps(doc))
+    p = run("calibrate", "rad.json", "-o", "rad-r.json", cwd=tmp_path)
+    assert p.returncode == 2 and "radians" in p.stderr, p.stderr  # refused before solving
+    (tmp_path / "s.json").write_text(json.dumps(corrupted_session().to_dict()))
     p = run("calibrate", "s.json", "-o", "r.json", "--report", "r.html", cwd=tmp_path)
     assert p.returncode == 3, p.stderr
-    assert "not usable" in p.stderr and "radians" in p.stderr
+    assert "not usable" in p.stderr and "rejected as outliers" in p.stderr
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["quality"]["usable"] is False
     assert "NOT USABLE" in (tmp_path / "r.html").read_text()

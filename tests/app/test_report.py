@@ -66,7 +66,8 @@ def test_first_screen_answers_before_the_figures(results):
     assert before > 10 * after > 0
     assert result.validation.model.position_mean_mm == pytest.approx(after, rel=1e-3)
     assert html.index("Drift</b> against the previous calibration") < first_figure
-    assert "no significant change" in html  # same machine, two campaigns
+    # same machine, two campaigns
+    assert re.search(r"Drift</b> against the previous calibration[^:]*: no (practical )?change", html)
     assert "Warnings" not in html or "No warnings" in html
 
 
@@ -115,17 +116,12 @@ def test_lists_are_collapsed_below_the_figures_and_every_parameter_is_labelled(r
 
 
 def test_a_result_the_gate_rejects_says_not_usable_first():
-    from kinematics.session import Session
+    from tests.conftest import corrupted_session
 
-    paper = PRESETS["paper"]
-    c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("low"), n_samples=30, scale=0.1, seed=3)
-    doc = c.session.to_dict()
-    for sample in doc["samples"]:
-        sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
-    result = calibrate(Session.from_dict(doc), CalibrationOptions())
+    result = calibrate(corrupted_session(), CalibrationOptions())
     assert not result.usable
     html = render_report(result, None, CONTEXT)
     verdict = re.search(r'<div id="verdict"[^>]*>(.*?)</div>', html, re.S).group(1)
-    assert "NOT USABLE" in verdict and "radians" in verdict
+    assert "NOT USABLE" in verdict and "rejected as outliers" in verdict
     assert all(reason.split(":")[0] in verdict for reason in result.quality.reasons)
     assert html.index('id="verdict"') < html.index("<img")

@@ -197,3 +197,38 @@ def test_operator_routes_safe_ik_validation_export_and_geometry_consistency(clie
     leg3 = legs["subcal_model"]["legs"][2]
     assert leg3["length_offset_sigma_mm"] == pytest.approx(result.std[3 * 7 - 4])  # dl3
     assert client.get(f"/v1/calibrations/{job_id}/model", params={"format": "xml"}).status_code == 422
+
+
+def test_validation_on_the_calibrations_own_session_is_refused_or_stored_as_in_sample(client, campaign):
+    a, job_id, _ = _succeeded(client, campaign, "in-sample")
+    own = client.get(f"/v1/calibrations/{job_id}").json()["session_id"]
+    r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": own})
+    assert r.status_code == 422 and r.json()["field"] == "session_id" and "no held-out" in r.json()["detail"]
+    assert client.get(f"/v1/calibrations/{job_id}").json()["result"]["validation"] is None  # nothing stored
+    # the same samples uploaded again as another session are caught by their poses
+    again = client.post(f"/v1/actuators/{a}/sessions", json=campaign.session.to_dict()).json()["id"]
+    r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": again})
+    assert r.status_code == 422 and "samples the calibration" in r.json()["detail"]
+    r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": own, "in_sample": True})
+    assert r.status_code == 200 and r.json()["in_sample"] is True
+    stored = client.get(f"/v1/calibrations/{job_id}").json()["result"]["validation"]
+    assert stored["in_sample"] is True
+
+
+def test_designs_respect_the_declared_stroke_and_a_stroke_without_home_is_refused(client):
+    from kinematics.geometry import Geometry
+    from kinematics.inverse import leg_lengths
+    from kinematics.rotations import poses_deg_to_rad
+
+    geometry = PRESETS["paper"].geometry.to_dict()
+    refused = client.post("/v1/actuators", json={"name": "no-home", "geometry": {**geometry, "stroke_mm": [500, 600]}})
+    assert refused.status_code == 422 and "home pose" in refused.json()["detail"]
+    assert refused.json()["field"] == "geometry.stroke_mm"
+    narrow = {**geometry, "stroke_mm": [640.0, 680.0]}
+    a = client.post("/v1/actuators", json={"name": "narrow", "geometry": narrow}).json()["id"]
+    r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30})
+    assert r.status_code == 200, r.text
+    legs = leg_lengths(Geometry.from_dict(narrow), poses_deg_to_rad(np.array(r.json()["poses"])))
+    assert legs.min() >= 640.0 and legs.max() <= 680.0  # were 567-754 mm
+    r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30, "stroke_mm": [700, 800]})
+    assert r.status_code == 422 and "home pose" in r.json()["detail"]

@@ -261,9 +261,13 @@ def test_quality_gate_and_tracker_reregistration_over_http(server, paper):
         doc = camp.session.to_dict()
         for sample in doc["samples"]:
             sample["pose"][3:] = np.deg2rad(sample["pose"][3:]).tolist()  # radians where degrees belong
-        sid = c.post(f"/v1/actuators/{actuator}/sessions", json=doc).json()["id"]
+        refused = c.post(f"/v1/actuators/{actuator}/sessions", json=doc)
+        assert refused.status_code == 422 and "radians" in refused.text  # refused at upload, nothing stored
+        from tests.conftest import corrupted_session
+
+        sid = c.post(f"/v1/actuators/{actuator}/sessions", json=corrupted_session().to_dict()).json()["id"]
         job = wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
-        assert job["status"] == "failed" and "radians" in job["error"]["detail"]
+        assert job["status"] == "failed" and "rejected as outliers" in job["error"]["detail"]
         assert job["result"]["quality"]["usable"] is False  # kept, for the report
         report = c.get(f"/v1/calibrations/{job['id']}/report")
         assert report.status_code == 200 and "NOT USABLE" in report.text

@@ -39,10 +39,12 @@ def test_bench_paper_quick_json(tmp_path):
     for name in paper.METHODS:
         assert {"validation", "extrapolation", "failures", "mean_seconds"} <= set(s[name])
         assert {"mean", "std", "max"} == set(s[name]["validation"]["position_mm"])
-    assert cell["paper"]["paper robust LM"][0] == 0.0329
-    # on the same data, subcal robust beats the paper's traditional LM
+    # on the same data, subcal robust beats the paper's traditional LM, and no estimator beats the bound by
+    # more than two trials' sampling error allows (a bound broken by 30 % means the bound or the metric is wrong)
     for q in ("position_mm", "orientation_deg"):
-        assert s["subcal robust"]["validation"][q]["mean"] < s["traditional LM"]["validation"][q]["mean"]
+        ours = s["subcal robust"]["validation"][q]["mean"]
+        assert ours < s["traditional LM"]["validation"][q]["mean"]
+        assert ours > 0.7 * s[paper.BOUND]["validation"][q]["mean"]
     assert "subcal robust / bound" in p.stdout
 
 

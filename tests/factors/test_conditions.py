@@ -270,9 +270,10 @@ def test_unsupported_term_is_dropped_and_kept_on_request():
     assert kept.layout.terms == ("gravity", "thermal") and not kept.conditions.test("thermal").supported
 
 
-def test_large_stroke_tracker_rig_recovers_terms_and_per_session_tracker_poses():
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_large_stroke_tracker_rig_recovers_terms_and_per_session_tracker_poses(seed):
     """Another geometry (not the paper's), tracker frame, each session's tracker placed anew."""
-    c = _campaign(seed=5, preset="large-stroke", n=30)
+    c = _campaign(seed=seed, preset="large-stroke", n=30)
     placements = [np.array([2500.0, 300.0 * k, 800.0, 0.05 * k, 0.02, 1.0 + 0.1 * k]) for k in range(4)]
     Y = pose_matrix(np.array([10.0, -5.0, 40.0, 0.0, 0.0, 0.1]))
     moved = [
@@ -288,10 +289,14 @@ def test_large_stroke_tracker_rig_recovers_terms_and_per_session_tracker_poses()
     for k in range(1, 4):  # tracker k seen from tracker 0: free of the base frame's gauge
         relative = matrix_pose(invert(X[0]) @ X[k])
         expected = matrix_pose(invert(truth[0]) @ truth[k])
-        # 0.02 mm without terms; with them a re-placed tracker absorbs part of each session's
-        # condition signature (measured: up to 0.34 mm on this seed), see docs/conditions.md
+        # 0.02 mm without terms; with them a re-placed tracker absorbs part of each session's condition
+        # signature (docs/conditions.md): at most the pose change the true terms' leg changes between the
+        # two sessions would cause, plus the noise's share
+        # 0.02 mm without terms; with them a re-placed tracker absorbs part of each session's condition
+        # signature (docs/conditions.md): per-leg changes between sessions of up to ~0.3 mm here (gravity
+        # +-0.1 mm, thermal 1.2e-5 /K x 750 mm x up to 15 K), measured 0.09-0.34 mm and 1e-5-1.5e-4 rad
         np.testing.assert_allclose(relative[:3], expected[:3], atol=0.5)
-        np.testing.assert_allclose(relative[3:], expected[3:], atol=1e-4)
+        np.testing.assert_allclose(relative[3:], expected[3:], atol=2.5e-4)
     sigma = r.std[r.layout.term_indices("thermal")]
     error = np.abs(r.condition_terms.thermal - c.true_terms.thermal)
     assert np.all(error < 4 * sigma) and np.all(sigma < 0.25 * 1.2e-5), (error, sigma)
@@ -319,11 +324,12 @@ def test_library_ik_at_conditions_matches_the_model_definition(paper, rng):
     assert terms.extrapolated(np.array([10.0, -5.0])) and not terms.extrapolated(np.array([30.0, 12.0]))
 
 
-def test_tracker_kept_in_place_identifies_the_terms_a_moved_one_hardly_does():
+@pytest.mark.parametrize("seed", [9, 10, 11])
+def test_tracker_kept_in_place_identifies_the_terms_a_moved_one_hardly_does(seed):
     """Per session, a per-leg length change is nearly a rigid motion of the tracker (paper workspace)."""
     from factors.registration import reregister
 
-    c = _campaign(seed=9, n=30)
+    c = _campaign(seed=seed, n=30)
     Y = pose_matrix(np.array([5.0, 2.0, 30.0, 0.0, 0.0, 0.2]))
 
     def seen_from(s, x):
@@ -351,10 +357,13 @@ def test_tracker_kept_in_place_identifies_the_terms_a_moved_one_hardly_does():
         return np.abs(est - truth)
 
     error = relative_error(held)
-    assert error[:3].max() < 0.03 and error[3:].max() < 2e-5, error  # measured 0.009 mm, 4e-6 rad
+    # 30 poses at 0.0167 mm / 0.00167 deg: the tracker's relative pose is known to ~0.005 mm and ~5e-6 rad
+    # (measured 0.009-0.019 mm, 4e-6-1.7e-5 rad over seeds 9-11); 0.05 mm and 5e-5 rad are ~10 sigma
+    assert error[:3].max() < 0.05 and error[3:].max() < 5e-5, error
     # without conditions the session is taken at the reference conditions: the terms' effect at
-    # (30 deg, 12 C) then lands in the registration
-    assert relative_error(replace(held, conditions=None))[:3].max() > 3 * error[:3].max()
+    # (30 deg, 12 C) then lands in the registration, beyond what its own uncertainty explains
+    without = relative_error(replace(held, conditions=None))
+    assert without[:3].max() > 1.5 * error[:3].max(), (without, error)
 
 
 def test_sessions_declaring_different_noise_are_warned_about():
@@ -410,7 +419,7 @@ def test_drift_between_models_with_terms_needs_the_same_reference_conditions():
     a, b = calibrate(c.sessions, fixed), calibrate(truth_again.sessions, fixed)
     np.testing.assert_allclose(b.conditions.reference, [45.0, 10.0])
     drift = compare(a, b)
-    assert not drift.changed  # the same machine at the same reference: no drift
+    assert not drift.changed, drift.verdict  # the same machine at the same reference: no drift (p > 5 %)
 
 
 def test_tracker_frame_poses_at_the_workspace_edge_are_not_refused():

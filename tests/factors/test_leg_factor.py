@@ -155,3 +155,45 @@ def test_factor_jacobians_with_scale_errors(paper, rng):
         for i in range(6):
             numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
             np.testing.assert_allclose(A[:, 8 * i : 8 * i + 8], numeric, atol=1e-5, rtol=1e-6)
+
+
+def _reference_residual(geometry, legs_mm, pose, theta_blocks):
+    """Leg residuals (6,) of one sample, written from docs/formats.md alone (scipy rotations, a plain loop):
+    ``l_i - (|t + R (p_i + dp_i) - (b_i + db_i)| - offset_i - dl_i) / s_i``, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    from scipy.spatial.transform import Rotation
+
+    roll, pitch, yaw = pose[3:]
+    R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    out = np.empty(6)
+    for i in range(6):
+        dp, dl, db = theta_blocks[i][0:3], theta_blocks[i][3], theta_blocks[i][4:7]
+        leg = pose[:3] + R @ (geometry.platform_joints[i] + dp) - (geometry.base_joints[i] + db)
+        commanded = (np.sqrt(leg @ leg) - geometry.length_offsets[i] - dl) / geometry.length_scales[i]
+        out[i] = legs_mm[i] - commanded
+    return out
+
+
+def test_factor_matches_an_independent_per_sample_reference(paper, rng):
+    # as GTSAM's test_custom_factor.py checks a CustomFactor against a built-in factor: the factor's
+    # residual and Jacobian against a reference that shares none of kinematics/leg_residual.py's code
+    cal = _graph(paper)
+    theta = rng.uniform(-1, 1, (6, 7))
+    values = cal.values_from_theta(theta.reshape(-1))
+    M = cal.evaluator.M
+    for n in range(cal.session.n_samples):
+        legs, pose = cal.session.leg_lengths[n], cal.session.poses[n]
+        raw = np.linalg.solve(M[n], cal.graph.at(n).unwhitenedError(values))
+        np.testing.assert_allclose(raw, _reference_residual(paper.geometry, legs, pose, theta), atol=1e-9)
+        A, _ = cal.graph.at(n).linearize(values).jacobian()
+        T = np.zeros((42, 42))
+        for i in range(6):
+            T[7 * i : 7 * i + 7, 7 * i : 7 * i + 7] = cal.T[i]
+        analytic = np.linalg.solve(M[n], A @ np.linalg.inv(T))  # d raw / d theta
+
+        def reference(x, legs=legs, pose=pose):
+            return _reference_residual(paper.geometry, legs, pose, x.reshape(6, 7))
+
+        from tests.conftest import central_difference
+
+        # central differences of ~600 mm legs at 1e-5 mm: rounding ~1e-11 / 1e-5, a 1e-6 tolerance is 100x that
+        np.testing.assert_allclose(analytic, central_difference(reference, theta.reshape(-1), 1e-5), atol=1e-6)

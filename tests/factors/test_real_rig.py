@@ -22,6 +22,7 @@ from benchmarks.real_rig import (
 )
 from factors.options import CalibrationOptions
 from factors.solver import calibrate
+from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
 from kinematics.session import Noise, Session
@@ -88,12 +89,28 @@ def test_reregistration_of_a_moved_tracker():
         reregister(r, few)
 
 
-def test_radians_session_fails_the_quality_gate_and_names_the_cause():
-    paper = PRESETS["paper"]
-    c = simulate_campaign(paper.geometry, paper.workspace, Noise(0.0167, 0.00167), n_samples=30, scale=0.1, seed=3)
+@pytest.mark.parametrize("preset", ["paper", "large-stroke"])
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_small_angles_in_radians_are_refused_naming_the_unit(preset, seed):
+    # radians written where degrees belong in a tenth of the workspace: the angles look like noise, and the
+    # nominal's misfit is dominated by the parameter errors; centred per leg, the mistake still stands out
+    rig = PRESETS[preset]
+    c = simulate_campaign(rig.geometry, rig.workspace, Noise(0.0167, 0.00167), n_samples=30, scale=0.1, seed=seed)
     poses = c.session.poses.copy()
-    poses[:, 3:] = np.deg2rad(poses[:, 3:])  # radians written where degrees belong: small, no unit error fires
+    poses[:, 3:] = np.deg2rad(poses[:, 3:])
+    with pytest.raises(InputError, match="radians"):
+        calibrate(replace(c.session, poses=poses))
+    calibrate(c.session)  # the same session in degrees is accepted
+
+
+def test_a_gate_override_keeps_the_reasons():
+    paper = PRESETS["paper"]
+    c = simulate_campaign(paper.geometry, paper.workspace, Noise(0.0167, 0.00167), n_samples=40, seed=3)
+    rng = np.random.default_rng(3)
+    poses = c.session.poses.copy()
+    spoiled = rng.random(poses.shape) < 0.4  # 40 % of the components corrupted by 1 mm / 0.1 deg impulses
+    poses += spoiled * rng.choice([-1.0, 1.0], poses.shape) * np.r_[1.0, 1.0, 1.0, np.deg2rad([0.1, 0.1, 0.1])]
     r = calibrate(replace(c.session, poses=poses))
-    assert not r.usable and any("radians" in reason for reason in r.quality.reasons), r.quality
+    assert not r.usable and any("rejected as outliers" in reason for reason in r.quality.reasons), r.quality
     overridden = calibrate(replace(c.session, poses=poses), CalibrationOptions(quality_gate=False))
     assert overridden.usable and overridden.quality.reasons  # usable by the user's choice, reasons still said

@@ -47,7 +47,13 @@ def test_stroke_limits_are_respected(paper):
     d = design_poses(paper.geometry, paper.workspace, noise, 10, n_candidates=500, stroke_mm=stroke)
     legs = leg_lengths(paper.geometry, d.poses)
     assert legs.min() >= stroke[0] and legs.max() <= stroke[1]
-    with pytest.raises(ValueError, match="n_candidates"):
+    from kinematics.errors import InputError
+
+    with pytest.raises(InputError, match="must include the home pose"):
         design_poses(paper.geometry, paper.workspace, noise, 10, n_candidates=100, stroke_mm=(0, 1))
+    # a stroke that holds home and hardly anything else: the design says it found too few candidates
+    tight = (home.min() - 1e-3, home.max() + 1e-3)
+    with pytest.raises(ValueError, match="n_candidates"):
+        design_poses(paper.geometry, paper.workspace, noise, 10, n_candidates=100, stroke_mm=tight)
     with pytest.raises(ValueError, match="criterion"):
         design_poses(paper.geometry, paper.workspace, noise, 10, criterion="e-optimal")

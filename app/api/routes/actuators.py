@@ -30,7 +30,10 @@ router = APIRouter(prefix="/actuators", tags=["actuators"])
 @router.post("", status_code=201, response_model=ActuatorPublic)
 def create_actuator(body: ActuatorCreate, db: SessionDep):
     """Register an actuator with its nominal geometry (a Geometry document or a preset name)."""
+    from kinematics.limits import leg_limits
+
     geometry = Geometry.from_dict(geometry_document(body.geometry), "geometry")
+    leg_limits(geometry, field="geometry.stroke_mm")  # a stroke that excludes home is refused
     priors = body.priors.model_dump(exclude_none=True) if body.priors else None
     defaults = body.condition_defaults.model_dump(exclude_none=True) if body.condition_defaults else None
     try:
@@ -67,22 +70,40 @@ def drift(
     db: SessionDep,
     from_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="earlier calibration")] = None,
     to_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="later calibration")] = None,
+    threshold_mm: Annotated[
+        float | None, Query(gt=0, le=1e3, description="practical threshold on the mean command change, mm")
+    ] = None,
+    threshold_deg: Annotated[float | None, Query(gt=0, le=90, description="... on orientation, deg")] = None,
 ) -> DriftPublic:
-    """Has the actuator changed? Compares two succeeded calibrations (default: the last two of different sessions)."""
+    """Has the actuator changed? Compares two succeeded calibrations through what they command.
+
+    Default: the newest succeeded calibration against the previous comparable one of another session
+    (same model and nominal; any frame convention). ``changed`` needs a significant change above the
+    practical threshold (default: the larger predicted command error of the two).
+    """
+    from factors.drift import comparable
+
     done = {job.id: job for job in crud.succeeded_calibrations(db, actuator.id)}
     order = list(done)
     to_id = to_id if to_id is not None else (order[0] if order else None)
-    if from_id is None and to_id in done:  # not a re-run of the same session with other options
-        earlier = [j for j in order if j < to_id and done[j].session_id != done[to_id].session_id]
-        from_id = earlier[0] if earlier else None
-    if from_id is None or to_id is None:
-        raise HTTPException(409, "drift needs two succeeded calibrations of this actuator")
     for cid in (from_id, to_id):
-        if cid not in done:
+        if cid is not None and cid not in done:
             raise HTTPException(404, f"calibration {cid} is not a succeeded calibration of actuator {actuator.id}")
-    a = CalibrationResult.from_dict(done[from_id].result, "a")
+    if to_id is None:
+        raise HTTPException(409, "drift needs two succeeded calibrations of this actuator")
     b = CalibrationResult.from_dict(done[to_id].result, "b")
-    return DriftPublic(from_calibration=from_id, to_calibration=to_id, **services.drift(a, b))
+    if from_id is None:  # not a re-run of the same session with other options, and a comparable model
+        for j in order:
+            if j < to_id and done[j].session_id != done[to_id].session_id:
+                candidate = CalibrationResult.from_dict(done[j].result, "a")
+                if comparable(candidate, b) is None:
+                    from_id = j
+                    break
+        if from_id is None:
+            raise HTTPException(409, f"no earlier comparable calibration of another session before {to_id}")
+    a = CalibrationResult.from_dict(done[from_id].result, "a")
+    doc = services.drift(a, b, threshold_mm, threshold_deg)
+    return DriftPublic(from_calibration=from_id, to_calibration=to_id, **doc)
 
 
 @router.post("/{actuator_id}/designs", response_model=DesignPublic)
@@ -92,7 +113,10 @@ async def design(actuator: ActuatorDep, body: DesignCreate, interactive: Interac
     Runs in the service's interactive worker process, not on a request thread.
     """
     from app.jobs.interactive import design_document
+    from kinematics.limits import leg_limits
 
+    stroke = tuple(body.stroke_mm) if body.stroke_mm else None
+    leg_limits(Geometry.from_dict(actuator.geometry, "geometry"), stroke)  # refused now, as a 422
     options = {
         "samples": body.samples,
         "scale": body.scale,

@@ -249,10 +249,18 @@ def validate(calibration: SucceededCalibrationDep, body: ValidationCreate, db: S
     Tracker-frame sessions from another campaign: ``reregister`` re-fits the tracker's pose first.
     """
     session = _held_out(db, calibration, body.session_id)
+    job = calibration.job
+    own = body.session_id == job.session_id or body.session_id in (job.session_ids or [])
+    if own and not body.in_sample:
+        raise InputError(
+            "session_id",
+            f"session {body.session_id} is a session calibration {job.id} was computed from: that is no held-out "
+            'accuracy. Validate on another session, or send "in_sample": true for an in-sample check (stored as such)',
+        )
     result = calibration.result
     if body.reregister:
         result = services.reregistered(result, session)
-    validation = services.validate(result, session)
+    validation = services.validate(result, session, allow_in_sample=body.in_sample or own, field="session_id")
     stored = calibration.result.with_validation(validation)
     crud.store_result(db, calibration.job, sanitize(stored.to_dict()))
     return sanitize({**validation.to_dict(), "session_id": body.session_id, "reregistered": body.reregister})
@@ -267,6 +275,6 @@ def reregister(calibration: SucceededCalibrationDep, body: RegistrationCreate, d
     session = _held_out(db, calibration, body.session_id)
     result = calibration.result
     fit = services.reregister(result, session, body.estimate_target)
-    moved = services.reregistered(result, session, body.estimate_target)
+    moved = services.reregistered(result, session, fit)
     validation = services.validate(moved, session)
     return sanitize({**fit.to_dict(), "validation": validation.to_dict()})

@@ -1,0 +1,256 @@
+"""``subcal bench verdicts``: how often each verdict subcal prints is wrong (BENCHMARKS.md, "verdicts").
+
+A verdict is a classifier; each is measured against the truth the simulation knows, on the paper
+preset and the large-stroke preset (another geometry, legs 650-920 mm), seeded:
+
+* ``usable`` (the quality gate): a calibration is *fit for use* when its realised mean command error
+  over held-out workspace poses is within a factor 2 of what its covariance predicts (the accuracy
+  claim holds) and at most half the nominal's. Scenarios: good data with the noise declared x0.2, x1, x5 (learned, and x0.2 / x5 kept
+  with ``estimate_noise`` off); data with no noise at all; angles in radians; positions in metres;
+  poses computed from the commands; 40 % of the components corrupted. A refused input counts as
+  "not usable".
+* ``converged``: true when the estimate is within 0.01 posterior sigma of the optimum found with
+  generous limits; scenarios: default options, LM limited to one and to two iterations.
+* ``changed`` (drift): the same machine calibrated twice (base/base, base/tracker, tracker/base), and
+  single-leg slips of 0.05, 0.1 and 0.2 mm between two 50-sample campaigns; the slipped leg named.
+* ``outlier`` (per sample): impulses of 5 sigma on 5 % of the components against clean samples.
+* ``supported`` (condition terms): from ``subcal bench conditions``' protocol, the truth with and
+  without terms (fewer trials: four sessions each).
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from benchmarks.common import emit, machine
+from factors.drift import compare
+from factors.options import CalibrationOptions
+from factors.solver import calibrate
+from kinematics.errors import InputError
+from kinematics.geometry import PRESETS, Geometry
+from kinematics.inverse import leg_lengths
+from kinematics.metrics import commanded_pose_errors
+from kinematics.session import Noise, Session
+from kinematics.simulate import noise_for_level, reachable_poses
+from kinematics.transforms import invert, matrix_pose, pose_matrix
+
+PRESET_NAMES = ("paper", "large-stroke")
+MID = noise_for_level("mid")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One simulated session with what the simulation knows: the true machine, held-out poses, impulses."""
+
+    session: Session
+    truth: Geometry
+    held_out: np.ndarray
+    impulses: np.ndarray
+
+
+def simulated_trial(
+    preset: str,
+    seed: int,
+    n_samples: int = 50,
+    true_sigmas: tuple[float, float] | None = None,
+    declared: Noise | None = None,
+    impulses: float = 0.05,
+    impulse_sigmas: float | None = None,
+    machine_seed: int | None = None,
+    slip: tuple[int, float] | None = None,
+    frame: str = "base",
+    moved: bool = False,
+) -> Trial:
+    """A session of ``preset`` (mm, rad inside): true parameters U(-1, 1) mm drawn from ``machine_seed``
+    (default ``seed``), Gaussian pose noise ``true_sigmas`` (mm, deg; default the paper's mid level), impulses
+    on ``impulses`` of the components (0.5 mm / 0.05 deg, or ``impulse_sigmas`` sigma), ``declared`` noise
+    (default the true one), and ``slip`` = (leg 1-6, mm) added to that leg's length offset. ``frame``
+    ``"tracker"``: the poses as a tracker ~1.5 m away measures them (:func:`tracker_placement`; ``moved``: placed
+    elsewhere), the noise in the tracker's own components."""
+    p = PRESETS[preset]
+    theta = np.random.default_rng(10_000 + (seed if machine_seed is None else machine_seed)).uniform(-1, 1, 42)
+    if slip is not None:
+        theta[7 * (slip[0] - 1) + 3] += slip[1]
+    truth = p.geometry.with_parameters(theta)
+    rng = np.random.default_rng(seed)
+    poses = reachable_poses(p.geometry, p.workspace, n_samples, 1.0, rng, truth)
+    held_out = reachable_poses(p.geometry, p.workspace, 60, 1.0, rng, truth)
+    pos, ori = true_sigmas if true_sigmas is not None else (MID.position_mm, MID.orientation_deg)
+    sigma = np.r_[pos, pos, pos, np.deg2rad([ori, ori, ori])]
+    spoiled = rng.random(poses.shape) < impulses
+    size = np.r_[0.5, 0.5, 0.5, np.deg2rad([0.05] * 3)] if impulse_sigmas is None else impulse_sigmas * sigma
+    exact = poses
+    if frame == "tracker":
+        X, Y = tracker_placement(seed, moved)
+        exact = matrix_pose(invert(X) @ pose_matrix(poses) @ Y)
+    measured = exact + rng.standard_normal(poses.shape) * sigma + spoiled * rng.choice([-1.0, 1.0], poses.shape) * size
+    noise = declared if declared is not None else Noise(pos, ori)  # noise-free data need a declaration
+    legs = leg_lengths(truth, poses)
+    session = Session(p.geometry, noise, legs, measured, {"simulated": True, "seed": seed}, frame=frame)
+    return Trial(session, truth, held_out, spoiled)
+
+
+def simulated_session(preset: str, seed: int, **kwargs) -> Session:
+    """The session of :func:`simulated_trial`."""
+    return simulated_trial(preset, seed, **kwargs).session
+
+
+def tracker_placement(seed: int, moved: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(base_T_tracker, platform_T_target) (4, 4; mm): a tracker ~1.5 m from the base, turned a few degrees."""
+    rng = np.random.default_rng(seed + (777 if moved else 0))
+    X = pose_matrix(np.r_[1200.0, -800.0 + (300.0 if moved else 0.0), 500.0, np.deg2rad(rng.uniform(-3, 3, 3))])
+    Y = pose_matrix(np.r_[0.0, 0.0, -100.0, np.deg2rad([0.2, -0.1, 0.3])])
+    return X, Y
+
+
+def tracker_view(session: Session, seed: int, moved: bool = False) -> Session:
+    """The session's poses as the tracker of :func:`tracker_placement` sees them (noise and all, mapped)."""
+    X, Y = tracker_placement(seed, moved)
+    return replace(session, poses=matrix_pose(invert(X) @ pose_matrix(session.poses) @ Y), frame="tracker")
+
+
+def drift_pair(preset: str, seed: int, frame_a: str, frame_b: str, slip_mm: float, leg: int = 1):
+    """Two calibrations of one machine (the second after a ``slip_mm`` slip of ``leg``), in the given frames."""
+    out = []
+    for k, frame in enumerate((frame_a, frame_b)):
+        slip = (leg, slip_mm) if k == 1 and slip_mm else None
+        out.append(calibrate(simulated_session(preset, 2 * seed + k, machine_seed=seed, slip=slip, frame=frame)))
+    return tuple(out)
+
+
+def _fit_for_use(result, trial: Trial) -> bool:
+    """Realised mean command error within a factor 2 of what the covariance predicts, and <= 0.5x the nominal's."""
+    realised = commanded_pose_errors(result.model, trial.truth, trial.held_out)[0].mean()
+    nominal = commanded_pose_errors(result.nominal, trial.truth, trial.held_out)[0].mean()
+    predicted = result.predicted_command_errors(n_poses=100, n_draws=300)
+    if predicted is None:
+        return False
+    claim = predicted[1].mean()
+    return bool(0.5 * claim <= realised <= 2 * claim and realised <= 0.5 * nominal)
+
+
+USABLE_SCENARIOS = {
+    "good, declared x1": {},
+    "good, declared x0.2": {"declared_factor": 0.2},
+    "good, declared x5": {"declared_factor": 5.0},
+    "good, declared x0.2 kept": {"declared_factor": 0.2, "estimate_noise": False},
+    "good, declared x5 kept": {"declared_factor": 5.0, "estimate_noise": False},
+    "no noise at all": {"noise_free": True},
+    "angles in radians": {"mistake": "radians"},
+    "positions in metres": {"mistake": "metres"},
+    "poses computed from the commands": {"mistake": "computed"},
+    "40 % corrupted": {"impulses": 0.4},
+}
+
+
+def _usable_case(preset: str, seed: int, spec: dict) -> dict:
+    factor = spec.get("declared_factor", 1.0)
+    declared = Noise(MID.position_mm * factor, MID.orientation_deg * factor)
+    sigmas = (0.0, 0.0) if spec.get("noise_free") else None
+    trial = simulated_trial(preset, seed, true_sigmas=sigmas, declared=declared, impulses=spec.get("impulses", 0.05))
+    session = trial.session
+    mistake = spec.get("mistake")
+    if mistake == "radians":
+        session = replace(session, poses=session.poses * np.r_[1, 1, 1, np.pi / 180 * np.ones(3)])
+    elif mistake == "metres":
+        session = replace(session, poses=session.poses * np.r_[1e-3, 1e-3, 1e-3, 1, 1, 1])
+    elif mistake == "computed":
+        session = replace(session, leg_lengths=leg_lengths(session.geometry, session.poses))
+    try:
+        result = calibrate(session, CalibrationOptions(estimate_noise=spec.get("estimate_noise", True)))
+    except InputError:
+        return {"usable": False, "fit": False, "refused": True}
+    fit = mistake is None and _fit_for_use(result, trial)
+    return {"usable": result.usable, "fit": fit, "refused": False}
+
+
+def _converged_case(preset: str, seed: int, spec: dict) -> dict:
+    trial = simulated_trial(preset, seed, impulses=0.0)
+    reference = calibrate(trial.session, CalibrationOptions(method="least-squares", max_iterations=1000))
+    r = calibrate(trial.session, CalibrationOptions(method="least-squares", **spec))
+    d = r.theta - reference.theta
+    distance = float(np.sqrt(d @ np.linalg.lstsq(reference.covariance, d, rcond=1e-12)[0]))
+    return {"said": r.converged, "truth": bool(distance < 0.01), "distance_sigma": distance}
+
+
+CONVERGED_SCENARIOS = {
+    "default options": {},
+    "LM limited to 1 iteration": {"max_iterations": 1},
+    "LM limited to 2 iterations": {"max_iterations": 2},
+}
+
+
+def _drift_case(preset: str, seed: int, spec: dict) -> dict:
+    leg = 1 + seed % 6
+    a, b = drift_pair(preset, seed, spec["frames"][0], spec["frames"][1], spec.get("slip", 0.0), leg)
+    d = compare(a, b)
+    named = d.attribution["leg"] == leg and d.attribution["explains"]
+    return {"said": d.changed, "truth": spec.get("slip", 0.0) > 0, "named": bool(named), "p": d.p_value}
+
+
+DRIFT_SCENARIOS = {
+    "unchanged, base -> base": {"frames": ("base", "base")},
+    "unchanged, base -> tracker": {"frames": ("base", "tracker")},
+    "unchanged, tracker -> base": {"frames": ("tracker", "base")},
+    "slip 0.05 mm, base -> base": {"frames": ("base", "base"), "slip": 0.05},
+    "slip 0.1 mm, base -> base": {"frames": ("base", "base"), "slip": 0.1},
+    "slip 0.2 mm, base -> base": {"frames": ("base", "base"), "slip": 0.2},
+    "slip 0.1 mm, base -> tracker": {"frames": ("base", "tracker"), "slip": 0.1},
+}
+
+
+def _outlier_case(preset: str, seed: int, spec: dict) -> dict:
+    trial = simulated_trial(preset, seed, impulse_sigmas=5.0)
+    r = calibrate(trial.session)
+    spoiled = trial.impulses.any(axis=1)
+    flagged = r.outliers
+    return {
+        "clean": int((~spoiled).sum()),
+        "false": int((flagged & ~spoiled).sum()),
+        "spoiled": int(spoiled.sum()),
+        "missed": int((~flagged & spoiled).sum()),
+    }
+
+
+def _task(task: tuple) -> tuple:
+    kind, preset, name, seed = task
+    case = {"usable": _usable_case, "converged": _converged_case, "changed": _drift_case, "outlier": _outlier_case}
+    specs = {
+        "usable": USABLE_SCENARIOS,
+        "converged": CONVERGED_SCENARIOS,
+        "changed": DRIFT_SCENARIOS,
+        "outlier": {"5-sigma impulses on 5 %": {}},
+    }
+    return task, case[kind](preset, seed, specs[kind][name])
+
+
+def run(trials: int, workers: int | None = None) -> dict:
+    """Every scenario x preset x seed (process pool); the rates per scenario."""
+    tasks = []
+    for kind, specs in (
+        ("usable", USABLE_SCENARIOS),
+        ("converged", CONVERGED_SCENARIOS),
+        ("changed", DRIFT_SCENARIOS),
+        ("outlier", {"5-sigma impulses on 5 %": {}}),
+    ):
+        tasks += [(kind, preset, name, 500 + k) for preset in PRESET_NAMES for name in specs for k in range(trials)]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        done = list(pool.map(_task, tasks, chunksize=4))
+    cells: dict = {}
+    for (kind, preset, name, _), out in done:
+        cells.setdefault(kind, {}).setdefault(preset, {}).setdefault(name, []).append(out)
+    from benchmarks.verdicts_summary import term_rates
+
+    return {"machine": machine(), "trials": trials, "cells": cells, "terms": term_rates(max(2, trials // 4))}
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run, print, and write JSON / the Markdown section when asked."""
+    from benchmarks.verdicts_summary import markdown
+
+    r = run(trials=3 if args.quick else args.trials, workers=args.workers)
+    return emit(args, "verdicts", r, markdown(r))

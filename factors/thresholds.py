@@ -1,0 +1,100 @@
+"""Every threshold behind a verdict the estimator prints, named once (docs/estimator.md, "Verdicts").
+
+A verdict (converged, usable, changed, supported, outlier) is a classifier; its
+false-alarm and miss rates are measured by ``subcal bench verdicts``
+(BENCHMARKS.md, "verdicts"). Values that a user may reasonably change are
+options (:class:`factors.options.CalibrationOptions`), with the defaults here;
+the rest are fixed here with the reason for their value. Units: whitened
+residuals are dimensionless (unit variance on clean data); ratios are of 1-sigma
+values unless said otherwise.
+"""
+
+from __future__ import annotations
+
+# --- robust weights (factors.robust) ----------------------------------------------------------------------------
+# Huber's textbook 95 %-efficiency constant, per whitened component.
+HUBER_K = 1.345
+# Tukey's biweight only decides which components to reject (beyond c); 3.5 costs a clean component a
+# rejection probability of 4.7e-4 and catches impulses of 5 sigma (measured in factors.robust's docstring).
+TUKEY_C = 3.5
+# 6-D Huber acts on the whitened norm, chi(6)-distributed on clean data (mean 2.35): a 1-D threshold would
+# down-weight most clean samples. sqrt(scipy.stats.chi2.ppf(0.95, 6)), a literal so that the CLI does not
+# import scipy.stats (tested).
+HUBER_6D_K = 3.54846265920102
+# A sample whose whitened 6-D norm exceeds sqrt(chi2.ppf(0.999, 6)) is flagged as an outlier (tested).
+OUTLIER_NORM_6D = 4.738960274662083
+# Times the kept set is decided again after a solve moved components across the Tukey threshold.
+MAX_RESELECTIONS = 5
+# Tukey, kept set and variance-component rounds while learning the noise.
+MAX_NOISE_ROUNDS = 8
+
+# --- the Gauss-Newton / IRLS kernel (factors.gauss_newton) ------------------------------------------------------
+# A step below this (mm, rad, dimensionless) ends a solve as converged.
+STEP_TOL = 1e-6
+# The estimate is called converged when the Gauss-Newton step still left at it is below this many posterior
+# standard deviations (sqrt(g^T H^-1 g)): nothing a user could see in any derived figure.
+OPTIMALITY_SIGMA = 1e-3
+# A step that raises the cost by more than this share of it is refused (rounding stays below it).
+COST_INCREASE_TOL = 1e-10
+
+# --- noise learned from the data (factors.noise) ----------------------------------------------------------------
+MAD_TO_SIGMA = 1.4826  # sigma of Gaussian data per median absolute deviation
+# A group needs this much redundancy (tr(R C_g), about the number of redundant components) to learn its sigma;
+# below it the declared sigma is used unchecked, and the result says so.
+MIN_REDUNDANCY = 10.0
+# Estimated and declared sigma differing by more than this share: a warning.
+NOISE_DIFFERENCE_WARNING = 0.3
+# Scales that move by less than this share per round are settled.
+NOISE_SETTLED = 1e-3
+# The learned sigma stays within this range of the declared one (beyond it the data say nothing sane about the
+# noise: noise-free, degenerate or absurd input); hitting the limit is a warning.
+NOISE_RATIO_RANGE = (1e-2, 1e2)
+
+# --- the quality gate (factors.quality) -------------------------------------------------------------------------
+# Noise estimated above this many times the declared: data worse than the model claims (a reason). Below the
+# lower value the data are better than declared: a warning, the learned noise is used.
+PLAUSIBLE_NOISE_RATIO = (0.1, 10.0)
+# With the declared noise kept (estimate_noise false), residuals outside this range of the declared noise
+# (sqrt of the variance factor) mean the declared noise does not fit the data (a reason): the covariance, the
+# outlier threshold and the weight of the priors would all be wrong by that factor.
+DECLARED_NOISE_FIT = (1.0 / 3.0, 3.0)
+# Rejected share of pose components above which a warning is given (the gate's limit is an option,
+# ``max_rejected_share``, default below).
+REJECTED_WARNING_SHARE = 0.25
+MAX_REJECTED_SHARE = 0.2
+# Fewer redundant observations (kept components minus free unknowns) than this: outliers cannot be detected,
+# the noise cannot be learned and the fit's residuals cannot check the accuracy (a warning).
+MIN_REDUNDANT_OBSERVATIONS = 10
+# Poses the nominal model fits to within this (mm, every leg of most samples) were computed from the commands,
+# not measured: a real instrument's noise is orders of magnitude above it.
+COMPUTED_POSE_MM = 1e-6
+COMPUTED_SHARE = 0.5
+
+# --- input checks (factors.checks) ------------------------------------------------------------------------------
+# A measured pose may lie outside the declared workspace by noise and parameter errors; beyond this share of
+# the half range (plus a floor) it was not commanded there.
+WORKSPACE_MARGIN = 0.1
+# Poses read in another unit (radians, metres) must fit the nominal at least 1 / UNIT_RATIO times better to be
+# called a unit mistake: refused before the solve, named as the likely cause by the gate.
+UNIT_RATIO = 0.2
+# The unit check runs when the nominal misfits by more than this many leg-noise sigmas.
+UNIT_CHECK_SIGMA = 10.0
+
+# --- identifiability (factors.identifiability) ------------------------------------------------------------------
+RANK_TOL = 1e-8  # relative singular value below which a combination is unidentifiable
+WEAK_TOL = 1e-4  # ... below which it is identifiable but hardly (a warning)
+CORRELATION_WARNING = 0.9
+
+# --- condition terms (factors.conditions_fit) -------------------------------------------------------------------
+TERM_TEST_LEVEL = 0.01  # default p-value below which a term is supported (option term_test_level)
+COLLINEAR_R2 = 0.9  # warn above this share of temperature explained by elevation
+MIN_ELEVATION_SPAN_DEG = 10.0  # below it gravity is weakly determined: warned
+
+# --- drift (factors.drift) --------------------------------------------------------------------------------------
+FAMILY_ALPHA = 0.05  # single parameters (Bonferroni) and a single leg's change are tested at this level
+# The joint test of the commands: "significant" below this p-value. Not 5 %: the robust pipeline's covariance
+# (noise learned from ~130 redundant components per group) is ~5 % optimistic in variance, which made a 5 % test
+# call an unchanged machine changed in 8-9 % of 100 paper-preset pairs (2-3 % at 1 %; BENCHMARKS.md "verdicts").
+DRIFT_ALPHA = 0.01
+REST_ALPHA = 0.01  # what a single leg's change leaves must be consistent with no change at this level
+RELATIVE_RANK_TOL = 1e-10  # directions of the difference's covariance kept in the test
