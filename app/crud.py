@@ -10,7 +10,7 @@ from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from app.db.models import Actuator, CalibrationJob, MeasurementSession
 
@@ -74,10 +74,11 @@ def get_session(db: Session, session_id: int) -> MeasurementSession | None:
 
 
 def list_sessions(db: Session, actuator_id: int) -> list[MeasurementSession]:
-    """An actuator's sessions, newest first."""
+    """An actuator's sessions, newest first (bodies not loaded: the raw upload and the document are deferred)."""
     return list(
         db.scalars(
             select(MeasurementSession)
+            .options(defer(MeasurementSession.raw), defer(MeasurementSession.document))
             .where(MeasurementSession.actuator_id == actuator_id)
             .order_by(MeasurementSession.id.desc())
         )
@@ -90,31 +91,37 @@ def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:
 
 
 def list_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob]:
-    """An actuator's calibrations, newest first."""
+    """An actuator's calibrations, newest first (result bodies deferred: read ``summary``)."""
     return list(
         db.scalars(
-            select(CalibrationJob).where(CalibrationJob.actuator_id == actuator_id).order_by(CalibrationJob.id.desc())
+            select(CalibrationJob)
+            .options(defer(CalibrationJob.result))
+            .where(CalibrationJob.actuator_id == actuator_id)
+            .order_by(CalibrationJob.id.desc())
         )
     )
 
 
 def succeeded_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob]:
-    """An actuator's succeeded calibrations, newest first."""
+    """An actuator's succeeded calibrations, newest first (result bodies deferred)."""
     return list(
         db.scalars(
             select(CalibrationJob)
+            .options(defer(CalibrationJob.result))
             .where(CalibrationJob.actuator_id == actuator_id, CalibrationJob.status == "succeeded")
             .order_by(CalibrationJob.id.desc())
         )
     )
 
 
-def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | None:
-    """The newest succeeded calibration of the same actuator before ``job`` from another session, or None.
+def earlier_summaries(db: Session, job: CalibrationJob) -> list[CalibrationJob]:
+    """Succeeded calibrations of ``job``'s actuator before it, of other sessions, newest first (no bodies)."""
+    return list(db.scalars(_earlier_of_other_sessions(job).options(defer(CalibrationJob.result))))
 
-    Another session: a re-run of the same measurements with other options is not a drift baseline.
-    """
-    return db.scalar(
+
+def _earlier_of_other_sessions(job: CalibrationJob):
+    """The query of the succeeded calibrations of ``job``'s actuator before it, of other sessions, newest first."""
+    return (
         select(CalibrationJob)
         .where(
             CalibrationJob.actuator_id == job.actuator_id,
@@ -123,19 +130,25 @@ def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | Non
             CalibrationJob.session_id != job.session_id,
         )
         .order_by(CalibrationJob.id.desc())
-        .limit(1)
     )
 
 
-def result_summary(job: CalibrationJob) -> tuple[bool | None, float | None]:
-    """(converged, mean validation position error in mm) of a job's stored result, without parsing all of it."""
-    result = job.result or {}
-    validation = result.get("validation") or {}
-    return result.get("converged"), (validation.get("position_mm") or {}).get("mean")
+def load_result(db: Session, job_id: int) -> dict[str, Any] | None:
+    """One calibration's result body."""
+    return db.scalar(select(CalibrationJob.result).where(CalibrationJob.id == job_id))
 
 
-def store_result(db: Session, job: CalibrationJob, result: dict[str, Any]) -> CalibrationJob:
-    """Replace a job's stored result (a validation added to it), committed."""
+def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | None:
+    """The newest succeeded calibration of the same actuator before ``job`` from another session, or None.
+
+    Another session: a re-run of the same measurements with other options is not a drift baseline.
+    """
+    return db.scalar(_earlier_of_other_sessions(job).limit(1))
+
+
+def store_result(db: Session, job: CalibrationJob, result: dict[str, Any], summary: dict[str, Any]) -> CalibrationJob:
+    """Replace a job's stored result and summary (a validation added to it), committed; the drift is kept."""
     job.result = result
+    job.summary = {**summary, "drift": (job.summary or {}).get("drift")}
     db.commit()
     return job

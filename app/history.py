@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import html
-import math
 from dataclasses import dataclass
 
 from app.db.models import CalibrationJob
-from kinematics.errors import InputError
-
-# Drift per row costs one comparison (~40 ms); older rows show "-" so the page stays fast.
-MAX_DRIFT_ROWS = 12
 
 
 @dataclass(frozen=True)
@@ -36,52 +31,22 @@ class HistoryPoint:
     drift_note: str = ""
 
 
-def _accuracy(result) -> tuple[float | None, bool]:
-    validation = result.validation
-    if validation is not None and validation.model is not None and not validation.in_sample:
-        return validation.model.position_mean_mm, True
-    rms = result.clean_leg_rms_mm()
-    return (None if math.isnan(rms) else rms), False
-
-
 def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
-    """Accuracy and drift of each calibration in ``jobs`` (newest first, as listed), keyed by job id."""
-    from factors.result import CalibrationResult
-
-    results: dict[int, CalibrationResult | None] = {}
+    """Accuracy and drift of each calibration in ``jobs``, keyed by job id, from their stored summaries
+    (:mod:`app.summary`; :func:`app.crud.ensure_summaries` fills those of older rows): no result is parsed."""
     points: dict[int, HistoryPoint] = {}
     for job in jobs:
-        try:
-            results[job.id] = CalibrationResult.from_dict(job.result) if job.result else None
-        except InputError as exc:  # a stored document this version cannot read: the row says so
-            points[job.id] = HistoryPoint(job.id, None, False, drift_note=f"result unreadable: {exc}")
-    succeeded = [j for j in jobs if j.status == "succeeded" and results.get(j.id) is not None]
-    for k, job in enumerate(jobs):
-        if job.id in points:
+        s = job.summary or {}
+        if "unreadable" in s:  # a stored document this version cannot read: the row says so
+            points[job.id] = HistoryPoint(job.id, None, False, drift_note=f"result unreadable: {s['unreadable']}")
             continue
-        result = results[job.id]
-        accuracy, validated = _accuracy(result) if result is not None else (None, False)
-        point = HistoryPoint(job.id, accuracy, validated)
-        if job in succeeded and k < MAX_DRIFT_ROWS:
-            point = _with_drift(point, job, result, succeeded, results)
-        points[job.id] = point
+        validated = s.get("validation_position_mm") is not None and not s.get("in_sample")
+        accuracy = s.get("validation_position_mm") if validated else s.get("clean_leg_rms_mm")
+        drift = s.get("drift") or {}
+        points[job.id] = HistoryPoint(
+            job.id, accuracy, validated, drift.get("position_mm"), drift.get("changed"), drift.get("note", "")
+        )
     return points
-
-
-def _with_drift(point: HistoryPoint, job, result, succeeded, results) -> HistoryPoint:
-    """The point with its drift against the previous comparable calibration of another session, if any."""
-    from factors.drift import comparable, compare
-
-    earlier = [p for p in succeeded if p.id < job.id and p.session_id != job.session_id]
-    previous = next((p for p in earlier if comparable(results[p.id], result) is None), None)
-    if previous is None:
-        note = "no earlier comparable calibration" if earlier else ""
-        if earlier:
-            note += f" ({comparable(results[earlier[0].id], result)})"
-        return HistoryPoint(job.id, point.accuracy_mm, point.validated, drift_note=note)
-    drift = compare(results[previous.id], result)
-    change = drift.command_change["position_mm"]["mean"]
-    return HistoryPoint(job.id, point.accuracy_mm, point.validated, change, drift.changed)
 
 
 def drift_text(point: HistoryPoint | None) -> str:
@@ -89,7 +54,7 @@ def drift_text(point: HistoryPoint | None) -> str:
     if point is None or (point.drift_mm is None and not point.drift_note):
         return "-"
     if point.drift_note:
-        return f"not comparable: {point.drift_note}"
+        return point.drift_note
     return f"{'changed' if point.drift_changed else 'no change'}, command moves {point.drift_mm:.4g} mm"
 
 

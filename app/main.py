@@ -15,7 +15,7 @@ from app.api.routes import health, ui
 from app.core.config import Settings, get_settings
 from app.core.logging import configure_logging
 from app.core.metrics import Metrics
-from app.core.middleware import BodyLimitMiddleware, ObserveMiddleware
+from app.core.middleware import AuthMiddleware, BodyLimitMiddleware, ObserveMiddleware
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
@@ -54,6 +54,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api_router)
     app.include_router(ui.router)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(AuthMiddleware, token_of=_served_token)  # before any body is read
     app.add_middleware(ObserveMiddleware, metrics=app.state.metrics)  # outermost: sees every answer
     if settings.cors_origins:
         app.add_middleware(
@@ -65,6 +66,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_openapi(app)
     install_docs(app)
     return app
+
+
+def _served_token(app: FastAPI | None) -> str | None:
+    """The token the app checks: the ``get_token`` dependency (tests override it), or None before start-up."""
+    from app.api.deps import get_token
+
+    if app is None:
+        return None
+    override = app.dependency_overrides.get(get_token)
+    if override is not None:
+        return override()
+    return getattr(app.state, "api_token", None)
 
 
 def secure_data_dir(settings: Settings) -> None:

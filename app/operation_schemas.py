@@ -126,6 +126,8 @@ class ReregistrationPublic(BaseModel):
     leg_rms_after_mm: float
     rejected_components: int
     estimated_target: bool
+    converged: bool = Field(description="the re-registration's final solve stopped by its tolerance")
+    warnings: list[str] = Field(default_factory=list, description="non-convergence, an unavailable covariance")
     validation: ValidationPublic = Field(description="measured-basis validation of the session through it")
 
 

@@ -11,11 +11,12 @@ that library, CLI and HTTP give the same messages. Calibration options are
 from __future__ import annotations
 
 import json
+import unicodedata
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
-from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator
 
 from app.result_schemas import GeometryPublic, ResultPublic
 from factors.options import CalibrationOptions, PriorSigmas
@@ -100,6 +101,19 @@ class ActuatorCreate(Strict):
 
     name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
     geometry: GeometryIn = Field(examples=["paper"])
+
+    @field_validator("name")
+    @classmethod
+    def _readable_name(cls, name: str) -> str:
+        # a name is shown on pages and reports: blank names and direction overrides (which make text read
+        # other than it is stored) are refused
+        if not name.strip():
+            raise ValueError("must not be blank")
+        bad = [c for c in name if unicodedata.category(c) in ("Cc", "Cf")]
+        if bad:
+            raise ValueError(f"must not hold control or formatting characters (found {', '.join(map(ascii, bad))})")
+        return name.strip()
+
     priors: PriorSigmas | None = Field(
         None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
     )

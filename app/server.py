@@ -12,13 +12,27 @@ def serve(host: str, port: int) -> int:
     """Run the REST service with uvicorn (blocks). Returns the exit code."""
     import uvicorn
 
+    from app.core.config import get_settings
+    from app.core.connections import KEEP_ALIVE_S, HeaderDeadlineProtocol
     from app.main import create_app
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.umask(0o077)  # the database, its journal and the token are the owner's only
     app = create_app()
+    settings = get_settings()
+    HeaderDeadlineProtocol.header_timeout_s = settings.header_timeout_s
     logging.getLogger("subcal").info("listening on http://%s:%d (API documentation at /docs)", host, port)
-    uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
+    uvicorn.run(
+        app,
+        host=host,
+        port=port,
+        log_level="warning",
+        access_log=False,
+        http=HeaderDeadlineProtocol,  # request headers within 10 s (an idle or trickling client is closed)
+        timeout_keep_alive=KEEP_ALIVE_S,
+        limit_concurrency=settings.max_connections,
+        h11_max_incomplete_event_size=64 * 1024,  # request line and headers at most 64 KiB
+    )
     return 0
 
 

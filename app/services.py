@@ -58,9 +58,10 @@ def inverse_kinematics(
         InputError: naming the pose (``poses[k]``), the leg or axis, and the limit.
     """
     from kinematics.inverse import leg_lengths_at
-    from kinematics.limits import check_command
+    from kinematics.limits import check_command, check_physical_poses
 
     poses = poses_deg_to_rad(poses_deg)
+    check_physical_poses(model, poses, field)  # whatever the override: before anything is computed
     with np.errstate(all="ignore"):
         lengths = leg_lengths_at(model, poses, terms, conditions)
     check_command(model, poses, lengths, field, allow_outside_limits)
@@ -89,11 +90,11 @@ def forward_kinematics(
         InputError: naming the row, the leg or axis, and the limit.
     """
     from kinematics.forward import forward_kinematics as fk
-    from kinematics.limits import check_command
+    from kinematics.limits import check_command, check_leg_values, check_stroke
 
-    if np.any(lengths_mm <= 0):
-        k = int(np.argmax(np.any(lengths_mm <= 0, axis=1)))
-        raise InputError(f"{field}[{k}]", "leg lengths must be positive (mm)")
+    check_leg_values(lengths_mm, field)  # whatever the override, before anything is computed
+    if not allow_outside_limits:
+        check_stroke(model, lengths_mm, field)  # the legs first: the poses' check needs the FK
     static = lengths_mm
     if terms is not None:
         static = terms.static_from_commands(model, lengths_mm, terms.broadcast(conditions, len(lengths_mm)))

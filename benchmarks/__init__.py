@@ -26,6 +26,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.conditions_bench import main
         elif args.which == "verdicts":
             from benchmarks.verdicts import main
+        elif args.which == "hardening":
+            from benchmarks.hardening import main
         else:
             from benchmarks.paper import main
         return main(args)

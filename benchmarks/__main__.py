@@ -7,7 +7,18 @@ import sys
 
 from benchmarks import run_bench
 
-WHICH = ("kinematics", "speed", "paper", "service", "memory", "design", "realrig", "conditions", "verdicts")
+WHICH = (
+    "kinematics",
+    "speed",
+    "paper",
+    "service",
+    "memory",
+    "design",
+    "realrig",
+    "conditions",
+    "verdicts",
+    "hardening",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--scheduler", help="Dask distributed scheduler address (bench paper)")
     p.add_argument("--quick", action="store_true", help="one cell, for tests")
+    p.add_argument("--server-tree", help="bench hardening: run the server from this checkout (before/after)")
     return p
 
 

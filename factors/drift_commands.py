@@ -31,6 +31,7 @@ from factors.result import CalibrationResult
 from factors.thresholds import RELATIVE_RANK_TOL
 from kinematics.conditions import condition_features
 from kinematics.jacobians import dl_dq
+from kinematics.leg_noise import invert_jacobians
 from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.simulate import workspace_poses
@@ -108,7 +109,7 @@ class CommandSpace:
             conditions = np.random.default_rng(1).uniform(low, high, (n_poses, 2))
             features = condition_features(conditions, result_a.conditions.reference)
         J = command_jacobian(result_a, poses, features)
-        inverse = np.linalg.inv(dl_dq(result_a.model, poses))
+        inverse = invert_jacobians(dl_dq(result_a.model, poses), "workspace poses")
         return cls(J, inverse, gauge_directions(result_a) if gauge else None)
 
     def _whitening(self, S: np.ndarray) -> np.ndarray:

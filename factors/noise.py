@@ -30,6 +30,7 @@ import numpy as np
 
 from factors.problem import CalibrationProblem, State
 from factors.thresholds import MAD_TO_SIGMA, MIN_REDUNDANCY, NOISE_DIFFERENCE_WARNING, NOISE_RATIO_RANGE, NOISE_SETTLED
+from kinematics.errors import InputError
 from kinematics.parameters import N_LEGS
 from kinematics.session import Noise
 
@@ -110,7 +111,7 @@ class NoiseEstimate:
         """Read a ``noise`` block."""
         return cls(
             declared=Noise.from_dict(doc["declared"]),
-            estimated=Noise.from_dict(doc["estimated"]),
+            estimated=Noise.estimate(**{k: float(v) for k, v in doc["estimated"].items()}),
             learned=bool(doc.get("learned")),
             redundancy={k: float(v) for k, v in (doc.get("redundancy") or {}).items()},
             fixed=tuple(doc.get("fixed") or ()),
@@ -134,10 +135,10 @@ def _scaled(noise: Noise, factors: dict[str, float], declared: Noise | None = No
             a, b = current[g]
             if a > 0 and b > 0:
                 factors[g] = float(np.clip(f * b / a, *NOISE_RATIO_RANGE)) * a / b
-    return Noise(
-        position_mm=noise.position_mm * factors.get("position", 1.0),
-        orientation_deg=noise.orientation_deg * factors.get("orientation", 1.0),
-        leg_length_mm=noise.leg_length_mm * factors.get("leg_length", 1.0),
+    return Noise.estimate(
+        noise.position_mm * factors.get("position", 1.0),
+        noise.orientation_deg * factors.get("orientation", 1.0),
+        noise.leg_length_mm * factors.get("leg_length", 1.0),
     )
 
 
@@ -208,7 +209,12 @@ def variance_components(
     groups = active_groups(problem.noise)
     kept = (weights > 0).astype(float)
     H, _, ev = problem.information(state, kept)
-    N_inv = np.linalg.inv(H)
+    try:
+        N_inv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        raise InputError(
+            "samples", "the kept samples and the priors do not determine the parameters: the noise cannot be learned"
+        ) from None
     M = kept[:, :, None] * problem.W
     hat = _hat_blocks(ev, M, N_inv)
     e = problem.whiten(ev.r) * kept
@@ -251,8 +257,8 @@ def fixed_groups(noise: Noise, redundancy: dict[str, float]) -> tuple[str, ...]:
 
 def restore(current: Noise, declared: Noise, groups: tuple[str, ...]) -> Noise:
     """``current`` with the sigmas of ``groups`` set back to the declared ones."""
-    return Noise(
-        position_mm=declared.position_mm if "position" in groups else current.position_mm,
-        orientation_deg=declared.orientation_deg if "orientation" in groups else current.orientation_deg,
-        leg_length_mm=declared.leg_length_mm if "leg_length" in groups else current.leg_length_mm,
+    return Noise.estimate(
+        declared.position_mm if "position" in groups else current.position_mm,
+        declared.orientation_deg if "orientation" in groups else current.orientation_deg,
+        declared.leg_length_mm if "leg_length" in groups else current.leg_length_mm,
     )

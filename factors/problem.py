@@ -24,7 +24,7 @@ import numpy as np
 from factors.normal_equations import normal_equations
 from kinematics.conditions import condition_features
 from kinematics.errors import InputError
-from kinematics.leg_noise import whitening_from_jacobians
+from kinematics.leg_noise import invert_jacobians, whitening_from_jacobians
 from kinematics.leg_residual import leg_residual_and_jacobian
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.session import Noise, Session
@@ -195,7 +195,7 @@ class CalibrationProblem:
         """Whiten with ``noise`` (sigmas at ``state``'s measurement Jacobian)."""
         J = self.measurement_jacobian(state)
         if getattr(self, "measurement_J", None) is not J:  # a new Jacobian: invert it once
-            self.measurement_J, self._J_inv = J, np.linalg.inv(J)
+            self.measurement_J, self._J_inv = J, invert_jacobians(J)
         self.noise = noise
         self.W = whitening_from_jacobians(J, noise, self._J_inv)
 

@@ -37,6 +37,25 @@ def parameter_names(n_params: int) -> tuple[str, ...]:
     return ParameterLayout.of_size(n_params).names
 
 
+# No Stewart platform is larger: a joint, a leg or a workspace beyond 100 m is a unit mistake or a typo, and
+# the kinematics of such numbers overflow (checked where the documents are parsed, quoting what was sent).
+PHYSICAL_SIZE_MM = 1e5
+
+
+def _physical(arr: np.ndarray, field_name: str, limit: float = PHYSICAL_SIZE_MM, unit: str = "mm") -> np.ndarray:
+    """``arr`` if every |value| is at most ``limit``; else InputError naming the field and quoting the value."""
+    big = np.abs(arr) > limit
+    if np.any(big):
+        where = np.argwhere(big)[0] if arr.ndim else ()
+        index = "".join(f"[{int(i)}]" for i in where)
+        raise InputError(
+            f"{field_name}{index}",
+            f"{float(arr[tuple(where)]):.6g} {unit} is beyond the {limit:g} {unit} of any actuator of this kind "
+            "(mm and deg expected)",
+        )
+    return arr
+
+
 def _as_array(value: Any, shape: tuple[int, ...], field_name: str, unit: str) -> np.ndarray:
     """Convert ``value`` to a finite float array of ``shape`` or raise InputError."""
     try:
@@ -76,7 +95,9 @@ class Workspace:
         """Parse ``{"position_mm": [3], "orientation_deg": [3]}`` (positive half ranges about home)."""
         if not isinstance(doc, dict) or set(doc) != {"position_mm", "orientation_deg"}:
             raise InputError(field_name, "expected {position_mm: [3] mm, orientation_deg: [3] deg} half ranges")
-        mm = _as_array(doc["position_mm"], (3,), f"{field_name}.position_mm", "mm")
+        mm = _physical(
+            _as_array(doc["position_mm"], (3,), f"{field_name}.position_mm", "mm"), f"{field_name}.position_mm"
+        )
         deg = _as_array(doc["orientation_deg"], (3,), f"{field_name}.orientation_deg", "deg")
         if np.any(mm <= 0) or np.any(deg <= 0) or np.any(deg > 90):
             raise InputError(field_name, "half ranges must be positive (mm) and in (0, 90] deg")
@@ -100,7 +121,7 @@ def _stroke(value: Any) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape == (2,):
         arr = np.tile(arr, (N_LEGS, 1))
-    arr = _as_array(arr, (N_LEGS, 2), "stroke_mm", "mm")
+    arr = _physical(_as_array(arr, (N_LEGS, 2), "stroke_mm", "mm"), "stroke_mm")
     if np.any(arr[:, 0] <= 0) or np.any(arr[:, 1] <= arr[:, 0]):
         raise InputError("stroke_mm", "each leg's [min, max] must satisfy 0 < min < max (mm)")
     return arr
@@ -130,18 +151,9 @@ class Geometry:
     workspace: Workspace | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self,
-            "platform_joints",
-            _as_array(self.platform_joints, (N_LEGS, 3), "platform_joints", "mm"),
-        )
-        object.__setattr__(self, "base_joints", _as_array(self.base_joints, (N_LEGS, 3), "base_joints", "mm"))
-        object.__setattr__(
-            self,
-            "length_offsets",
-            _as_array(self.length_offsets, (N_LEGS,), "length_offsets", "mm"),
-        )
-        h = _as_array(self.home_height, (), "home_height", "mm")
+        for name, shape in (("platform_joints", (N_LEGS, 3)), ("base_joints", (N_LEGS, 3)), ("length_offsets", (6,))):
+            object.__setattr__(self, name, _physical(_as_array(getattr(self, name), shape, name, "mm"), name))
+        h = _physical(_as_array(self.home_height, (), "home_height", "mm"), "home_height")
         object.__setattr__(self, "home_height", float(h))
         scales = _as_array(self.length_scales, (N_LEGS,), "length_scales", "mm/mm")
         if np.any(scales <= 0.5) or np.any(scales >= 2.0):

@@ -23,6 +23,29 @@ from kinematics.jacobians import dl_dq
 from kinematics.session import Noise
 
 
+def invert_jacobians(J: np.ndarray, field: str = "samples") -> np.ndarray:
+    """(N, 6, 6) inverses of per-sample leg Jacobians ``J``; a singular (or non-finite) one is an input error.
+
+    Raises:
+        InputError: naming ``field[k]``, the first sample whose legs do not determine its pose.
+    """
+    from kinematics.errors import InputError
+
+    with np.errstate(all="ignore"):
+        finite = np.all(np.isfinite(J), axis=(1, 2))
+        cond = np.full(len(J), np.inf)
+        cond[finite] = np.linalg.cond(J[finite])
+    bad = ~(cond < 1e12)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{field}[{k}]",
+            "at this pose the legs do not determine the platform (a singular leg Jacobian): the pose or the "
+            "geometry is not physical (mm and deg expected)",
+        )
+    return np.linalg.inv(J)
+
+
 def whitening_matrices(geometry: Geometry, poses: np.ndarray, noise: Noise) -> np.ndarray:
     """Per-sample whitening matrices of the leg residuals.
 
@@ -44,7 +67,7 @@ def whitening_from_jacobians(J: np.ndarray, noise: Noise, J_inv: np.ndarray | No
     whichever frame the pose was measured (the base frame, or the tracker's);
     ``J_inv`` its inverse when already known.
     """
-    J_inv = np.linalg.inv(J) if J_inv is None else J_inv
+    J_inv = invert_jacobians(J) if J_inv is None else J_inv
     sigma = noise.pose_sigmas
     if noise.leg_length_mm == 0.0:
         return J_inv / sigma[None, :, None]

@@ -18,7 +18,57 @@ from kinematics.geometry import Geometry
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 MAX_OFFSET_MM = 1000.0
+# Never computed, whatever the override: no hexapod pose is 100 m from home or turned by more than a
+# half turn, and no leg is 100 m long.
+PHYSICAL_OFFSET_MM = 1e5
+PHYSICAL_ANGLE_RAD = np.pi
+PHYSICAL_LEG_MM = 1e5
 log = logging.getLogger("subcal.limits")
+
+
+def check_physical_poses(model: Geometry, poses: np.ndarray, field: str) -> None:
+    """Refuse poses (N, 6; mm, rad) no actuator takes, whatever ``allow_outside_limits`` says.
+
+    Raises:
+        InputError: naming the row and axis, and quoting the value (mm, deg).
+    """
+    offset = np.abs(poses - model.home_pose)
+    bad = ~np.isfinite(poses) | (offset > np.r_[[PHYSICAL_OFFSET_MM] * 3, [PHYSICAL_ANGLE_RAD] * 3])
+    if bad.any():
+        k, a = (int(v) for v in np.argwhere(bad)[0])
+        value = poses[k, a] if a < 3 else np.rad2deg(poses[k, a])
+        unit, limit = ("mm from home", f"{PHYSICAL_OFFSET_MM:g} mm") if a < 3 else ("deg", "180 deg")
+        raise InputError(
+            f"{field}[{k}]",
+            f"{AXES[a]} is {value:.6g} {unit}: beyond {limit} no actuator goes (mm and deg expected; "
+            "allow_outside_limits does not apply)",
+        )
+
+
+def check_leg_values(lengths: np.ndarray, field: str) -> None:
+    """Refuse leg lengths (N, 6; mm) that are not positive, not finite, or beyond 100 m, whatever the override."""
+    bad = ~np.isfinite(lengths) | (lengths <= 0) | (lengths > PHYSICAL_LEG_MM)
+    if bad.any():
+        k, i = (int(v) for v in np.argwhere(bad)[0])
+        raise InputError(
+            f"{field}[{k}][{i}]",
+            f"leg {i + 1} is {lengths[k, i]:.6g} mm: leg lengths must be positive mm below {PHYSICAL_LEG_MM:g}",
+        )
+
+
+def check_stroke(model: Geometry, lengths: np.ndarray, field: str) -> None:
+    """Refuse leg lengths (N, 6; mm) outside the declared stroke, naming the row and the leg."""
+    if model.stroke_mm is None:
+        return
+    low, high = model.stroke_mm[:, 0], model.stroke_mm[:, 1]
+    outside = (lengths < low) | (lengths > high)
+    if outside.any():
+        k, i = (int(v) for v in np.argwhere(outside)[0])
+        raise InputError(
+            f"{field}[{k}]",
+            f"leg {i + 1} would be {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] "
+            "mm (allow_outside_limits overrides)",
+        )
 
 
 def check_command(
@@ -48,16 +98,7 @@ def check_command(
                 f"{AXES[a]} is {offset[k, a] * scale:+.3f} {unit} from home, outside the declared workspace "
                 f"+-{half[a] * scale:g} {unit} (allow_outside_limits overrides)",
             )
-    if model.stroke_mm is not None:
-        low, high = model.stroke_mm[:, 0], model.stroke_mm[:, 1]
-        outside = (lengths < low) | (lengths > high)
-        if outside.any():
-            k, i = (int(v) for v in np.argwhere(outside)[0])
-            raise InputError(
-                f"{field}[{k}]",
-                f"leg {i + 1} would be {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] "
-                "mm (allow_outside_limits overrides)",
-            )
+    check_stroke(model, lengths, field)
     if model.workspace is None and model.stroke_mm is None:
         far = np.flatnonzero(np.linalg.norm(offset[:, :3], axis=1) > MAX_OFFSET_MM)
         if far.size:

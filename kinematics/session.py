@@ -16,7 +16,12 @@ from kinematics.errors import InputError
 from kinematics.geometry import N_LEGS, Geometry
 from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
 
-MIN_SIGMA = 1e-9  # mm or deg
+# Declared noise below a nanometre (a micro-degree) is a typo or a unit mistake; learned ones may be lower.
+MIN_SIGMA = 1e-6  # mm or deg
+# A measured pose farther than this from the base frame's origin (mm), or an Euler angle beyond a full turn
+# (deg), is a unit mistake or a typo: refused where the session is parsed, quoting the value.
+PHYSICAL_POSE_MM = 1e5
+PHYSICAL_ANGLE_DEG = 360.0
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,18 @@ class Noise:
                 "noise.leg_length_mm",
                 f"must be 0 or a 1-sigma value in [{MIN_SIGMA:g}, 1000] mm, got {self.leg_length_mm}",
             )
+
+    @classmethod
+    def estimate(cls, position_mm: float, orientation_deg: float, leg_length_mm: float = 0.0) -> Noise:
+        """A noise learned from the data: positive finite sigmas, without the declared-input ranges (a learned
+        sigma may be a hundredth of a declared one at ``MIN_SIGMA``)."""
+        values = (float(position_mm), float(orientation_deg), float(leg_length_mm))
+        if not (all(np.isfinite(values)) and values[0] > 0 and values[1] > 0 and values[2] >= 0):
+            raise ValueError(f"learned noise must be positive and finite, got {values}")
+        out = object.__new__(cls)
+        for name, value in zip(("position_mm", "orientation_deg", "leg_length_mm"), values, strict=True):
+            object.__setattr__(out, name, value)
+        return out
 
     @property
     def pose_sigmas(self) -> np.ndarray:
@@ -344,7 +361,27 @@ class Session:
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):
             raise InputError("metadata", "expected a JSON object")
+        _check_physical(legs, poses)
         return cls(geometry, noise, legs, poses, metadata, frame, _session_conditions(doc, conditions))
+
+
+def _check_physical(legs: np.ndarray, poses: np.ndarray) -> None:
+    """Refuse legs beyond 100 m and poses beyond ``PHYSICAL_POSE_MM`` / ``PHYSICAL_ANGLE_DEG``, naming the sample."""
+    bad_legs = legs > PHYSICAL_POSE_MM
+    if bad_legs.any():
+        k, i = (int(v) for v in np.argwhere(bad_legs)[0])
+        raise InputError(f"samples[{k}].leg_lengths[{i}]", f"{legs[k, i]:.6g} mm is no leg length (mm expected)")
+    limit = np.r_[[PHYSICAL_POSE_MM] * 3, np.deg2rad([PHYSICAL_ANGLE_DEG] * 3)]
+    bad = np.abs(poses) > limit
+    if bad.any():
+        k, a = (int(v) for v in np.argwhere(bad)[0])
+        value, unit = (poses[k, a], "mm") if a < 3 else (np.rad2deg(poses[k, a]), "deg")
+        axis = ("x", "y", "z", "roll", "pitch", "yaw")[a]
+        raise InputError(
+            f"samples[{k}].pose",
+            f"{axis} is {value:.6g} {unit}: beyond {limit[a] if a < 3 else PHYSICAL_ANGLE_DEG:g} {unit} no measured "
+            "pose lies (mm and deg expected)",
+        )
 
 
 def _session_conditions(doc: dict, per_sample: np.ndarray) -> np.ndarray | None:

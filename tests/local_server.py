@@ -25,8 +25,9 @@ def free_port() -> int:
 class Server:
     """``subcal serve`` in a subprocess; ``start``/``stop``/``kill`` keep the data directory."""
 
-    def __init__(self, data_dir: Path, database_url: str | None = None, **env: str):
+    def __init__(self, data_dir: Path, database_url: str | None = None, cwd: str | None = None, **env: str):
         self.data_dir = data_dir
+        self.cwd = cwd  # another checkout to serve from (benchmarks: before and after)
         self.database_url = database_url
         self.extra_env = env
         self.port = free_port()
@@ -55,6 +56,7 @@ class Server:
         self.process = subprocess.Popen(
             [sys.executable, "-m", "app", "serve", "--host", "127.0.0.1", "--port", str(self.port)],
             env=env,
+            cwd=self.cwd,
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )

@@ -59,20 +59,47 @@ def install_openapi(app: FastAPI) -> None:
     app.openapi = openapi
 
 
-def install_docs(app: FastAPI) -> None:
-    """``/docs``: Swagger UI served from the swagger-ui-bundle package (works on an air-gapped site)."""
-    from fastapi.openapi.docs import get_swagger_ui_html
-    from fastapi.staticfiles import StaticFiles
-    from swagger_ui_bundle import swagger_ui_path
+DOCS_HTML = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1.0">
+<link type="text/css" rel="stylesheet" href="/static/swagger/swagger-ui.css">
+<link rel="icon" href="/static/swagger/favicon.png">
+<title>subcal API</title></head>
+<body><div id="swagger-ui"></div>
+<script src="/static/swagger/swagger-ui-bundle.js"></script>
+<script src="/docs/start.js"></script>
+</body></html>
+"""
+# Swagger UI's start-up, served as a file: the pages' Content-Security-Policy (default-src 'self') forbids
+# inline scripts, which left /docs blank.
+DOCS_START_JS = """window.ui = SwaggerUIBundle({
+  url: "/openapi.json",
+  dom_id: "#swagger-ui",
+  layout: "BaseLayout",
+  deepLinking: true,
+  showExtensions: true,
+  showCommonExtensions: true,
+  presets: [SwaggerUIBundle.presets.apis, SwaggerUIBundle.SwaggerUIStandalonePreset],
+});
+"""
 
-    app.mount("/static/swagger", StaticFiles(directory=swagger_ui_path), name="swagger")
+
+def install_docs(app: FastAPI) -> None:
+    """``/docs``: Swagger UI 5 (it reads OpenAPI 3.1, which FastAPI writes) served from the fastapi-offline
+    package's copy (works on an air-gapped site), its start-up script a file of its own (no inline script: the
+    CSP forbids them)."""
+    import importlib.resources
+
+    from fastapi.responses import HTMLResponse, Response
+    from fastapi.staticfiles import StaticFiles
+
+    assets = importlib.resources.files("fastapi_offline") / "static"
+    app.mount("/static/swagger", StaticFiles(directory=str(assets)), name="swagger")
 
     @app.get("/docs", include_in_schema=False)
     def docs():
-        return get_swagger_ui_html(
-            openapi_url="/openapi.json",
-            title="subcal API",
-            swagger_js_url="/static/swagger/swagger-ui-bundle.js",
-            swagger_css_url="/static/swagger/swagger-ui.css",
-            swagger_favicon_url="/static/swagger/favicon-32x32.png",
-        )
+        return HTMLResponse(DOCS_HTML)
+
+    @app.get("/docs/start.js", include_in_schema=False)
+    def docs_start():
+        return Response(DOCS_START_JS, media_type="text/javascript")

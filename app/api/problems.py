@@ -10,7 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.jobs.interactive import InteractiveTimeout
+from app.jobs.interactive import InteractiveBusy, InteractiveTimeout
 from app.jobs.queue import QueueFull
 from kinematics.errors import InputError
 
@@ -95,6 +95,10 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(QueueFull)
     async def _queue_full(_request: Request, _exc: QueueFull):
         return problem(503, "Queue full", "the calibration queue is full; retry later", headers={"Retry-After": "10"})
+
+    @app.exception_handler(InteractiveBusy)
+    async def _busy(_request: Request, exc: InteractiveBusy):
+        return problem(503, "Service unavailable", str(exc), headers={"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(InteractiveTimeout)
     async def _timeout(_request: Request, exc: InteractiveTimeout):

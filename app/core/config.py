@@ -29,6 +29,8 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(default_factory=list, description="CORS is off unless origins are listed")
     log_level: str = "INFO"
     run_workers: bool = Field(True, description="run the job dispatcher inside the API process")
+    header_timeout_s: float = Field(10.0, gt=0, le=300, description="a connection's request headers are due within")
+    max_connections: int = Field(1000, ge=10, le=100_000, description="concurrent connections; beyond them 503")
 
     @property
     def resolved_database_url(self) -> str:

@@ -1,8 +1,12 @@
 """ASGI middleware of the service (pure ASGI, no BaseHTTPMiddleware).
 
+* :class:`AuthMiddleware`: the token is checked before any body is read: a
+  ``/v1`` request without a valid bearer token (or, for GET, session cookie) is
+  answered 401 at once and its connection closed, its body never read or parsed.
 * :class:`BodyLimitMiddleware`: a body over ``max_bytes`` is answered 413
   whether announced by Content-Length or streamed in chunks; the body is read
   up to the limit before the app sees it, so no route ever parses half of one.
+  Outside ``/v1`` (the login form, sign-out) the limit is ``FORM_MAX_BYTES``.
 * :class:`ObserveMiddleware`: request counts and durations per route (methods
   outside the standard set share one label, so junk methods cannot grow the
   metrics), an access log line per request (never the token, cookie or body),
@@ -28,6 +32,42 @@ HTML_HEADERS = [
 ]
 
 
+FORM_MAX_BYTES = 16_384  # the login form and sign-out: a token, never more
+
+
+class AuthMiddleware:
+    """401 for unauthenticated ``/v1`` requests before their body is read (module docstring).
+
+    The route dependency :func:`app.api.deps.require_token` checks again (and tests override it);
+    ``token_of(app)`` is the token the app serves with, or None before start-up finished.
+    """
+
+    def __init__(self, app, token_of):
+        self.app, self.token_of = app, token_of
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or not scope.get("path", "").startswith("/v1"):
+            return await self.app(scope, receive, send)
+        from app.core.security import authorized
+
+        token = self.token_of(scope.get("app"))
+        headers = dict(scope.get("headers") or [])
+        method = scope.get("method", "")
+        if token is None or authorized(headers, method, token):
+            return await self.app(scope, receive, send)
+        if method == "GET" and b"text/html" in headers.get(b"accept", b"") and b"authorization" not in headers:
+            # a browser navigating without a session: to the login page, not a JSON 401
+            await _send_problem(send, 303, "See other", "sign in first", [(b"location", b"/login")])
+            return
+        await _send_problem(
+            send,
+            401,
+            "Unauthorized",
+            "missing or wrong bearer token",
+            [(b"www-authenticate", b"Bearer"), (b"connection", b"close")],
+        )
+
+
 class BodyLimitMiddleware:
     """Reject bodies above ``max_bytes`` with a 413 problem document, by header or while streaming."""
 
@@ -37,9 +77,10 @@ class BodyLimitMiddleware:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        limit = self.max_bytes if scope.get("path", "").startswith("/v1") else min(self.max_bytes, FORM_MAX_BYTES)
         length = dict(scope.get("headers") or []).get(b"content-length")
-        if length is not None and (not length.isdigit() or len(length) > 18 or int(length) > self.max_bytes):
-            return await self._reject(send)
+        if length is not None and (not length.isdigit() or len(length) > 18 or int(length) > limit):
+            return await self._reject(send, limit)
         chunks, seen, more = [], 0, True
         while more:
             message = await receive()
@@ -47,34 +88,37 @@ class BodyLimitMiddleware:
                 return await self.app(scope, _replay([message]), send)
             chunk = message.get("body", b"")
             seen += len(chunk)
-            if seen > self.max_bytes:
-                return await self._reject(send)
+            if seen > limit:
+                return await self._reject(send, limit)
             chunks.append(chunk)
             more = message.get("more_body", False)
         body = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+        headers = scope.get("headers") or []
+        if body["body"].strip() and not any(name == b"content-type" for name, _ in headers):
+            # a client that forgot the header: its body is read as the JSON the API speaks, not refused unnamed
+            scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
         await self.app(scope, _replay([body], receive), send)
 
-    async def _reject(self, send):
-        body = json.dumps(
-            {
-                "type": "about:blank",
-                "title": "Payload too large",
-                "status": 413,
-                "detail": f"request body exceeds the limit of {self.max_bytes} bytes",
-            }
-        ).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/problem+json"),
-                    (b"content-length", str(len(body)).encode()),
-                    (b"connection", b"close"),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
+    async def _reject(self, send, limit: int):
+        detail = f"request body exceeds the limit of {limit} bytes"
+        await _send_problem(send, 413, "Payload too large", detail, [(b"connection", b"close")])
+
+
+async def _send_problem(send, status: int, title: str, detail: str, headers: list[tuple[bytes, bytes]]) -> None:
+    """A complete problem+json response, sent from the middleware (the app never runs)."""
+    body = json.dumps({"type": "about:blank", "title": title, "status": status, "detail": detail}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/problem+json"),
+                (b"content-length", str(len(body)).encode()),
+                *headers,
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
 
 
 def _replay(messages: list[dict], then=None):

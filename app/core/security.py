@@ -2,8 +2,12 @@
 
 The token comes from ``SUBCAL_API_TOKEN``; when unset it is generated once into
 ``<data_dir>/api_token`` with mode 0600 and its location (never its value) is
-logged. Browser sessions carry an HMAC of an expiry time keyed by the token, so
-rotating the token also ends every browser session.
+logged. A browser session cookie is ``id.expiry.signature``: a random 128-bit id
+per sign-in, its expiry, and an HMAC of both keyed by the token, so rotating the
+token ends every browser session, and two sign-ins never share a cookie. Sign-out
+remembers the id of a cookie this server signed (never an unverified value)
+until it would have expired; the revocations are a dict (O(1) per request),
+pruned of expired entries at most once a minute.
 """
 
 from __future__ import annotations
@@ -55,37 +59,70 @@ def token_matches(presented: str | None, token: str) -> bool:
     return hmac.compare_digest(presented.encode(), token.encode())
 
 
-def make_session_cookie(token: str, now: float | None = None) -> str:
-    """A browser session value ``expiry.signature`` valid for SESSION_SECONDS."""
-    expiry = int((now or time.time()) + SESSION_SECONDS)
-    sig = hmac.new(token.encode(), f"session:{expiry}".encode(), hashlib.sha256).hexdigest()
-    return f"{expiry}.{sig}"
-
-
-_COOKIE = re.compile(r"^([0-9]{1,12})\.([0-9a-f]{64})$")  # ASCII digits only: int() of other digits fails
-_revoked: dict[str, int] = {}  # cookie -> expiry, for cookies ended by logout before their time
+_COOKIE = re.compile(r"^([0-9a-f]{32})\.([0-9]{1,12})\.([0-9a-f]{64})$")  # session id . expiry . signature
+_revoked: dict[str, int] = {}  # session id -> expiry, for sessions ended by logout before their time
 _revoked_lock = threading.Lock()
+_next_prune = [0.0]
+PRUNE_EVERY_S = 60.0
 
 
-def revoke_session_cookie(value: str | None) -> None:
-    """End a browser session now (logout); remembered by this server process until the cookie expires."""
+def make_session_cookie(token: str, now: float | None = None) -> str:
+    """A browser session value ``id.expiry.signature``: a random 128-bit id per sign-in, valid SESSION_SECONDS."""
+    session_id = secrets.token_hex(16)
+    expiry = int((now or time.time()) + SESSION_SECONDS)
+    return f"{session_id}.{expiry}.{_signature(token, session_id, expiry)}"
+
+
+def _signature(token: str, session_id: str, expiry: int | str) -> str:
+    return hmac.new(token.encode(), f"session:{session_id}:{expiry}".encode(), hashlib.sha256).hexdigest()
+
+
+def _verified(value: str | None, token: str, now: float) -> tuple[str, int] | None:
+    """(session id, expiry) of a cookie signed with ``token`` and unexpired, else None."""
     match = _COOKIE.match(value or "")
-    if match:
-        with _revoked_lock:
-            now = time.time()
-            for cookie, expiry in list(_revoked.items()):
+    if not match:
+        return None
+    session_id, expiry_text, sig = match.groups()
+    if int(expiry_text) < now or not hmac.compare_digest(sig, _signature(token, session_id, expiry_text)):
+        return None
+    return session_id, int(expiry_text)
+
+
+def revoke_session_cookie(value: str | None, token: str) -> bool:
+    """End a browser session now (logout). Only a cookie this server signed, unexpired, is remembered (until
+    it would have expired); returns whether it was."""
+    now = time.time()
+    verified = _verified(value, token, now)
+    with _revoked_lock:
+        if now >= _next_prune[0]:  # expired revocations are forgotten, at most once a minute
+            for session_id, expiry in list(_revoked.items()):
                 if expiry < now:
-                    del _revoked[cookie]
-            _revoked[value] = int(match.group(1))
+                    del _revoked[session_id]
+            _next_prune[0] = now + PRUNE_EVERY_S
+        if verified is not None:
+            _revoked[verified[0]] = verified[1]
+    return verified is not None
 
 
 def session_cookie_valid(value: str | None, token: str, now: float | None = None) -> bool:
     """True for an unexpired, unrevoked cookie signed with ``token`` (anything malformed is simply invalid)."""
-    match = _COOKIE.match(value or "")
-    if not match:
+    verified = _verified(value, token, now or time.time())
+    return verified is not None and verified[0] not in _revoked  # a dict lookup: O(1), no lock needed to read
+
+
+def authorized(headers: dict[bytes, bytes], method: str, token: str) -> bool:
+    """A request's raw ASGI headers carry the token (``Authorization: Bearer``) or, for GET, a valid session cookie."""
+    scheme, _, presented = headers.get(b"authorization", b"").decode("latin-1").partition(" ")
+    if scheme.lower() == "bearer" and token_matches(presented.strip(), token):
+        return True
+    if method != "GET":
         return False
-    expiry_text, sig = match.groups()
-    if int(expiry_text) < (now or time.time()) or value in _revoked:
+    from http.cookies import CookieError, SimpleCookie
+
+    cookies = SimpleCookie()
+    try:
+        cookies.load(headers.get(b"cookie", b"").decode("latin-1"))
+    except CookieError:
         return False
-    expected = hmac.new(token.encode(), f"session:{expiry_text}".encode(), hashlib.sha256).hexdigest()
-    return hmac.compare_digest(sig, expected)
+    morsel = cookies.get(SESSION_COOKIE)
+    return morsel is not None and session_cookie_valid(morsel.value, token)

@@ -60,6 +60,8 @@ class CalibrationJob(Base):
     status: Mapped[str] = mapped_column(String(20), default="queued")
     options: Mapped[dict] = mapped_column(JSON, default=dict)
     result: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    # key figures and drift against the previous comparable calibration (app.summary), set at completion
+    summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     error: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     worker_id: Mapped[str | None] = mapped_column(String(200), nullable=True)

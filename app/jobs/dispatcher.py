@@ -189,6 +189,7 @@ class Dispatcher:
                 result=outcome["result"],
                 error=error,
                 solve_seconds=outcome["seconds"],
+                summary=self._summary(job_id, outcome, error is None),
             )
             status = "failed" if error else "succeeded"
         else:
@@ -199,3 +200,20 @@ class Dispatcher:
         elif self._on_finished:
             self._on_finished(status, elapsed)
         log.info("job %s %s in %.3f s", job_id, status, elapsed)
+
+    def _summary(self, job_id: int, outcome: dict, succeeded: bool) -> dict | None:
+        """The result's summary with its drift against the previous comparable calibration (computed here, once,
+        before the job is marked done: no page view recomputes it)."""
+        from app.db.models import CalibrationJob
+        from app.summary import result_summary, summary_with_drift
+        from factors.result import CalibrationResult
+
+        try:
+            result = CalibrationResult.from_dict(outcome["result"], "result")
+            if not succeeded:  # a result the gate rejected is no drift baseline, and has none
+                return result_summary(result)
+            with self.factory() as db:
+                return summary_with_drift(db, db.get(CalibrationJob, job_id), result)
+        except Exception as exc:
+            log.warning("job %s: no summary (%s: %s)", job_id, type(exc).__name__, exc)
+            return None

@@ -1,11 +1,20 @@
-"""Work that answers a request but must not run on the request threads: pose-set design, report rendering.
+"""Work that answers a request but must not run on the request threads: design, reports, validation, ...
 
-Both are CPU-bound (numpy; matplotlib, which is not thread-safe) and would hold
-the GIL long enough to stall every other request of the API process. They run
-in a small process pool of their own (spawned on first use, stopped with the
-app), awaited without blocking the event loop. Rendered reports are cached by
-the content of their inputs: a stored result only changes when a validation is
-added, which changes its content.
+Pose-set design, report rendering, validation and re-registration on stored
+sessions, and large forward kinematics are CPU-bound (numpy; matplotlib, which
+is not thread-safe) and would hold the GIL long enough to stall every other
+request of the API process. They run in a small process pool of their own
+(spawned on first use, stopped with the app), awaited without blocking the
+event loop.
+
+At most one piece of work per pool process is admitted at a time; when all are
+busy the request is answered 503 with ``Retry-After`` at once, so a time limit
+counts from the start of the work, never from a wait in line. A pool whose
+process died (the OOM killer, a SIGKILL) is rebuilt and the work tried once
+more; a time-out stops the pool's processes (the work is abandoned) and the
+next call starts a fresh pool. Rendered reports are cached by the content of
+their inputs: a stored result only changes when a validation is added, which
+changes its content.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ import multiprocessing
 import threading
 from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from app.jobs.runner import init_worker
@@ -24,6 +34,14 @@ from app.jobs.runner import init_worker
 
 class InteractiveTimeout(Exception):
     """The work did not finish within its time limit."""
+
+
+class InteractiveBusy(Exception):
+    """Every pool process is busy, or the pool broke twice: retry after ``retry_after_s``."""
+
+    def __init__(self, message: str, retry_after_s: int = 10):
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
 
 
 def render_report_document(
@@ -52,14 +70,67 @@ def design_document(geometry: dict[str, Any], noise: dict[str, Any] | None, requ
     return design(model, workspace_for(model), sigma, **request)
 
 
-class InteractivePool:
-    """A lazily started process pool with a time limit per call and a small report cache."""
+def validation_document(
+    result: dict[str, Any], session: dict[str, Any], reregister: bool, allow_in_sample: bool
+) -> tuple[dict, dict, dict]:
+    """(the validation block, the stored result with it, its summary) of a Result on a stored session, in a
+    pool process."""
+    from app.formats import sanitize
+    from app.services import reregistered, validate
+    from app.summary import result_summary
+    from factors.result import CalibrationResult
+    from kinematics.session import Session
 
-    def __init__(self, workers: int = 1, cache_size: int = 32):
+    typed = CalibrationResult.from_dict(result, "result")
+    held_out = Session.from_dict(session)
+    used = reregistered(typed, held_out) if reregister else typed
+    v = validate(used, held_out, allow_in_sample=allow_in_sample, field="session_id")
+    validated = typed.with_validation(v)
+    return sanitize(v.to_dict()), sanitize(validated.to_dict()), sanitize(result_summary(validated))
+
+
+def registration_document(result: dict[str, Any], session: dict[str, Any], estimate_target: bool) -> dict:
+    """The re-registration of a stored tracker-frame session (solved once) and its validation, in a pool process."""
+    from app.formats import sanitize
+    from app.services import reregister, reregistered, validate
+    from factors.result import CalibrationResult
+    from kinematics.session import Session
+
+    typed = CalibrationResult.from_dict(result, "result")
+    held_out = Session.from_dict(session)
+    fit = reregister(typed, held_out, estimate_target)
+    validation = validate(reregistered(typed, held_out, fit), held_out, allow_in_sample=True)
+    return sanitize({**fit.to_dict(), "validation": validation.to_dict()})
+
+
+def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: dict[str, Any]) -> dict:
+    """Inverse (``kind = "ik"``) or forward kinematics of many rows with a stored model, in a pool process."""
+    import numpy as np
+
+    from app import services
+    from kinematics.conditions import ConditionTerms
+    from kinematics.geometry import Geometry
+
+    terms = options.get("terms")
+    conditions = options.get("conditions")
+    kwargs = {
+        "allow_outside_limits": options["allow_outside_limits"],
+        "terms": None if terms is None else ConditionTerms.from_dict(terms, "result.conditions.estimates"),
+        "conditions": None if conditions is None else np.array(conditions, dtype=float),
+    }
+    fn = services.inverse_kinematics if kind == "ik" else services.forward_kinematics
+    return fn(Geometry.from_dict(model, "result.model"), np.array(rows, dtype=float), **kwargs)
+
+
+class InteractivePool:
+    """A lazily started process pool with admission, a time limit per call, self-healing and a report cache."""
+
+    def __init__(self, workers: int = 2, cache_size: int = 32):
         self.workers = workers
         self.cache_size = cache_size
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
+        self._busy = 0
         self._cache: OrderedDict[str, str] = OrderedDict()
 
     def _executor(self) -> ProcessPoolExecutor:
@@ -70,14 +141,38 @@ class InteractivePool:
                 )
             return self._pool
 
+    def _admit(self) -> None:
+        with self._lock:
+            if self._busy >= self.workers:
+                raise InteractiveBusy(f"all {self.workers} interactive worker processes are busy; retry shortly")
+            self._busy += 1
+
+    def _release(self) -> None:
+        with self._lock:
+            self._busy -= 1
+
     async def run(self, fn, *args: Any, timeout_s: float = 120.0) -> Any:
-        """``fn(*args)`` in the pool; raises InteractiveTimeout after ``timeout_s`` (the pool is then restarted)."""
-        future = self._executor().submit(fn, *args)
+        """``fn(*args)`` in the pool (module docstring).
+
+        Raises:
+            InteractiveBusy: every process busy, or the pool broke again after a rebuild (503).
+            InteractiveTimeout: the work ran longer than ``timeout_s`` (503; the pool is restarted).
+        """
+        self._admit()
         try:
-            return await asyncio.wait_for(asyncio.wrap_future(future), timeout_s)
-        except TimeoutError:
-            self.close()
-            raise InteractiveTimeout(f"the work did not finish within {timeout_s:g} s") from None
+            for attempt in range(2):
+                try:
+                    future = self._executor().submit(fn, *args)
+                    return await asyncio.wait_for(asyncio.wrap_future(future), timeout_s)
+                except BrokenProcessPool:
+                    self.close()  # a worker died (OOM killer, SIGKILL): the next attempt starts a fresh pool
+                    if attempt:
+                        raise InteractiveBusy("the interactive worker process died twice; retry", 30) from None
+                except TimeoutError:
+                    self.close()
+                    raise InteractiveTimeout(f"the work did not finish within {timeout_s:g} s") from None
+        finally:
+            self._release()
 
     async def report(
         self,

@@ -127,8 +127,10 @@ def finish(
     result: dict[str, Any] | None = None,
     error: dict[str, Any] | None = None,
     solve_seconds: float | None = None,
+    summary: dict[str, Any] | None = None,
 ) -> bool:
-    """Store the outcome of a job this worker still owns. Returns False if it lost the job."""
+    """Store the outcome of a job this worker still owns (its result's summary beside it). Returns False if it
+    lost the job."""
     with factory() as db:
         n = db.execute(
             update(CalibrationJob)
@@ -138,6 +140,7 @@ def finish(
             .values(
                 status="succeeded" if error is None else "failed",
                 result=result,
+                summary=summary,
                 error=error,
                 finished_at=utcnow(),
                 solve_seconds=solve_seconds,

@@ -137,3 +137,19 @@ def test_report_needs_a_session(browser, server):
     browser.get(server.url + "/v1/calibrations/1/report")
     _wait(browser, ec.url_contains("/login"))  # a browser without a session is sent to sign in
     assert "API token" in browser.page_source
+
+
+def test_the_api_documentation_lists_the_operations_with_no_network(browser, server):
+    """/docs: Swagger UI's start-up is a file (the CSP forbids inline scripts); its assets come from the package."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as ec
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    browser.get_log("browser")  # what the earlier pages logged
+    browser.get(server.url + "/docs")
+    WebDriverWait(browser, 20).until(ec.presence_of_element_located((By.CSS_SELECTOR, ".opblock")))
+    operations = browser.find_elements(By.CSS_SELECTOR, ".opblock-summary-path")
+    paths = {op.text.replace("\u200b", "") for op in operations}
+    assert "/v1/actuators" in paths and len(operations) > 20, paths
+    errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert not errors, errors  # no CSP violation, no request that left the machine

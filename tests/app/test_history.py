@@ -5,9 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.db.models import CalibrationJob
+from app import crud
+from app.db.models import Actuator, CalibrationJob, MeasurementSession
+from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.formats import sanitize
-from app.history import MAX_DRIFT_ROWS, drift_text, history, trend_svg
+from app.history import drift_text, history, trend_svg
+from app.summary import ensure_summaries, summary_with_drift
+from factors.result import CalibrationResult
 from factors.solver import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.parameters import ParameterLayout
@@ -30,52 +34,95 @@ def results():
     return [sanitize(calibrate(c.session).to_dict()) for c in (first, second)]
 
 
-def _job(job_id: int, session_id: int, result: dict | None, status: str = "succeeded") -> CalibrationJob:
-    return CalibrationJob(id=job_id, session_id=session_id, actuator_id=1, status=status, result=result)
+@pytest.fixture
+def db(tmp_path):
+    engine = make_engine(f"sqlite:///{tmp_path / 'history.db'}")
+    upgrade_schema(engine)
+    with make_sessionmaker(engine)() as session:
+        session.add(Actuator(id=1, name="history", geometry={}))
+        for k in range(1, 1000):
+            session.add(MeasurementSession(id=k, actuator_id=1, content_type="x", raw="", document={}, n_samples=1))
+        session.commit()
+        yield session
 
 
-def test_drift_is_against_the_previous_campaign_not_a_rerun(results):
+def _complete(db, job_id: int, session_id: int, result: dict | None, status: str = "succeeded") -> CalibrationJob:
+    """A calibration as the dispatcher stores it: its result, and its summary with the drift computed now."""
+    job = CalibrationJob(id=job_id, session_id=session_id, actuator_id=1, status=status, result=result)
+    db.add(job)
+    db.commit()
+    if result is not None and status == "succeeded":
+        job.summary = summary_with_drift(db, job, CalibrationResult.from_dict(result))
+        db.commit()
+    return job
+
+
+def _jobs(db) -> list[CalibrationJob]:
+    jobs = crud.list_calibrations(db, 1)
+    ensure_summaries(db, jobs)
+    return jobs
+
+
+def test_drift_is_against_the_previous_campaign_not_a_rerun(db, results):
     a, b = results
-    jobs = [_job(3, 2, b), _job(2, 1, a), _job(1, 1, a)]  # newest first; job 2 re-runs session 1
-    points = history(jobs)
+    _complete(db, 1, 1, a)
+    _complete(db, 2, 1, a)  # re-runs session 1
+    _complete(db, 3, 2, b)
+    points = history(_jobs(db))
     assert points[1].drift_mm is None and points[2].drift_mm is None  # no other session before them
     moved = points[3]
     assert moved.drift_changed is True and 0.01 < moved.drift_mm < 1.0
     assert drift_text(moved).startswith("changed, command moves")
     assert not moved.validated and 0 < moved.accuracy_mm < 0.1  # leg misfit of the fit (mm)
+    assert db.get(CalibrationJob, 3).summary["drift"]["from_id"] == 2  # stored at completion
 
 
-def test_failed_and_older_rows_have_no_drift(results):
+def test_failed_rows_have_no_drift_and_every_succeeded_row_has_its_own(db, results):
     a, b = results
-    jobs = [*[_job(100 + k, 100 + k, b) for k in range(MAX_DRIFT_ROWS + 2)][::-1], _job(1, 1, a)]
-    jobs.insert(0, _job(999, 999, None, status="failed"))
-    points = history(jobs)
+    _complete(db, 1, 1, a)
+    for k in range(14):  # more rows than the page used to compute drift for
+        _complete(db, 100 + k, 100 + k, b)
+    _complete(db, 999, 999, None, status="failed")
+    points = history(_jobs(db))
     assert points[999].accuracy_mm is None and drift_text(points[999]) == "-"
-    with_drift = [p for p in points.values() if p.drift_mm is not None]
-    assert len(with_drift) == MAX_DRIFT_ROWS - 1  # the newest row (failed) uses one of the slots
+    assert sum(p.drift_mm is not None for p in points.values()) == 14
 
 
-def test_other_geometry_revision_is_not_comparable(results):
+def test_other_geometry_revision_is_not_comparable(db, results):
     a, b = results
     joints = np.array(b["nominal"]["base_joints"], dtype=float)
     joints[0, 0] += 1.0  # a new revision of the actuator moved base joint 1 by 1 mm
     other = dict(b, nominal={**b["nominal"], "base_joints": joints.tolist()})
-    points = history([_job(2, 2, other), _job(1, 1, a)])
-    assert points[2].drift_mm is None and "different nominal geometries" in drift_text(points[2])
+    _complete(db, 1, 1, a)
+    _complete(db, 2, 2, other)
+    points = history(_jobs(db))
+    assert points[2].drift_mm is None and "no earlier comparable calibration" in drift_text(points[2])
 
 
-def test_trend_draws_one_mark_per_calibration(results):
+def test_trend_draws_one_mark_per_calibration(db, results):
     a, b = results
-    points = history([_job(2, 2, b), _job(1, 1, a)])
+    _complete(db, 1, 1, a)
+    _complete(db, 2, 2, b)
+    points = history(_jobs(db))
     svg = trend_svg([points[1], points[2]])
     assert svg.count("<circle") == 2 and svg.count("<rect") == 1 and 'fill="#a33"' in svg
     assert trend_svg([points[1]]) == ""
 
 
-def test_an_unreadable_stored_result_is_named_not_a_server_error(results):
+def test_an_unreadable_stored_result_is_named_not_a_server_error(db, results):
     a, _ = results
-    points = history(
-        [_job(2, 2, {"parameters": [{"name": "bogus", "value": 1.0}], "covariance": [[1.0]]}), _job(1, 1, a)]
+    _complete(db, 1, 1, a)
+    # stored by an older version, before summaries existed: read once when a list first shows it
+    db.add(
+        CalibrationJob(
+            id=2,
+            session_id=2,
+            actuator_id=1,
+            status="succeeded",
+            result={"parameters": [{"name": "bogus", "value": 1.0}], "covariance": [[1.0]]},
+        )
     )
+    db.commit()
+    points = history(_jobs(db))
     assert points[2].accuracy_mm is None and "result unreadable" in drift_text(points[2])
     assert points[1].accuracy_mm is not None

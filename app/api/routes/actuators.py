@@ -21,6 +21,7 @@ from app.schemas import (
     SessionPublic,
     geometry_document,
 )
+from app.summary import ensure_summaries
 from factors.result import CalibrationResult
 from kinematics.geometry import Geometry
 
@@ -81,9 +82,8 @@ def drift(
     (same model and nominal; any frame convention). ``changed`` needs a significant change above the
     practical threshold (default: the larger predicted command error of the two).
     """
-    from factors.drift import comparable
-
-    done = {job.id: job for job in crud.succeeded_calibrations(db, actuator.id)}
+    done = {job.id: job for job in crud.succeeded_calibrations(db, actuator.id)}  # no result bodies loaded
+    ensure_summaries(db, list(done.values()))
     order = list(done)
     to_id = to_id if to_id is not None else (order[0] if order else None)
     for cid in (from_id, to_id):
@@ -91,17 +91,14 @@ def drift(
             raise HTTPException(404, f"calibration {cid} is not a succeeded calibration of actuator {actuator.id}")
     if to_id is None:
         raise HTTPException(409, "drift needs two succeeded calibrations of this actuator")
-    b = CalibrationResult.from_dict(done[to_id].result, "b")
     if from_id is None:  # not a re-run of the same session with other options, and a comparable model
-        for j in order:
-            if j < to_id and done[j].session_id != done[to_id].session_id:
-                candidate = CalibrationResult.from_dict(done[j].result, "a")
-                if comparable(candidate, b) is None:
-                    from_id = j
-                    break
+        key = (done[to_id].summary or {}).get("comparison_key")
+        earlier = [j for j in order if j < to_id and done[j].session_id != done[to_id].session_id]
+        from_id = next((j for j in earlier if key and (done[j].summary or {}).get("comparison_key") == key), None)
         if from_id is None:
             raise HTTPException(409, f"no earlier comparable calibration of another session before {to_id}")
-    a = CalibrationResult.from_dict(done[from_id].result, "a")
+    a = CalibrationResult.from_dict(crud.load_result(db, from_id), "a")
+    b = CalibrationResult.from_dict(crud.load_result(db, to_id), "b")
     doc = services.drift(a, b, threshold_mm, threshold_deg)
     return DriftPublic(from_calibration=from_id, to_calibration=to_id, **doc)
 
@@ -134,8 +131,11 @@ async def design(actuator: ActuatorDep, body: DesignCreate, interactive: Interac
 def calibration_history(actuator: ActuatorDep, db: SessionDep) -> list[CalibrationSummary]:
     """The actuator's calibrations, newest first, with key figures."""
     out = []
-    for job in crud.list_calibrations(db, actuator.id):
-        converged, validation_mm = crud.result_summary(job)
+    jobs = crud.list_calibrations(db, actuator.id)
+    ensure_summaries(db, jobs)
+    for job in jobs:
+        s = job.summary or {}
+        converged, validation_mm = s.get("converged"), s.get("validation_position_mm")
         out.append(
             CalibrationSummary(
                 id=job.id,

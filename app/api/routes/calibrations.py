@@ -18,7 +18,7 @@ from app.api.deps import (
     SucceededCalibrationDep,
     WakeDep,
 )
-from app.formats import pose_from_text, sanitize
+from app.formats import pose_from_text
 from app.jobs.queue import enqueue
 from app.operation_schemas import (
     LegLengthsIn,
@@ -126,7 +126,8 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
     """
     if not job.result:
         raise HTTPException(409, f"calibration {job.id} is {job.status}: no report yet")
-    previous = crud.previous_succeeded(db, job)
+    drift = (job.summary or {}).get("drift") or {}
+    previous = crud.get_calibration(db, drift["from_id"]) if "from_id" in drift else crud.previous_succeeded(db, job)
     stored = crud.get_session(db, job.session_id)
     context = {
         "actuator": stored.actuator.name if stored and stored.actuator else None,
@@ -146,34 +147,52 @@ def _rows(values: list[list[float]], field: str, max_rows: int) -> list[list[flo
     return values
 
 
-@router.post("/calibrations/{calibration_id}/inverse-kinematics", response_model=LegLengthsOut)
-def inverse_kinematics(calibration: SucceededCalibrationDep, body: PosesIn, settings: SettingsDep) -> dict:
-    """Leg lengths (mm) that put the calibrated model at the poses (mm, deg)."""
+# Up to this many rows kinematics answer on the request thread (IK of 1,000 poses: ~1 ms); more go to the pool.
+INLINE_ROWS = 1000
+
+
+async def _kinematics(kind: str, calibration, rows, body, interactive):
+    """IK or FK with the calibrated model: small requests inline, large ones in the interactive pool."""
     import numpy as np
 
-    poses = np.array(_rows(body.poses, "poses", settings.max_samples), dtype=float)
-    return services.inverse_kinematics(
-        calibration.model,
-        poses,
-        allow_outside_limits=body.allow_outside_limits,
-        terms=calibration.terms,
-        conditions=_conditions(body.conditions),
-    )
+    from app.jobs.interactive import kinematics_document
+
+    conditions = _conditions(body.conditions)
+    if len(rows) <= INLINE_ROWS:
+        fn = services.inverse_kinematics if kind == "ik" else services.forward_kinematics
+        return fn(
+            calibration.model,
+            np.array(rows, dtype=float),
+            allow_outside_limits=body.allow_outside_limits,
+            terms=calibration.terms,
+            conditions=conditions,
+        )
+    block = calibration.job.result.get("conditions")
+    options = {
+        "allow_outside_limits": body.allow_outside_limits,
+        "terms": None if block is None else block["estimates"],
+        "conditions": None if conditions is None else conditions.tolist(),
+    }
+    model = calibration.job.result["model"]
+    return await interactive.run(kinematics_document, kind, model, rows, options, timeout_s=60)
+
+
+@router.post("/calibrations/{calibration_id}/inverse-kinematics", response_model=LegLengthsOut)
+async def inverse_kinematics(
+    calibration: SucceededCalibrationDep, body: PosesIn, settings: SettingsDep, interactive: InteractiveDep
+) -> dict:
+    """Leg lengths (mm) that put the calibrated model at the poses (mm, deg)."""
+    rows = _rows(body.poses, "poses", settings.max_samples)
+    return await _kinematics("ik", calibration, rows, body, interactive)
 
 
 @router.post("/calibrations/{calibration_id}/forward-kinematics", response_model=PosesOut)
-def forward_kinematics(calibration: SucceededCalibrationDep, body: LegLengthsIn, settings: SettingsDep) -> dict:
+async def forward_kinematics(
+    calibration: SucceededCalibrationDep, body: LegLengthsIn, settings: SettingsDep, interactive: InteractiveDep
+) -> dict:
     """Poses (mm, deg) the calibrated model reaches with the leg lengths (mm); null where none does."""
-    import numpy as np
-
-    lengths = np.array(_rows(body.leg_lengths, "leg_lengths", settings.max_samples), dtype=float)
-    return services.forward_kinematics(
-        calibration.model,
-        lengths,
-        allow_outside_limits=body.allow_outside_limits,
-        terms=calibration.terms,
-        conditions=_conditions(body.conditions),
-    )
+    rows = _rows(body.leg_lengths, "leg_lengths", settings.max_samples)
+    return await _kinematics("fk", calibration, rows, body, interactive)
 
 
 def _conditions(body):
@@ -232,22 +251,26 @@ def model(
     return Response(text, media_type=media_type, headers={"X-Subcal-Condition-Terms": header} if header else None)
 
 
-def _held_out(db, calibration, session_id: int):
-    from kinematics.session import Session
-
+def _held_out(db, calibration, session_id: int) -> dict:
+    """The stored Session document of a session of the calibration's actuator, or 404."""
     stored = crud.get_session(db, session_id)
     if stored is None or stored.actuator_id != calibration.job.actuator_id:
         raise HTTPException(404, f"session {session_id} is not a session of this calibration's actuator")
-    return Session.from_dict(stored.document)
+    return stored.document
 
 
 @router.post("/calibrations/{calibration_id}/validations", response_model=ValidationRunPublic)
-def validate(calibration: SucceededCalibrationDep, body: ValidationCreate, db: SessionDep) -> dict:
+async def validate(
+    calibration: SucceededCalibrationDep, body: ValidationCreate, db: SessionDep, interactive: InteractiveDep
+) -> dict:
     """Accuracy on a held-out session (measured basis: FK of its legs against its poses, the nominal beside it,
     per-sample errors), stored with the calibration: its report, history and UI show it from then on.
 
-    Tracker-frame sessions from another campaign: ``reregister`` re-fits the tracker's pose first.
+    Tracker-frame sessions from another campaign: ``reregister`` re-fits the tracker's pose first. Solved in
+    the interactive worker process (a 503 with Retry-After when it is busy), never on a request thread.
     """
+    from app.jobs.interactive import validation_document
+
     session = _held_out(db, calibration, body.session_id)
     job = calibration.job
     own = body.session_id == job.session_id or body.session_id in (job.session_ids or [])
@@ -257,24 +280,23 @@ def validate(calibration: SucceededCalibrationDep, body: ValidationCreate, db: S
             f"session {body.session_id} is a session calibration {job.id} was computed from: that is no held-out "
             'accuracy. Validate on another session, or send "in_sample": true for an in-sample check (stored as such)',
         )
-    result = calibration.result
-    if body.reregister:
-        result = services.reregistered(result, session)
-    validation = services.validate(result, session, allow_in_sample=body.in_sample or own, field="session_id")
-    stored = calibration.result.with_validation(validation)
-    crud.store_result(db, calibration.job, sanitize(stored.to_dict()))
-    return sanitize({**validation.to_dict(), "session_id": body.session_id, "reregistered": body.reregister})
+    args = (job.result, session, body.reregister, body.in_sample or own)
+    validation, stored, summary = await interactive.run(validation_document, *args, timeout_s=60)
+    crud.store_result(db, job, stored, summary)
+    return {**validation, "session_id": body.session_id, "reregistered": body.reregister}
 
 
 @router.post("/calibrations/{calibration_id}/registrations", response_model=ReregistrationPublic)
-def reregister(calibration: SucceededCalibrationDep, body: RegistrationCreate, db: SessionDep) -> dict:
+async def reregister(
+    calibration: SucceededCalibrationDep, body: RegistrationCreate, db: SessionDep, interactive: InteractiveDep
+) -> dict:
     """Re-register a moved tracker: its pose for a new tracker-frame session, the calibrated model fixed.
 
-    Answers the registration (not stored) and the session's measured-basis validation through it.
+    Answers the registration (not stored) and the session's measured-basis validation through it; solved once,
+    in the interactive worker process.
     """
+    from app.jobs.interactive import registration_document
+
     session = _held_out(db, calibration, body.session_id)
-    result = calibration.result
-    fit = services.reregister(result, session, body.estimate_target)
-    moved = services.reregistered(result, session, fit)
-    validation = services.validate(moved, session)
-    return sanitize({**fit.to_dict(), "validation": validation.to_dict()})
+    args = (calibration.job.result, session, body.estimate_target)
+    return await interactive.run(registration_document, *args, timeout_s=60)

@@ -92,6 +92,15 @@ async def upload_session(
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type not in ("application/json", "text/csv", ""):
         raise HTTPException(415, f"content type {content_type!r}: send application/json or text/csv")
+    csv_only = {"position_mm": position_mm, "orientation_deg": orientation_deg, "columns": columns}
+    csv_only["leg_length_mm"] = leg_length_mm or None
+    given = [name for name, value in csv_only.items() if value is not None]
+    if content_type != "text/csv" and given:
+        raise InputError(
+            given[0],
+            f"the query parameters {given} apply to text/csv uploads only: a JSON session carries its noise in "
+            '"noise" (mm, deg) and needs no column map',
+        )
     body = await request.body()
     try:
         text = body.decode("utf-8-sig")  # a BOM is accepted

@@ -19,6 +19,7 @@ from app.core.security import (
 )
 from app.db.models import CalibrationJob
 from app.history import drift_text, history, trend_svg
+from app.summary import ensure_summaries
 
 router = APIRouter(include_in_schema=False)
 
@@ -79,9 +80,10 @@ def login(request: Request, real: TokenDep, token: str = Form(...)) -> Response:
 
 
 @router.post("/logout")
-def logout(request: Request) -> Response:
-    """End the browser session (the cookie is revoked on the server, not only deleted in the browser)."""
-    revoke_session_cookie(request.cookies.get(SESSION_COOKIE))
+def logout(request: Request, token: TokenDep) -> Response:
+    """End the browser session (a cookie this server signed is revoked on the server, not only deleted in the
+    browser; anything else is not remembered)."""
+    revoke_session_cookie(request.cookies.get(SESSION_COOKIE), token)
     response = RedirectResponse("/login", status_code=303)
     response.delete_cookie(SESSION_COOKIE)
     return response
@@ -112,19 +114,18 @@ def index(request: Request, db: SessionDep, token: TokenDep) -> Response:
 
 
 def _figures(job: CalibrationJob) -> str:
-    result = job.result or {}
-    if not result:
+    s = job.summary or {}
+    if not s or "unreadable" in s:
         return ""
-    converged, validation_mm = crud.result_summary(job)
-    outliers = sum(1 for s in result.get("samples", []) if s.get("outlier"))
     figures = (
-        f"converged {converged}, variance factor {_number(result.get('variance_factor'))}, outlier samples {outliers}"
+        f"converged {s.get('converged')}, variance factor {_number(s.get('variance_factor'))}, "
+        f"outlier samples {s.get('outlier_samples')}"
     )
-    if validation_mm is not None:
-        figures += f", validation {validation_mm:.4f} mm"
-    conditions = result.get("conditions")
-    if conditions:  # condition terms: which the tests kept
-        figures += f", condition terms {'+'.join(conditions.get('terms') or []) or 'none supported'}"
+    if s.get("validation_position_mm") is not None:
+        kind = "in-sample check" if s.get("in_sample") else "validation"
+        figures += f", {kind} {s['validation_position_mm']:.4f} mm"
+    if s.get("terms") is not None:  # condition terms: which the tests kept
+        figures += f", condition terms {'+'.join(s['terms']) or 'none supported'}"
     return figures
 
 
@@ -141,10 +142,11 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         for s in crud.list_sessions(db, actuator_id)
     )
     jobs = crud.list_calibrations(db, actuator_id)
+    ensure_summaries(db, jobs)
     points = history(jobs)
     calibrations = []
     for job in jobs:
-        link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.result else ""
+        link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.summary else ""
         error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
         finished = f"{job.finished_at:%Y-%m-%d %H:%M}" if job.finished_at else "-"
         calibrations.append(

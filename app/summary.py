@@ -1,0 +1,110 @@
+"""A calibration's key figures and drift, computed once when it completes (lists never parse result bodies).
+
+The summary is a small JSON object stored beside the result (``calibrations.summary``):
+converged, usable, variance factor, outlier samples, clean leg RMS (mm), the
+validation figure (mm) and whether it is held out, the frame convention, the
+condition terms kept, the comparison key (calibrations with equal keys are
+comparable: :func:`factors.drift.comparable`), and ``drift``: the verdict
+against the previous comparable calibration of another session of the same
+actuator (``from_id``, mean command change in mm, ``changed``, ``verdict``), or
+a ``note`` saying why there is none.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from typing import Any
+
+from factors.result import CalibrationResult
+
+
+def comparison_key(result: CalibrationResult) -> str | None:
+    """Equal for calibrations :func:`factors.drift.comparable` accepts (same model, reference, nominal); None
+    when the result has no finite covariance (comparable with nothing)."""
+    import numpy as np
+
+    if not np.all(np.isfinite(result.covariance)):
+        return None
+    reference = None if result.conditions is None else [round(float(v), 9) for v in result.conditions.reference]
+    nominal = result.nominal.to_dict()
+    text = json.dumps([list(result.names), reference, nominal], sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _finite(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def result_summary(result: CalibrationResult, drift: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The key figures of a result (module docstring); ``drift`` is kept as given."""
+    from factors.drift import frame_convention
+
+    validation = result.validation
+    figure = validation.model.position_mean_mm if validation is not None and validation.model is not None else None
+    return {
+        "converged": bool(result.converged),
+        "usable": bool(result.usable),
+        "variance_factor": _finite(result.variance_factor),
+        "outlier_samples": int(result.outliers.sum()),
+        "clean_leg_rms_mm": _finite(result.clean_leg_rms_mm()),
+        "validation_position_mm": _finite(figure),
+        "in_sample": bool(validation is not None and validation.in_sample),
+        "frame": frame_convention(result),
+        "terms": None if result.conditions is None else list(result.conditions.terms),
+        "comparison_key": comparison_key(result),
+        "drift": drift,
+    }
+
+
+def drift_entry(previous_id: int, previous: CalibrationResult, result: CalibrationResult) -> dict[str, Any]:
+    """The summary's ``drift`` against an earlier comparable calibration."""
+    from factors.drift import compare
+
+    d = compare(previous, result)
+    return {
+        "from_id": previous_id,
+        "position_mm": d.command_change["position_mm"]["mean"],
+        "changed": d.changed,
+        "verdict": d.verdict,
+    }
+
+
+def summary_with_drift(db, job, result: CalibrationResult) -> dict[str, Any]:
+    """The summary of ``job``'s (new) result, with its drift against the previous comparable calibration of
+    another session of its actuator (one result body loaded: that one's)."""
+    from app import crud
+
+    summary = result_summary(result)
+    key = summary["comparison_key"]
+    earlier = crud.earlier_summaries(db, job)
+    if not earlier:
+        return summary
+    for other in earlier:
+        if key is not None and (other.summary or {}).get("comparison_key") == key:
+            previous = CalibrationResult.from_dict(crud.load_result(db, other.id), "previous")
+            return {**summary, "drift": drift_entry(other.id, previous, result)}
+    return {**summary, "drift": {"note": "no earlier comparable calibration of another session"}}
+
+
+def ensure_summaries(db, jobs: list) -> None:
+    """Fill the summary of calibrations stored before summaries existed (once: parsed and stored, no drift)."""
+    from sqlalchemy import update
+
+    from app import crud
+    from app.db.models import CalibrationJob
+    from kinematics.errors import InputError
+
+    for job in jobs:
+        if job.summary is None and job.status in ("succeeded", "failed"):
+            body = crud.load_result(db, job.id)
+            if body is None:
+                continue
+            try:
+                summary = result_summary(CalibrationResult.from_dict(body, "result"))
+            except InputError as exc:  # a document this version cannot read: the row says so
+                summary = {"unreadable": str(exc)}
+            db.execute(update(CalibrationJob).where(CalibrationJob.id == job.id).values(summary=summary))
+            job.summary = summary
+    db.commit()
