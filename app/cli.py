@@ -220,8 +220,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         session = load_session(args.validation)
         truth = load_model(args.truth) if args.truth else None
         validation = wrap(args.validation, validate_model, model, session.geometry, session, truth)
-        write_json(validation.to_dict(), args.output)
-        return 0
+        return _emit_validation(validation, args)
     session = load_session(args.validation)
     truth, truth_terms = load_truth(args.truth)
     _validation_note(result, session)
@@ -230,9 +229,20 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     validation = wrap(
         args.validation, services.validate, result, session, truth, truth_terms, args.in_sample, "samples"
     )
-    write_json(validation.to_dict(), args.output)
-    if validation.in_sample:
-        note("in-sample check: these samples include the calibration's own; this is no held-out accuracy")
+    return _emit_validation(validation, args)
+
+
+def _emit_validation(validation, args: argparse.Namespace) -> int:
+    """A short summary on stdout; the full document with ``--json`` (stdout) or ``-o FILE``."""
+    from app.cli_output import validation_summary
+
+    if args.json:
+        write_json(validation.to_dict(), "-")
+    else:
+        print(validation_summary(validation))
+    if args.output not in (None, "-"):
+        write_json(validation.to_dict(), args.output)
+        note(f"validation document -> {args.output}")
     return 0
 
 
@@ -255,6 +265,11 @@ def _cmd_report(args: argparse.Namespace) -> int:
     previous = load_result(args.previous) if args.previous else None
     html = wrap(args.previous or args.result, services.report_html, result, previous)
     write_text(html, args.output)
+    note(
+        f"report of {args.result}"
+        + (f" with drift against {args.previous}" if args.previous else "")
+        + _written(args.output)
+    )
     return 0
 
 
@@ -264,21 +279,29 @@ def _cmd_design(args: argparse.Namespace) -> int:
     stroke = None
     if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
         stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
-    doc = wrap(
-        "arguments",
-        services.design,
-        geometry,
-        workspace_for(geometry),
-        noise,
-        args.samples,
-        scale=args.scale,
-        criterion=args.criterion,
-        candidates=args.candidates,
-        stroke_mm=stroke,
-        seed=args.seed,
-    )
+    try:
+        doc = services.design(
+            geometry,
+            workspace_for(geometry),
+            noise,
+            args.samples,
+            scale=args.scale,
+            criterion=args.criterion,
+            candidates=args.candidates,
+            stroke_mm=stroke,
+            seed=args.seed,
+        )
+    except InputError as exc:  # name the option the user typed
+        option = {"stroke_mm": "--stroke-min-mm/--stroke-max-mm"}.get(exc.field, f"--{exc.field.replace('_', '-')}")
+        raise DocumentError(option, "", exc.message) from None
     write_json(doc, args.output)
+    note(f"designed {len(doc['poses'])} poses ({args.criterion})" + _written(args.output))
     return 0
+
+
+def _written(path: str | None) -> str:
+    """`` -> PATH`` when a file was written (nothing for stdout)."""
+    return f" -> {path}" if path not in (None, "-") else ""
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:

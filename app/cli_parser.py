@@ -10,14 +10,26 @@ NOISE_LEVELS = ("high", "low", "mid")
 
 
 def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse.ArgumentParser:
-    """The argparse parser of all subcommands; ``commands`` maps each name to its function."""
+    """The argparse parser of all subcommands; ``commands`` maps each name to its function.
+
+    One small function per subcommand declares its arguments beside its help text.
+    """
     parser = argparse.ArgumentParser(prog="subcal", description="Stewart-platform actuator calibration (mm, deg).")
     sub = parser.add_subparsers(dest="command", required=True)
+    for name, declare in SUBCOMMANDS:
+        declare(sub, commands[name])
+    return parser
 
+
+def _presets(sub, fn) -> None:
+    """``subcal presets``: list geometry presets."""
     p = sub.add_parser("presets", help="list geometry presets")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["presets"])
+    p.set_defaults(fn=fn)
 
+
+def _ik(sub, fn) -> None:
+    """``subcal ik``: inverse kinematics: poses (mm, deg) -> leg lengths (mm)."""
     p = sub.add_parser("ik", help="inverse kinematics: poses (mm, deg) -> leg lengths (mm)")
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--poses", required=True, help='{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
@@ -25,8 +37,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
     p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["ik"])
+    p.set_defaults(fn=fn)
 
+
+def _fk(sub, fn) -> None:
+    """``subcal fk``: forward kinematics: leg lengths (mm) -> poses (mm, deg)."""
     p = sub.add_parser("fk", help="forward kinematics: leg lengths (mm) -> poses (mm, deg)")
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
     p.add_argument("--leg-lengths", required=True, help='{"leg_lengths": [[l1, ..., l6], ...]}')
@@ -34,8 +49,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
     p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["fk"])
+    p.set_defaults(fn=fn)
 
+
+def _simulate(sub, fn) -> None:
+    """``subcal simulate``: simulate a measurement session (docs/formats.md, accuracy protocol)."""
     p = sub.add_parser("simulate", help="simulate a measurement session (docs/formats.md, accuracy protocol)")
     p.add_argument("--preset", default="paper")
     p.add_argument("--samples", type=int, default=50)
@@ -67,8 +85,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument(
         "--true-terms", default="gravity,thermal", help="with --conditions: condition terms the machine has ('' none)"
     )
-    p.set_defaults(fn=commands["simulate"])
+    p.set_defaults(fn=fn)
 
+
+def _calibrate(sub, fn) -> None:
+    """``subcal calibrate``: estimate the parameters of one session, or of several together."""
     p = sub.add_parser("calibrate", help="estimate the parameters of one session, or of several together")
     p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
     p.add_argument("--terms", help="condition terms to estimate: gravity,thermal (sessions need conditions)")
@@ -96,8 +117,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument(
         "--csv-columns", help='for CSV exports: "l1=Leg 1,...,x=X,...,qw=Q0" (our name = the file\'s header)'
     )
-    p.set_defaults(fn=commands["calibrate"])
+    p.set_defaults(fn=fn)
 
+
+def _validate(sub, fn) -> None:
+    """``subcal validate``: accuracy of a model on held-out samples."""
     p = sub.add_parser("validate", help="accuracy of a model on held-out samples")
     p.add_argument("result", help="Result (or Geometry) file")
     p.add_argument("validation", help="validation Session file")
@@ -109,22 +133,32 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
         action="store_true",
         help="accept samples the calibration used: stored as in_sample, not held out",
     )
-    p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["validate"])
+    p.add_argument("-o", "--output", help="write the full validation document (per-sample errors) here")
+    p.add_argument("--json", action="store_true", help="print the full document instead of the summary")
+    p.set_defaults(fn=fn)
 
+
+def _register(sub, fn) -> None:
+    """``subcal register``: re-register a moved tracker: its pose for a new session, model fixed."""
     p = sub.add_parser("register", help="re-register a moved tracker: its pose for a new session, model fixed")
     p.add_argument("result", help="Result file of a tracker-frame calibration")
     p.add_argument("session", help="tracker-frame Session file (6 poses or more)")
     p.add_argument("--estimate-target", action="store_true", help="also re-estimate platform_T_target")
     p.add_argument("-o", "--output", default="-", help="the Result with the new registration")
-    p.set_defaults(fn=commands["register"])
+    p.set_defaults(fn=fn)
 
+
+def _report(sub, fn) -> None:
+    """``subcal report``: self-contained HTML report of a Result."""
     p = sub.add_parser("report", help="self-contained HTML report of a Result")
     p.add_argument("result")
     p.add_argument("--previous", help="an earlier Result of the same actuator: adds a drift section")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["report"])
+    p.set_defaults(fn=fn)
 
+
+def _design(sub, fn) -> None:
+    """``subcal design``: choose poses that identify the parameters best."""
     p = sub.add_parser("design", help="choose poses that identify the parameters best")
     p.add_argument("--preset", default="paper", help="a preset name (or use --model)")
     p.add_argument("--model", help="Geometry or Result file, or a preset name (overrides --preset)")
@@ -138,8 +172,11 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     p.add_argument("--stroke-max-mm", type=float)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["design"])
+    p.set_defaults(fn=fn)
 
+
+def _compare(sub, fn) -> None:
+    """``subcal compare``: drift between two calibrations of one actuator."""
     p = sub.add_parser("compare", help="drift between two calibrations of one actuator")
     p.add_argument("a", help="earlier Result")
     p.add_argument("b", help="later Result")
@@ -150,28 +187,57 @@ def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse
     )
     p.add_argument("--threshold-deg", type=float, help="the same for orientation")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["compare"])
+    p.set_defaults(fn=fn)
 
+
+def _export(sub, fn) -> None:
+    """``subcal export``: the calibrated model for a control system: json, csv or yaml (with sigmas)."""
     p = sub.add_parser("export", help="the calibrated model for a control system: json, csv or yaml (with sigmas)")
     p.add_argument("result")
     p.add_argument("--format", choices=("json", "csv", "yaml", "compensation"), default="json")
     p.add_argument("--reference-pose", help="compensation: fit at x,y,z,roll,pitch,yaw (mm, deg; default home)")
     p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=commands["export"])
+    p.set_defaults(fn=fn)
 
+
+def _bench(sub, fn) -> None:
+    """``subcal bench``: benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions."""
     p = sub.add_parser(
         "bench",
         help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)
-    p.set_defaults(fn=commands["bench"])
+    p.set_defaults(fn=fn)
 
+
+def _serve(sub, fn) -> None:
+    """``subcal serve``: run the REST service."""
     p = sub.add_parser("serve", help="run the REST service")
     p.add_argument("--host", default=os.environ.get("SUBCAL_HOST", "127.0.0.1"))
     p.add_argument("--port", type=int, default=int(os.environ.get("SUBCAL_PORT", "8000")))
-    p.set_defaults(fn=commands["serve"])
+    p.set_defaults(fn=fn)
 
+
+def _worker(sub, fn) -> None:
+    """``subcal worker``: run a job worker on the shared database."""
     p = sub.add_parser("worker", help="run a job worker on the shared database")
-    p.set_defaults(fn=commands["worker"])
-    return parser
+    p.set_defaults(fn=fn)
+
+
+SUBCOMMANDS = (
+    ("presets", _presets),
+    ("ik", _ik),
+    ("fk", _fk),
+    ("simulate", _simulate),
+    ("calibrate", _calibrate),
+    ("validate", _validate),
+    ("register", _register),
+    ("report", _report),
+    ("design", _design),
+    ("compare", _compare),
+    ("export", _export),
+    ("bench", _bench),
+    ("serve", _serve),
+    ("worker", _worker),
+)

@@ -135,7 +135,7 @@ def _reference_pose(model, pose_deg):
 
     q0 = model.home_pose if pose_deg is None else poses_deg_to_rad(np.asarray(pose_deg, dtype=float))
     with np.errstate(all="ignore"):
-        check_command(model, q0[None], leg_lengths(model, q0[None]), "reference_pose")
+        check_command(model, q0[None], leg_lengths(model, q0[None]), "reference_pose", overridable=False)
     return q0
 
 

@@ -176,9 +176,11 @@ def design(
             seed=seed,
             time_budget_s=time_budget_s,
         )
-    except ValueError as exc:
+    except InputError:
+        raise
+    except ValueError as exc:  # the design names its own arguments; the front ends name theirs
         field, _, message = str(exc).partition(": ")
-        raise InputError(field, message) from None
+        raise InputError({"n_samples": "samples", "n_candidates": "candidates"}.get(field, field), message) from None
     return design_document(d)
 
 

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS
-from kinematics.errors import InputError
+from kinematics.errors import InputError, unknown_fields
 
 METHODS = ("robust", "huber", "least-squares")
 
@@ -27,7 +27,7 @@ def input_error(exc: ValidationError, prefix: str, allowed: list[str] | None = N
     errors = exc.errors()
     extra = [e["loc"][0] for e in errors if e.get("type") == "extra_forbidden" and len(e.get("loc", ())) == 1]
     if extra and allowed is not None:
-        return InputError(prefix, f"unknown fields {sorted(map(str, extra))}; allowed {sorted(allowed)}")
+        return InputError(prefix, unknown_fields(extra, allowed))
     first = errors[0] if errors else {"loc": (), "msg": "invalid value"}
     path = prefix
     for part in first.get("loc", ()):

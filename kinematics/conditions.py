@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from kinematics.errors import InputError
+from kinematics.errors import InputError, unknown_fields
 from kinematics.geometry import Geometry
 
 TERMS = ("gravity", "thermal")
@@ -44,7 +44,7 @@ def parse_conditions(value: Any, field_name: str) -> np.ndarray:
         raise InputError(field_name, "expected {elevation_deg, temperature_c} (deg, degrees Celsius)")
     extra = set(value) - set(CONDITION_FIELDS)
     if extra:
-        raise InputError(field_name, f"unknown fields {sorted(extra)}; allowed {list(CONDITION_FIELDS)}")
+        raise InputError(field_name, unknown_fields(extra, CONDITION_FIELDS))
     out = np.empty(2)
     for k, (key, unit, (low, high)) in enumerate(
         (

@@ -23,3 +23,18 @@ class InputError(ValueError):
     def __reduce__(self):
         # picklable across processes (worker pools re-raise it in the caller)
         return (type(self), (self.field, self.message))
+
+
+def unknown_fields(extra, allowed) -> str:
+    """The message for unknown fields: each with the allowed name it is closest to ("did you mean"), then all
+    allowed names; the same wording from every validator and front end."""
+    import difflib
+
+    allowed = sorted(map(str, allowed))
+    hints = []
+    for name in sorted(map(str, extra)):
+        close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+        if close:
+            hints.append(f"{name!r}: did you mean {close[0]!r}?")
+    hint = f" ({'; '.join(hints)})" if hints else ""
+    return f"unknown fields {sorted(map(str, extra))}{hint}; allowed {allowed}"

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from kinematics.errors import InputError
+from kinematics.errors import InputError, unknown_fields
 from kinematics.parameters import KINEMATIC_COLUMNS, N_LEGS, ParameterLayout
 
 PARAMS_PER_LEG = len(KINEMATIC_COLUMNS)
@@ -217,7 +217,7 @@ class Geometry:
         }
         extra = set(doc) - allowed
         if extra:
-            raise InputError(field_name, f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+            raise InputError(field_name, unknown_fields(extra, allowed))
         for key in ("platform_joints", "base_joints"):
             if key not in doc:
                 raise InputError(f"{field_name}.{key}", "required field is missing (mm)")

@@ -56,7 +56,20 @@ def check_leg_values(lengths: np.ndarray, field: str) -> None:
         )
 
 
-def check_stroke(model: Geometry, lengths: np.ndarray, field: str) -> None:
+def _unit_hint(model: Geometry, pose: np.ndarray) -> str:
+    """A sentence when a pose (6,; mm, rad) read as metres would sit near home: the usual mistake."""
+    scaled = pose[:3] * 1e3 - model.home_pose[:3]
+    reach = model.workspace.half_range[:3] if model.workspace is not None else np.full(3, MAX_OFFSET_MM)
+    if np.all(np.abs(scaled) <= reach * (1 + 1e-9)) and np.any(np.abs(pose[:3]) > 0):
+        return "; the position looks like metres: send mm"
+    return ""
+
+
+def _override(overridable: bool) -> str:
+    return " (allow_outside_limits overrides)" if overridable else ""
+
+
+def check_stroke(model: Geometry, lengths: np.ndarray, field: str, overridable: bool = True) -> None:
     """Refuse leg lengths (N, 6; mm) outside the declared stroke, naming the row and the leg."""
     if model.stroke_mm is None:
         return
@@ -67,14 +80,21 @@ def check_stroke(model: Geometry, lengths: np.ndarray, field: str) -> None:
         raise InputError(
             f"{field}[{k}]",
             f"leg {i + 1} would be {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] "
-            "mm (allow_outside_limits overrides)",
+            f"mm{_override(overridable)}",
         )
 
 
 def check_command(
-    model: Geometry, poses: np.ndarray, lengths: np.ndarray, field: str, allow_outside_limits: bool = False
+    model: Geometry,
+    poses: np.ndarray,
+    lengths: np.ndarray,
+    field: str,
+    allow_outside_limits: bool = False,
+    overridable: bool = True,
 ) -> None:
     """Refuse commands outside the declared limits (poses (N, 6) mm, rad; lengths (N, 6) mm).
+
+    ``overridable``: the caller offers ``allow_outside_limits`` (the message says so only then).
 
     Raises:
         InputError: for the first offending row.
@@ -96,9 +116,9 @@ def check_command(
             raise InputError(
                 f"{field}[{k}]",
                 f"{AXES[a]} is {offset[k, a] * scale:+.3f} {unit} from home, outside the declared workspace "
-                f"+-{half[a] * scale:g} {unit} (allow_outside_limits overrides)",
+                f"+-{half[a] * scale:g} {unit}{_unit_hint(model, poses[k])}{_override(overridable)}",
             )
-    check_stroke(model, lengths, field)
+    check_stroke(model, lengths, field, overridable)
     if model.workspace is None and model.stroke_mm is None:
         far = np.flatnonzero(np.linalg.norm(offset[:, :3], axis=1) > MAX_OFFSET_MM)
         if far.size:
@@ -106,7 +126,7 @@ def check_command(
             raise InputError(
                 f"{field}[{k}]",
                 f"is {np.linalg.norm(offset[k, :3]):.0f} mm from home: no actuator of this kind goes there (mm "
-                "expected; no stroke or workspace is declared for this actuator)",
+                f"expected; no stroke or workspace is declared for this actuator){_unit_hint(model, poses[k])}",
             )
 
 

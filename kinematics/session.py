@@ -12,16 +12,13 @@ from typing import Any
 import numpy as np
 
 from kinematics.conditions import conditions_to_dict, parse_conditions
-from kinematics.errors import InputError
+from kinematics.errors import InputError, unknown_fields
 from kinematics.geometry import N_LEGS, Geometry
+from kinematics.plausible import check_physical, checked_metadata
 from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
 
 # Declared noise below a nanometre (a micro-degree) is a typo or a unit mistake; learned ones may be lower.
 MIN_SIGMA = 1e-6  # mm or deg
-# A measured pose farther than this from the base frame's origin (mm), or an Euler angle beyond a full turn
-# (deg), is a unit mistake or a typo: refused where the session is parsed, quoting the value.
-PHYSICAL_POSE_MM = 1e5
-PHYSICAL_ANGLE_DEG = 360.0
 
 
 @dataclass(frozen=True)
@@ -87,7 +84,7 @@ class Noise:
         allowed = {"position_mm", "orientation_deg", "leg_length_mm"}
         extra = set(doc) - allowed
         if extra:
-            raise InputError("noise", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+            raise InputError("noise", unknown_fields(extra, allowed))
         values = {}
         for key in allowed:
             if key not in doc:
@@ -175,7 +172,7 @@ def parse_leg_units(block: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
         raise InputError("legs", "expected {unit, scale_mm_per_unit, zero_mm}")
     extra = set(block) - {"unit", "scale_mm_per_unit", "zero_mm"}
     if extra:
-        raise InputError("legs", f"unknown fields {sorted(extra)}; allowed ['scale_mm_per_unit', 'unit', 'zero_mm']")
+        raise InputError("legs", unknown_fields(extra, ("scale_mm_per_unit", "unit", "zero_mm")))
     unit = block.get("unit", "mm")
     if unit not in LEG_UNITS:
         raise InputError("legs.unit", f"unknown unit {unit!r}; known {list(LEG_UNITS)}")
@@ -235,7 +232,7 @@ def _checked_samples(
             raise InputError(where, "expected an object {leg_lengths, pose}")
         extra = set(sample) - {"leg_lengths", "pose", "conditions"}
         if extra:
-            raise InputError(where, f"unknown fields {sorted(extra)}; allowed ['conditions', 'leg_lengths', 'pose']")
+            raise InputError(where, unknown_fields(extra, ("conditions", "leg_lengths", "pose")))
         if "conditions" in sample:
             conditions[k] = parse_conditions(sample["conditions"], f"{where}.conditions")
         for key in ("leg_lengths", "pose"):
@@ -329,7 +326,7 @@ class Session:
         allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame", "conditions"}
         extra = set(doc) - allowed
         if extra:
-            raise InputError("", f"unknown fields {sorted(extra)}; allowed {sorted(allowed)}")
+            raise InputError("", unknown_fields(extra, allowed))
         if "geometry" in doc:
             geometry = Geometry.from_dict(doc["geometry"])
         elif default_geometry is not None:
@@ -358,30 +355,9 @@ class Session:
             conditions = np.full((len(samples), 2), np.nan)
         else:
             legs, poses, conditions = _checked_samples(samples, scale, zero)
-        metadata = doc.get("metadata", {})
-        if not isinstance(metadata, dict):
-            raise InputError("metadata", "expected a JSON object")
-        _check_physical(legs, poses)
+        metadata = checked_metadata(doc.get("metadata", {}))
+        check_physical(legs, poses)
         return cls(geometry, noise, legs, poses, metadata, frame, _session_conditions(doc, conditions))
-
-
-def _check_physical(legs: np.ndarray, poses: np.ndarray) -> None:
-    """Refuse legs beyond 100 m and poses beyond ``PHYSICAL_POSE_MM`` / ``PHYSICAL_ANGLE_DEG``, naming the sample."""
-    bad_legs = legs > PHYSICAL_POSE_MM
-    if bad_legs.any():
-        k, i = (int(v) for v in np.argwhere(bad_legs)[0])
-        raise InputError(f"samples[{k}].leg_lengths[{i}]", f"{legs[k, i]:.6g} mm is no leg length (mm expected)")
-    limit = np.r_[[PHYSICAL_POSE_MM] * 3, np.deg2rad([PHYSICAL_ANGLE_DEG] * 3)]
-    bad = np.abs(poses) > limit
-    if bad.any():
-        k, a = (int(v) for v in np.argwhere(bad)[0])
-        value, unit = (poses[k, a], "mm") if a < 3 else (np.rad2deg(poses[k, a]), "deg")
-        axis = ("x", "y", "z", "roll", "pitch", "yaw")[a]
-        raise InputError(
-            f"samples[{k}].pose",
-            f"{axis} is {value:.6g} {unit}: beyond {limit[a] if a < 3 else PHYSICAL_ANGLE_DEG:g} {unit} no measured "
-            "pose lies (mm and deg expected)",
-        )
 
 
 def _session_conditions(doc: dict, per_sample: np.ndarray) -> np.ndarray | None:

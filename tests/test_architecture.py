@@ -12,7 +12,7 @@ CHECKED = (*PRODUCT, "benchmarks")  # no cycles in the benchmark drivers either
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
 # declarative: argument tables, not logic
-DECLARATIVE = {("app/cli_parser.py", "parser")}
+DECLARATIVE: set[tuple[str, str]] = set()  # none: every function, the CLI parser's included, stays small
 
 
 def _modules(packages: tuple[str, ...] = PRODUCT) -> dict[str, Path]:

@@ -156,10 +156,23 @@ class Succeeded:
         return self._result
 
 
+def _not_succeeded(job: CalibrationJob) -> str:
+    """Why a calibration cannot command the actuator, and what to change."""
+    if job.status in ("queued", "running"):
+        return f"calibration {job.id} is {job.status}: poll GET /v1/calibrations/{job.id} until it has succeeded"
+    error = job.error or {}
+    if error.get("field") == "quality":
+        return (
+            f"calibration {job.id} failed the quality gate: {error.get('detail', '')}. Re-measure or fix the session "
+            "(its report says what to look at), or calibrate again with options.quality_gate false to use it anyway"
+        )
+    return f"calibration {job.id} failed: {error.get('detail', 'see its error')}; fix the input and calibrate again"
+
+
 def get_succeeded_calibration(job: CalibrationDep) -> Succeeded:
     """The calibration of the path, or 409 while it has no result."""
     if job.status != "succeeded" or not job.result:
-        raise HTTPException(409, f"calibration {job.id} is {job.status}, not succeeded")
+        raise HTTPException(409, _not_succeeded(job))
     return Succeeded(job)
 
 

@@ -93,14 +93,21 @@ def test_calibrate_validate_report(campaign):
     (campaign / "p.json").write_text(json.dumps({"poses": [[0, 0, 564.124, 0, 0, 0]]}))
     p = run("ik", "--model", "r.json", "--poses", "p.json", cwd=campaign)
     assert p.returncode == 0
-    p = run("validate", "r.json", "v.json", "--truth", "t.json", cwd=campaign)
+    p = run("validate", "r.json", "v.json", "--truth", "t.json", "--json", cwd=campaign)
     assert p.returncode == 0, p.stderr
     v = json.loads(p.stdout)
     assert v["position_mm"]["mean"] == pytest.approx(val["position_mm"]["mean"])
-    p = run("validate", "r.json", "v.json", cwd=campaign)
+    p = run("validate", "r.json", "v.json", "--json", cwd=campaign)
     assert json.loads(p.stdout)["basis"] == "measured"
+    # for a person: a few lines, before and after; the full document with -o
+    p = run("validate", "r.json", "v.json", "--truth", "t.json", "-o", "full.json", cwd=campaign)
+    lines = p.stdout.splitlines()
+    assert len(lines) <= 4 and lines[0].startswith("held-out accuracy on 30 poses"), p.stdout
+    assert f"after mean {v['position_mm']['mean']:.4g}" in lines[1] and "before mean" in lines[1]
+    assert json.loads((campaign / "full.json").read_text())["position_mm"] == v["position_mm"]
+    assert "full.json" in p.stderr
     p = run("report", "r.json", "-o", "again.html", cwd=campaign)
-    assert p.returncode == 0 and (campaign / "again.html").exists()
+    assert p.returncode == 0 and (campaign / "again.html").exists() and "-> again.html" in p.stderr
 
 
 def test_calibrate_from_stdin_and_csv(campaign):
@@ -178,12 +185,13 @@ def test_design_feeds_ik(tmp_path):
         cwd=tmp_path,
     )
     assert p.returncode == 0, p.stderr
+    assert "designed 20 poses (d-optimal) -> d.json" in p.stderr  # says what was written where
     d = json.loads((tmp_path / "d.json").read_text())
     assert len(d["poses"]) == 20 and d["predicted_rms_position_error_mm"] > 0
     p = run("ik", "--model", "paper", "--poses", "d.json", cwd=tmp_path)
     assert p.returncode == 0 and len(json.loads(p.stdout)["leg_lengths"]) == 20
     p = run("design", "--samples", "3", cwd=tmp_path)
-    assert p.returncode == 2 and "n_samples" in p.stderr
+    assert p.returncode == 2 and "--samples: at least 7 poses" in p.stderr  # the option the user typed
 
 
 def test_compare_and_report_with_drift(campaign):
@@ -246,8 +254,8 @@ def test_register_and_validate_with_reregistration(tmp_path):
     p = run("register", "r.json", "d2.json", "-o", "r2.json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "re-registered the tracker on 30 samples" in p.stderr
-    stale = json.loads(run("validate", "r.json", "d2.json", cwd=tmp_path).stdout)
-    fresh = json.loads(run("validate", "r.json", "d2.json", "--reregister", cwd=tmp_path).stdout)
+    stale = json.loads(run("validate", "r.json", "d2.json", "--json", cwd=tmp_path).stdout)
+    fresh = json.loads(run("validate", "r.json", "d2.json", "--reregister", "--json", cwd=tmp_path).stdout)
     assert fresh["position_mm"]["mean"] < 0.05 < stale["position_mm"]["mean"]
     few = replace(day2, leg_lengths=day2.leg_lengths[:4], poses=day2.poses[:4])
     (tmp_path / "few.json").write_text(json.dumps(few.to_dict()))

@@ -5,14 +5,12 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Request
-from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from app import crud, services
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
-from app.api.problems import validation_input_error
-from app.formats import parse_column_map, parse_csv_session, sanitize
-from app.schemas import SessionCreate, SessionPublic
+from app.formats import parse_column_map, parse_csv_session, parse_json, sanitize
+from app.schemas import SessionPublic
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry, same_geometry
 from kinematics.session import Noise, Session
@@ -35,14 +33,10 @@ SESSION_BODY = {
 
 
 def parse_session_json(text: str, default_geometry: Geometry, max_samples: int) -> Session:
-    """A Session from a JSON body: shape and types by :class:`SessionCreate`, the rest by the kinematics."""
-    try:
-        body = SessionCreate.model_validate_json(text)
-    except ValidationError as exc:
-        raise validation_input_error(exc.errors()) from None
-    if len(body.samples) > max_samples:
-        raise InputError("samples", f"{len(body.samples)} samples exceed the limit of {max_samples}")
-    return Session.from_dict(body.model_dump(mode="json", exclude_unset=True), default_geometry=default_geometry)
+    """A Session from a JSON body, validated by the one Session validator the CLI uses too
+    (:meth:`kinematics.session.Session.from_dict`: the field, the sample index, the unit, "did you mean");
+    :class:`SessionCreate` stays the OpenAPI schema of the body."""
+    return Session.from_dict(parse_json(text), default_geometry=default_geometry, max_samples=max_samples)
 
 
 def parse_and_check(parse, *args) -> tuple[Session, list[str]]:

@@ -57,7 +57,10 @@ def login_page(error: str | None = None) -> HTMLResponse:
         "subcal: sign in",
         f"""{note}<form method="post" action="/login">
 <label>API token <input type="password" name="token" id="token" autocomplete="current-password" required></label>
-<button type="submit" id="submit">Sign in</button></form>""",
+<button type="submit" id="submit">Sign in</button></form>
+<p class="muted" id="where">The token is the service's <code>SUBCAL_API_TOKEN</code>; when that is unset, the service
+generated it into <code>data/api_token</code> in its data directory (<code>SUBCAL_DATA_DIR</code>), readable by the
+account that runs it: <code>cat data/api_token</code> on the server.</p>""",
         logout=False,
     )
 
@@ -87,6 +90,15 @@ def logout(request: Request, token: TokenDep) -> Response:
     response = RedirectResponse("/login", status_code=303)
     response.delete_cookie(SESSION_COOKIE)
     return response
+
+
+@router.get("/favicon.ico")
+def favicon() -> Response:
+    """The browsers' tab icon (Swagger UI's, served from the installed package)."""
+    import importlib.resources
+
+    icon = importlib.resources.files("fastapi_offline") / "static" / "favicon.png"
+    return Response(icon.read_bytes(), media_type="image/png", headers={"Cache-Control": "max-age=86400"})
 
 
 @router.get("/")

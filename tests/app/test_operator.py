@@ -1,0 +1,122 @@
+"""Operator experience: one validator and one set of messages for the CLI and HTTP, and the small things a new user
+meets first (the token's whereabouts, the favicon, a 409 that says what to change)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.api.deps import get_token, wake_dispatcher
+from app.core.config import Settings
+from app.main import create_app
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+TOKEN = "operator-token"
+PAPER = PRESETS["paper"]
+
+
+@pytest.fixture
+def client(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused"))
+    app.dependency_overrides[get_token] = lambda: TOKEN
+    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
+    with TestClient(app, headers={"Authorization": f"Bearer {TOKEN}"}) as c:
+        yield c
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "app", *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def _session_doc():
+    return simulate_campaign(
+        PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=30, seed=5
+    ).session.to_dict()
+
+
+def _typo(doc):
+    doc["samples"][3]["leg_length"] = doc["samples"][3].pop("leg_lengths")
+    return doc
+
+
+def _kelvin(doc):
+    doc["conditions"] = {"elevation_deg": 45.0, "temperature_c": 288.0}
+    return doc
+
+
+@pytest.mark.parametrize("spoil", [_typo, _kelvin], ids=["leg_length typo", "temperature in kelvin"])
+def test_the_cli_and_http_say_the_same_about_the_same_session(client, tmp_path, spoil):
+    doc = spoil(_session_doc())
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    cli = _cli("calibrate", "s.json", "-o", "r.json", cwd=tmp_path)
+    a = client.post("/v1/actuators", json={"name": "messages", "geometry": "paper"}).json()["id"]
+    http = client.post(f"/v1/actuators/{a}/sessions", json=doc).json()
+    assert cli.returncode == 2
+    assert http["detail"] in cli.stderr, (http["detail"], cli.stderr)  # the same sentence, the same field
+    hint = "did you mean 'leg_lengths'" if spoil is _typo else "Kelvin"
+    assert hint in http["detail"] and hint in cli.stderr
+
+
+def test_a_pose_in_metres_is_named_as_such_by_both(client, tmp_path):
+    from app.formats import sanitize
+    from factors.solver import calibrate
+
+    c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=30, seed=6)
+    result = calibrate(c.session)
+    (tmp_path / "r.json").write_text(json.dumps(sanitize(result.to_dict())))
+    (tmp_path / "p.json").write_text(json.dumps({"poses": [[0.001, 0.0, 0.5641, 0, 0, 0]]}))
+    cli = _cli("ik", "--model", "r.json", "--poses", "p.json", cwd=tmp_path)
+    assert cli.returncode == 2 and "looks like metres" in cli.stderr, cli.stderr
+    from tests.app.test_routes import _succeeded
+
+    _, job_id, _ = _succeeded(client, c, "metres")
+    r = client.post(f"/v1/calibrations/{job_id}/inverse-kinematics", json={"poses": [[0.001, 0.0, 0.5641, 0, 0, 0]]})
+    assert r.status_code == 422 and r.json()["detail"] in cli.stderr
+
+
+def test_messages_name_no_internal_field(client, tmp_path):
+    from app.formats import sanitize
+    from factors.options import CalibrationOptions
+    from factors.solver import calibrate
+
+    c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=30, seed=7)
+    (tmp_path / "a.json").write_text(json.dumps(sanitize(calibrate(c.session).to_dict())))
+    wider = calibrate(c.session, CalibrationOptions(scale_factors=True))
+    (tmp_path / "b.json").write_text(json.dumps(sanitize(wider.to_dict())))
+    cli = _cli("compare", "a.json", "b.json", cwd=tmp_path)
+    assert cli.returncode == 2 and "b.parameters" not in cli.stderr and "not comparable" in cli.stderr, cli.stderr
+    cli = _cli("export", "a.json", "--format", "compensation", "--reference-pose", "0,0,0.564,0,0,0", cwd=tmp_path)
+    assert "allow_outside_limits" not in cli.stderr  # export has no such option
+
+
+def test_a_409_on_a_gate_failure_says_why_and_what_to_change(client):
+    from app.db.models import CalibrationJob
+    from app.formats import sanitize
+    from factors.solver import calibrate
+    from tests.conftest import corrupted_session
+
+    result = calibrate(corrupted_session())
+    a = client.post("/v1/actuators", json={"name": "gate", "geometry": "paper"}).json()["id"]
+    sid = client.post(f"/v1/actuators/{a}/sessions", json=corrupted_session().to_dict()).json()["id"]
+    job_id = client.post(f"/v1/sessions/{sid}/calibrations").json()["id"]
+    with client.app.state.sessionmaker() as db:
+        job = db.get(CalibrationJob, job_id)
+        job.status, job.result = "failed", sanitize(result.to_dict())
+        job.error = {"title": "Calibration not usable", "detail": "; ".join(result.quality.reasons), "field": "quality"}
+        db.commit()
+    r = client.post(f"/v1/calibrations/{job_id}/inverse-kinematics", json={"poses": [[0, 0, 564.124, 0, 0, 0]]})
+    assert r.status_code == 409
+    assert "quality gate" in r.json()["detail"] and "rejected as outliers" in r.json()["detail"]
+    assert "quality_gate false" in r.json()["detail"]  # what to change
+
+
+def test_the_login_page_says_where_the_token_is_and_there_is_a_favicon(client):
+    page = client.get("/login")
+    assert "data/api_token" in page.text and "SUBCAL_API_TOKEN" in page.text
+    icon = client.get("/favicon.ico")
+    assert icon.status_code == 200 and icon.headers["content-type"] == "image/png" and icon.content[:4] == b"\x89PNG"
