@@ -49,12 +49,17 @@ def read_text(path: str) -> str:
     """Text of ``path``, or of standard input for ``-``."""
     if path == "-":
         return sys.stdin.read()
+    from app.formats import decode_text
+
     try:
-        return Path(path).read_text(encoding="utf-8-sig")
+        text, decoded = decode_text(Path(path).read_bytes())
     except FileNotFoundError:
         raise DocumentError(path, "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise DocumentError(path, "", f"cannot read: {exc}") from None
+    if decoded:
+        note(f"{path}: {decoded}")
+    return text
 
 
 def read_json(path: str) -> Any:
@@ -135,9 +140,14 @@ def load_session(
     ``geometry`` also fills in a JSON session without one.
     """
     if path.endswith(".csv"):
-        if geometry is None or noise is None:
+        needed = [
+            option
+            for option, value in (("--geometry", geometry), ("--position-sigma-mm/--orientation-sigma-deg", noise))
+            if value is None
+        ]
+        if needed:
             raise DocumentError(
-                path, "", "a CSV session needs --geometry and --position-sigma-mm/--orientation-sigma-deg"
+                path, "", f"a CSV session needs {' and '.join(needed)} (a CSV file carries neither)"
             )
         return wrap(path, parse_csv_session, read_text(path), geometry, noise, columns)
     return wrap(path, Session.from_dict, read_json(path), geometry)

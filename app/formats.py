@@ -27,6 +27,19 @@ QUATERNION_COLUMNS = ("qx", "qy", "qz", "qw")
 CONDITION_COLUMNS = ("elevation_deg", "temperature_c")  # optional, per sample
 
 
+WINDOWS_1252_NOTE = (
+    "the file is not UTF-8: read as Windows-1252 (Excel's 'CSV'); save it as 'CSV UTF-8' to be sure of the characters"
+)
+
+
+def decode_text(data: bytes) -> tuple[str, str | None]:
+    """(text, note): UTF-8 (a byte-order mark accepted), else Windows-1252 with a note saying so."""
+    try:
+        return data.decode("utf-8-sig"), None
+    except UnicodeDecodeError:
+        return data.decode("cp1252", errors="replace"), WINDOWS_1252_NOTE
+
+
 def _reject_constant(token: str) -> float:
     raise ValueError(f"{token} is not a number JSON allows")
 
@@ -96,7 +109,8 @@ def parse_csv_session(
         raise InputError(field or "body", "empty CSV")
     header = _header(rows[0], columns)
     name_of = {ours: columns.get(ours, ours) for ours in (*CSV_COLUMNS, *QUATERNION_COLUMNS, *CONDITION_COLUMNS)}
-    euler = all(name_of[c] in header for c in ("roll", "pitch", "yaw"))
+    quaternion = all(name_of[c] in header for c in QUATERNION_COLUMNS)
+    euler = not quaternion or any(name_of[c] in header for c in ("roll", "pitch", "yaw"))
     wanted = [*CSV_COLUMNS[:9], *(CSV_COLUMNS[9:] if euler else QUATERNION_COLUMNS)]
     with_conditions = any(name_of[c] in header for c in CONDITION_COLUMNS)
     if with_conditions:
@@ -106,8 +120,9 @@ def parse_csv_session(
     if missing or (extra and not columns):
         raise InputError(
             "header",
-            f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles, or a column map); "
-            f"missing {missing}, unknown [{', '.join(_did_you_mean(h) for h in extra)}]",
+            f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles); missing {missing}, "
+            f"unknown [{', '.join(_did_you_mean(h) for h in extra)}]. Map the file's own headers with a column map: "
+            '--csv-columns "l1=Leg 1,...,x=X,..." (CLI) or the columns query parameter (REST)',
         )
     index = [header.index(name_of[c]) for c in wanted]
     if delimiter == ";":  # decimal commas go with semicolons
@@ -140,12 +155,31 @@ def _did_you_mean(name: str) -> str:
     return f"{name!r} (did you mean {match[0]!r}?)" if match else repr(name)
 
 
+def _canonical(name: str) -> str:
+    """A header as spreadsheets and instruments write it, in our terms: ``Leg 1 [mm]`` -> ``l1``, ``X (mm)`` -> ``x``,
+    ``Roll [deg]`` -> ``roll`` (units in brackets dropped, case, spaces and separators ignored)."""
+    import re
+
+    bare = re.sub(r"\s*[\[(][^\])]*[\])]\s*$", "", name).strip().lower()
+    bare = re.sub(r"[\s_\-./]+", "", bare)
+    leg = re.fullmatch(r"(?:leg|l|length|leglength)([1-6])(?:mm)?", bare)
+    if leg:
+        return f"l{leg.group(1)}"
+    aliases = {
+        "elevation": "elevation_deg",
+        "elevationdeg": "elevation_deg",
+        "temperature": "temperature_c",
+        "temperaturec": "temperature_c",
+    }
+    return aliases.get(bare, bare)
+
+
 def _header(raw: list[str], columns: dict[str, str]) -> list[str]:
-    """The header, our own column names matched case-insensitively; duplicates refused."""
+    """The header, our own column names matched loosely (:func:`_canonical`); duplicates refused."""
     header = [h.strip() for h in raw]
     mapped = set(columns.values())
     known = {c.lower(): c for c in (*CSV_COLUMNS, *QUATERNION_COLUMNS, *CONDITION_COLUMNS)}
-    out = [h if h in mapped else known.get(h.lower(), h) for h in header]
+    out = [h if h in mapped else known.get(_canonical(h), h) for h in header]
     seen = set()
     for h in out:
         if h in seen:

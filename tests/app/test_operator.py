@@ -120,3 +120,73 @@ def test_the_login_page_says_where_the_token_is_and_there_is_a_favicon(client):
     assert "data/api_token" in page.text and "SUBCAL_API_TOKEN" in page.text
     icon = client.get("/favicon.ico")
     assert icon.status_code == 200 and icon.headers["content-type"] == "image/png" and icon.content[:4] == b"\x89PNG"
+
+
+def _excel_csv(doc, headers) -> bytes:
+    rows = [";".join(headers)]
+    for s in doc["samples"]:
+        rows.append(";".join(f"{v:.6f}".replace(".", ",") for v in s["leg_lengths"] + s["pose"]))
+    return ("\r\n".join(rows) + "\r\n").encode("cp1252")
+
+
+EXCEL_HEADERS = [
+    "Leg 1 [mm]",
+    "Leg 2 [mm]",
+    "Leg 3 [mm]",
+    "Leg 4 [mm]",
+    "Leg 5 [mm]",
+    "Leg 6 [mm]",
+    "X (mm)",
+    "Y (mm)",
+    "Z (mm)",
+    "Roll [°]",
+    "Pitch [°]",
+    "Yaw [°]",
+]
+
+
+def test_csv_as_excel_writes_it_is_read_and_said_so(client, tmp_path):
+    data = _excel_csv(_session_doc(), EXCEL_HEADERS)  # Windows-1252 (the degree sign), ; and decimal commas
+    (tmp_path / "excel.csv").write_bytes(data)
+    cli = _cli("calibrate", "excel.csv", "--geometry", "paper", cwd=tmp_path)
+    assert cli.returncode == 2 and "--position-sigma-mm" in cli.stderr and "--geometry and" not in cli.stderr
+    cli = _cli(
+        "calibrate",
+        "excel.csv",
+        "--geometry",
+        "paper",
+        "--position-sigma-mm",
+        "0.0167",
+        "--orientation-sigma-deg",
+        "0.00167",
+        "-o",
+        "r.json",
+        cwd=tmp_path,
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert "Windows-1252" in cli.stderr and "CSV UTF-8" in cli.stderr
+    a = client.post("/v1/actuators", json={"name": "excel", "geometry": "paper"}).json()["id"]
+    r = client.post(
+        f"/v1/actuators/{a}/sessions",
+        content=data,
+        headers={"content-type": "text/csv"},
+        params={"position_mm": 0.0167, "orientation_deg": 0.00167},
+    )
+    assert r.status_code == 201 and any("Windows-1252" in w for w in r.json()["warnings"]), r.text
+
+
+def test_unknown_csv_headers_name_the_column_map(tmp_path):
+    headers = [*EXCEL_HEADERS[:9], "Azimuth", "Pitch", "Yaw"]
+    (tmp_path / "odd.csv").write_bytes(_excel_csv(_session_doc(), headers))
+    cli = _cli(
+        "calibrate",
+        "odd.csv",
+        "--geometry",
+        "paper",
+        "--position-sigma-mm",
+        "0.0167",
+        "--orientation-sigma-deg",
+        "0.00167",
+        cwd=tmp_path,
+    )
+    assert cli.returncode == 2 and "missing ['roll']" in cli.stderr and "--csv-columns" in cli.stderr, cli.stderr

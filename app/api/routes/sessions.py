@@ -9,7 +9,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import crud, services
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
-from app.formats import parse_column_map, parse_csv_session, parse_json, sanitize
+from app.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
 from app.schemas import SessionPublic
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry, same_geometry
@@ -96,10 +96,7 @@ async def upload_session(
             '"noise" (mm, deg) and needs no column map',
         )
     body = await request.body()
-    try:
-        text = body.decode("utf-8-sig")  # a BOM is accepted
-    except UnicodeDecodeError:
-        raise InputError("body", "must be UTF-8 text") from None
+    text, decoded = decode_text(body)  # UTF-8 (a BOM is accepted), else Windows-1252 and a warning
     if not text.strip():
         raise InputError("body", "is empty: expected a Session JSON object or CSV")
     geometry = Geometry.from_dict(actuator.geometry, "actuator.geometry")
@@ -126,7 +123,7 @@ async def upload_session(
         sanitize(session.to_dict()),
         session.n_samples,
     )
-    return SessionPublic.of(stored, with_document=False, warnings=warnings)
+    return SessionPublic.of(stored, with_document=False, warnings=[decoded, *warnings] if decoded else warnings)
 
 
 @router.get("/sessions/{session_id}", response_model=SessionPublic)
