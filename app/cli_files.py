@@ -146,8 +146,6 @@ def load_session(
             if value is None
         ]
         if needed:
-            raise DocumentError(
-                path, "", f"a CSV session needs {' and '.join(needed)} (a CSV file carries neither)"
-            )
+            raise DocumentError(path, "", f"a CSV session needs {' and '.join(needed)} (a CSV file carries neither)")
         return wrap(path, parse_csv_session, read_text(path), geometry, noise, columns)
     return wrap(path, Session.from_dict, read_json(path), geometry)

@@ -6,7 +6,7 @@
         actuator = api.create_actuator("QTT subreflector", "paper")["id"]
         session = api.upload_session(actuator, session_document)["id"]
         job = api.calibrate(session, wait=True, timeout=120)
-        legs = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])
+        legs = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])["leg_lengths"]
 
 Units are mm and deg. Every call sends the bearer token; a 503 (queue full) is
 retried after its ``Retry-After`` (with exponential backoff, ``retries`` times);
@@ -32,6 +32,32 @@ class SubcalError(Exception):
 
 class CalibrationTimeout(SubcalError):
     """The calibration did not end within the time the caller waited."""
+
+
+# Every REST operation (its OpenAPI operation id) and the client method that calls it (tested against the spec).
+OPERATIONS = {
+    "health-health": "health",
+    "health-metrics": "metrics",
+    "presets-list_presets": "presets",
+    "actuators-create_actuator": "create_actuator",
+    "actuators-list_actuators": "actuators",
+    "actuators-read_actuator": "actuator",
+    "actuators-list_sessions": "sessions",
+    "sessions-upload_session": "upload_session",  # and upload_csv
+    "actuators-drift": "drift",
+    "actuators-design": "design",
+    "actuators-calibration_history": "history",
+    "calibrations-start_multi_session_calibration": "calibrate_sessions",
+    "sessions-read_session": "session",
+    "calibrations-start_calibration": "calibrate",
+    "calibrations-read_calibration": "calibration",
+    "calibrations-calibration_report": "report",
+    "calibrations-inverse_kinematics": "inverse_kinematics",
+    "calibrations-forward_kinematics": "forward_kinematics",
+    "calibrations-model": "model",
+    "calibrations-validate": "validate",
+    "calibrations-reregister": "register",
+}
 
 
 class Subcal:
@@ -82,6 +108,10 @@ class Subcal:
         return self._request(method, path, **kwargs).json()
 
     # --- resources ---------------------------------------------------------------------------------
+    def metrics(self) -> str:
+        """The Prometheus metrics (text; open, counts only)."""
+        return self._request("GET", "/metrics").text
+
     def health(self) -> dict:
         """Liveness and database status (no token needed)."""
         return self._json("GET", "/health")
@@ -191,15 +221,17 @@ class Subcal:
         """The HTML report."""
         return self._request("GET", f"/v1/calibrations/{calibration_id}/report").text
 
-    def model(self, calibration_id: int, format: str = "json", reference_pose: list[float] | None = None) -> str:
-        """The calibrated model for a control system: ``json``, ``csv``, ``yaml`` (with sigmas) or ``compensation``.
+    def model(self, calibration_id: int, format: str = "json", reference_pose: list[float] | None = None) -> dict | str:
+        """The calibrated model for a control system: ``json`` (a Geometry document, parsed), ``compensation``
+        (the per-axis pose-correction table, parsed), or ``csv`` / ``yaml`` (text, with sigmas).
 
         ``reference_pose``: the compensation table's pose [x, y, z, roll, pitch, yaw] (mm, deg; default home).
         """
         params = {"format": format}
         if reference_pose is not None:
             params["reference_pose"] = ",".join(f"{v:.17g}" for v in reference_pose)
-        return self._request("GET", f"/v1/calibrations/{calibration_id}/model", params=params).text
+        response = self._request("GET", f"/v1/calibrations/{calibration_id}/model", params=params)
+        return response.json() if format in ("json", "compensation") else response.text
 
     def inverse_kinematics(
         self,
@@ -207,29 +239,38 @@ class Subcal:
         poses: list[list[float]],
         allow_outside_limits: bool = False,
         conditions: dict | None = None,
-    ) -> list[list[float]]:
-        """Leg commands (mm) for poses (mm, deg), checked against the declared stroke and workspace.
+    ) -> dict:
+        """Leg commands for poses (mm, deg), checked against the declared stroke and workspace.
 
         ``conditions``: ``{"elevation_deg", "temperature_c"}`` to command a model with condition terms at
         (default: its reference conditions).
+
+        Returns:
+            ``{"leg_lengths": [[6] ...] (mm), "limits": which limits were checked, "conditions": the conditions
+            the commands are for and how they were chosen (models with condition terms)}``.
         """
         body = {"poses": poses, "allow_outside_limits": allow_outside_limits}
         if conditions is not None:
             body["conditions"] = conditions
-        return self._json("POST", f"/v1/calibrations/{calibration_id}/inverse-kinematics", json=body)["leg_lengths"]
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/inverse-kinematics", json=body)
 
     def forward_kinematics(
-        self, calibration_id: int, leg_lengths: list[list[float]], conditions: dict | None = None
+        self,
+        calibration_id: int,
+        leg_lengths: list[list[float]],
+        conditions: dict | None = None,
+        allow_outside_limits: bool = False,
     ) -> dict:
         """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm) at ``conditions``."""
-        body: dict = {"leg_lengths": leg_lengths}
+        body: dict = {"leg_lengths": leg_lengths, "allow_outside_limits": allow_outside_limits}
         if conditions is not None:
             body["conditions"] = conditions
         return self._json("POST", f"/v1/calibrations/{calibration_id}/forward-kinematics", json=body)
 
-    def validate(self, calibration_id: int, session_id: int, reregister: bool = False) -> dict:
-        """Accuracy on a held-out session, stored with the calibration."""
-        body = {"session_id": session_id, "reregister": reregister}
+    def validate(self, calibration_id: int, session_id: int, reregister: bool = False, in_sample: bool = False) -> dict:
+        """Accuracy on a held-out session, stored with the calibration (``in_sample``: accept the calibration's own
+        session as an in-sample check, stored as such)."""
+        body = {"session_id": session_id, "reregister": reregister, "in_sample": in_sample}
         return self._json("POST", f"/v1/calibrations/{calibration_id}/validations", json=body)
 
     def register(self, calibration_id: int, session_id: int, estimate_target: bool = False) -> dict:
@@ -237,9 +278,23 @@ class Subcal:
         body = {"session_id": session_id, "estimate_target": estimate_target}
         return self._json("POST", f"/v1/calibrations/{calibration_id}/registrations", json=body)
 
-    def drift(self, actuator_id: int, from_id: int | None = None, to_id: int | None = None) -> dict:
-        """Drift between two calibrations (default: the last two of different sessions)."""
-        params = {k: v for k, v in (("from_id", from_id), ("to_id", to_id)) if v is not None}
+    def drift(
+        self,
+        actuator_id: int,
+        from_id: int | None = None,
+        to_id: int | None = None,
+        threshold_mm: float | None = None,
+        threshold_deg: float | None = None,
+    ) -> dict:
+        """Drift between two calibrations (default: the newest and the previous comparable one); ``changed`` needs a
+        significant change above the practical thresholds (default: the larger predicted command error)."""
+        pairs = (
+            ("from_id", from_id),
+            ("to_id", to_id),
+            ("threshold_mm", threshold_mm),
+            ("threshold_deg", threshold_deg),
+        )
+        params = {k: v for k, v in pairs if v is not None}
         return self._json("GET", f"/v1/actuators/{actuator_id}/drift", params=params)
 
     def design(self, actuator_id: int, samples: int = 50, scale: float = 1.0, **options) -> dict:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -46,7 +44,9 @@ def test_multi_session_calibration_with_terms_commands_at_conditions(server, cam
         # command the held-out poses at their conditions and measure them on the true machine
         session, poses = campaign.held_out[0], campaign.held_out_poses[0]
         at = {"elevation_deg": 30.0, "temperature_c": 12.0}
-        legs = np.array(api.inverse_kinematics(job["id"], poses_rad_to_deg(poses).tolist(), conditions=at))
+        answer = api.inverse_kinematics(job["id"], poses_rad_to_deg(poses).tolist(), conditions=at)
+        assert answer["conditions"]["note"] == "commanded at the given conditions"
+        legs = np.array(answer["leg_lengths"])
         reached = campaign.true_terms.static_from_commands(campaign.truth, legs, session.conditions)
         from kinematics.forward import forward_kinematics
 
@@ -69,8 +69,8 @@ def test_multi_session_calibration_with_terms_commands_at_conditions(server, cam
             "POST", f"/v1/calibrations/{job['id']}/inverse-kinematics", json={"poses": [[0, 0, 564.124, 0, 0, 0]]}
         )
         assert "reference conditions" in r["conditions"]["note"]
-        assert "compensation" in api.model(job["id"], "compensation")
-        table = json.loads(api.model(job["id"], "compensation", reference_pose=[10, 0, 566, 0, 0, 1]))
+        assert "subcal_compensation" in api.model(job["id"], "compensation")  # the parsed table
+        table = api.model(job["id"], "compensation", reference_pose=[10, 0, 566, 0, 0, 1])
         assert table["subcal_compensation"]["reference_pose"]["pose"] == [10, 0, 566, 0, 0, 1]
         try:
             api.model(job["id"], "compensation", reference_pose=[0, 0, 0.566, 0, 0, 0])

@@ -304,14 +304,29 @@ def test_python_client_runs_a_campaign_against_the_live_server(server, paper):
         session = api.upload_session(actuator, camp.session.to_dict())["id"]
         job = api.calibrate(session, {"method": "robust"}, wait=True, timeout=120)
         assert job["status"] == "succeeded" and job["result"]["quality"]["usable"]
-        legs = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])
+        answer = api.inverse_kinematics(job["id"], [[0, 0, 564.124, 0, 0, 0]])
+        assert answer["limits"] == "checked against the declared stroke and workspace"  # the notes come too
+        legs = answer["leg_lengths"]
         back = api.forward_kinematics(job["id"], legs)
         np.testing.assert_allclose(back["poses"][0], [0, 0, 564.124, 0, 0, 0], atol=1e-8)
         held = api.upload_session(actuator, camp.validation.to_dict())["id"]
         assert api.validate(job["id"], held)["basis"] == "measured"
         assert api.history(actuator)[0]["validation_position_mm"] is not None
         assert "subcal_model" in api.model(job["id"], "yaml")
+        assert api.model(job["id"])["home_height"] == 564.124  # parsed
         assert "<html" in api.report(job["id"]).lower()
+        # every other capability, once each (app.client.OPERATIONS maps them all)
+        assert api.metrics().startswith("#") and api.presets()[0]["name"]
+        assert api.actuator(actuator)["id"] == actuator and any(a["id"] == actuator for a in api.actuators())
+        assert {s["id"] for s in api.sessions(actuator)} >= {session, held}
+        assert api.session(session)["document"]["samples"]
+        assert api.calibration(job["id"])["status"] == "succeeded"
+        assert len(api.design(actuator, samples=10, candidates=200)["poses"]) == 10
+        again = api.upload_session(actuator, camp.validation.to_dict())["id"]
+        both = api.calibrate_sessions(actuator, [session, again], wait=True, timeout=120)
+        assert both["status"] == "succeeded"
+        assert "verdict" in api.drift(actuator, from_id=job["id"], to_id=both["id"], threshold_mm=1.0)
+        assert api.validate(job["id"], session, in_sample=True)["in_sample"] is True
         try:
             api.inverse_kinematics(job["id"], [[0, 0, 0.564, 0, 0, 0]])
         except SubcalError as exc:
@@ -343,3 +358,16 @@ def test_python_client_retries_a_full_queue(tmp_path):
 
     with Subcal("http://stub", "t", backoff_s=0.01, transport=httpx.MockTransport(handler)) as api:
         assert api.calibrate(1, wait=False)["id"] == 5
+
+
+def test_every_rest_operation_has_a_client_method():
+    import tempfile
+
+    from app.client import OPERATIONS, Subcal
+    from app.core.config import Settings
+    from app.main import create_app
+
+    spec = create_app(Settings(data_dir=tempfile.mkdtemp(), run_workers=False)).openapi()
+    operations = {op["operationId"] for ops in spec["paths"].values() for op in ops.values()}
+    assert operations == set(OPERATIONS), operations ^ set(OPERATIONS)
+    assert all(callable(getattr(Subcal, method, None)) for method in OPERATIONS.values())
