@@ -159,8 +159,7 @@ def _refit_without(problem: CalibrationProblem, state: State, weights: np.ndarra
         State(theta, state.poses),
         Loss("fixed", weights=weights),
         free=free,
-        tol=1e-9,
-        max_linearizations=10,
+        max_linearizations=20,
         rcond=1e-14,
     )
 

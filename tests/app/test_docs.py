@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -25,15 +26,44 @@ def _env(tmp_path: Path) -> dict[str, str]:
     return {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OPENBLAS_NUM_THREADS": "1", "HOME": str(tmp_path)}
 
 
-def test_readme_example_runs_as_written(tmp_path):
+def test_readme_example_runs_as_written_and_prints_what_it_quotes(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme.split("## Five-line example", 1)[1].split("```", 2)[1]
-    lines = [line.split("#")[0].strip() for line in block.strip().splitlines()]
-    assert all(line.startswith("subcal ") for line in lines)
-    for line in lines:
+    rows = [line.split("#", 1) for line in block.strip().splitlines()]
+    assert all(row[0].strip().startswith("subcal ") for row in rows)
+    for row in rows:
+        line = row[0].strip()
         p = subprocess.run(["bash", "-c", line], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
         assert p.returncode == 0, (line, p.stderr)
+        if line.startswith("subcal validate"):  # the figures the README quotes are the ones it prints
+            quoted = re.findall(r"(\d+\.\d+) mm", row[1])
+            assert len(quoted) == 2, row[1]
+            assert f"before mean {quoted[0]}" in p.stdout and f"after mean {quoted[1]}" in p.stdout, p.stdout
     assert (tmp_path / "r.html").exists() and (tmp_path / "poses.json").exists()
+
+
+def test_the_conditions_page_runs_as_written(tmp_path):
+    script = "\n".join(_blocks(ROOT / "docs" / "conditions.md", "sh"))
+    assert script.startswith("set -euo pipefail") and script.count("subcal ") >= 5
+    p = subprocess.run(["bash", "-c", script], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    summary = json.loads(p.stdout.splitlines()[0])
+    assert summary["terms"] == ["gravity", "thermal"] and summary["supported"] == [True, True]
+    assert summary["held_out_mm"] < 0.02  # "a few thousandths of a millimetre"
+    assert '"commanded at the given conditions"' in p.stdout and "reference conditions" in p.stdout
+    assert (tmp_path / "compensation.json").stat().st_size > 0
+
+
+def test_the_walkthrough_stops_at_once_and_says_why_without_a_token(tmp_path):
+    first = _blocks(ROOT / "docs" / "campaign.md", "sh")[0]
+    env = {k: v for k, v in _env(tmp_path).items() if k not in ("TOKEN", "SUBCAL_API_TOKEN", "SUBCAL_DIR")}
+    p = subprocess.run(["bash", "-c", first + "\necho reached"], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert p.returncode != 0 and "reached" not in p.stdout and "no API token" in p.stderr, p.stderr
+    (tmp_path / "checkout" / "data").mkdir(parents=True)
+    (tmp_path / "checkout" / "data" / "api_token").write_text("from-the-file\n")
+    env["SUBCAL_DIR"] = str(tmp_path / "checkout")
+    p = subprocess.run(["bash", "-c", first + '\necho "$TOKEN"'], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout.strip() == "from-the-file", p.stderr
 
 
 @pytest.mark.skipif(not Path("/usr/bin/jq").exists() and os.environ.get("CI") != "true", reason="needs jq")
