@@ -20,10 +20,21 @@ class NameTaken(Exception):
 
 
 def create_actuator(
-    db: Session, name: str, geometry: dict[str, Any], priors: dict | None = None, condition_defaults: dict | None = None
+    db: Session,
+    name: str,
+    geometry: dict[str, Any],
+    priors: dict | None = None,
+    condition_defaults: dict | None = None,
+    required_accuracy_mm: float | None = None,
 ) -> Actuator:
     """Store a new actuator (committed); raises NameTaken for a duplicate name."""
-    actuator = Actuator(name=name, geometry=geometry, priors=priors, condition_defaults=condition_defaults)
+    actuator = Actuator(
+        name=name,
+        geometry=geometry,
+        priors=priors,
+        condition_defaults=condition_defaults,
+        required_accuracy_mm=required_accuracy_mm,
+    )
     db.add(actuator)
     try:
         db.commit()
@@ -57,11 +68,22 @@ def actuator_overview(db: Session) -> list[tuple[Actuator, int, CalibrationJob |
 
 
 def create_session(
-    db: Session, actuator_id: int, content_type: str, raw: str, document: dict[str, Any], n_samples: int
+    db: Session,
+    actuator_id: int,
+    content_type: str,
+    raw: str,
+    document: dict[str, Any],
+    n_samples: int,
+    summary: dict[str, Any] | None = None,
 ) -> MeasurementSession:
-    """Store a parsed session with its body as uploaded (committed)."""
+    """Store a parsed session with its body as uploaded and its summary (committed)."""
     stored = MeasurementSession(
-        actuator_id=actuator_id, content_type=content_type, raw=raw, document=document, n_samples=n_samples
+        actuator_id=actuator_id,
+        content_type=content_type,
+        raw=raw,
+        document=document,
+        n_samples=n_samples,
+        summary=summary,
     )
     db.add(stored)
     db.commit()
@@ -73,7 +95,7 @@ def get_session(db: Session, session_id: int) -> MeasurementSession | None:
     return db.get(MeasurementSession, session_id)
 
 
-def list_sessions(db: Session, actuator_id: int) -> list[MeasurementSession]:
+def list_sessions(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[MeasurementSession]:
     """An actuator's sessions, newest first (bodies not loaded: the raw upload and the document are deferred)."""
     return list(
         db.scalars(
@@ -81,8 +103,15 @@ def list_sessions(db: Session, actuator_id: int) -> list[MeasurementSession]:
             .options(defer(MeasurementSession.raw), defer(MeasurementSession.document))
             .where(MeasurementSession.actuator_id == actuator_id)
             .order_by(MeasurementSession.id.desc())
+            .limit(limit)
+            .offset(offset)
         )
     )
+
+
+def count_rows(db: Session, model, actuator_id: int) -> int:
+    """How many sessions or calibrations (``model``) an actuator has."""
+    return int(db.scalar(select(func.count()).select_from(model).where(model.actuator_id == actuator_id)) or 0)
 
 
 def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:
@@ -90,7 +119,7 @@ def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:
     return db.get(CalibrationJob, calibration_id)
 
 
-def list_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob]:
+def list_calibrations(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[CalibrationJob]:
     """An actuator's calibrations, newest first (result bodies deferred: read ``summary``)."""
     return list(
         db.scalars(
@@ -98,6 +127,8 @@ def list_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob]:
             .options(defer(CalibrationJob.result))
             .where(CalibrationJob.actuator_id == actuator_id)
             .order_by(CalibrationJob.id.desc())
+            .limit(limit)
+            .offset(offset)
         )
     )
 

@@ -102,6 +102,16 @@ class ActuatorCreate(Strict):
     name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
     geometry: GeometryIn = Field(examples=["paper"])
 
+    priors: PriorSigmas | None = Field(
+        None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
+    )
+    condition_defaults: ConditionDefaults | None = Field(
+        None, description="expansion coefficient and reference conditions: the default of its calibrations"
+    )
+    required_accuracy_mm: float | None = Field(
+        None, gt=0, le=100, description="the command accuracy the telescope needs (mm): drawn on the actuator page"
+    )
+
     @field_validator("name")
     @classmethod
     def _readable_name(cls, name: str) -> str:
@@ -114,13 +124,6 @@ class ActuatorCreate(Strict):
             raise ValueError(f"must not hold control or formatting characters (found {', '.join(map(ascii, bad))})")
         return name.strip()
 
-    priors: PriorSigmas | None = Field(
-        None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
-    )
-    condition_defaults: ConditionDefaults | None = Field(
-        None, description="expansion coefficient and reference conditions: the default of its calibrations"
-    )
-
 
 class ActuatorPublic(BaseModel):
     """An actuator as returned by the API."""
@@ -130,6 +133,7 @@ class ActuatorPublic(BaseModel):
     geometry: dict[str, Any]
     priors: dict[str, float | None] | None = None
     condition_defaults: dict[str, Any] | None = None
+    required_accuracy_mm: float | None = None
     created_at: UtcDatetime
 
 

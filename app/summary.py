@@ -33,6 +33,27 @@ def comparison_key(result: CalibrationResult) -> str | None:
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
+def session_summary(document: dict[str, Any]) -> dict[str, Any]:
+    """What a list shows of a stored Session document: frame, conditions range, instrument, name."""
+    meta = document.get("metadata") or {}
+    conditions = [s["conditions"] for s in document.get("samples", []) if "conditions" in s]
+    if document.get("conditions"):
+        conditions.append(document["conditions"])
+    ranges = None
+    if conditions:
+        ranges = {
+            key: [min(c[key] for c in conditions), max(c[key] for c in conditions)]
+            for key in ("elevation_deg", "temperature_c")
+        }
+    text = {k: str(meta[k])[:200] for k in ("instrument", "name", "operator") if isinstance(meta.get(k), str | int)}
+    return {
+        "frame": document.get("frame", "base"),
+        "conditions": ranges,
+        "simulated": bool(meta.get("simulated")),
+        **text,
+    }
+
+
 def _finite(value: float | None) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
@@ -107,4 +128,19 @@ def ensure_summaries(db, jobs: list) -> None:
                 summary = {"unreadable": str(exc)}
             db.execute(update(CalibrationJob).where(CalibrationJob.id == job.id).values(summary=summary))
             job.summary = summary
+    db.commit()
+
+
+def ensure_session_summaries(db, sessions: list) -> None:
+    """Fill the summary of sessions stored before summaries existed (once: their document read and stored)."""
+    from sqlalchemy import select, update
+
+    from app.db.models import MeasurementSession
+
+    for stored in sessions:
+        if stored.summary is None:
+            document = db.scalar(select(MeasurementSession.document).where(MeasurementSession.id == stored.id))
+            summary = session_summary(document or {})
+            db.execute(update(MeasurementSession).where(MeasurementSession.id == stored.id).values(summary=summary))
+            stored.summary = summary
     db.commit()

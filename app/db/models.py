@@ -28,6 +28,8 @@ class Actuator(Base):
     priors: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     # defaults of condition-term calibrations: thermal_expansion_per_k, reference_conditions
     condition_defaults: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    # the command accuracy the telescope needs (mm): a line on the actuator page
+    required_accuracy_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
@@ -43,6 +45,8 @@ class MeasurementSession(Base):
     raw: Mapped[str] = mapped_column(Text)
     document: Mapped[dict] = mapped_column(JSON)
     n_samples: Mapped[int] = mapped_column(Integer)
+    # frame, conditions range, instrument and name, from the document at upload (app.summary.session_summary)
+    summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

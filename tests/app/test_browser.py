@@ -8,6 +8,7 @@ Chromium; elsewhere the test is skipped when it is missing.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -95,11 +96,24 @@ def test_login_index_report(browser, server):
     _wait(browser, ec.presence_of_element_located((By.LINK_TEXT, "report")))
     assert "succeeded" in browser.page_source
     trend = browser.find_element(By.ID, "trend")  # accuracy per calibration (dots), drift per campaign (squares)
-    assert len(trend.find_elements(By.TAG_NAME, "circle")) == 2 and trend.size["width"] > 300
-    assert len(trend.find_elements(By.TAG_NAME, "rect")) == 1
+    # two calibrations in the accuracy panel, one drift mark in the drift panel, dates on the x axis
+    assert len(trend.find_elements(By.TAG_NAME, "circle")) == 3 and trend.size["width"] > 300
+    assert len([t for t in trend.find_elements(By.TAG_NAME, "text") if re.search(r"\d\d-\d\d", t.text)]) >= 2
     assert "no change, command moves" in browser.page_source  # the history table's drift column: same actuator
+    sessions = browser.find_element(By.ID, "sessions").text
+    assert "base" in sessions and "simulated" in sessions and "50" in sessions  # frame, name, samples
     (ROOT / "docs").mkdir(exist_ok=True)
+    browser.set_window_size(1280, 1400)
     browser.save_screenshot(str(ROOT / "docs" / "ui-actuator.png"))
+    page = browser.current_url
+    browser.set_window_size(390, 844)  # a phone: the page fits its width, the tables scroll inside it
+    browser.get(page)
+    _wait(browser, ec.presence_of_element_located((By.ID, "trend")))
+    width = browser.execute_script("return window.innerWidth")
+    assert browser.execute_script("return document.documentElement.scrollWidth") <= width + 1
+    assert browser.find_element(By.ID, "trend").size["width"] <= width
+    browser.save_screenshot(str(ROOT / "docs" / "ui-actuator-phone.png"))
+    browser.set_window_size(1200, 1600)
     browser.find_elements(By.LINK_TEXT, "report")[0].click()  # newest first: it has a previous calibration
     _wait(browser, ec.text_to_be_present_in_element((By.TAG_NAME, "h1"), "Calibration report"))
     verdict = browser.find_element(By.ID, "verdict")

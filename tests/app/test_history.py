@@ -9,8 +9,9 @@ from app import crud
 from app.db.models import Actuator, CalibrationJob, MeasurementSession
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.formats import sanitize
-from app.history import drift_text, history, trend_svg
+from app.history import drift_text, history
 from app.summary import ensure_summaries, summary_with_drift
+from app.ui_plots import trend_svg
 from factors.result import CalibrationResult
 from factors.solver import calibrate
 from kinematics.geometry import PRESETS
@@ -104,9 +105,15 @@ def test_trend_draws_one_mark_per_calibration(db, results):
     _complete(db, 1, 1, a)
     _complete(db, 2, 2, b)
     points = history(_jobs(db))
-    svg = trend_svg([points[1], points[2]])
-    assert svg.count("<circle") == 2 and svg.count("<rect") == 1 and 'fill="#a33"' in svg
-    assert trend_svg([points[1]]) == ""
+    from datetime import UTC, datetime
+
+    dates = [datetime(2026, 11, 1, tzinfo=UTC), datetime(2026, 12, 1, tzinfo=UTC)]
+    svg = trend_svg([points[1], points[2]], dates, required_mm=0.05)
+    # two fit misfits, one drift (the slip: red, changed)
+    assert svg.count("<circle") == 3 and 'fill="#a33"' in svg
+    assert "2026-11-01" in svg and "2026-12-01" in svg and "required accuracy 0.05 mm" in svg  # dates, the line
+    assert svg.count("(mm)") >= 2  # one panel per quantity, each with its unit
+    assert trend_svg([points[1]], dates[:1]) == ""
 
 
 def test_an_unreadable_stored_result_is_named_not_a_server_error(db, results):

@@ -38,7 +38,9 @@ def create_actuator(body: ActuatorCreate, db: SessionDep):
     priors = body.priors.model_dump(exclude_none=True) if body.priors else None
     defaults = body.condition_defaults.model_dump(exclude_none=True) if body.condition_defaults else None
     try:
-        return crud.create_actuator(db, body.name, geometry.to_dict(), priors or None, defaults or None)
+        return crud.create_actuator(
+            db, body.name, geometry.to_dict(), priors or None, defaults or None, body.required_accuracy_mm
+        )
     except crud.NameTaken:
         raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
 

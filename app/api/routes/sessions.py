@@ -11,6 +11,7 @@ from app import crud, services
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
 from app.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
 from app.schemas import SessionPublic
+from app.summary import session_summary
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry, same_geometry
 from kinematics.session import Noise, Session
@@ -114,14 +115,16 @@ async def upload_session(
         session, warnings = await run_in_threadpool(
             parse_and_check, parse_session_json, text, geometry, settings.max_samples
         )
+    document = sanitize(session.to_dict())
     stored = await run_in_threadpool(
         crud.create_session,
         db,
         actuator.id,
         content_type or "application/json",
         text,
-        sanitize(session.to_dict()),
+        document,
         session.n_samples,
+        session_summary(document),
     )
     return SessionPublic.of(stored, with_document=False, warnings=[decoded, *warnings] if decoded else warnings)
 

@@ -17,15 +17,18 @@ from app.core.security import (
     session_cookie_valid,
     token_matches,
 )
-from app.db.models import CalibrationJob
-from app.history import drift_text, history, trend_svg
+from app.db.models import CalibrationJob, MeasurementSession
+from app.history import drift_text, history
 from app.summary import ensure_summaries
+from app.ui_plots import trend_svg
 
 router = APIRouter(include_in_schema=False)
 
 STYLE = """<style>
 body { font-family: system-ui, sans-serif; margin: 2em; max-width: 1000px; color: #222; }
 table { border-collapse: collapse; } th, td { border: 1px solid #ccc; padding: 4px 10px; text-align: left; }
+.scroll { overflow-x: auto; } .muted { color: #666; }
+@media (max-width: 700px) { body { margin: 0.6em; } th, td { padding: 3px 5px; font-size: 13px; } }
 .succeeded { color: #176117; } .failed { color: #a33; } .queued, .running { color: #a67c00; }
 </style>"""
 
@@ -35,7 +38,9 @@ LOGOUT = '<form method="post" action="/logout" style="float:right"><button id="l
 
 def _page(title: str, body: str, status_code: int = 200, logout: bool = True) -> HTMLResponse:
     return HTMLResponse(
-        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>{STYLE}'
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{html.escape(title)}</title>{STYLE}"
         f"</head><body>{LOGOUT if logout else ''}<h1>{html.escape(title)}</h1>{body}</body></html>",
         status_code=status_code,
     )
@@ -141,39 +146,102 @@ def _figures(job: CalibrationJob) -> str:
     return figures
 
 
+PAGE_ROWS = 25  # rows per page of the calibration and session tables
+TREND_ROWS = 500  # calibrations drawn in the trend plots (the newest)
+
+
 @router.get("/ui/actuators/{actuator_id}")
-def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: TokenDep) -> Response:
-    """One actuator: its sessions and calibrations with key figures and report links."""
+def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: TokenDep, page: int = 1) -> Response:
+    """One actuator: trend plots over time, its calibrations (key figures, drift, reports) and its sessions
+    (frame, conditions, samples, instrument, name), a page of each at a time."""
     if not _logged_in(request, token):
         return RedirectResponse("/login", status_code=303)
     actuator = crud.get_actuator(db, actuator_id) if 1 <= actuator_id < 2**63 else None
     if actuator is None:
         return _page("Not found", f"<p>No actuator {actuator_id}.</p>", status_code=404)
-    sessions = "".join(
-        f"<tr><td>{s.id}</td><td>{s.n_samples}</td><td>{s.created_at:%Y-%m-%d %H:%M}</td></tr>"
-        for s in crud.list_sessions(db, actuator_id)
+    page = max(1, min(page, 10**6))
+    offset = (page - 1) * PAGE_ROWS
+    trend_jobs = crud.list_calibrations(db, actuator_id, limit=TREND_ROWS)
+    ensure_summaries(db, trend_jobs)
+    points = history(trend_jobs)
+    dated = [job for job in reversed(trend_jobs) if job.id in points]
+    trend = trend_svg(
+        [points[j.id] for j in dated], [j.finished_at or j.created_at for j in dated], actuator.required_accuracy_mm
     )
-    jobs = crud.list_calibrations(db, actuator_id)
+    jobs = crud.list_calibrations(db, actuator_id, limit=PAGE_ROWS, offset=offset)
     ensure_summaries(db, jobs)
-    points = history(jobs)
-    calibrations = []
+    points.update(history(jobs))
+    n_jobs, n_sessions = (
+        crud.count_rows(db, CalibrationJob, actuator_id),
+        crud.count_rows(db, MeasurementSession, actuator_id),
+    )
+    required = f", required accuracy {actuator.required_accuracy_mm:g} mm" if actuator.required_accuracy_mm else ""
+    body = (
+        f'<p><a href="/ui">all actuators</a>{html.escape(required)}</p><h2>Calibration history</h2>'
+        + (trend or '<p class="muted">The trend plots appear with two calibrations.</p>')
+        + _calibrations_table(jobs, points)
+        + "<h2>Sessions</h2>"
+        + _sessions_table(db, crud.list_sessions(db, actuator_id, limit=PAGE_ROWS, offset=offset))
+        + _pager(actuator_id, page, max(n_jobs, n_sessions))
+    )
+    return _page(f"subcal: {actuator.name}", body)
+
+
+def _calibrations_table(jobs, points) -> str:
+    rows = []
     for job in jobs:
         link = f'<a href="/v1/calibrations/{job.id}/report">report</a>' if job.summary else ""
         error = html.escape((job.error or {}).get("detail", "")) if job.status == "failed" else ""
         finished = f"{job.finished_at:%Y-%m-%d %H:%M}" if job.finished_at else "-"
-        calibrations.append(
+        rows.append(
             f"<tr><td>{job.id}</td><td>{_sessions_cell(job)}</td><td>{_status(job)}</td><td>{finished}</td>"
             f"<td>{html.escape(_figures(job)) or error}</td><td>{html.escape(drift_text(points.get(job.id)))}</td>"
             f"<td>{link}</td></tr>"
         )
-    body = (
-        '<p><a href="/ui">all actuators</a></p><h2>Calibration history</h2>'
-        + trend_svg([points[job.id] for job in reversed(jobs)])
-        + "<table><tr><th>id</th><th>session</th><th>status</th><th>finished (UTC)</th><th>key figures</th>"
-        "<th>drift since the previous campaign</th><th></th></tr>" + "".join(calibrations) + "</table>"
-        "<h2>Sessions</h2><table><tr><th>id</th><th>samples</th><th>uploaded (UTC)</th></tr>" + sessions + "</table>"
+    return (
+        '<div class="scroll"><table id="calibrations"><tr><th>id</th><th>session</th><th>status</th>'
+        "<th>finished (UTC)</th><th>key figures</th><th>drift since the previous comparable calibration</th><th></th>"
+        "</tr>" + "".join(rows) + "</table></div>"
     )
-    return _page(f"subcal: {actuator.name}", body)
+
+
+def _sessions_table(db, sessions) -> str:
+    from app.summary import ensure_session_summaries
+
+    ensure_session_summaries(db, sessions)
+    rows = []
+    for s in sessions:
+        info = s.summary or {}
+        c = info.get("conditions")
+        where = "-"
+        if c:
+            el, t = c["elevation_deg"], c["temperature_c"]
+            where = f"{_range(el)} deg, {_range(t)} C"
+        name = info.get("name") or ("simulated" if info.get("simulated") else "-")
+        rows.append(
+            f"<tr><td>{s.id}</td><td>{html.escape(str(name))}</td><td>{html.escape(info.get('frame', '-'))}</td>"
+            f"<td>{html.escape(where)}</td><td>{s.n_samples}</td>"
+            f"<td>{html.escape(str(info.get('instrument', '-')))}</td>"
+            f"<td>{s.created_at:%Y-%m-%d %H:%M}</td></tr>"
+        )
+    return (
+        '<div class="scroll"><table id="sessions"><tr><th>id</th><th>name</th><th>frame</th><th>conditions</th>'
+        "<th>samples</th><th>instrument</th><th>uploaded (UTC)</th></tr>" + "".join(rows) + "</table></div>"
+    )
+
+
+def _range(values: list[float]) -> str:
+    low, high = values
+    return f"{low:g}" if low == high else f"{low:g}-{high:g}"
+
+
+def _pager(actuator_id: int, page: int, rows: int) -> str:
+    pages = max(1, -(-rows // PAGE_ROWS))
+    if pages == 1:
+        return ""
+    newer = f'<a href="/ui/actuators/{actuator_id}?page={page - 1}">newer</a>' if page > 1 else "newer"
+    older = f'<a href="/ui/actuators/{actuator_id}?page={page + 1}">older</a>' if page < pages else "older"
+    return f'<p id="pager">{newer} | page {page} of {pages} | {older}</p>'
 
 
 def _sessions_cell(job) -> str:
