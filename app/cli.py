@@ -157,7 +157,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         )
     write_json(result.to_dict(), args.output)
     if args.report:
-        context = {"session": ", ".join(args.session), "metadata": sessions[0].metadata}
+        context = {"session": ", ".join(args.session), "metadata": sessions[0].metadata, "date": _now()}
         write_text(services.report_html(result, None, context), args.report)
     for warning in result.warnings:
         note(f"warning: {warning}")
@@ -263,7 +263,9 @@ def _cmd_register(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     result = load_result(args.result)
     previous = load_result(args.previous) if args.previous else None
-    html = wrap(args.previous or args.result, services.report_html, result, previous)
+    html = wrap(
+        args.previous or args.result, services.report_html, result, previous, {"session": args.result, "date": _now()}
+    )
     write_text(html, args.output)
     note(
         f"report of {args.result}"
@@ -297,6 +299,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
     write_json(doc, args.output)
     note(f"designed {len(doc['poses'])} poses ({args.criterion})" + _written(args.output))
     return 0
+
+
+def _now() -> str:
+    """The report's date line: now, UTC."""
+    from datetime import UTC, datetime
+
+    return f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC"
 
 
 def _written(path: str | None) -> str:

@@ -44,6 +44,20 @@ class ReportContext:
     session: str | None = None
     date: str | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    session_ids: list[int] | None = None  # the stored ids of sessions calibrated together, in their order
+
+
+# Session metadata the report names (the rest is folded away under "session metadata")
+METADATA_LABELS = {
+    "instrument": "instrument",
+    "operator": "operator",
+    "site": "site",
+    "name": "session name",
+    "elevation_deg": "elevation (deg)",
+    "temperature_c": "temperature (C)",
+    "wind_m_s": "wind (m/s)",
+    "notes": "notes",
+}
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
@@ -107,25 +121,48 @@ def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[
 def _facts(result: CalibrationResult, context: ReportContext) -> list[tuple[str, str]]:
     meta = context.metadata or {}
     rows = [
+        ("solver", _converged_sentence(result)),
         ("method", result.options.method),
-        ("converged", f"{result.converged} ({_iterations_text(result)})"),
         ("parameters", f"{result.n_params}, rank {result.identifiability.get('rank', '-')}"),
         ("variance factor", _fmt(result.variance_factor)),
     ]
     if result.noise is not None:
         ratio = ", ".join(f"{g} {r:.2f}x" for g, r in result.noise.ratios().items())
         rows.append(("noise: estimated / declared", ratio if result.noise.learned else "declared (not learned)"))
-    scalars = [(k, v) for k, v in meta.items() if isinstance(v, str | int | float | bool)]
-    for key, value in scalars[:MAX_METADATA_ROWS]:  # instrument and conditions, as the session declared them
-        rows.append((str(key).replace("_", " "), _fmt(value)))
+    for key, label in METADATA_LABELS.items():  # what the session declared, named
+        value = meta.get(key)
+        if isinstance(value, str | int | float) and not isinstance(value, bool):
+            rows.append((label, _fmt(value)))
+    if meta.get("simulated"):
+        rows.append(("data", f"simulated (seed {meta.get('seed', '-')})"))
     if result.registration is not None:
         reg = result.registration.to_dict()
         rows.append(("base_T_tracker (mm, deg)", " ".join(f"{v:.3f}" for v in reg["base_T_tracker"])))
-    for s in result.sessions or []:  # sessions calibrated together
+    ids = context.session_ids
+    for s in result.sessions or []:  # sessions calibrated together, by their stored ids when known
         c = s.get("conditions")
         at = f" at {c['elevation_deg']:.1f} deg, {c['temperature_c']:.1f} C" if c else ""
-        rows.append((f"session {s['index'] + 1}", f"{s['n_samples']} samples{at}"))
+        name = f"session {ids[s['index']]}" if ids and s["index"] < len(ids) else f"session file {s['index'] + 1}"
+        rows.append((name, f"{s['n_samples']} samples{at}"))
     return rows
+
+
+def _converged_sentence(result: CalibrationResult) -> str:
+    """One plain sentence on how the solver ended (the stages' details are in the report's folded lists)."""
+    if result.converged:
+        return "converged: the estimate is at the optimum of the robust fit"
+    lm = result.terminations.get("lm")
+    return "did NOT converge" + (f": {lm.message}" if lm else "")
+
+
+def _other_metadata(meta: dict[str, Any]) -> list[tuple[str, str]]:
+    """Session metadata the facts do not name (folded at the end of the report)."""
+    skip = set(METADATA_LABELS) | {"simulated", "seed"}
+    return [
+        (str(k), _fmt(v))
+        for k, v in list(meta.items())[:MAX_METADATA_ROWS]
+        if k not in skip and not isinstance(v, dict | list)
+    ]
 
 
 def _drift(result: CalibrationResult, previous: CalibrationResult | None) -> tuple[str, str, list]:
@@ -158,20 +195,29 @@ def _drift(result: CalibrationResult, previous: CalibrationResult | None) -> tup
     return f"{d['verdict']}{where}.", detail, rows  # Jinja reads p.name from the dicts
 
 
-def _figures(result: CalibrationResult, predicted: tuple | None) -> list[tuple[str, str]]:
+PARAMETERS_NOTE = (
+    "Single parameters are weakly known along combinations the commands hardly depend on (with the joints of "
+    "each plate in one plane, a leg's length offset dl and its joints' z move its command alike), so their "
+    "+-2 sigma bars can reach millimetres while the commands, and the predicted accuracy above, are known to "
+    "micrometres: what the actuator does depends only on the well-determined combinations."
+)
+
+
+def _figures(result: CalibrationResult, predicted: tuple | None) -> list[tuple[str, str, str]]:
+    """(title, image, note) of each figure, in reading order."""
     names, cov, ident = list(result.names), result.covariance, result.identifiability
-    out = [
-        ("Residuals per axis against pose index", figs.figure_residuals(result, "index")),
-    ]
+    out = [("Residuals per axis against pose index (mm, deg)", figs.figure_residuals(result, "index"), "")]
     if np.all(np.isfinite(result.distances_mm)):
-        out.append(("Residuals per axis against distance from home", figs.figure_residuals(result, "distance")))
+        out.append(("Residuals per axis against distance from home", figs.figure_residuals(result, "distance"), ""))
     if predicted is not None:
-        out.append(("Predicted command accuracy over the workspace", figs.figure_uncertainty(result.model, *predicted)))
-    out.append(("Parameter estimates +- 2 sigma", figs.figure_parameters(names, result.theta, result.std)))
+        figure = figs.figure_uncertainty(result.model, *predicted)
+        out.append(("Predicted command accuracy over the workspace (mm, deg)", figure, ""))
+    figure = figs.figure_parameters(names, result.theta, result.std)
+    out.append(("Parameter estimates +- 2 sigma", figure, PARAMETERS_NOTE))
     if np.all(np.isfinite(cov)):
-        out.append(("Parameter correlation", figs.figure_correlation(names, cov)))
+        out.append(("Parameter correlation", figs.figure_correlation(names, cov, result.layout.per_leg), ""))
     if ident.get("singular_values"):
-        out.append(("Identifiability", figs.figure_singular_values(ident["singular_values"])))
+        out.append(("Identifiability", figs.figure_singular_values(ident["singular_values"]), ""))
     return out
 
 
@@ -182,8 +228,9 @@ def render_report(
     from factors.identifiability import describe_direction
 
     context = context or ReportContext()
-    title = " / ".join(p for p in (context.actuator, context.session) if p) or "calibration"
-    subtitle = ", ".join(p for p in (context.date, str(context.metadata.get("instrument", "")) or None) if p)
+    title = " / ".join(p for p in (context.actuator, context.session, context.date) if p) or "calibration"
+    instrument = context.metadata.get("instrument")
+    subtitle = f"measured with {instrument}" if isinstance(instrument, str) and instrument else ""
     drift_verdict, drift_detail, drift_rows = _drift(result, previous)
     predicted = result.predicted_command_errors()
     rejected = result.weights == 0
@@ -214,6 +261,9 @@ def render_report(
         parameters_csv=_data_url(_csv(["name", "value", "std"], parameters), "text/csv"),
         residuals_csv=_data_url(_csv(header, residual_rows), "text/csv"),
         figures=_figures(result, predicted),
+        whitened_figure=figs.figure_residuals(result, "index", whitened=True),
+        stages=[(stage, t.message) for stage, t in result.terminations.items()],
+        other_metadata=_other_metadata(context.metadata or {}),
         weak=[describe_direction(d) for d in result.identifiability.get("weak_directions", [])],
         correlations=result.correlation_warnings(),
         parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],
@@ -225,9 +275,3 @@ def render_report(
 def _p_text(p: float) -> str:
     """A p-value as text; below double precision's resolution it is a bound, not 0."""
     return "p < 1e-12" if p < 1e-12 else f"p = {p:.3g}"
-
-
-def _iterations_text(result: CalibrationResult) -> str:
-    """Iterations per stage; the final LM often needs none after the robust stages converged."""
-    stages = result.stage_iterations or {"lm": result.iterations}
-    return ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in stages.items()) + " iterations"

@@ -38,47 +38,77 @@ def figure_parameters(names: list[str], values: np.ndarray, std: np.ndarray) -> 
     return png(fig)
 
 
-def figure_correlation(names: list[str], cov: np.ndarray) -> str:
+def figure_correlation(names: list[str], cov: np.ndarray, per_leg: int) -> str:
+    """Correlation matrix, one labelled block per leg (its parameters named once, along the top)."""
     s = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     corr = cov / np.outer(s, s)
-    fig, ax = plt.subplots(figsize=(9, 8))
+    fig, ax = plt.subplots(figsize=(8.5, 7.5))
     im = ax.imshow(corr, cmap="RdBu_r", vmin=-1, vmax=1)
-    ticks = range(len(names))  # every parameter labelled
-    ax.set_xticks(ticks, names, rotation=90, fontsize=6)
-    ax.set_yticks(ticks, names, fontsize=6)
-    fig.colorbar(im, ax=ax, label="correlation")
-    ax.set_title("Parameter correlation")
+    centres = [per_leg * i + (per_leg - 1) / 2 for i in range(len(names) // per_leg)]
+    legs = [f"leg {i + 1}" for i in range(len(centres))]
+    ax.set_xticks(centres, legs, fontsize=10)
+    ax.set_yticks(centres, legs, fontsize=10)
+    for edge in range(per_leg, len(names), per_leg):
+        ax.axhline(edge - 0.5, color="k", lw=0.8)
+        ax.axvline(edge - 0.5, color="k", lw=0.8)
+    within = ", ".join(n.rstrip("0123456789") for n in names[:per_leg])
+    ax.set_xlabel(f"within each leg block, in order: {within}", fontsize=9)
+    fig.colorbar(im, ax=ax, label="correlation", shrink=0.8)
+    ax.set_title("Parameter correlation (by leg)")
     return png(fig)
 
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-def figure_residuals(result: CalibrationResult, against: str) -> str:
-    """Whitened residual per pose axis (rejected components in red) against sample index or distance."""
-    e, w = result.whitened_residuals, result.weights
+def pose_residuals(result: CalibrationResult) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 6) residual per pose axis in mm and deg, (6,) the 1-sigma noise in the same units): the whitened
+    residual is the measured pose's error over its sigma, so times the sigma it is that error (without leg noise)."""
+    noise = result.noise.estimated if result.noise is not None else None
+    sigma = np.ones(6) if noise is None else np.r_[[noise.position_mm] * 3, [noise.orientation_deg] * 3]
+    return result.whitened_residuals * sigma, sigma
+
+
+def figure_residuals(result: CalibrationResult, against: str, whitened: bool = False) -> str:
+    """Residual per pose axis, mm and deg (``whitened``: over the noise sigma), rejected components in red,
+    against sample index or distance from home."""
+    if whitened:
+        e, sigma = result.whitened_residuals, np.ones(6)
+    else:
+        e, sigma = pose_residuals(result)
+    w = result.weights
     if against == "index":
         x, label = np.arange(e.shape[0]), "sample"
     else:
         x, label = result.distances_mm, "distance of the measured pose from home (mm)"
-    fig, axes = plt.subplots(2, 3, figsize=(11, 4.6), sharex=True, sharey=True)
+    fig, axes = plt.subplots(2, 3, figsize=(11, 4.6), sharex=True)
     for k, ax in enumerate(axes.ravel()):
+        limit = result.options.tukey_c * sigma[k]
+        # linear, a few thresholds wide: rejected components beyond it are drawn at the edge as triangles
+        span = 2.5 * limit
         kept = w[:, k] > 0
-        ax.scatter(x[kept], e[kept, k], s=4, color="tab:blue", rasterized=True)
-        ax.scatter(x[~kept], e[~kept, k], s=8, color="tab:red", rasterized=True)
-        ax.axhline(result.options.tukey_c, color="0.6", lw=0.6, ls="--")
-        ax.axhline(-result.options.tukey_c, color="0.6", lw=0.6, ls="--")
-        ax.set_title(AXES[k], fontsize=9)
-        ax.set_yscale("symlog", linthresh=5.0)
-        ax.set_yticks([-100, -10, -3, 0, 3, 10, 100], ["-100", "-10", "-3", "0", "3", "10", "100"], fontsize=7)
+        ax.scatter(x[kept], np.clip(e[kept, k], -span, span), s=4, color="tab:blue", rasterized=True)
+        for sign, marker in ((1, "^"), (-1, "v")):
+            far = ~kept & (sign * e[:, k] > span)
+            ax.scatter(x[far], np.full(far.sum(), sign * span), s=16, marker=marker, color="tab:red")
+        near = ~kept & (np.abs(e[:, k]) <= span)
+        ax.scatter(x[near], e[near, k], s=8, color="tab:red", rasterized=True)
+        ax.axhline(limit, color="0.6", lw=0.6, ls="--")
+        ax.axhline(-limit, color="0.6", lw=0.6, ls="--")
+        ax.set_ylim(-1.1 * span, 1.1 * span)
+        unit = "" if whitened else (" (mm)" if k < 3 else " (deg)")
+        ax.set_title(AXES[k] + unit, fontsize=9)
+        ax.tick_params(labelsize=7)
     for ax in axes[1]:
         ax.set_xlabel(label, fontsize=8)
-    axes[0, 0].set_ylabel("whitened residual")
-    axes[1, 0].set_ylabel("whitened residual")
+    kind = "whitened residual (sigmas)" if whitened else "measured minus model"
+    axes[0, 0].set_ylabel(kind, fontsize=8)
+    axes[1, 0].set_ylabel(kind, fontsize=8)
     fig.suptitle(
-        f"Residuals per pose axis against {'pose index' if against == 'index' else 'distance from home'} "
-        "(red: rejected; dashed: the rejection threshold)"
+        f"Pose residuals per axis against {'pose index' if against == 'index' else 'distance from home'} "
+        "(red: rejected, triangles beyond the plot; dashed: the rejection threshold)"
     )
+    fig.subplots_adjust(wspace=0.3)
     return png(fig)
 
 
@@ -95,10 +125,13 @@ def figure_uncertainty(model: Geometry, poses: np.ndarray, pos: np.ndarray, ang:
     """Expected position (mm) and orientation (rad) error at ``poses`` (N, 6; mm, rad) against distance."""
     dist = np.linalg.norm(poses[:, :3] - model.home_pose[:3], axis=1)
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
-    axes[0].scatter(dist, pos * 1e3, s=8)
-    axes[0].set_ylabel("expected position error (um)")
-    axes[1].scatter(dist, np.rad2deg(ang) * 1e3, s=8, color="tab:orange")
-    axes[1].set_ylabel("expected orientation error (mdeg)")
+    axes[0].scatter(dist, pos, s=8)
+    axes[0].set_ylabel("expected position error (mm)")
+    axes[1].scatter(dist, np.rad2deg(ang), s=8, color="tab:orange")
+    axes[1].set_ylabel("expected orientation error (deg)")
+    for ax in axes:
+        ax.set_ylim(bottom=0)
+        ax.ticklabel_format(axis="y", style="plain", useOffset=False)
     for ax in axes:
         ax.set_xlabel("distance of the pose from home (mm)")
     fig.suptitle("Predicted command accuracy over the workspace (from the covariance)")

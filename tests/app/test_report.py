@@ -57,7 +57,8 @@ def test_first_screen_answers_before_the_figures(results):
     for text in ("QTT subreflector / session 7", "2026-12-01 22:10 UTC", "Leica AT960", 'id="verdict"', "Usable."):
         assert -1 < html.index(text) < first_figure, text
     facts = dict(row for row in _cells(html, "facts") if len(row) == 2)
-    assert facts["temperature c"] == "-3.5" and facts["wind m s"] == "4" and "notes" not in facts
+    assert facts["temperature (C)"] == "-3.5" and facts["wind (m/s)"] == "4" and "notes" not in facts
+    assert facts["solver"].startswith("converged: the estimate is at the optimum")  # one plain sentence
     # validation present: before (nominal) and after (calibrated) on the held-out measurements, nominal far worse
     accuracy = _cells(html, "accuracy")
     held_out = next(row for row in accuracy if row[0].startswith("command position error"))
@@ -109,7 +110,10 @@ def test_lists_are_collapsed_below_the_figures_and_every_parameter_is_labelled(r
 
     with mock.patch.object(matplotlib.axes.Axes, "set_yticks", spy):
         html = render_report(result, None, CONTEXT)
-    assert list(result.names) in labels  # the correlation matrix labels all parameters, not every 7th
+    # the correlation matrix is labelled by leg (42 names at 6 points were unreadable), the order within a leg
+    # block named once
+    assert [f"leg {i}" for i in range(1, 7)] in labels
+
     last_figure = html.rindex("<img")
     assert html.index("<details><summary>Weakest parameter combinations") > last_figure
     assert html.index("<details><summary>Strong correlations") > last_figure
@@ -125,3 +129,18 @@ def test_a_result_the_gate_rejects_says_not_usable_first():
     assert "NOT USABLE" in verdict and "rejected as outliers" in verdict
     assert all(reason.split(":")[0] in verdict for reason in result.quality.reasons)
     assert html.index('id="verdict"') < html.index("<img")
+
+
+def test_the_report_reads_at_a_glance(results):
+    """Title with actuator, session and date; a contents list; units on the residuals and the accuracy figure;
+    the +-2 sigma bars explained; the solver stages and the raw metadata folded away."""
+    previous, result = results
+    html = render_report(result, previous, CONTEXT)
+    title = re.search(r"<h1>(.*?)</h1>", html).group(1)
+    assert "QTT subreflector" in title and "session 7" in title and "2026-12-01" in title
+    assert html.index('id="contents"') < html.index('id="verdict"') and 'href="#figures"' in html
+    assert "Residuals per axis against pose index (mm, deg)" in html
+    assert "Predicted command accuracy over the workspace (mm, deg)" in html
+    assert "weakly known along combinations the commands hardly depend on" in html
+    assert "<summary>How each solver stage ended</summary>" in html and "tukey irls:" in html
+    assert "Residuals in sigmas" in html  # the whitened view, second

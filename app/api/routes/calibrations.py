@@ -136,6 +136,7 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
         else f"session {job.session_id}",
         "date": f"{job.finished_at or job.created_at:%Y-%m-%d %H:%M} UTC",
         "metadata": (stored.document or {}).get("metadata", {}) if stored else {},
+        "session_ids": job.session_ids,
     }
     html = await interactive.report(job.result, previous.result if previous else None, context)
     return HTMLResponse(html)
