@@ -28,6 +28,8 @@ from app.cli_files import (
     write_json,
     write_text,
 )
+from app.cli_output import now_text as _now
+from app.cli_output import written as _written
 from app.cli_simulate import cmd_simulate, noise_for_level_checked
 from app.formats import parse_column_map, pose_from_text, rows_from_doc
 from kinematics.errors import InputError
@@ -299,18 +301,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
     write_json(doc, args.output)
     note(f"designed {len(doc['poses'])} poses ({args.criterion})" + _written(args.output))
     return 0
-
-
-def _now() -> str:
-    """The report's date line: now, UTC."""
-    from datetime import UTC, datetime
-
-    return f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC"
-
-
-def _written(path: str | None) -> str:
-    """`` -> PATH`` when a file was written (nothing for stdout)."""
-    return f" -> {path}" if path not in (None, "-") else ""
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:

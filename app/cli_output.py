@@ -30,3 +30,15 @@ def validation_summary(v: Validation) -> str:
     if unreachable:
         lines.append(f"  {len(unreachable)} samples the model reaches no pose for: {list(unreachable)[:10]}")
     return "\n".join(lines)
+
+
+def now_text() -> str:
+    """The report's date line: now, UTC."""
+    from datetime import UTC, datetime
+
+    return f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC"
+
+
+def written(path: str | None) -> str:
+    """`` -> PATH`` when a file was written (nothing for stdout)."""
+    return f" -> {path}" if path not in (None, "-") else ""

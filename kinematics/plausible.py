@@ -27,11 +27,17 @@ def checked_metadata(metadata: Any) -> dict:
     if not isinstance(metadata, dict):
         raise InputError("metadata", "expected a JSON object")
 
-    def depth(v: Any) -> int:
-        children = v.values() if isinstance(v, dict) else v if isinstance(v, list) else ()
-        return 1 + max((depth(x) for x in children), default=0) if isinstance(v, (dict, list)) else 0
+    def too_deep(value: Any) -> bool:  # iterative: a document nested thousands deep must not recurse
+        stack = [(value, 0)]
+        while stack:
+            v, level = stack.pop()
+            if isinstance(v, dict | list):
+                if level >= METADATA_MAX_DEPTH:
+                    return True
+                stack.extend((child, level + 1) for child in (v.values() if isinstance(v, dict) else v))
+        return False
 
-    if depth(metadata) > METADATA_MAX_DEPTH:
+    if too_deep(metadata):
         raise InputError("metadata", f"nested deeper than {METADATA_MAX_DEPTH} levels")
     if len(json.dumps(metadata, default=str)) > METADATA_MAX_BYTES:
         raise InputError("metadata", f"larger than {METADATA_MAX_BYTES} bytes as JSON")
