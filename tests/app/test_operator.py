@@ -145,24 +145,15 @@ EXCEL_HEADERS = [
 ]
 
 
+CSV_OPTIONS = ("--geometry", "paper", "--position-sigma-mm", "0.0167", "--orientation-sigma-deg", "0.00167")
+
+
 def test_csv_as_excel_writes_it_is_read_and_said_so(client, tmp_path):
     data = _excel_csv(_session_doc(), EXCEL_HEADERS)  # Windows-1252 (the degree sign), ; and decimal commas
     (tmp_path / "excel.csv").write_bytes(data)
     cli = _cli("calibrate", "excel.csv", "--geometry", "paper", cwd=tmp_path)
     assert cli.returncode == 2 and "--position-sigma-mm" in cli.stderr and "--geometry and" not in cli.stderr
-    cli = _cli(
-        "calibrate",
-        "excel.csv",
-        "--geometry",
-        "paper",
-        "--position-sigma-mm",
-        "0.0167",
-        "--orientation-sigma-deg",
-        "0.00167",
-        "-o",
-        "r.json",
-        cwd=tmp_path,
-    )
+    cli = _cli("calibrate", "excel.csv", *CSV_OPTIONS, "-o", "r.json", cwd=tmp_path)
     assert cli.returncode == 0, cli.stderr
     assert "Windows-1252" in cli.stderr and "CSV UTF-8" in cli.stderr
     a = client.post("/v1/actuators", json={"name": "excel", "geometry": "paper"}).json()["id"]
@@ -178,15 +169,5 @@ def test_csv_as_excel_writes_it_is_read_and_said_so(client, tmp_path):
 def test_unknown_csv_headers_name_the_column_map(tmp_path):
     headers = [*EXCEL_HEADERS[:9], "Azimuth", "Pitch", "Yaw"]
     (tmp_path / "odd.csv").write_bytes(_excel_csv(_session_doc(), headers))
-    cli = _cli(
-        "calibrate",
-        "odd.csv",
-        "--geometry",
-        "paper",
-        "--position-sigma-mm",
-        "0.0167",
-        "--orientation-sigma-deg",
-        "0.00167",
-        cwd=tmp_path,
-    )
+    cli = _cli("calibrate", "odd.csv", *CSV_OPTIONS, cwd=tmp_path)
     assert cli.returncode == 2 and "missing ['roll']" in cli.stderr and "--csv-columns" in cli.stderr, cli.stderr
