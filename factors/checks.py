@@ -21,6 +21,7 @@ from factors.thresholds import COMPUTED_POSE_MM, COMPUTED_SHARE, UNIT_CHECK_SIGM
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.inverse import leg_lengths, leg_vectors
+from kinematics.limits import check_stroke
 from kinematics.session import Session
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -64,21 +65,6 @@ def plausible_misfit_mm(problem: CalibrationProblem) -> float:
     mm = [] if sigmas is None else [s for s, u in zip(sigmas, problem.layout.units, strict=True) if u == "mm"]
     tolerance = 3.0 * float(np.median(mm)) if mm and np.all(np.isfinite(mm)) else 0.01 * home
     return min(tolerance, 0.05 * home) + 10.0 * leg_noise_mm(problem)
-
-
-def check_stroke(geometry: Geometry, lengths: np.ndarray, field: str = "samples") -> None:
-    """Refuse commanded legs (N, 6; mm) outside the declared stroke, naming sample, leg and limit."""
-    if geometry.stroke_mm is None:
-        return
-    low, high = geometry.stroke_mm[:, 0], geometry.stroke_mm[:, 1]
-    bad = (lengths < low - 1e-9) | (lengths > high + 1e-9)
-    if bad.any():
-        k, i = (int(v) for v in np.argwhere(bad)[0])
-        raise InputError(
-            f"{field}[{k}].leg_lengths[{i}]",
-            f"leg {i + 1} is {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] mm "
-            f"({int(bad.any(axis=1).sum())} samples outside)",
-        )
 
 
 def check_workspace(geometry: Geometry, poses: np.ndarray, field: str = "samples") -> None:
@@ -201,7 +187,7 @@ def check_input(problem: CalibrationProblem) -> list[str]:
             f"{n} samples cannot determine {problem.n_params} parameters: at least {n_min} are needed "
             "(6 leg equations each); 50 well-spread poses are recommended",
         )
-    check_stroke(geometry, session.leg_lengths)
+    check_stroke(geometry, session.leg_lengths, "samples", measured=True)
     poses = problem.base_frame_poses(problem.initial_state())
     median = median_nominal_residual(geometry, session.leg_lengths, poses)
     plausible = plausible_misfit_mm(problem)

@@ -69,19 +69,29 @@ def _override(overridable: bool) -> str:
     return " (allow_outside_limits overrides)" if overridable else ""
 
 
-def check_stroke(model: Geometry, lengths: np.ndarray, field: str, overridable: bool = True) -> None:
-    """Refuse leg lengths (N, 6; mm) outside the declared stroke, naming the row and the leg."""
+def check_stroke(
+    model: Geometry, lengths: np.ndarray, field: str, overridable: bool = True, measured: bool = False
+) -> None:
+    """Refuse leg lengths (N, 6; mm) outside the declared stroke, naming the row and the leg.
+
+    ``measured``: legs a session recorded (``field[k].leg_lengths[i]``, 1e-9 mm of rounding allowed, the count
+    of samples outside); else commands (``field[k]``, and the override when the caller offers one).
+    """
     if model.stroke_mm is None:
         return
     low, high = model.stroke_mm[:, 0], model.stroke_mm[:, 1]
-    outside = (lengths < low) | (lengths > high)
-    if outside.any():
-        k, i = (int(v) for v in np.argwhere(outside)[0])
+    rounding = 1e-9 if measured else 0.0
+    outside = (lengths < low - rounding) | (lengths > high + rounding)
+    if not outside.any():
+        return
+    k, i = (int(v) for v in np.argwhere(outside)[0])
+    limit = f"outside its declared stroke [{low[i]:g}, {high[i]:g}] mm"
+    if measured:
+        n = int(outside.any(axis=1).sum())
         raise InputError(
-            f"{field}[{k}]",
-            f"leg {i + 1} would be {lengths[k, i]:.3f} mm, outside its declared stroke [{low[i]:g}, {high[i]:g}] "
-            f"mm{_override(overridable)}",
+            f"{field}[{k}].leg_lengths[{i}]", f"leg {i + 1} is {lengths[k, i]:.3f} mm, {limit} ({n} samples outside)"
         )
+    raise InputError(f"{field}[{k}]", f"leg {i + 1} would be {lengths[k, i]:.3f} mm, {limit}{_override(overridable)}")
 
 
 def check_command(
