@@ -92,12 +92,12 @@ def drift_entry(previous_id: int, previous: CalibrationResult, result: Calibrati
     }
 
 
-def summary_with_drift(db, job, result: CalibrationResult) -> dict[str, Any]:
-    """The summary of ``job``'s (new) result, with its drift against the previous comparable calibration of
-    another session of its actuator (one result body loaded: that one's)."""
+def summary_with_drift(db, job, summary: dict[str, Any], load_result) -> dict[str, Any]:
+    """``summary`` of ``job``'s (new) result, with its drift against the previous comparable calibration of
+    another session of its actuator. ``load_result()`` gives the new typed result; it is called, and the earlier
+    result's body loaded, only when there is such a calibration (the comparison keys are in the summaries)."""
     from app import crud
 
-    summary = result_summary(result)
     key = summary["comparison_key"]
     earlier = crud.earlier_summaries(db, job)
     if not earlier:
@@ -105,7 +105,7 @@ def summary_with_drift(db, job, result: CalibrationResult) -> dict[str, Any]:
     for other in earlier:
         if key is not None and (other.summary or {}).get("comparison_key") == key:
             previous = CalibrationResult.from_dict(crud.load_result(db, other.id), "previous")
-            return {**summary, "drift": drift_entry(other.id, previous, result)}
+            return {**summary, "drift": drift_entry(other.id, previous, load_result())}
     return {**summary, "drift": {"note": "no earlier comparable calibration of another session"}}
 
 

@@ -46,12 +46,25 @@ class CommandTest:
         w: (k,) whitened command difference, gauge removed.
         chi2: ``|w|^2``; dof: its degrees of freedom.
         d: (n,) the parameter difference (mm).
+        T: (k, n) the whitening of the difference's covariance (``w = T d`` before the gauge is removed).
+        basis: (k, r) orthonormal basis of the whitened gauge directions, or None without a gauge.
     """
 
     w: np.ndarray
     chi2: float
     dof: int
     d: np.ndarray
+    T: np.ndarray
+    basis: np.ndarray | None
+
+    def project(self, X: np.ndarray) -> np.ndarray:
+        """``X`` (k, ...) without its component in the whitened gauge span."""
+        return _without(self.basis, X)
+
+
+def _without(basis: np.ndarray | None, X: np.ndarray) -> np.ndarray:
+    """``X`` (k, ...) less its component in the span of the orthonormal ``basis`` (k, r), if any."""
+    return X if basis is None else X - basis @ (basis.T @ X)
 
 
 def gauge_directions(result: CalibrationResult) -> np.ndarray:
@@ -126,19 +139,13 @@ class CommandSpace:
         U, s, _ = np.linalg.svd(T @ self.G, full_matrices=False)
         return U[:, s > s.max() * 1e-10]
 
-    def _project(self, X: np.ndarray) -> np.ndarray:
-        """``X`` (k, ...) without its component in the whitened gauge span."""
-        if self._basis is None:
-            return X
-        return X - self._basis @ (self._basis.T @ X)
-
     def test(self, d: np.ndarray, S: np.ndarray) -> CommandTest:
         """The joint test of a parameter difference ``d`` (n,) with covariance ``S`` (n, n)."""
-        self._T = self._whitening(S)
-        self._basis = self._gauge_basis(self._T)
-        w = self._project(self._T @ d)
-        dof = w.size - (0 if self._basis is None else self._basis.shape[1])
-        return CommandTest(w, float(w @ w), int(dof), d)
+        T = self._whitening(S)
+        basis = self._gauge_basis(T)
+        w = _without(basis, T @ d)
+        dof = w.size - (0 if basis is None else basis.shape[1])
+        return CommandTest(w, float(w @ w), int(dof), d, T, basis)
 
     def leg_attribution(self, test: CommandTest, layout: ParameterLayout, names) -> tuple[dict, ...]:
         """Per leg: how well a change of its length offset (and scale) alone explains the test (likelihood ratio)."""
@@ -149,7 +156,7 @@ class CommandSpace:
             columns = [layout.per_leg * i + layout.column("dl")]
             if layout.scale_factors:
                 columns.append(layout.per_leg * i + layout.column("ds"))
-            B = self._project(self._T[:, columns])
+            B = test.project(test.T[:, columns])
             beta, *_ = np.linalg.lstsq(B, test.w, rcond=None)
             lr = float(np.sum((B @ beta) ** 2))
             rest = max(test.chi2 - lr, 0.0)

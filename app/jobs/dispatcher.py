@@ -205,15 +205,16 @@ class Dispatcher:
         """The result's summary with its drift against the previous comparable calibration (computed here, once,
         before the job is marked done: no page view recomputes it)."""
         from app.db.models import CalibrationJob
-        from app.summary import result_summary, summary_with_drift
+        from app.summary import summary_with_drift
         from factors.result import CalibrationResult
 
+        summary = outcome["summary"]  # computed in the solver process
+        if not succeeded:  # a result the gate rejected is no drift baseline, and has none
+            return summary
         try:
-            result = CalibrationResult.from_dict(outcome["result"], "result")
-            if not succeeded:  # a result the gate rejected is no drift baseline, and has none
-                return result_summary(result)
             with self.factory() as db:
-                return summary_with_drift(db, db.get(CalibrationJob, job_id), result)
-        except Exception as exc:
-            log.warning("job %s: no summary (%s: %s)", job_id, type(exc).__name__, exc)
-            return None
+                job = db.get(CalibrationJob, job_id)
+                return summary_with_drift(db, job, summary, lambda: CalibrationResult.from_dict(outcome["result"]))
+        except Exception as exc:  # never lose a result, nor its key figures, for its drift
+            log.warning("job %s: no drift (%s: %s)", job_id, type(exc).__name__, exc)
+            return {**summary, "drift": {"note": f"drift not computed: {type(exc).__name__}"}}

@@ -45,7 +45,8 @@ def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str,
     """Calibrate a stored Session document (or several, together).
 
     Returns:
-        ``{"ok": True, "result": <Result document>, "seconds": float}`` (plus ``not_usable``, the
+        ``{"ok": True, "result": <Result document>, "summary": <its app.summary>, "seconds": float}`` (plus
+        ``not_usable``, the
         quality gate's reasons, when the result is not usable) or
         ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
     """
@@ -64,7 +65,10 @@ def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str,
         result = calibrate(session, CalibrationOptions.from_dict(options))
     except InputError as exc:
         return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}
+    from app.summary import result_summary
+
     out = {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}
+    out["summary"] = sanitize(result_summary(result))  # here, where the typed result is at hand
     if not result.usable:  # kept with the job, which fails with the gate's reasons
         out["not_usable"] = {
             "title": "Calibration not usable",

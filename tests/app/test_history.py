@@ -10,7 +10,7 @@ from app.db.models import Actuator, CalibrationJob, MeasurementSession
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.formats import sanitize
 from app.history import drift_text, history
-from app.summary import ensure_summaries, summary_with_drift
+from app.summary import ensure_summaries, result_summary, summary_with_drift
 from app.ui_plots import trend_svg
 from factors.result import CalibrationResult
 from factors.solver import calibrate
@@ -53,7 +53,8 @@ def _complete(db, job_id: int, session_id: int, result: dict | None, status: str
     db.add(job)
     db.commit()
     if result is not None and status == "succeeded":
-        job.summary = summary_with_drift(db, job, CalibrationResult.from_dict(result))
+        typed = CalibrationResult.from_dict(result)
+        job.summary = summary_with_drift(db, job, result_summary(typed), lambda: typed)
         db.commit()
     return job
 
