@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from app import services
+from app.cli_design import cmd_design
 from app.cli_files import (
     DocumentError,
     load_model,
@@ -28,12 +29,12 @@ from app.cli_files import (
     write_json,
     write_text,
 )
+from app.cli_output import accuracy_line
 from app.cli_output import now_text as _now
 from app.cli_output import written as _written
-from app.cli_simulate import cmd_simulate, noise_for_level_checked
+from app.cli_simulate import cmd_simulate
 from app.formats import parse_column_map, pose_from_text, rows_from_doc
 from kinematics.errors import InputError
-from kinematics.geometry import get_preset, workspace_for
 from kinematics.session import Noise
 
 NOISE_LEVELS = ("high", "low", "mid")
@@ -173,6 +174,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         f"components rejected, variance factor {result.variance_factor:.3g}"
         + (f" -> {args.output}" if args.output not in (None, "-") else "")
     )
+    if result.accuracy is not None:
+        note(accuracy_line(result.accuracy))
     if not result.usable:
         note("error: the calibration is not usable: " + "; ".join(result.quality.reasons))
         return EXIT_NOT_USABLE
@@ -277,32 +280,6 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_design(args: argparse.Namespace) -> int:
-    geometry = load_model(args.model) if args.model else wrap("--preset", get_preset, args.preset, "preset").geometry
-    noise = noise_for_level_checked(args.noise_level, args.sigma_reading)
-    stroke = None
-    if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
-        stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
-    try:
-        doc = services.design(
-            geometry,
-            workspace_for(geometry),
-            noise,
-            args.samples,
-            scale=args.scale,
-            criterion=args.criterion,
-            candidates=args.candidates,
-            stroke_mm=stroke,
-            seed=args.seed,
-        )
-    except InputError as exc:  # name the option the user typed
-        option = {"stroke_mm": "--stroke-min-mm/--stroke-max-mm"}.get(exc.field, f"--{exc.field.replace('_', '-')}")
-        raise DocumentError(option, "", exc.message) from None
-    write_json(doc, args.output)
-    note(f"designed {len(doc['poses'])} poses ({args.criterion})" + _written(args.output))
-    return 0
-
-
 def _cmd_compare(args: argparse.Namespace) -> int:
     a, b = load_result(args.a), load_result(args.b)
     try:
@@ -362,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
             "validate": _cmd_validate,
             "register": _cmd_register,
             "report": _cmd_report,
-            "design": _cmd_design,
+            "design": cmd_design,
             "compare": _cmd_compare,
             "export": _cmd_export,
             "bench": _cmd_bench,

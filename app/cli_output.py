@@ -42,3 +42,18 @@ def now_text() -> str:
 def written(path: str | None) -> str:
     """`` -> PATH`` when a file was written (nothing for stdout)."""
     return f" -> {path}" if path not in (None, "-") else ""
+
+
+def accuracy_line(accuracy) -> str:
+    """One line of what the calibration will give (:class:`factors.accuracy_block.Accuracy`), mm and deg."""
+    adequate = {
+        True: "the model describes the data",
+        False: "the model MISSES an effect (see warnings)",
+        None: ("the model's adequacy could not be checked"),
+    }[accuracy.model_adequate]
+    if accuracy.predicted_position_mm is None:
+        return f"predicted command accuracy unavailable; {adequate}"
+    return (
+        f"predicted command accuracy: {accuracy.predicted_position_mm:.4f} mm, "
+        f"{accuracy.predicted_orientation_deg:.5f} deg mean ({accuracy.predicted_basis}); {adequate}"
+    )

@@ -171,6 +171,14 @@ def _design(sub, fn) -> None:
     p.add_argument("--stroke-min-mm", type=float)
     p.add_argument("--stroke-max-mm", type=float)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--conditions",
+        action="store_true",
+        help="also recommend the (elevation, temperature) conditions to measure at for --terms",
+    )
+    p.add_argument("--terms", default="gravity,thermal", help="with --conditions: the condition terms to estimate")
+    p.add_argument("--elevation-range", default="20:88", help="with --conditions: min:max elevation, deg")
+    p.add_argument("--temperature-range", default="5:20", help="with --conditions: min:max temperature, C")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=fn)
 
@@ -201,10 +209,10 @@ def _export(sub, fn) -> None:
 
 
 def _bench(sub, fn) -> None:
-    """``subcal bench``: benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions."""
+    """``subcal bench``: the benchmarks (BENCHMARKS.md)."""
     p = sub.add_parser(
         "bench",
-        help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions",
+        help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions, verdicts, adequacy",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)

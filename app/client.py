@@ -121,15 +121,24 @@ class Subcal:
         return self._json("GET", "/v1/presets")
 
     def create_actuator(
-        self, name: str, geometry: dict | str, priors: dict | None = None, condition_defaults: dict | None = None
+        self,
+        name: str,
+        geometry: dict | str,
+        priors: dict | None = None,
+        condition_defaults: dict | None = None,
+        required_accuracy_mm: float | None = None,
     ) -> dict:
         """Register an actuator (a Geometry document or a preset name; tolerance priors, 1 sigma;
-        ``condition_defaults``: ``thermal_expansion_per_k``, ``reference_conditions`` of its calibrations)."""
+        ``condition_defaults``: ``thermal_expansion_per_k``, ``reference_conditions`` of its calibrations;
+        ``required_accuracy_mm``: the mean command error its use needs, which the quality gate holds an inadequate
+        model's predicted accuracy to)."""
         body: dict[str, Any] = {"name": name, "geometry": geometry}
         if priors:
             body["priors"] = priors
         if condition_defaults:
             body["condition_defaults"] = condition_defaults
+        if required_accuracy_mm is not None:
+            body["required_accuracy_mm"] = required_accuracy_mm
         return self._json("POST", "/v1/actuators", json=body)
 
     def actuators(self, limit: int = 100, offset: int = 0) -> list[dict]:
@@ -298,7 +307,8 @@ class Subcal:
         return self._json("GET", f"/v1/actuators/{actuator_id}/drift", params=params)
 
     def design(self, actuator_id: int, samples: int = 50, scale: float = 1.0, **options) -> dict:
-        """A pose set worth measuring (mm, deg)."""
+        """A pose set worth measuring (mm, deg); ``conditions={"terms": [...], "elevation_range_deg": [lo, hi],
+        "temperature_range_c": [lo, hi]}`` also recommends the conditions to measure at (docs/conditions.md)."""
         body = {"samples": samples, "scale": scale, **options}
         return self._json("POST", f"/v1/actuators/{actuator_id}/designs", json=body)
 

@@ -52,6 +52,16 @@ class PosesOut(BaseModel):
     conditions: ConditionsUsed | None = None
 
 
+class ConditionPlanCreate(Strict):
+    """The conditions a design should recommend (docs/conditions.md, "Designing")."""
+
+    terms: list[Literal["gravity", "thermal"]] = Field(
+        default_factory=lambda: ["gravity", "thermal"], min_length=1, max_length=2
+    )
+    elevation_range_deg: list[float] = Field([20.0, 88.0], min_length=2, max_length=2, description="[min, max], deg")
+    temperature_range_c: list[float] = Field([5.0, 20.0], min_length=2, max_length=2, description="[min, max], C")
+
+
 class DesignCreate(Strict):
     """Body of ``POST /v1/actuators/{id}/designs``: how many poses, where, by which criterion."""
 
@@ -62,6 +72,9 @@ class DesignCreate(Strict):
     stroke_mm: list[float] | None = Field(None, min_length=2, max_length=2, description="[min, max] leg length, mm")
     candidates: int = Field(2000, ge=50, le=3000)
     seed: int = Field(0, ge=0, le=2**32 - 1)
+    conditions: ConditionPlanCreate | None = Field(
+        None, description="also recommend the (elevation, temperature) conditions to measure at"
+    )
 
 
 class DesignPublic(BaseModel):
@@ -73,6 +86,9 @@ class DesignPublic(BaseModel):
     predicted_rms_position_error_mm: float
     candidates: int
     exchanges: int
+    conditions: dict[str, Any] | None = Field(
+        None, description="the recommended conditions: calibration, held_out, per_leg_functions, why"
+    )
 
 
 class DriftParameter(BaseModel):

@@ -113,9 +113,50 @@ def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[
         change = leg_lengths(result.model, result.poses) - leg_lengths(result.nominal, result.poses)
         before = _fmt(float(np.sqrt(np.mean((result.leg_residuals_mm + change)[kept] ** 2))))
     rows.append(("leg misfit on the calibration samples, RMS of clean samples (mm)", before, _fmt(after)))
-    if predicted is not None:  # the figure's poses and draws: table and plot agree
+    a = result.accuracy
+    if a is not None:
+        rows.append(("predicted command error: what you will get, mean (mm / deg)", "-", _pair(a, "predicted")))
+        rows.append(("... from the covariance alone (mm / deg)", "-", _pair(a, "covariance")))
+        rows.append(("... cross-validated on held-out data (mm / deg)", "-", _pair(a, "cross_validated")))
+    elif predicted is not None:  # a result without an accuracy block: the figure's poses and draws
         rows.append(("predicted command position error over the workspace (mm)", "-", _fmt(float(predicted[1].mean()))))
     return rows
+
+
+def _pair(accuracy, prefix: str) -> str:
+    """``position / orientation`` of one of the accuracy block's figures, '-' where absent."""
+    pos, ori = (getattr(accuracy, f"{prefix}_{unit}") for unit in ("position_mm", "orientation_deg"))
+    return f"{_fmt(pos) if pos is not None else '-'} / {_fmt(ori) if ori is not None else '-'}"
+
+
+UNSEEN = (
+    "a scale error of the tracker (e.g. 5e-5 over a 564 mm distance: 0.028 mm): it scales the measured poses and "
+    "the calibrated joints alike",
+    "a drift of the tracker that is constant over the campaign: it moves every measured pose alike",
+    "an offset of the base frame the model does not have (the tracker's or the base's reference misplaced): the "
+    "joints absorb it",
+)
+
+
+def adequacy_section(result: CalibrationResult) -> dict | None:
+    """The report's adequacy block: verdict, reasons, tests, and the sources self-calibration cannot see."""
+    a = result.accuracy
+    if a is None:
+        return None
+    verdict = {True: "yes", False: "NO", None: "not checked"}[a.model_adequate]
+    tests = [
+        (t["name"], t["effect"], f"{t['statistic']:.1f} on {t['dof']}", _p_text(t["p_value"]), t["significant"])
+        for t in a.tests
+    ]
+    declared = [f"{k.replace('_', ' ')}: {v:g}" for k, v in a.unseen.items()]
+    return {
+        "verdict": verdict,
+        "reasons": list(a.reasons),
+        "tests": tests,
+        "basis": a.predicted_basis,
+        "unseen": UNSEEN,
+        "declared": declared,
+    }
 
 
 def _facts(result: CalibrationResult, context: ReportContext) -> list[tuple[str, str]]:
@@ -269,6 +310,7 @@ def render_report(
         parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],
         version=result.software_version,
         conditions=conditions_section(result),
+        adequacy=adequacy_section(result),
     )
 
 

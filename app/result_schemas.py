@@ -222,6 +222,36 @@ class SessionSummaryPublic(Open):
     session_id: int | None = Field(None, description="the stored session (REST)")
 
 
+class AdequacyTestPublic(Open):
+    """One adequacy test of the ``accuracy`` block (docs/estimator.md, "Accuracy and adequacy")."""
+
+    name: str
+    effect: str = Field(description="the unmodelled effect a significant test points at")
+    statistic: Number
+    dof: int
+    p_value: Number
+    significant: bool
+    level: Number = Field(description="the Bonferroni level of the family")
+
+
+class AccuracyPublic(Open):
+    """What command accuracy to expect, and on what grounds (mm, deg; docs/formats.md)."""
+
+    covariance_position_mm: Number | None = Field(description="the covariance's mean command error over the workspace")
+    covariance_orientation_deg: Number | None
+    covariance_basis: str
+    cross_validated_position_mm: Number | None = Field(description="held-out prediction error, noise removed")
+    cross_validated_orientation_deg: Number | None
+    cross_validation: dict[str, Any] | None
+    predicted_position_mm: Number | None = Field(description="what you will get: mean command position error")
+    predicted_orientation_deg: Number | None
+    predicted_basis: str
+    model_adequate: bool | None
+    reasons: list[str]
+    tests: list[AdequacyTestPublic]
+    unseen: dict[str, Number] = Field(description="declared sources the data cannot reveal, and their share (mm)")
+
+
 class ResultPublic(Open):
     """The calibration Result document (docs/formats.md)."""
 
@@ -239,6 +269,7 @@ class ResultPublic(Open):
     variance_factor: Number
     noise: NoisePublic | None = None
     quality: QualityPublic | None = None
+    accuracy: AccuracyPublic | None = None
     samples: list[SampleReport]
     identifiability: IdentifiabilityPublic
     validation: ValidationPublic | None = None

@@ -236,6 +236,15 @@ class SessionCreate(Strict):
     legs: LegUnits | None = None
     noise: NoiseDoc
     conditions: ConditionsDoc | None = Field(None, description="the session's elevation and temperature")
+    tracker_scale_ppm: float | None = Field(
+        None,
+        ge=0,
+        le=1e4,
+        description="the instrument's scale uncertainty, 1 sigma, ppm (self-calibration cannot see it)",
+    )
+    tracker_drift_mm: float | None = Field(
+        None, ge=0, le=1e3, description="a constant drift of the instrument, 1 sigma, mm (likewise)"
+    )
     samples: list[SampleDoc] = Field(min_length=1)
     metadata: Metadata = Field(default_factory=dict, description=f"free-form, at most {METADATA_MAX_DEPTH} levels")
 
@@ -330,6 +339,8 @@ class CalibrationSummary(BaseModel):
     finished_at: UtcDatetime | None = None
     converged: bool | None = None
     validation_position_mm: float | None = None
+    predicted_position_mm: float | None = Field(None, description="what the calibration will give, mm (accuracy)")
+    model_adequate: bool | None = None
 
 
 class PresetPublic(BaseModel):

@@ -2,7 +2,8 @@
 
 The summary is a small JSON object stored beside the result (``calibrations.summary``):
 converged, usable, variance factor, outlier samples, clean leg RMS (mm), the
-validation figure (mm) and whether it is held out, the frame convention, the
+validation figure (mm) and whether it is held out, the predicted accuracy (mm,
+deg) and whether the model was found adequate (``accuracy`` block), the frame convention, the
 condition terms kept, the comparison key (calibrations with equal keys are
 comparable: :func:`factors.drift.comparable`), and ``drift``: the verdict
 against the previous comparable calibration of another session of the same
@@ -62,7 +63,7 @@ def result_summary(result: CalibrationResult, drift: dict[str, Any] | None = Non
     """The key figures of a result (module docstring); ``drift`` is kept as given."""
     from factors.drift import frame_convention
 
-    validation = result.validation
+    validation, accuracy = result.validation, result.accuracy
     figure = validation.model.position_mean_mm if validation is not None and validation.model is not None else None
     return {
         "converged": bool(result.converged),
@@ -74,6 +75,9 @@ def result_summary(result: CalibrationResult, drift: dict[str, Any] | None = Non
         "in_sample": bool(validation is not None and validation.in_sample),
         "frame": frame_convention(result),
         "terms": None if result.conditions is None else list(result.conditions.terms),
+        "predicted_position_mm": None if accuracy is None else _finite(accuracy.predicted_position_mm),
+        "predicted_orientation_deg": None if accuracy is None else _finite(accuracy.predicted_orientation_deg),
+        "model_adequate": None if accuracy is None else accuracy.model_adequate,
         "comparison_key": comparison_key(result),
         "drift": drift,
     }

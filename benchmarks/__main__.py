@@ -18,6 +18,7 @@ WHICH = (
     "conditions",
     "verdicts",
     "hardening",
+    "adequacy",
 )
 
 

@@ -24,6 +24,7 @@ from scipy.stats import chi2
 from factors.gauss_newton import Loss, solve
 from factors.problem import CalibrationProblem, State
 from factors.thresholds import COLLINEAR_R2, MIN_ELEVATION_SPAN_DEG
+from kinematics.condition_plan import temperature_explained_by_elevation
 from kinematics.conditions import conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
 from kinematics.errors import InputError
 from kinematics.session import Session
@@ -42,16 +43,9 @@ def _distinct(values: np.ndarray) -> np.ndarray:
 
 
 def elevation_explains_temperature(conditions: np.ndarray) -> float:
-    """R^2 of temperature regressed on [1, cos el, sin el] over the samples (1: fully confounded)."""
-    el = np.deg2rad(conditions[:, 0])
-    A = np.stack([np.ones_like(el), np.cos(el), np.sin(el)], axis=1)
-    T = conditions[:, 1] - conditions[:, 1].mean()
-    total = float(T @ T)
-    if total == 0:
-        return 0.0
-    fit, *_ = np.linalg.lstsq(A, T, rcond=None)
-    rest = T - A @ fit
-    return float(1.0 - rest @ rest / total)
+    """R^2 of temperature regressed on [1, cos el, sin el] over the samples' (N, 2) conditions (1: fully
+    confounded)."""
+    return temperature_explained_by_elevation(conditions[:, 0], conditions[:, 1])
 
 
 def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:

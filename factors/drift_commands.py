@@ -173,7 +173,7 @@ class CommandSpace:
             )
         return tuple(out)
 
-    def _pose_changes(self, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def pose_changes(self, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Commanded-pose changes of parameter changes ``D`` (..., n), less what a re-framing explains when the
         conventions differ: (position mm, angle deg), each (..., M)."""
         dl = D @ self.J.T
@@ -190,8 +190,8 @@ class CommandSpace:
 
     def command_change(self, test: CommandTest, S: np.ndarray, n_draws: int) -> dict:
         """Mean and max commanded-pose change over the poses, beside the mean that noise alone gives."""
-        pos, ang = self._pose_changes(test.d)
-        noise_pos, noise_ang = self._pose_changes(self._draws(S, n_draws, 1))
+        pos, ang = self.pose_changes(test.d)
+        noise_pos, noise_ang = self.pose_changes(self._draws(S, n_draws, 1))
         return {
             "position_mm": {"mean": float(pos.mean()), "max": float(pos.max()), "noise_mean": float(noise_pos.mean())},
             "orientation_deg": {
@@ -202,10 +202,14 @@ class CommandSpace:
             "poses": int(self.poses_inverse.shape[0]),
         }
 
+    def predicted_errors(self, covariance: np.ndarray, n_draws: int = 500) -> tuple[np.ndarray, np.ndarray]:
+        """(position mm, angle deg), each (n_draws, M): command errors of seeded draws from a calibration's
+        covariance at the poses (less what a re-framing explains when the conventions differ)."""
+        return self.pose_changes(self._draws(covariance, n_draws, 2))
+
     def predicted_error(self, covariance: np.ndarray, n_draws: int = 500) -> tuple[float, float]:
-        """(mean position mm, mean angle deg) command error a calibration's covariance predicts over the poses
-        (less what a re-framing explains when the conventions differ)."""
-        pos, ang = self._pose_changes(self._draws(covariance, n_draws, 2))
+        """(mean position mm, mean angle deg) of :meth:`predicted_errors`."""
+        pos, ang = self.predicted_errors(covariance, n_draws)
         return float(pos.mean()), float(ang.mean())
 
     def threshold(self, result_a, result_b, threshold_mm: float | None, threshold_deg: float | None) -> dict:

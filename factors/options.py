@@ -121,6 +121,9 @@ class CalibrationOptions(StrictModel):
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
         term_test_level: a term is reported supported when its likelihood-ratio test's p-value is below this.
         drop_unsupported_terms: refit without the unsupported terms (default); false keeps every requested term.
+        required_accuracy_mm: mean command position error the use needs (mm; the service fills in the actuator's):
+            a model the adequacy checks find inadequate fails the quality gate when its predicted accuracy
+            exceeds it (a warning otherwise; docs/estimator.md, "Accuracy and adequacy").
         share_base_T_tracker: several tracker-frame sessions measured from one tracker position share one
             ``base_T_tracker`` (default: one per session). Per session, a per-leg length change is nearly a
             rigid motion of the tracker, so condition terms are far better determined with it shared.
@@ -160,6 +163,13 @@ class CalibrationOptions(StrictModel):
     term_test_level: float = Field(TERM_TEST_LEVEL, gt=0, lt=1, description="p-value below which a term is supported")
     drop_unsupported_terms: bool = Field(
         True, description="refit without the terms the data do not support (their tests stay in the result)"
+    )
+    required_accuracy_mm: float | None = Field(
+        None,
+        gt=0,
+        le=1e3,
+        description="mean command position error the use needs (mm; default the actuator's): a model the checks "
+        "find inadequate is not usable when its widened predicted accuracy exceeds it",
     )
     share_base_T_tracker: bool = Field(
         False, description="tracker-frame sessions share one base_T_tracker (the tracker stayed in place)"

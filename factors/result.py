@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from factors.accuracy_block import Accuracy
 from factors.conditions_fit import ConditionsFit
 from factors.gauss_newton import Termination
 from factors.noise import NoiseEstimate
@@ -62,6 +63,7 @@ class CalibrationResult:
         sessions: per combined session ``{index, n_samples, conditions?, base_T_tracker?}``, or None (one).
         terminations: how each iterating stage stopped (``huber_irls``, ``tukey_irls``, ``gauss_newton``,
             ``noise_rounds``, ``lm``; :class:`factors.gauss_newton.Termination`); ``converged`` is ``lm``'s.
+        accuracy: the accuracy claim and the adequacy checks behind it (:mod:`factors.adequacy`), or None.
     """
 
     nominal: Geometry
@@ -91,6 +93,7 @@ class CalibrationResult:
     conditions: ConditionsFit | None = None
     sessions: list[dict[str, Any]] | None = None
     terminations: dict[str, Termination] = field(default_factory=dict)
+    accuracy: Accuracy | None = None
 
     @property
     def condition_terms(self) -> ConditionTerms | None:
@@ -255,6 +258,7 @@ class CalibrationResult:
             "variance_factor": self.variance_factor,
             **({"noise": self.noise.to_dict()} if self.noise else {}),
             **({"quality": self.quality.to_dict()} if self.quality else {}),
+            **({"accuracy": self.accuracy.to_dict()} if self.accuracy else {}),
             "samples": self.sample_reports(),
             "identifiability": self.identifiability,
             "validation": self.validation.to_dict() if self.validation else None,
@@ -329,6 +333,7 @@ class CalibrationResult:
             conditions=None if doc.get("conditions") is None else ConditionsFit.from_dict(doc["conditions"]),
             sessions=doc.get("sessions"),
             terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
+            accuracy=None if doc.get("accuracy") is None else Accuracy.from_dict(doc["accuracy"], f"{prefix}accuracy"),
         )
 
 

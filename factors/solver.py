@@ -29,6 +29,8 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
+from factors.accuracy_block import Accuracy
+from factors.adequacy import assess_accuracy
 from factors.base_frame import BaseFrameProblem
 from factors.checks import check_identifiable_without_priors, check_input
 from factors.conditions_fit import ConditionsFit, check_terms, reference_conditions, term_tests
@@ -51,6 +53,8 @@ from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Session
 from kinematics.transforms import matrix_pose
+
+UNCHECKED = "accuracy checks unavailable: the information matrix is singular"
 
 __all__ = ["METHODS", "CalibrationOptions", "CalibrationResult", "build_problem", "calibrate"]
 
@@ -98,13 +102,13 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
     term_warnings = [] if isinstance(session, Session) else _noise_declarations(session)
     session = session if isinstance(session, Session) else combine_sessions(session)
     term_warnings += check_terms(session, tuple(options.terms))
-    result = _calibrate(session, options, options.terms, term_warnings)
+    result, fit = _calibrate(session, options, options.terms, term_warnings)
     if result.conditions is None:
-        return result
+        return with_accuracy(result, fit)
     unsupported = [t for t in result.conditions.tests if not t.supported]
     if unsupported and options.drop_unsupported_terms:
         kept = [t for t in result.conditions.terms if t not in {u.term for u in unsupported}]
-        refit = _calibrate(session, options, kept, term_warnings)
+        refit, fit = _calibrate(session, options, kept, term_warnings)
         result = select_terms(result, refit)
     for t in unsupported:
         result.warnings.append(
@@ -118,7 +122,38 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
             "so each session's registration absorbs most of the condition terms: if the tracker stayed in place, "
             "calibrate with share_base_T_tracker"
         )
-    return result
+    return with_accuracy(result, fit)
+
+
+def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
+    """``result`` with its accuracy block (:mod:`factors.adequacy`), the block's warnings, and the quality gate's
+    verdict on an inadequate model: a reason when the widened prediction exceeds ``required_accuracy_mm``."""
+    start = time.perf_counter()
+    try:
+        accuracy = assess_accuracy(result, *fit)
+    except np.linalg.LinAlgError:
+        accuracy = Accuracy(None, None, "", None, None, None, None, None, "", None, (UNCHECKED,))
+    warnings, quality = list(result.warnings), result.quality
+    predicted, required = accuracy.predicted_position_mm, result.options.required_accuracy_mm
+    if accuracy.model_adequate is False:
+        found = "; ".join(accuracy.reasons)
+        if required is not None and predicted is not None and predicted > required:
+            reason = (
+                f"the adequacy checks found an effect the model lacks ({found}) and the predicted accuracy "
+                f"{predicted:.3g} mm exceeds the required {required:g} mm"
+            )
+            quality = replace(quality, reasons=(*quality.reasons, reason), usable=quality.usable and not quality.gate)
+        else:
+            warnings.append(
+                f"the adequacy checks found an effect the model lacks: {found}; the predicted accuracy is widened "
+                f"to {predicted:.3g} mm (the covariance alone: {accuracy.covariance_position_mm:.3g} mm)"
+                if predicted is not None and accuracy.covariance_position_mm is not None
+                else f"the adequacy checks found an effect the model lacks: {found}"
+            )
+    warnings += [r for r in accuracy.reasons if r.startswith("not cross-validated") and "redundancy" in r]
+    timings = {**result.timings_s, "accuracy": time.perf_counter() - start}
+    timings["total"] = result.timings_s.get("total", 0.0) + timings["accuracy"]
+    return replace(result, accuracy=accuracy, warnings=warnings, quality=quality, timings_s=timings)
 
 
 def _noise_declarations(sessions: Sequence[Session]) -> list[str]:
@@ -136,8 +171,9 @@ def _noise_declarations(sessions: Sequence[Session]) -> list[str]:
 
 def _calibrate(
     session: Session, options: CalibrationOptions, terms: Sequence[str], term_warnings: list[str]
-) -> CalibrationResult:
-    """The pipeline on one (combined) session with the condition terms ``terms``."""
+) -> tuple[CalibrationResult, tuple]:
+    """The pipeline on one (combined) session with the condition terms ``terms``: the result, and (problem,
+    solution state, final weights) for the accuracy checks."""
     clock = _Stopwatch()
     problem = build_problem(session, options, terms)
     warnings = check_input(problem) + term_warnings
@@ -161,7 +197,7 @@ def _calibrate(
     )
     quality, gate_warnings = assess(problem, options, evidence)
     conditions, test_warnings = _conditions(problem, lm.state, weights, options)
-    return CalibrationResult(
+    result = CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(problem.layout.static_part(lm.state.theta)),
         layout=problem.layout,
@@ -188,6 +224,7 @@ def _calibrate(
         sessions=_sessions(problem, lm.state),
         terminations={**robust.terminations, "lm": lm.termination},
     )
+    return result, (problem, lm.state, weights)
 
 
 def _conditions(problem: CalibrationProblem, state, weights, options) -> tuple[ConditionsFit | None, list[str]]:

@@ -98,3 +98,15 @@ FAMILY_ALPHA = 0.05  # single parameters (Bonferroni) and a single leg's change 
 DRIFT_ALPHA = 0.01
 REST_ALPHA = 0.01  # what a single leg's change leaves must be consistent with no change at this level
 RELATIVE_RANK_TOL = 1e-10  # directions of the difference's covariance kept in the test
+
+# --- accuracy and adequacy (factors.adequacy) -------------------------------------------------------------------
+# The structure tests and the cross-validation are one family: significant below ADEQUACY_LEVEL divided by the
+# number of tests run (Bonferroni), so that an adequate model is called inadequate in about 1 % of calibrations
+# (measured: BENCHMARKS.md "adequacy").
+ADEQUACY_LEVEL = 0.01
+# Workspace poses and parameter draws behind the covariance's predicted command error.
+ACCURACY_POSES = 200
+ACCURACY_DRAWS = 400
+# The model error cross-validation estimates widens the prediction by its excess over this many standard errors
+# (a noisy estimate of zero must not inflate the claim for an adequate model).
+WIDEN_SE = 1.0

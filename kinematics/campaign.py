@@ -62,6 +62,8 @@ def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") 
         first.frame,
         conditions,
         index,
+        max(s.tracker_scale_ppm for s in sessions),  # one instrument's declared errors: the largest holds
+        max(s.tracker_drift_mm for s in sessions),
     )
 
 

@@ -156,6 +156,9 @@ def parse_pose(value: Any, field_name: str) -> np.ndarray:
 
 
 LEG_UNITS = ("mm", "rev", "count")
+# Declared instrument errors the data cannot reveal: (unit, largest plausible 1-sigma value). A scale error of 1 %
+# or a drift of a metre is no instrument a subreflector is measured with.
+UNSEEN_FIELDS = {"tracker_scale_ppm": ("ppm", 1e4), "tracker_drift_mm": ("mm", 1e3)}
 FRAMES = ("base", "tracker")
 
 
@@ -266,6 +269,9 @@ class Session:
         conditions: (N, 2) ``[elevation_deg, temperature_c]`` per sample, or None (no conditions given).
         session_index: (N,) which of several combined sessions each sample came from, or None (one session;
             see :func:`kinematics.campaign.combine_sessions`).
+        tracker_scale_ppm: the instrument's scale uncertainty (1 sigma, parts per million of the distance), which
+            self-calibration cannot see: it widens the predicted accuracy (docs/estimator.md).
+        tracker_drift_mm: a constant drift of the instrument (1 sigma, mm), likewise.
     """
 
     geometry: Geometry
@@ -276,6 +282,8 @@ class Session:
     frame: str = "base"
     conditions: np.ndarray | None = None
     session_index: np.ndarray | None = None
+    tracker_scale_ppm: float = 0.0
+    tracker_drift_mm: float = 0.0
 
     @property
     def n_sessions(self) -> int:
@@ -307,6 +315,9 @@ class Session:
                     sample["conditions"] = conditions_to_dict(c)
         if self.frame != "base":
             doc["frame"] = self.frame
+        for key in UNSEEN_FIELDS:
+            if getattr(self, key):
+                doc[key] = getattr(self, key)
         return doc
 
     @classmethod
@@ -323,7 +334,7 @@ class Session:
         """
         if not isinstance(doc, dict):
             raise InputError("", "expected a Session object {geometry, noise, samples, metadata}")
-        allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame", "conditions"}
+        allowed = {"geometry", "noise", "samples", "metadata", "legs", "frame", "conditions", *UNSEEN_FIELDS}
         extra = set(doc) - allowed
         if extra:
             raise InputError("", unknown_fields(extra, allowed))
@@ -357,7 +368,19 @@ class Session:
             legs, poses, conditions = _checked_samples(samples, scale, zero)
         metadata = checked_metadata(doc.get("metadata", {}))
         check_physical(legs, poses)
-        return cls(geometry, noise, legs, poses, metadata, frame, _session_conditions(doc, conditions))
+        unseen = {key: _unseen(doc, key) for key in UNSEEN_FIELDS}
+        return cls(geometry, noise, legs, poses, metadata, frame, _session_conditions(doc, conditions), **unseen)
+
+
+def _unseen(doc: dict, key: str) -> float:
+    """A declared source self-calibration cannot see (:data:`UNSEEN_FIELDS`), 0 when absent."""
+    unit, high = UNSEEN_FIELDS[key]
+    if doc.get(key) is None:
+        return 0.0
+    value = _number(doc[key], key)
+    if not np.isfinite(value) or not 0.0 <= value <= high:
+        raise InputError(key, f"must be a 1-sigma value in [0, {high:g}] {unit}, got {doc[key]!r}")
+    return value
 
 
 def _session_conditions(doc: dict, per_sample: np.ndarray) -> np.ndarray | None:

@@ -64,17 +64,39 @@ def _within_stroke(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
     return np.all((legs >= geometry.stroke_mm[:, 0]) & (legs <= geometry.stroke_mm[:, 1]), axis=1)
 
 
-def _poses_and_commands(nominal, workspace, truth, terms, n, scale, condition, rng) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 6) poses (mm, rad) and their commands (n, 6) mm at ``condition``, all inside the declared stroke."""
+def poses_within_stroke(
+    nominal: Geometry, workspace: Workspace, truth: Geometry, n: int, scale: float, rng, commands_of
+) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 6) Latin-hypercube poses (mm, rad) and their commands ``commands_of(poses)`` (n, 6) mm, all inside the
+    declared stroke: condition terms (and effects the model lacks) move the commands, so the few they push out of
+    the stroke are redrawn.
+
+    Raises:
+        ValueError: when 50 batches do not give ``n`` such poses.
+    """
     poses, legs = np.empty((0, 6)), np.empty((0, 6))
-    for _ in range(50):  # the condition terms move the commands: redraw the few they push out of the stroke
+    for _ in range(50):
         batch = reachable_poses(nominal, workspace, n, scale, rng, truth)
-        commands = terms.commands_from_static(truth, leg_lengths(truth, batch), np.tile(condition, (n, 1)))
+        commands = commands_of(batch)
         keep = _within_stroke(nominal, commands)
         poses, legs = np.concatenate([poses, batch[keep]]), np.concatenate([legs, commands[keep]])
         if poses.shape[0] >= n:
             return poses[:n], legs[:n]
     raise ValueError("conditions: too few poses stay inside the declared stroke at these conditions")
+
+
+def _poses_and_commands(nominal, workspace, truth, terms, n, scale, condition, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 6) poses (mm, rad) and their commands (n, 6) mm at ``condition``, all inside the declared stroke."""
+    conditions = np.tile(condition, (n, 1))
+    return poses_within_stroke(
+        nominal,
+        workspace,
+        truth,
+        n,
+        scale,
+        rng,
+        lambda batch: terms.commands_from_static(truth, leg_lengths(truth, batch), conditions),
+    )
 
 
 def _session(nominal, workspace, truth, terms, n, scale, condition, noise, rng, impulse_probability, metadata):

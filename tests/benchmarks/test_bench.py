@@ -75,3 +75,23 @@ def test_quick_benches_run(which, tmp_path):
     )
     assert p.returncode == 0, p.stderr
     assert json.loads(out.read_text())["machine"]
+
+
+def test_bench_adequacy_quick_states_every_case(tmp_path):
+    """Every case of the section runs, and its target column is computed from the trials, not written."""
+    from benchmarks.adequacy import cases
+
+    out = tmp_path / "adequacy.json"
+    p = subprocess.run(
+        [sys.executable, "-m", "app", "bench", "adequacy", "--quick", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    assert [(c["case"], c["truth"]) for c in doc["cases"]] == [(c[0], c[1]) for c in cases(1)]
+    for c in doc["cases"]:
+        met = [0.7 <= r["ratio"] <= 1.5 or (r["adequate"] is False and bool(r["fired"])) for r in c["rows"]]
+        assert c["target_share"] <= sum(met) / len(met) + 1e-12
+    assert "| tracker_scale | 6 sessions, 50 ppm declared |" in p.stdout

@@ -126,7 +126,13 @@ async def design(actuator: ActuatorDep, body: DesignCreate, interactive: Interac
         "time_budget_s": 10.0,
     }
     noise = body.noise.model_dump() if body.noise else None
-    return await interactive.run(design_document, actuator.geometry, noise, options, timeout_s=60)
+    doc = await interactive.run(design_document, actuator.geometry, noise, options, timeout_s=60)
+    if body.conditions is not None:
+        from kinematics.condition_plan import condition_plan
+
+        c = body.conditions
+        doc["conditions"] = condition_plan(c.terms, c.elevation_range_deg, c.temperature_range_c, body.samples)
+    return doc
 
 
 @router.get("/{actuator_id}/calibrations", response_model=list[CalibrationSummary])
@@ -148,6 +154,8 @@ def calibration_history(actuator: ActuatorDep, db: SessionDep) -> list[Calibrati
                 finished_at=job.finished_at,
                 converged=converged,
                 validation_position_mm=validation_mm,
+                predicted_position_mm=s.get("predicted_position_mm"),
+                model_adequate=s.get("model_adequate"),
             )
         )
     return out

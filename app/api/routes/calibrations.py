@@ -90,7 +90,8 @@ def start_multi_session_calibration(
 
 
 def _with_actuator_priors(options: CalibrationOptions | None, actuator) -> dict:
-    """The options to queue: the request's, the actuator's priors and condition defaults where it set none."""
+    """The options to queue: the request's, the actuator's priors, condition defaults and required accuracy where
+    it set none."""
     chosen = (options or CalibrationOptions()).model_dump(mode="json")
     if chosen["priors"] is None and actuator is not None and actuator.priors:
         chosen["priors"] = actuator.priors  # the actuator's tolerance priors are the default
@@ -98,6 +99,8 @@ def _with_actuator_priors(options: CalibrationOptions | None, actuator) -> dict:
     for key, value in ((actuator.condition_defaults or {}) if actuator is not None else {}).items():
         if key not in given:
             chosen[key] = value
+    if "required_accuracy_mm" not in given and actuator is not None and actuator.required_accuracy_mm:
+        chosen["required_accuracy_mm"] = actuator.required_accuracy_mm  # the gate's default threshold
     return chosen
 
 

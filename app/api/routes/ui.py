@@ -138,6 +138,9 @@ def _figures(job: CalibrationJob) -> str:
         f"converged {s.get('converged')}, variance factor {_number(s.get('variance_factor'))}, "
         f"outlier samples {s.get('outlier_samples')}"
     )
+    if s.get("predicted_position_mm") is not None:
+        adequate = {True: "", False: " (model misses an effect)", None: " (adequacy not checked)"}
+        figures += f", predicted {s['predicted_position_mm']:.4f} mm{adequate[s.get('model_adequate')]}"
     if s.get("validation_position_mm") is not None:
         kind = "in-sample check" if s.get("in_sample") else "validation"
         figures += f", {kind} {s['validation_position_mm']:.4f} mm"

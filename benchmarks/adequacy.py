@@ -1,0 +1,231 @@
+"""``subcal bench adequacy``: the accuracy claim when the model is wrong (BENCHMARKS.md, "adequacy").
+
+Truths of our own simulator (:mod:`kinematics.simulate_mismatch`, independent of
+the estimator's code path), each with the model-form gravity and thermal terms
+and one effect the model lacks. Multi-condition truths: the paper geometry, 4
+sessions (the conditions protocol, docs/conditions.md) or 6 sessions (two more
+conditions), 30 poses each, mid noise with the paper's impulses, calibrated with
+``--terms gravity,thermal``; held out 2 x 60 targets at (30, 12) and (60, 18).
+Drift: one session of 50 poses at (45, 10) without terms, the tracker drifting
+by 0.07, 0.05 or 0.03 mm from the first sample to the last, held out at the same
+condition, beside the same machine without drift (white noise). Tracker scale:
+50 ppm, undeclared and declared (``tracker_scale_ppm``). Per trial: the held-out
+mean command position error on the true machine, ``predicted_position_mm`` /
+that, ``model_adequate`` and the tests that fired.
+
+A trial meets the issue's target when predicted / actual is in 0.7-1.5, or the
+model is called inadequate with a test of the effect's kind (:data:`KIND_TESTS`).
+The large-stroke preset repeats control and statics (6 sessions): a geometry
+that is not the paper's.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from dataclasses import replace
+
+import numpy as np
+
+from benchmarks.common import Progress, emit, machine
+from factors.options import CalibrationOptions
+from factors.solver import calibrate
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level
+from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
+
+FOUR = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
+SIX = (*FOUR, (30.0, 18.0), (60.0, 8.0))
+EIGHT = (*SIX, (80.0, 16.0), (50.0, 14.0))
+DRIFT_CONDITION = ((45.0, 10.0),)
+TERMS = CalibrationOptions(terms=["gravity", "thermal"])
+# the tests that name each truth's kind of effect
+KIND_TESTS = {
+    "statics": {"leg_load", "height_gravity"},
+    "height_gravity": {"height_gravity", "leg_load"},
+    "session_gradient": {"session_offsets", "cross_validation"},
+    "drift": {"sample_order_trend", "autocorrelation"},
+    "plates": set(),
+    "tracker_scale": set(),
+    "control": set(),
+}
+TRUTHS = ("control", "statics", "height_gravity", "session_gradient", "plates", "tracker_scale")
+SCALE_PPM = 50.0
+
+
+def trial(
+    kind: str, seed: int, conditions, preset: str = "paper", declared_ppm: float = 0.0, size: float | None = None
+) -> dict:
+    """One seeded trial (module docstring); ``size`` of the effect (default per kind)."""
+    p = PRESETS[preset]
+    size = SCALE_PPM * 1e-6 if kind == "tracker_scale" else size
+    truth = draw_truth(p.geometry, kind, seed, size)
+    single = len(conditions) == 1
+    c = simulate_mismatch_campaign(
+        p.geometry,
+        p.workspace,
+        noise_for_level("mid"),
+        truth,
+        conditions,
+        n_samples=50 if single else 30,
+        held_out_conditions=conditions if single else ((30.0, 12.0), (60.0, 18.0)),
+        seed=seed,
+    )
+    sessions = [replace(s, tracker_scale_ppm=declared_ppm) for s in c.sessions]
+    r = calibrate(sessions[0] if single else sessions, CalibrationOptions() if single else TERMS)
+    actual = float(held_out_errors(c, r.model, r.condition_terms)[0].mean())
+    a = r.accuracy
+    fired = [t["name"] for t in a.tests if t["significant"]]
+    ratio = a.predicted_position_mm / actual
+    named = a.model_adequate is False and bool(set(fired) & KIND_TESTS[kind])
+    return {
+        "actual_mm": actual,
+        "covariance_mm": a.covariance_position_mm,
+        "predicted_mm": a.predicted_position_mm,
+        "ratio": ratio,
+        "adequate": a.model_adequate,
+        "fired": fired,
+        "cross_validated": a.cross_validation is not None,
+        "target_met": bool(0.7 <= ratio <= 1.5 or named),
+        "seconds": r.timings_s["total"],
+        "accuracy_seconds": r.timings_s["accuracy"],
+    }
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Medians and shares over a case's trials."""
+    fired = Counter(name for r in rows for name in r["fired"])
+    return {
+        "trials": len(rows),
+        "actual_mm": float(np.median([r["actual_mm"] for r in rows])),
+        "covariance_mm": float(np.median([r["covariance_mm"] for r in rows])),
+        "predicted_mm": float(np.median([r["predicted_mm"] for r in rows])),
+        "ratio_median": float(np.median([r["ratio"] for r in rows])),
+        "ratio_range": [float(min(r["ratio"] for r in rows)), float(max(r["ratio"] for r in rows))],
+        "inadequate_share": float(np.mean([r["adequate"] is False for r in rows])),
+        "cross_validated_share": float(np.mean([r["cross_validated"] for r in rows])),
+        "target_share": float(np.mean([r["target_met"] for r in rows])),
+        "fired": dict(fired.most_common()),
+        "accuracy_time_share": float(
+            np.median([r["accuracy_seconds"] / (r["seconds"] - r["accuracy_seconds"]) for r in rows])
+        ),
+    }
+
+
+def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, int]]:
+    """(label, truth, conditions, preset, declared ppm, effect size, trials) of every case."""
+    out = []
+    for kind in TRUTHS:
+        for label, conditions in (("4 sessions", FOUR), ("6 sessions", SIX)):
+            n = 5 * trials if kind == "control" and label == "6 sessions" else trials
+            out.append((label, kind, conditions, "paper", 0.0, None, n))
+    out.append(("6 sessions, 0.04 mm sag", "statics", SIX, "paper", 0.0, 0.04, trials))
+    out.append(("8 sessions", "session_gradient", EIGHT, "paper", 0.0, None, trials))
+    out.append(("6 sessions, 50 ppm declared", "tracker_scale", SIX, "paper", SCALE_PPM, None, trials))
+    for size in (0.07, 0.05, 0.03):
+        out.append((f"1 session, 50 samples, {size:g} mm", "drift", DRIFT_CONDITION, "paper", 0.0, size, 2 * trials))
+    out.append(("1 session, 50 samples", "control", DRIFT_CONDITION, "paper", 0.0, None, 2 * trials))
+    out.append(("6 sessions, large-stroke", "control", SIX, "large-stroke", 0.0, None, trials))
+    out.append(("6 sessions, large-stroke", "statics", SIX, "large-stroke", 0.0, None, trials))
+    return out
+
+
+def run(trials: int) -> dict:
+    """Every case of the section."""
+    todo = cases(trials)
+    progress = Progress(sum(c[-1] for c in todo), "adequacy")
+    out = []
+    for label, kind, conditions, preset, ppm, size, n in todo:
+        rows = []
+        for seed in range(n):
+            rows.append(trial(kind, seed, conditions, preset, ppm, size))
+            progress.step()
+        out.append({"case": label, "truth": kind, **summarise(rows), "rows": rows})
+    progress.close()
+    return {"machine": machine(), "trials": trials, "cases": out, "cost": cost()}
+
+
+def cost(repeat: int = 3) -> dict:
+    """Wall time of the checks beside the rest of the calibration (best of ``repeat``): 6 x 30 with terms, and one
+    session of 5,000 samples (the size of ``bench speed``'s largest)."""
+    from kinematics.simulate import simulate_campaign
+
+    p = PRESETS["paper"]
+    six = simulate_mismatch_campaign(
+        p.geometry, p.workspace, noise_for_level("mid"), draw_truth(p.geometry, "control", 0), SIX
+    ).sessions
+    large = simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=5000, seed=1).session
+    out = {}
+    for name, data, options in (("6 x 30, terms", six, TERMS), ("1 x 5000", large, CalibrationOptions())):
+        runs = [calibrate(data, options).timings_s for _ in range(repeat)]
+        best = min(runs, key=lambda t: t["total"])
+        out[name] = {"total_s": best["total"], "accuracy_s": best["accuracy"]}
+    return out
+
+
+def _fired(counts: dict, n: int) -> str:
+    return ", ".join(f"{name} {count}/{n}" for name, count in counts.items()) or "none"
+
+
+def _misses(r: dict) -> str:
+    """One clause per case whose target is not met in every trial."""
+    short = [c for c in r["cases"] if c["target_share"] < 1.0]
+    return "; ".join(
+        f"{c['truth']} ({c['case']}) meets the target in {100 * c['target_share']:.0f} % "
+        f"(called inadequate in {100 * c['inadequate_share']:.0f} %)"
+        for c in short
+    ) + (
+        ". A per-session gradient leaves in the residuals only what the per-leg functions cannot absorb of the "
+        "sessions' draws, sometimes almost nothing, while a held-out session draws a new one; more sessions find it. "
+        "A tracker's scale error and a drift too small for the trend test are what self-calibration cannot see"
+        if short
+        else "none"
+    )
+
+
+def markdown(r: dict) -> str:
+    """The BENCHMARKS.md section."""
+    rows = "".join(
+        f"| {c['truth']} | {c['case']} | {c['trials']} | {c['actual_mm']:.4f} | {c['covariance_mm']:.4f} | "
+        f"{c['predicted_mm']:.4f} | {c['ratio_median']:.2f} ({c['ratio_range'][0]:.2f}-{c['ratio_range'][1]:.2f}) | "
+        f"{100 * c['inadequate_share']:.0f} % | {100 * c['target_share']:.0f} % | {_fired(c['fired'], c['trials'])} |\n"
+        for c in r["cases"]
+    )
+    six = next(c for c in r["cases"] if c["case"] == "6 sessions" and c["truth"] == "control")
+    return (
+        f"""## Adequacy: the accuracy claim when the model is wrong (`subcal bench adequacy`)
+
+Truths of our own simulator (kinematics/simulate_mismatch.py), each with the model's gravity and thermal terms
+and one effect the model lacks; paper geometry unless said, mid noise with impulses, `--terms gravity,thermal`
+for the multi-session cases (4 sessions: the conditions protocol; 6: two more conditions), held out 2 x 60
+targets at (30, 12) and (60, 18) deg/C; drift and its white-noise twin: one session of 50 poses, no terms.
+{r["machine"]}. Medians over the trials (mm: mean command position error); "target met": predicted / actual in
+0.7-1.5, or `model_adequate: false` with a test of the effect's kind.
+
+| truth | case | trials | held-out actual | covariance | predicted | predicted / actual (range) | inadequate | target met | tests that fired |
+|---|---|---|---|---|---|---|---|---|---|
+{rows}
+- Control, 6 sessions: `model_adequate` true in {100 * (1 - six["inadequate_share"]):.0f} % of
+  {six["trials"]} trials (target >= 95 %), predicted / actual {six["ratio_median"]:.2f} (target 0.8-1.25).
+- The checks' cost (cross-validation, tests, the workspace prediction), best of 3 in this run: """
+        + "; ".join(
+            f"{name}: {c['accuracy_s']:.3f} s beside {c['total_s'] - c['accuracy_s']:.3f} s for the rest "
+            f"({c['total_s'] / (c['total_s'] - c['accuracy_s']):.2f}x today's)"
+            for name, c in r["cost"].items()
+        )
+        + f""" (targets 3x and 1.5x); the median over the 6-session control trials: {six["accuracy_time_share"]:.2f}x
+  on top.
+- Misses, as measured: """
+        + _misses(r)
+        + """.
+- With 4 sessions there is no cross-validation (no redundancy for session effects: reported in the warnings and
+  `accuracy.reasons`); a tracker's scale error is invisible to self-calibration and only a declared
+  `tracker_scale_ppm` makes the claim hold.
+"""
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run, print, and write JSON / the Markdown section when asked."""
+    r = run(trials=1 if args.quick else max(args.trials // 2, 2))
+    return emit(args, "adequacy", r, markdown(r))
