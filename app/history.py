@@ -20,6 +20,8 @@ class HistoryPoint:
             succeeded calibration of another session (mm), None when there is none or it is not comparable.
         drift_changed: the drift verdict (a significant command change above the practical threshold).
         drift_note: why there is no drift figure, or empty.
+        predicted_mm: the accuracy block's predicted mean command position error (mm), or None.
+        adequate: the accuracy block's ``model_adequate`` (None: not checked, or no block).
     """
 
     job_id: int
@@ -28,6 +30,8 @@ class HistoryPoint:
     drift_mm: float | None = None
     drift_changed: bool | None = None
     drift_note: str = ""
+    predicted_mm: float | None = None
+    adequate: bool | None = None
 
 
 def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
@@ -43,7 +47,14 @@ def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
         accuracy = s.get("validation_position_mm") if validated else s.get("clean_leg_rms_mm")
         drift = s.get("drift") or {}
         points[job.id] = HistoryPoint(
-            job.id, accuracy, validated, drift.get("position_mm"), drift.get("changed"), drift.get("note", "")
+            job.id,
+            accuracy,
+            validated,
+            drift.get("position_mm"),
+            drift.get("changed"),
+            drift.get("note", ""),
+            s.get("predicted_position_mm"),
+            s.get("model_adequate"),
         )
     return points
 

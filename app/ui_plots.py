@@ -1,6 +1,7 @@
 """The actuator page's trend plots: inline SVG, one panel per quantity, dates on x, units on y (no JavaScript).
 
-Panels (oldest left): the held-out command error of each validated calibration with the actuator's required
+Panels (oldest left): the predicted command error (the accuracy block's claim, red where the model misses an
+effect); the held-out command error of each validated calibration with the actuator's required
 accuracy as a dashed line; the fit's misfit (RMS leg residual of the clean samples); the drift since the
 previous comparable calibration (mean command change, red where it changed). Each panel has its own scale
 from 0: drift between campaigns can be 100x the accuracy. The SVG scales to the page width (viewBox).
@@ -104,7 +105,24 @@ def trend_svg(points: list, dates: list[datetime], required_mm: float | None = N
         for d, p in rows
         if p.drift_mm is not None
     ]
+    predicted = [
+        (
+            d,
+            p.predicted_mm,
+            "#a33" if p.adequate is False else "#1f4e8c",
+            f"calibration {p.job_id}: predicted {p.predicted_mm:.4g} mm"
+            + (" (the model misses an effect)" if p.adequate is False else ""),
+        )
+        for d, p in rows
+        if p.predicted_mm is not None
+    ]
     panels = [
+        (
+            "predicted command error, what the calibration will give (mm); red: the model misses an effect; dashed: "
+            "required accuracy",
+            predicted,
+            required_mm if predicted else None,
+        ),
         ("held-out command error of the validated calibrations (mm); dashed: required accuracy", held, required_mm),
         ("fit misfit: RMS leg residual of the clean samples (mm)", fit, None),
         ("drift since the previous comparable calibration: mean command change (mm); red: changed", drift, None),

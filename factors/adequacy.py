@@ -18,7 +18,8 @@ Three figures, each in mm (position) and deg (orientation), mean command error:
 
 ``model_adequate`` is False when any structure test (:mod:`factors.structure_tests`)
 or the cross-validation is significant in their Bonferroni family, None when no
-check could run.
+check could run or the robust stage kept less than
+:data:`~factors.thresholds.MIN_CHECKED_SHARE` of the data.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from factors.linearized import Linearized
 from factors.problem import CalibrationProblem, State
 from factors.result import CalibrationResult
 from factors.structure_tests import StructureTest, structure_tests
-from factors.thresholds import ACCURACY_DRAWS, ACCURACY_POSES, ADEQUACY_LEVEL, WIDEN_SE
+from factors.thresholds import ACCURACY_DRAWS, ACCURACY_POSES, ADEQUACY_LEVEL, MIN_CHECKED_SHARE, WIDEN_SE
 from kinematics.simulate import workspace_poses
 from kinematics.transforms import invert
 
@@ -139,6 +140,10 @@ def assess_accuracy(
     if cv_reason is not None:
         reasons.append(f"not cross-validated: {cv_reason}")
     adequate = None if not tests else not any(t.significant for t in tests)
+    kept = float(lin.kept.mean())
+    if kept < MIN_CHECKED_SHARE:
+        adequate = None  # what is left of the data cannot speak for the model
+        reasons.append(f"not checked: only {100 * kept:.0f} % of the pose components were kept")
     space = workspace_commands(result)
     predicted = covariance_prediction(result, space)
     unseen = unseen_sources(result, problem)

@@ -24,6 +24,7 @@ and only the latter says anything about the machine.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -176,12 +177,16 @@ class CommandSpace:
     def pose_changes(self, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Commanded-pose changes of parameter changes ``D`` (..., n), less what a re-framing explains when the
         conventions differ: (position mm, angle deg), each (..., M)."""
-        dl = D @ self.J.T
-        if self.reframing is not None:
-            dl = dl - (dl @ self.reframing) @ self.reframing.T
-        dl = dl.reshape(*D.shape[:-1], -1, N_LEGS)
-        dq = np.einsum("mij,...mj->...mi", self.poses_inverse, dl)
+        dq = (D @ self._pose_sensitivity.T).reshape(*D.shape[:-1], -1, N_LEGS)
         return np.linalg.norm(dq[..., :3], axis=-1), np.rad2deg(np.linalg.norm(dq[..., 3:], axis=-1))
+
+    @cached_property
+    def _pose_sensitivity(self) -> np.ndarray:
+        """(6M, n) d(commanded pose at each of the M poses, mm and rad)/d(parameters), less what a re-framing
+        explains when the conventions differ (computed once: a matrix product per call instead of M solves)."""
+        J = self.J if self.reframing is None else self.J - self.reframing @ (self.reframing.T @ self.J)
+        m, n = self.poses_inverse.shape[0], J.shape[1]
+        return np.einsum("mij,mjn->min", self.poses_inverse, J.reshape(m, N_LEGS, n)).reshape(m * N_LEGS, n)
 
     def _draws(self, S: np.ndarray, n: int, seed: int) -> np.ndarray:
         evals, evecs = np.linalg.eigh(0.5 * (S + S.T))

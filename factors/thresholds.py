@@ -110,3 +110,5 @@ ACCURACY_DRAWS = 400
 # The model error cross-validation estimates widens the prediction by its excess over this many standard errors
 # (a noisy estimate of zero must not inflate the claim for an adequate model).
 WIDEN_SE = 1.0
+# Below this share of kept pose components the checks do not speak for the model (model_adequate null).
+MIN_CHECKED_SHARE = 0.5

@@ -50,11 +50,13 @@ def test_an_inadequate_model_is_held_to_the_actuators_required_accuracy(srv, sta
             assert history["predicted_position_mm"] == pytest.approx(a["predicted_position_mm"])
             report = api.report(job["id"])
             assert "Does the model describe the data?" in report and "What self-calibration cannot see" in report
+        api.calibrate(ids[0])  # a second calibration of the loose actuator: the trend panels appear
     with httpx.Client(base_url=srv.url) as c:
         cookie = c.post("/login", data={"token": TOKEN}).cookies["subcal_session"]
     with httpx.Client(base_url=srv.url, cookies={"subcal_session": cookie}) as c:
         page = c.get(f"/ui/actuators/{loose}").text
     assert "predicted 0.0" in page and "model misses an effect" in page
+    assert "predicted command error, what the calibration will give" in page
 
 
 def test_a_design_recommends_conditions_and_names_a_bad_range(srv):

@@ -110,8 +110,9 @@ def test_trend_draws_one_mark_per_calibration(db, results):
 
     dates = [datetime(2026, 11, 1, tzinfo=UTC), datetime(2026, 12, 1, tzinfo=UTC)]
     svg = trend_svg([points[1], points[2]], dates, required_mm=0.05)
-    # two fit misfits, one drift (the slip: red, changed)
-    assert svg.count("<circle") == 3 and 'fill="#a33"' in svg
+    # two predicted accuracies (adequate: blue), two fit misfits, one drift (the slip: red, changed)
+    assert svg.count("<circle") == 5 and svg.count('fill="#a33"') == 1 and svg.count('fill="#1f4e8c"') == 2
+    assert "predicted command error" in svg
     assert "2026-11-01" in svg and "2026-12-01" in svg and "required accuracy 0.05 mm" in svg  # dates, the line
     assert svg.count("(mm)") >= 2  # one panel per quantity, each with its unit
     assert trend_svg([points[1]], dates[:1]) == ""
