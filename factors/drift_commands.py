@@ -178,7 +178,8 @@ class CommandSpace:
         """Commanded-pose changes of parameter changes ``D`` (..., n), less what a re-framing explains when the
         conventions differ: (position mm, angle deg), each (..., M)."""
         dq = (D @ self._pose_sensitivity.T).reshape(*D.shape[:-1], -1, N_LEGS)
-        return np.linalg.norm(dq[..., :3], axis=-1), np.rad2deg(np.linalg.norm(dq[..., 3:], axis=-1))
+        squares = dq * dq
+        return np.sqrt(squares[..., :3].sum(axis=-1)), np.rad2deg(np.sqrt(squares[..., 3:].sum(axis=-1)))
 
     @cached_property
     def _pose_sensitivity(self) -> np.ndarray:

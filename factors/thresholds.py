@@ -106,7 +106,7 @@ RELATIVE_RANK_TOL = 1e-10  # directions of the difference's covariance kept in t
 ADEQUACY_LEVEL = 0.01
 # Workspace poses and parameter draws behind the covariance's predicted command error.
 ACCURACY_POSES = 200
-ACCURACY_DRAWS = 400
+ACCURACY_DRAWS = 200
 # The model error cross-validation estimates widens the prediction by its excess over this many standard errors
 # (a noisy estimate of zero must not inflate the claim for an adequate model).
 WIDEN_SE = 1.0
