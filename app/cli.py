@@ -142,7 +142,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "scale_factors": args.scale_factors,
             "estimate_noise": not args.declared_noise,
             "quality_gate": not args.no_quality_gate,
-            "terms": [t.strip() for t in args.terms.split(",") if t.strip()] if args.terms else [],
+            "terms": _terms_option(args.terms),
             "share_base_T_tracker": args.share_base_T_tracker,
             **({"priors": _priors_from_arg(args.priors)} if args.priors else {}),
         },
@@ -193,6 +193,13 @@ def _calibrate_files(paths: list[str], sessions: list, options):
         if match and len(paths) > 1:
             raise DocumentError(paths[int(match.group(1))], match.group(2), exc.message) from None
         raise DocumentError(paths[0] if len(paths) == 1 else ", ".join(paths), exc.field, exc.message) from None
+
+
+def _terms_option(text: str | None) -> list[str] | str:
+    """``--terms gravity,thermal`` (a list) or ``--terms auto``."""
+    if text is not None and text.strip() == "auto":
+        return "auto"
+    return [t.strip() for t in text.split(",") if t.strip()] if text else []
 
 
 def _terms_line(result) -> str:

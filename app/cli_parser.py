@@ -92,7 +92,11 @@ def _calibrate(sub, fn) -> None:
     """``subcal calibrate``: estimate the parameters of one session, or of several together."""
     p = sub.add_parser("calibrate", help="estimate the parameters of one session, or of several together")
     p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
-    p.add_argument("--terms", help="condition terms to estimate: gravity,thermal (sessions need conditions)")
+    p.add_argument(
+        "--terms",
+        help="condition terms to estimate: gravity,thermal (sessions need conditions); auto: chosen by how well "
+        "they predict held-out sessions",
+    )
     p.add_argument(
         "--share-base-T-tracker", action="store_true", help="tracker-frame sessions measured from one tracker position"
     )

@@ -117,7 +117,9 @@ def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[
     if a is not None:
         rows.append(("predicted command error: what you will get, mean (mm / deg)", "-", _pair(a, "predicted")))
         rows.append(("... from the covariance alone (mm / deg)", "-", _pair(a, "covariance")))
-        rows.append(("... cross-validated on held-out data (mm / deg)", "-", _pair(a, "cross_validated")))
+        rows.append(
+            ("... cross-validated: refits without each fold, on less data (mm / deg)", "-", _pair(a, "cross_validated"))
+        )
     elif predicted is not None:  # a result without an accuracy block: the figure's poses and draws
         rows.append(("predicted command position error over the workspace (mm)", "-", _fmt(float(predicted[1].mean()))))
     return rows

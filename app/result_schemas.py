@@ -270,6 +270,9 @@ class ResultPublic(Open):
     noise: NoisePublic | None = None
     quality: QualityPublic | None = None
     accuracy: AccuracyPublic | None = None
+    term_selection: dict[str, Any] | None = Field(
+        None, description='with terms "auto": candidates (terms, held-out RMS, score, eligible), chosen, why'
+    )
     samples: list[SampleReport]
     identifiability: IdentifiabilityPublic
     validation: ValidationPublic | None = None

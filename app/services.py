@@ -208,7 +208,7 @@ def check_sessions(documents: list[dict], options: CalibrationOptions) -> list[s
     from kinematics.campaign import combine_sessions
 
     sessions = [Session.from_dict(doc) for doc in documents]
-    return check_terms(combine_sessions(sessions), tuple(options.terms))
+    return check_terms(combine_sessions(sessions), options.requested_terms)  # "auto" tries what is identifiable
 
 
 def calibrate(session: Session | list[Session], options: CalibrationOptions | None = None) -> CalibrationResult:

@@ -118,8 +118,7 @@ def trend_svg(points: list, dates: list[datetime], required_mm: float | None = N
     ]
     panels = [
         (
-            "predicted command error, what the calibration will give (mm); red: the model misses an effect; dashed: "
-            "required accuracy",
+            "predicted command error (mm); red: the model misses an effect; dashed: required accuracy",
             predicted,
             required_mm if predicted else None,
         ),

@@ -48,6 +48,8 @@ class CrossValidation:
             (mm^2, rad^2; may come out negative), and their standard errors ``*_se``.
         chi2, dof, p_value: the joint test of the predictions.
         n_samples: clean held-out samples behind the mm figures.
+        observed_position_ms, observed_orientation_ms: the raw mean squared pose misfit of those samples, noise
+            included (mm^2, rad^2): what term sets are compared by (:mod:`factors.term_selection`).
     """
 
     basis: str
@@ -62,6 +64,8 @@ class CrossValidation:
     dof: int
     p_value: float
     n_samples: int
+    observed_position_ms: float = float("nan")
+    observed_orientation_ms: float = float("nan")
 
     def to_dict(self) -> dict:
         """JSON form (mm, deg; the model-error terms as RMS figures, negative part clipped)."""
@@ -74,6 +78,8 @@ class CrossValidation:
             "samples": self.n_samples,
             "model_error_position_mm": float(np.sqrt(max(self.model_position_ms, 0.0))),
             "model_error_orientation_deg": float(np.rad2deg(np.sqrt(max(self.model_orientation_ms, 0.0)))),
+            "held_out_rms_position_mm": float(np.sqrt(self.observed_position_ms)),
+            "held_out_rms_orientation_deg": float(np.rad2deg(np.sqrt(self.observed_orientation_ms))),
         }
 
 
@@ -151,6 +157,8 @@ def cross_validate(lin: Linearized) -> tuple[CrossValidation | None, str | None]
         dof,
         float(chdtrc(dof, chi2)),
         n,
+        float(total["observed"][0] / n),
+        float(total["observed"][1] / n),
     ), None
 
 

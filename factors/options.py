@@ -115,7 +115,8 @@ class CalibrationOptions(StrictModel):
             false reports the reasons but keeps it usable.
         max_rejected_share: the gate's limit on the share of rejected pose components.
         terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns)
-            and/or ``"thermal"`` (6); the sessions must carry conditions (docs/conditions.md).
+            and/or ``"thermal"`` (6); the sessions must carry conditions (docs/conditions.md). ``"auto"``
+            chooses the set by cross-validation (:mod:`factors.term_selection`).
         reference_conditions: where the terms vanish; default the mean of the data's conditions.
         thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
@@ -148,8 +149,10 @@ class CalibrationOptions(StrictModel):
     max_rejected_share: float = Field(
         MAX_REJECTED_SHARE, gt=0, le=1, description="quality gate: rejected components at most"
     )
-    terms: list[Literal["gravity", "thermal"]] = Field(
-        default_factory=list, max_length=2, description="condition terms: gravity, thermal (docs/conditions.md)"
+    terms: list[Literal["gravity", "thermal"]] | Literal["auto"] = Field(
+        default_factory=list,
+        description='condition terms: gravity, thermal (docs/conditions.md); "auto": the set that predicts '
+        "held-out sessions best, the likelihood-ratio tests as a guard",
     )
     reference_conditions: ReferenceConditions | None = Field(
         None, description="where the condition terms vanish (default: the data's mean)"
@@ -177,10 +180,17 @@ class CalibrationOptions(StrictModel):
 
     @field_validator("terms")
     @classmethod
-    def _distinct_terms(cls, terms: list[str]) -> list[str]:
+    def _distinct_terms(cls, terms: list[str] | str) -> list[str] | str:
+        if terms == "auto":
+            return terms
         if len(set(terms)) != len(terms):
             raise ValueError("each term at most once")
         return [t for t in TERMS if t in terms]
+
+    @property
+    def requested_terms(self) -> tuple[str, ...]:
+        """The fixed terms asked for (none with ``"auto"``: the selection tries every identifiable set)."""
+        return () if self.terms == "auto" else tuple(self.terms)
 
     @property
     def effective_huber_k(self) -> float:

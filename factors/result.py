@@ -64,6 +64,8 @@ class CalibrationResult:
         terminations: how each iterating stage stopped (``huber_irls``, ``tukey_irls``, ``gauss_newton``,
             ``noise_rounds``, ``lm``; :class:`factors.gauss_newton.Termination`); ``converged`` is ``lm``'s.
         accuracy: the accuracy claim and the adequacy checks behind it (:mod:`factors.adequacy`), or None.
+        term_selection: with ``terms: "auto"``, every candidate term set, the chosen one and why
+            (:mod:`factors.term_selection`), else None.
     """
 
     nominal: Geometry
@@ -94,6 +96,7 @@ class CalibrationResult:
     sessions: list[dict[str, Any]] | None = None
     terminations: dict[str, Termination] = field(default_factory=dict)
     accuracy: Accuracy | None = None
+    term_selection: dict[str, Any] | None = None
 
     @property
     def condition_terms(self) -> ConditionTerms | None:
@@ -259,6 +262,7 @@ class CalibrationResult:
             **({"noise": self.noise.to_dict()} if self.noise else {}),
             **({"quality": self.quality.to_dict()} if self.quality else {}),
             **({"accuracy": self.accuracy.to_dict()} if self.accuracy else {}),
+            **({"term_selection": self.term_selection} if self.term_selection else {}),
             "samples": self.sample_reports(),
             "identifiability": self.identifiability,
             "validation": self.validation.to_dict() if self.validation else None,
@@ -299,10 +303,6 @@ class CalibrationResult:
         registration = doc.get("registration")
         validation = doc.get("validation")
 
-        def number(key: str) -> float:
-            value = doc.get(key)
-            return float("nan") if value is None else float(value)
-
         return cls(
             nominal=Geometry.from_dict(doc.get("nominal"), f"{prefix}nominal"),
             model=Geometry.from_dict(doc.get("model"), f"{prefix}model"),
@@ -313,8 +313,8 @@ class CalibrationResult:
             whitened_residuals=whitened,
             converged=bool(doc.get("converged")),
             iterations=int(doc.get("iterations") or 0),
-            final_error=number("final_error"),
-            variance_factor=number("variance_factor"),
+            final_error=_number(doc, "final_error"),
+            variance_factor=_number(doc, "variance_factor"),
             identifiability=dict(doc.get("identifiability") or {}),
             warnings=list(doc.get("warnings") or []),
             options=options,
@@ -334,7 +334,14 @@ class CalibrationResult:
             sessions=doc.get("sessions"),
             terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
             accuracy=None if doc.get("accuracy") is None else Accuracy.from_dict(doc["accuracy"], f"{prefix}accuracy"),
+            term_selection=doc.get("term_selection"),
         )
+
+
+def _number(doc: dict, key: str) -> float:
+    """A number of the document, NaN where it is null or absent."""
+    value = doc.get(key)
+    return float("nan") if value is None else float(value)
 
 
 def _terminations(doc: Any, where: str) -> dict[str, Termination]:

@@ -66,7 +66,7 @@ def build_problem(
 
     ``terms``: the condition terms to model (default ``options.terms``).
     """
-    layout = ParameterLayout.for_terms(options.scale_factors, options.terms if terms is None else terms)
+    layout = ParameterLayout.for_terms(options.scale_factors, options.requested_terms if terms is None else terms)
     priors = prior_sigmas_for(layout, options)
     reference = reference_conditions(session, options) if layout.terms else None
     kwargs = {"prior_mean": prior_mean_for(layout, options), "reference": reference}
@@ -99,10 +99,14 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
         InputError: too few samples, unit or frame mistakes, rank deficiency with priors off.
     """
     options = options or CalibrationOptions()
+    if options.terms == "auto":
+        from factors.term_selection import choose_terms
+
+        return choose_terms(session, options, calibrate)
     term_warnings = [] if isinstance(session, Session) else _noise_declarations(session)
     session = session if isinstance(session, Session) else combine_sessions(session)
-    term_warnings += check_terms(session, tuple(options.terms))
-    result, fit = _calibrate(session, options, options.terms, term_warnings)
+    term_warnings += check_terms(session, options.requested_terms)
+    result, fit = _calibrate(session, options, options.requested_terms, term_warnings)
     if result.conditions is None:
         return with_accuracy(result, fit)
     unsupported = [t for t in result.conditions.tests if not t.supported]
@@ -232,7 +236,7 @@ def _conditions(problem: CalibrationProblem, state, weights, options) -> tuple[C
     if not problem.layout.terms:
         return None, []
     tests, warnings = term_tests(problem, state, weights, options.term_test_level)
-    return ConditionsFit.of(problem.session, problem.reference, tests, tuple(options.terms)), warnings
+    return ConditionsFit.of(problem.session, problem.reference, tests, options.requested_terms), warnings
 
 
 def select_terms(full: CalibrationResult, refit: CalibrationResult) -> CalibrationResult:

@@ -56,7 +56,7 @@ def test_an_inadequate_model_is_held_to_the_actuators_required_accuracy(srv, sta
     with httpx.Client(base_url=srv.url, cookies={"subcal_session": cookie}) as c:
         page = c.get(f"/ui/actuators/{loose}").text
     assert "predicted 0.0" in page and "model misses an effect" in page
-    assert "predicted command error, what the calibration will give" in page
+    assert "predicted command error (mm); red: the model misses an effect" in page
 
 
 def test_a_design_recommends_conditions_and_names_a_bad_range(srv):

@@ -96,8 +96,8 @@ def test_login_index_report(browser, server):
     _wait(browser, ec.presence_of_element_located((By.LINK_TEXT, "report")))
     assert "succeeded" in browser.page_source
     trend = browser.find_element(By.ID, "trend")  # accuracy per calibration (dots), drift per campaign (squares)
-    # two calibrations in the accuracy panel, one drift mark in the drift panel, dates on the x axis
-    assert len(trend.find_elements(By.TAG_NAME, "circle")) == 3 and trend.size["width"] > 300
+    # two calibrations in the predicted-accuracy and fit panels each, one drift mark in the drift panel, dates on x
+    assert len(trend.find_elements(By.TAG_NAME, "circle")) == 5 and trend.size["width"] > 300
     assert len([t for t in trend.find_elements(By.TAG_NAME, "text") if re.search(r"\d\d-\d\d", t.text)]) >= 2
     assert "no change, command moves" in browser.page_source  # the history table's drift column: same actuator
     sessions = browser.find_element(By.ID, "sessions").text

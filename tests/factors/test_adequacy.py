@@ -274,3 +274,37 @@ def test_verdict_rates_over_seeds():
     assert sum(v is False for v in drift) >= 18
     white = [calibrated(campaign("control", 300 + s, ((45.0, 10.0),))).accuracy.model_adequate for s in range(20)]
     assert sum(v is False for v in white) <= 1
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"method": "huber"},
+        {"method": "least-squares"},
+        {"scale_factors": True},
+        {"prior_sigma_mm": None},
+        {"estimate_noise": False},
+    ],
+)
+def test_every_method_and_layout_gets_an_accuracy_block(options):
+    """The checks run after every kind of calibration (a failure there would fail the calibration)."""
+    c = campaign("control", 3, ((45.0, 10.0),))
+    r = solver.calibrate(c.sessions[0], CalibrationOptions(**options))
+    a = r.accuracy
+    assert a.model_adequate is True and a.cross_validation["basis"] == "k-fold in sample order"
+    assert 0 < a.covariance_position_mm <= a.predicted_position_mm < 0.05
+
+
+def test_too_few_samples_to_cross_validate_say_so():
+    c = campaign("control", 3, ((45.0, 10.0),))
+    r = solver.calibrate(
+        replace(
+            c.sessions[0],
+            leg_lengths=c.sessions[0].leg_lengths[:9],
+            poses=c.sessions[0].poses[:9],
+            conditions=c.sessions[0].conditions[:9],
+        )
+    )
+    assert r.accuracy.cross_validation is None
+    assert any("too few for 5-fold cross-validation" in reason for reason in r.accuracy.reasons)
+    assert r.accuracy.predicted_position_mm == pytest.approx(r.accuracy.covariance_position_mm)
