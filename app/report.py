@@ -151,6 +151,11 @@ def adequacy_section(result: CalibrationResult) -> dict | None:
         for t in a.tests
     ]
     declared = [f"{k.replace('_', ' ')}: {v:g}" for k, v in a.unseen.items()]
+    selection = None
+    if result.term_selection:
+        from factors.term_selection import selection_table
+
+        selection = {"rows": selection_table(result.term_selection), "why": result.term_selection["why"]}
     return {
         "verdict": verdict,
         "reasons": list(a.reasons),
@@ -158,6 +163,7 @@ def adequacy_section(result: CalibrationResult) -> dict | None:
         "basis": a.predicted_basis,
         "unseen": UNSEEN,
         "declared": declared,
+        "selection": selection,
     }
 
 

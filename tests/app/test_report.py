@@ -144,3 +144,20 @@ def test_the_report_reads_at_a_glance(results):
     assert "weakly known along combinations the commands hardly depend on" in html
     assert "<summary>How each solver stage ended</summary>" in html and "tukey irls:" in html
     assert "Residuals in sigmas" in html  # the whitened view, second
+
+
+def test_a_report_shows_the_adequacy_checks_and_an_automatic_term_choice():
+    from app.report import render_report
+    from factors.options import CalibrationOptions
+    from factors.solver import calibrate
+    from kinematics.geometry import PRESETS
+    from kinematics.simulate import noise_for_level
+    from kinematics.simulate_conditions import simulate_conditions_campaign
+
+    p = PRESETS["paper"]
+    conditions = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0), (30.0, 18.0), (60.0, 8.0))
+    c = simulate_conditions_campaign(p.geometry, p.workspace, noise_for_level("mid"), conditions, seed=0)
+    html = render_report(calibrate(c.sessions, CalibrationOptions(terms="auto")))
+    assert "Does the model describe the data?</b> yes" in html
+    assert 'id="term-selection"' in html and "gravity+thermal" in html and "chosen" in html
+    assert "What self-calibration cannot see" in html and "0.028 mm" in html
