@@ -317,7 +317,9 @@ def test_08_lists_do_not_read_stored_bodies(client):
         timings[name] = time.perf_counter() - t0
         assert r.status_code in (200, 404), r.text
     event.remove(engine, "after_cursor_execute", record)
-    assert all(t < 0.1 for t in timings.values()), timings  # were 1.0, 2.1 and 1.8 s
+    # the statements are the check; the time only a coarse guard, half the fastest of the old 1.0, 2.1 and 1.8 s
+    # (0.1 s failed once on a loaded 2-core machine at 0.101 s with the bodies unread)
+    assert all(t < 0.5 for t in timings.values()), timings
     statements = " ".join(loaded).lower()
     assert "calibrations.result" not in statements and "sessions.document" not in statements
     assert "sessions.raw" not in statements
