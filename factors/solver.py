@@ -140,7 +140,7 @@ def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
     warnings, quality = list(result.warnings), result.quality
     predicted, required = accuracy.predicted_position_mm, result.options.required_accuracy_mm
     if accuracy.model_adequate is False:
-        found = "; ".join(accuracy.reasons)
+        found = "; ".join(r for r in accuracy.reasons if not r.startswith("not "))  # the effects, not the limits
         if required is not None and predicted is not None and predicted > required:
             reason = (
                 f"the adequacy checks found an effect the model lacks ({found}) and the predicted accuracy "
