@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from app import services
+from app.cli_campaign import cmd_campaign
 from app.cli_design import cmd_design
 from app.cli_files import (
     DocumentError,
@@ -349,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
             "design": cmd_design,
             "compare": _cmd_compare,
             "export": _cmd_export,
+            "campaign": cmd_campaign,
             "bench": _cmd_bench,
             "serve": _cmd_serve,
             "worker": _cmd_worker,

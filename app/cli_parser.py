@@ -6,6 +6,8 @@ import argparse
 import os
 from collections.abc import Callable
 
+from app.cli_campaign import add_campaign_parser
+
 NOISE_LEVELS = ("high", "low", "mid")
 
 
@@ -216,7 +218,8 @@ def _bench(sub, fn) -> None:
     """``subcal bench``: the benchmarks (BENCHMARKS.md)."""
     p = sub.add_parser(
         "bench",
-        help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions, verdicts, adequacy",
+        help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions, verdicts, adequacy, "
+        "campaign",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)
@@ -249,6 +252,7 @@ SUBCOMMANDS = (
     ("design", _design),
     ("compare", _compare),
     ("export", _export),
+    ("campaign", lambda sub, fn: add_campaign_parser(sub, fn)),
     ("bench", _bench),
     ("serve", _serve),
     ("worker", _worker),

@@ -312,6 +312,32 @@ class Subcal:
         body = {"samples": samples, "scale": scale, **options}
         return self._json("POST", f"/v1/actuators/{actuator_id}/designs", json=body)
 
+    # --- live campaigns (docs/live-campaign.md) -----------------------------------------------------------------
+    def start_campaign(self, actuator_id: int, noise: dict, **plan) -> dict:
+        """Start a live campaign: ``noise`` {position_mm, orientation_deg}, ``target_position_mm`` and/or
+        ``target_orientation_deg``, ``max_poses``, ``batch``, ``frame``, ``conditions``, ``options``. The answer's
+        ``answer.next_poses`` (mm, deg) are the first poses to measure."""
+        return self._json("POST", f"/v1/actuators/{actuator_id}/campaigns", json={"noise": noise, **plan})
+
+    def add_measurements(self, campaign_id: int, samples: list[dict]) -> dict:
+        """Post measured samples ``[{"leg_lengths": [6] mm, "pose": [6] mm, deg}, ...]``; returns the campaign with
+        its new ``answer`` (predicted accuracy, suspect samples, ``next_poses``, ``done``, ``reason``)."""
+        return self._json("POST", f"/v1/campaigns/{campaign_id}/measurements", json={"samples": samples})
+
+    def campaign(self, campaign_id: int) -> dict:
+        """A campaign with its last answer and history."""
+        return self._json("GET", f"/v1/campaigns/{campaign_id}")
+
+    def campaigns(self, actuator_id: int) -> list[dict]:
+        """The actuator's campaigns, newest first."""
+        return self._json("GET", f"/v1/actuators/{actuator_id}/campaigns")
+
+    def finish_campaign(self, campaign_id: int, wait: bool = True, timeout: float = 600.0, poll_s: float = 0.2) -> dict:
+        """Store the measurements as a session and calibrate it; with ``wait`` the ended job (and ``session_id``)."""
+        accepted = self._json("POST", f"/v1/campaigns/{campaign_id}/finish")
+        job = self._wait(accepted, wait, timeout, poll_s)
+        return {**job, "session_id": accepted["session_id"]}
+
 
 def _error(response: httpx.Response) -> SubcalError:
     try:

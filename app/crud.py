@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
-from app.db.models import Actuator, CalibrationJob, MeasurementSession
+from app.db.models import Actuator, CalibrationJob, Campaign, MeasurementSession, utcnow
 
 
 class NameTaken(Exception):
@@ -183,3 +183,41 @@ def store_result(db: Session, job: CalibrationJob, result: dict[str, Any], summa
     job.summary = {**summary, "drift": (job.summary or {}).get("drift")}
     db.commit()
     return job
+
+
+class CampaignConflict(Exception):
+    """Another request stored a measurement of this campaign first."""
+
+
+def create_campaign(db: Session, actuator_id: int, document: dict[str, Any]) -> Campaign:
+    """Store a new live campaign (committed)."""
+    campaign = Campaign(actuator_id=actuator_id, status="measuring", document=document, version=0)
+    db.add(campaign)
+    db.commit()
+    return campaign
+
+
+def get_campaign(db: Session, campaign_id: int) -> Campaign | None:
+    """The campaign with this id, or None (always read afresh: another request may have stored since)."""
+    return db.get(Campaign, campaign_id, populate_existing=True)
+
+
+def list_campaigns(db: Session, actuator_id: int, limit: int = 100) -> list[Campaign]:
+    """An actuator's campaigns, newest first."""
+    query = select(Campaign).where(Campaign.actuator_id == actuator_id).order_by(Campaign.id.desc()).limit(limit)
+    return list(db.scalars(query))
+
+
+def save_campaign(db: Session, campaign: Campaign, version: int, **values: Any) -> Campaign:
+    """Store ``values`` on the campaign if it is still at ``version`` (committed); raises CampaignConflict when
+    another request stored first (the caller re-reads and computes again)."""
+    done = db.execute(
+        update(Campaign)
+        .where(Campaign.id == campaign.id, Campaign.version == version)
+        .values(version=version + 1, updated_at=utcnow(), **values)
+    )
+    db.commit()
+    if done.rowcount != 1:
+        raise CampaignConflict(campaign.id)
+    db.refresh(campaign)
+    return campaign

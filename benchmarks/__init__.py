@@ -30,6 +30,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.hardening import main
         elif args.which == "adequacy":
             from benchmarks.adequacy import main
+        elif args.which == "campaign":
+            from benchmarks.campaign_bench import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -19,6 +19,7 @@ WHICH = (
     "verdicts",
     "hardening",
     "adequacy",
+    "campaign",
 )
 
 

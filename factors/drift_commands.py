@@ -181,6 +181,11 @@ class CommandSpace:
         squares = dq * dq
         return np.sqrt(squares[..., :3].sum(axis=-1)), np.rad2deg(np.sqrt(squares[..., 3:].sum(axis=-1)))
 
+    @property
+    def pose_sensitivity(self) -> np.ndarray:
+        """(6M, n) d(commanded pose at each workspace pose, mm and rad)/d(parameters), re-framings removed."""
+        return self._pose_sensitivity
+
     @cached_property
     def _pose_sensitivity(self) -> np.ndarray:
         """(6M, n) d(commanded pose at each of the M poses, mm and rad)/d(parameters), less what a re-framing

@@ -112,3 +112,25 @@ ACCURACY_DRAWS = 200
 WIDEN_SE = 1.0
 # Below this share of kept pose components the checks do not speak for the model (model_adequate null).
 MIN_CHECKED_SHARE = 0.5
+
+# --- live campaigns (factors.live_campaign) ---------------------------------------------------------------------
+# A campaign judges the target (reached, or beyond max_poses) only once the kept samples carry this many redundant
+# observations: the learned noise is then known to about 1 / sqrt(2 * 30) = 13 % (a campaign whose noise is twice
+# the declared must not stop on the declared noise's promise). Measured: BENCHMARKS.md "campaign".
+LIVE_NOISE_REDUNDANCY = 30
+# "The target is below what this noise allows" extrapolates the information per pose to max_poses; it is judged from
+# this redundancy on (about 24 poses): measured, a 13-pose campaign with 5 spoiled readings stopped falsely with 30.
+LIVE_FLOOR_REDUNDANCY = 100
+# The target is judged on the prediction with the learned noise at its one-sided upper confidence limit of this
+# level (variance factor times redundancy / chi2 quantile): a noise learned from few observations that happens to
+# come out low must not stop a campaign early.
+LIVE_NOISE_CONFIDENCE = 0.9
+# ... and, at that noise, one calibration's mean command error (a draw from the covariance) within this many
+# times the target with this probability (the campaign contract: docs/live-campaign.md).
+LIVE_TARGET_SLACK = 1.25
+LIVE_TARGET_PROBABILITY = 0.9
+# A new sample whose deletion statistic exceeds this chi-square(6) quantile is suspect: the answer to its
+# measurement asks for its pose again (beyond OUTLIER_NORM_6D ** 2 it is also left out of the estimate). 0.95: a
+# 5-sigma reading is asked again in most cases at the cost of re-measuring 5 % of good poses (measured:
+# BENCHMARKS.md "campaign").
+LIVE_SUSPECT_LEVEL = 0.95

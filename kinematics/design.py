@@ -84,8 +84,9 @@ def evaluate(A: np.ndarray, P: np.ndarray, Q_pos: np.ndarray) -> tuple[float, fl
     return float(logdet), float(np.sqrt(np.trace(Q_pos @ np.linalg.inv(F))))
 
 
-def _gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
-    """Criterion gain of adding each candidate block (larger is better)."""
+def criterion_gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
+    """(M,) criterion gain of adding each candidate block ``A`` (M, 6, n) to a design of covariance ``Finv`` (n, n):
+    the log-determinant gain, or with ``Q`` (n, n) the decrease of ``trace(Q Finv)`` (larger is better)."""
     B = A @ Finv  # (M, 6, 42)
     D = np.eye(6) + B @ np.swapaxes(A, 1, 2)  # I + A F^-1 A^T
     if Q is None:
@@ -94,7 +95,8 @@ def _gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
     return np.einsum("mkk->m", np.linalg.solve(D, C))
 
 
-def _add(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
+def add_block(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """(n, n) the covariance ``Finv`` after the information of one block ``A`` (6, n) is added (Woodbury)."""
     B = A @ Finv
     return Finv - B.T @ np.linalg.solve(np.eye(6) + B @ A.T, B)
 
@@ -107,7 +109,7 @@ def _remove(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
 MAX_CANDIDATE_BATCHES = 20  # a narrow stroke keeps few of the box's poses: draw again, up to this many times
 
 
-def _candidates(
+def candidate_poses(
     geometry: Geometry,
     workspace: Workspace,
     n: int,
@@ -150,11 +152,11 @@ def _greedy(A: np.ndarray, P: np.ndarray, Q: np.ndarray | None, n_samples: int) 
     chosen: list[int] = []
     available = np.ones(len(A), dtype=bool)
     for _ in range(n_samples):
-        gains = np.where(available, _gains(Finv, A, Q), -np.inf)
+        gains = np.where(available, criterion_gains(Finv, A, Q), -np.inf)
         k = int(np.argmax(gains))
         chosen.append(k)
         available[k] = False
-        Finv = _add(Finv, A[k])
+        Finv = add_block(Finv, A[k])
     return chosen, Finv
 
 
@@ -174,13 +176,13 @@ def _exchange(
                 break
             old = chosen[slot]
             F_minus = _remove(Finv, A[old])
-            gains = np.where(available, _gains(F_minus, A, Q), -np.inf)
+            gains = np.where(available, criterion_gains(F_minus, A, Q), -np.inf)
             k = int(np.argmax(gains))
-            loss_old = _gains(F_minus, A[old : old + 1], Q)[0]
+            loss_old = criterion_gains(F_minus, A[old : old + 1], Q)[0]
             if gains[k] > loss_old * (1 + 1e-9) + 1e-12:
                 chosen[slot] = k
                 available[k], available[old] = False, True
-                Finv = _add(F_minus, A[k])
+                Finv = add_block(F_minus, A[k])
                 exchanges += 1
                 improved = True
         if not improved:
@@ -227,7 +229,7 @@ def design_poses(
         raise ValueError(f"n_samples: at least {-(-N_PARAMS // 6)} poses are needed for {N_PARAMS} parameters")
     if not 0 < scale <= 10:
         raise ValueError(f"scale: must be in (0, 10], got {scale}")
-    candidates = _candidates(geometry, workspace, n_candidates, scale, stroke_mm, seed)
+    candidates = candidate_poses(geometry, workspace, n_candidates, scale, stroke_mm, seed)
     if len(candidates) < n_samples:
         raise ValueError(
             f"n_candidates: only {len(candidates)} of {MAX_CANDIDATE_BATCHES * n_candidates} candidate poses lie "

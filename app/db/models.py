@@ -74,3 +74,24 @@ class CalibrationJob(Base):
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     solve_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class Campaign(Base):
+    """A live campaign (docs/live-campaign.md): its plan, the samples measured so far, the last answer.
+
+    ``version`` grows with every stored measurement: a write that finds another version lost a race and is retried,
+    so that concurrent posts to one campaign are serialised.
+    """
+
+    __tablename__ = "campaigns"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
+    actuator: Mapped[Actuator] = relationship(lazy="select")
+    status: Mapped[str] = mapped_column(String(20), default="measuring")  # measuring, done, finished
+    document: Mapped[dict] = mapped_column(JSON)
+    version: Mapped[int] = mapped_column(Integer, default=0)
+    session_id: Mapped[int | None] = mapped_column(ForeignKey("sessions.id"), nullable=True)
+    calibration_id: Mapped[int | None] = mapped_column(ForeignKey("calibrations.id"), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

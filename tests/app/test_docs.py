@@ -102,3 +102,12 @@ def test_campaign_walkthrough_runs_as_written(tmp_path):
     for name in ("report-conditions.html", "commands-30deg-12C.json", "compensation.json"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert "Conditions: elevation and temperature" in (tmp_path / "report-conditions.html").read_text()
+
+
+def test_the_live_campaign_block_runs_as_written(tmp_path):
+    (block,) = _blocks(ROOT / "docs" / "live-campaign.md", "bash")
+    p = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    first = p.stdout.splitlines()[0].split(" ", 1)
+    assert first[0] == "9" and first[1].startswith("learning the noise")  # the first design, measured
+    assert '"reason": "target reached' in p.stdout and "samples, predicted" in p.stderr

@@ -20,6 +20,7 @@ from app.core.security import (
 from app.db.models import CalibrationJob, MeasurementSession
 from app.history import drift_text, history
 from app.summary import ensure_summaries
+from app.ui_campaigns import campaigns_section
 from app.ui_plots import trend_svg
 
 router = APIRouter(include_in_schema=False)
@@ -183,6 +184,7 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         f'<p><a href="/ui">all actuators</a>{html.escape(required)}</p><h2>Calibration history</h2>'
         + (trend or '<p class="muted">The trend plots appear with two calibrations.</p>')
         + _calibrations_table(jobs, points)
+        + campaigns_section(crud.list_campaigns(db, actuator_id, limit=PAGE_ROWS))
         + "<h2>Sessions</h2>"
         + _sessions_table(db, crud.list_sessions(db, actuator_id, limit=PAGE_ROWS, offset=offset))
         + _pager(actuator_id, page, max(n_jobs, n_sessions))

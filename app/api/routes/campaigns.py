@@ -1,0 +1,119 @@
+"""Live campaigns: start, post measurements, read, list, finish into a session and a calibration job."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections import defaultdict
+
+from fastapi import APIRouter, HTTPException, Response
+
+from app import campaigns, crud
+from app.api.deps import ActuatorDep, InteractiveDep, SessionDep, SettingsDep, WakeDep
+from app.api.routes.calibrations import _with_actuator_priors
+from app.campaign_schemas import CampaignCreate, CampaignFinished, CampaignPublic, MeasurementsCreate
+from app.jobs.queue import enqueue
+from app.schemas import Id
+from app.summary import session_summary
+from kinematics.errors import InputError
+from kinematics.geometry import Geometry
+
+router = APIRouter(tags=["campaigns"])
+
+# one measurement of a campaign at a time in this process; the version check serialises across processes
+_locks: defaultdict[int, asyncio.Lock] = defaultdict(asyncio.Lock)
+TIMEOUT_S = 60.0  # an update takes ~0.1 s; the first design ~0.3 s
+MAX_RETRIES = 5
+
+
+def _campaign(db, campaign_id: int):
+    campaign = crud.get_campaign(db, campaign_id)
+    if campaign is None:
+        raise HTTPException(404, f"campaign {campaign_id} not found")
+    return campaign
+
+
+@router.post("/actuators/{actuator_id}/campaigns", status_code=201, response_model=CampaignPublic)
+async def start_campaign(
+    actuator: ActuatorDep, body: CampaignCreate, db: SessionDep, response: Response, interactive: InteractiveDep
+) -> CampaignPublic:
+    """Start a live campaign; the answer carries the first ``next_poses`` (mm, deg): the smallest design that
+    identifies the model with redundancy to spare, inside the declared stroke and workspace."""
+    options = _with_actuator_priors(body.options, actuator)
+    plan = body.model_dump(exclude={"options"}, exclude_none=True, mode="json")
+    doc = await interactive.run(campaigns.start_document, actuator.geometry, plan, options, timeout_s=TIMEOUT_S)
+    campaign = crud.create_campaign(db, actuator.id, doc)
+    response.headers["Location"] = f"/v1/campaigns/{campaign.id}"
+    return CampaignPublic.of(campaign)
+
+
+@router.get("/actuators/{actuator_id}/campaigns", response_model=list[CampaignPublic])
+def list_campaigns(actuator: ActuatorDep, db: SessionDep) -> list[CampaignPublic]:
+    """The actuator's campaigns, newest first (at most 100)."""
+    return [CampaignPublic.of(c) for c in crud.list_campaigns(db, actuator.id)]
+
+
+@router.get("/campaigns/{campaign_id}", response_model=CampaignPublic)
+def read_campaign(campaign_id: Id, db: SessionDep) -> CampaignPublic:
+    """A campaign with its last answer and the predicted accuracy against poses measured."""
+    return CampaignPublic.of(_campaign(db, campaign_id))
+
+
+@router.post("/campaigns/{campaign_id}/measurements", response_model=CampaignPublic)
+async def post_measurements(
+    campaign_id: Id, body: MeasurementsCreate, db: SessionDep, interactive: InteractiveDep
+) -> CampaignPublic:
+    """Add measured samples (mm, deg); the answer: the estimate's predicted accuracy and its basis, the learned
+    noise, suspect samples with the pose to measure again, ``next_poses``, ``done`` and ``reason``. Bad samples
+    are refused (422, naming ``samples[k]``) and nothing is stored."""
+    samples = [s.model_dump(exclude_none=True, mode="json") for s in body.samples]
+    async with _locks[campaign_id]:
+        for _ in range(MAX_RETRIES):
+            campaign = _campaign(db, campaign_id)
+            if campaign.status == "finished":
+                raise InputError("samples", f"campaign {campaign_id} is finished: start a new campaign")
+            doc = await interactive.run(
+                campaigns.add_document, campaign.document, campaign.actuator.geometry, samples, timeout_s=TIMEOUT_S
+            )
+            status = "done" if doc["answer"]["done"] else "measuring"
+            try:
+                return CampaignPublic.of(
+                    crud.save_campaign(db, campaign, campaign.version, document=doc, status=status)
+                )
+            except crud.CampaignConflict:
+                continue  # another process stored first: compute again on its samples
+    raise HTTPException(409, f"campaign {campaign_id} is being written by other requests: post again")
+
+
+@router.post("/campaigns/{campaign_id}/finish", status_code=202, response_model=CampaignFinished)
+async def finish_campaign(
+    campaign_id: Id, db: SessionDep, settings: SettingsDep, wake: WakeDep, response: Response
+) -> CampaignFinished:
+    """Store the measurements as a session and queue its calibration (the batch pipeline, exactly as
+    ``POST /v1/sessions/{id}/calibrations`` with the campaign's options)."""
+    async with _locks[campaign_id]:
+        campaign = _campaign(db, campaign_id)
+        if campaign.status == "finished":
+            raise InputError("campaign", f"campaign {campaign_id} is finished already: session {campaign.session_id}")
+        geometry = Geometry.from_dict(campaign.actuator.geometry, "actuator.geometry")
+        session = campaigns.session_of(campaign.document, geometry)
+        document = session.to_dict()
+        document["metadata"] = {"campaign": campaign.id}
+        stored = crud.create_session(
+            db,
+            campaign.actuator_id,
+            "application/json",
+            json.dumps(document),
+            document,
+            session.n_samples,
+            session_summary(document),
+        )
+        options = _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator)
+        job = enqueue(db, stored.id, campaign.actuator_id, options, settings.queue_limit)
+        crud.save_campaign(
+            db, campaign, campaign.version, status="finished", session_id=stored.id, calibration_id=job.id
+        )
+    wake()
+    url = f"/v1/calibrations/{job.id}"
+    response.headers["Location"] = url
+    return CampaignFinished(id=job.id, status=job.status, url=url, session_id=stored.id)
