@@ -83,6 +83,9 @@ class CampaignPublic(BaseModel):
     batch: int
     frame: str
     n_samples: int
+    next_poses: list[Pose6] = Field(description="the answer's: poses to measure next, mm and deg")
+    done: bool = Field(description="the answer's: whether to stop")
+    reason: str = Field(description="the answer's: why (or why not yet)")
     answer: CampaignAnswer
     history: list[CampaignPoint]
     session_id: int | None
@@ -101,6 +104,9 @@ class CampaignPublic(BaseModel):
             **doc["plan"],
             frame=doc["frame"],
             n_samples=len(doc["samples"]),
+            next_poses=doc["answer"]["next_poses"],
+            done=doc["answer"]["done"],
+            reason=doc["answer"]["reason"],
             answer=doc["answer"],
             history=doc["history"],
             session_id=campaign.session_id,

@@ -183,8 +183,20 @@ def run(trials: int, cells, workers: int) -> dict:
 def markdown(r: dict) -> str:
     """The BENCHMARKS.md section."""
     lines = [
-        f"Machine: {r['machine']}. Declared noise mid (0.0167 mm, 0.00167 deg), 5 % of poses spoiled by a 5-sigma "
-        "reading, batch 4. Oracle N on the grid " + ", ".join(map(str, r["grid"])) + ".",
+        "## Live campaigns: measure until the target is reached (`subcal bench campaign`)",
+        "",
+        "Each trial closes the loop with the simulator (factors/live_simulation.py): the nominal commands each "
+        "suggested pose, the true machine (parameters U(-1, 1) mm) reaches it, the tracker reads it with the true "
+        "noise; the campaign stops by its own verdict and its samples are calibrated by the batch pipeline. "
+        "Realised: the mean command position error over 500 held-out workspace poses on the true machine. Oracle: "
+        "the fewest grid poses at which a fixed design of the campaign's criterion (greedy from the priors), or a "
+        "Latin hypercube inside the stroke, calibrated by the same pipeline on the same machines and noise, reaches "
+        "on average the campaigns' mean realised error. The impulses are 5 sigma along a random direction of the "
+        "whitened pose space (2 sigma per component: the batch calibration's per-component rejection rarely sees "
+        "them).",
+        "",
+        f"Machine: {r['machine']}. Declared noise mid (0.0167 mm, 0.00167 deg), 5 % of poses spoiled, batch 4, "
+        f"{len(r['rows'][0]['trials'])} trials per row. Oracle N on the grid " + ", ".join(map(str, r["grid"])) + ".",
         "",
         "| preset | true noise | target mm | poses used (median, max) | realised / target (median, max) | within "
         "1.25x | impulses asked again | ... in the answer to their measurement (after the first design) | good poses "
@@ -227,6 +239,7 @@ def markdown(r: dict) -> str:
             f"{count['max_poses']} | {count['the target is']} | "
             f"{np.median([x['poses'] for x in row['trials']]):.0f} |"
         )
+    lines += ["", *_verdicts(r)]
     tm = r["timings"]
     lines += [
         "",
@@ -236,6 +249,51 @@ def markdown(r: dict) -> str:
         f"{1e3 * tm['batch_s']:.0f} ms (update / batch {tm['update_s'] / tm['batch_s']:.2f}).",
     ]
     return "\n".join(lines)
+
+
+def _verdicts(r: dict) -> list[str]:
+    """The targets of the issue, met or not, computed from the rows."""
+    within, oracle, lhs, misses = 0, 0, 0, []
+    for row in r["rows"]:
+        t = row["trials"]
+        ratio = np.array([x["realised_mm"] for x in t]) / row["target_mm"]
+        mean_n = float(np.mean([x["poses"] for x in t]))
+        cell = f"{row['preset']} {row['factor']:g}x {row['target_mm']:.3f}"
+        ok_within = np.mean(ratio <= 1.25) >= 0.9
+        ok_oracle = row["oracle_criterion_n"] is None or mean_n <= 1.2 * row["oracle_criterion_n"]
+        ok_lhs = row["oracle_lhs_n"] is None or mean_n <= 0.5 * row["oracle_lhs_n"]
+        within, oracle, lhs = within + ok_within, oracle + ok_oracle, lhs + ok_lhs
+        misses += [
+            f"{cell}: {what}"
+            for ok, what in (
+                (ok_within, "realised within 1.25x in fewer than 90 %"),
+                (ok_oracle, "more than 1.2x the oracle's poses"),
+                (ok_lhs, "more than 0.5x the Latin hypercube's poses"),
+            )
+            if not ok
+        ]
+    n = len(r["rows"])
+    floor = r["floor"]
+    right = sum(
+        x["reason"].startswith("the target is" if row["max_poses"] < 150 else "target reached")
+        for row in floor
+        for x in row["trials"]
+    )
+    total = sum(len(row["trials"]) for row in floor)
+    return [
+        f"- Realised error at stop within 1.25x the target in >= 90 % of trials: {within} of {n} rows.",
+        f"- Poses used <= 1.2x the oracle fixed design: {oracle} of {n} rows; <= 0.5x the Latin hypercube: {lhs} "
+        f"of {n} rows.",
+        f"- The stop's reason right (the target below what the noise allows within max_poses = 60, reached with "
+        f"300): {right} of {total} campaigns.",
+        "- Misses: " + ("; ".join(misses) if misses else "none") + ".",
+        "- A spoiled reading among the first design's poses (42 parameters, 12 redundant observations) is seldom "
+        "found: its leverage leaves little of it in the residuals. Later ones are judged by what the other samples "
+        "predict of them (the deletion statistic), and the answer to their measurement asks for them again at the "
+        "95 % level (good poses asked again: the false alarms).",
+        "- Twice the noise with twice the target is the same problem scaled: such rows agree closely (to the digit "
+        "on the large-stroke preset, where the priors weigh least), a check of the figures.",
+    ]
 
 
 def main(args: argparse.Namespace) -> int:

@@ -138,3 +138,23 @@ def test_concurrent_posts_are_serialised_and_a_restart_loses_nothing(srv):
     with Subcal(srv.url, TOKEN) as api:
         after = api.campaign(campaign["id"])
     assert after["n_samples"] == len(poses) and after["answer"] == before["answer"]
+
+
+def test_the_cli_refuses_a_bad_sample_naming_the_file_and_sample_and_keeps_the_campaign(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    def run(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "app", "campaign", *args], cwd=tmp_path, capture_output=True, text=True
+        )
+
+    assert run("start", "--preset", "large-stroke", "--target-position-mm", "0.02", "-o", "c.json").returncode == 0
+    before = (tmp_path / "c.json").read_text()
+    (tmp_path / "bad.json").write_text(
+        json.dumps({"samples": [{"leg_lengths": [700.0] * 5 + [2000.0], "pose": [0, 0, 740, 0, 0, 0]}]})
+    )
+    p = run("add", "c.json", "bad.json")
+    assert p.returncode == 2 and "bad.json: samples[0].leg_lengths[5]" in p.stderr and "stroke" in p.stderr
+    assert (tmp_path / "c.json").read_text() == before
