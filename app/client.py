@@ -57,6 +57,11 @@ OPERATIONS = {
     "calibrations-model": "model",
     "calibrations-validate": "validate",
     "calibrations-reregister": "register",
+    "campaigns-start_campaign": "start_campaign",
+    "campaigns-list_campaigns": "campaigns",
+    "campaigns-read_campaign": "campaign",
+    "campaigns-post_measurements": "add_measurements",
+    "campaigns-finish_campaign": "finish_campaign",
 }
 
 

@@ -67,7 +67,7 @@ from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Noise, Session
 
 REACHED, MAX_POSES, NOISE_FLOOR = "target reached", "max_poses reached", "the target is below what this noise allows"
-UNMEASURED = "check the data"
+UNMEASURED, FIRST = "check the data", "measuring the first design"
 
 
 @dataclass(frozen=True)
@@ -219,7 +219,7 @@ def first_poses(
     poses, _ = choose_poses(geometry, candidates, covariance, Q, noise, 1.0, min(n0, plan.max_poses))
     position, orientation = predicted_accuracy(space, covariance)
     basis = "the priors alone (nothing measured yet)"
-    return CampaignStep(0, None, position, orientation, basis, poses, False, "measuring the first design")
+    return CampaignStep(0, None, position, orientation, basis, poses, False, FIRST)
 
 
 def campaign_step(
@@ -250,16 +250,7 @@ def campaign_step(
     problem = build_problem(session, options)
     if n < len(planned) or n < problem.min_samples:
         rest = planned[n:] if n < len(planned) else planned[:0]
-        return CampaignStep(
-            n,
-            None,
-            np.nan,
-            np.nan,
-            "not yet: the first design is being measured",
-            rest,
-            False,
-            "measuring the first design",
-        )
+        return CampaignStep(n, None, np.nan, np.nan, "not yet: the first design is being measured", rest, False, FIRST)
     est = live_estimate(problem, start)
     view = ModelView(session.geometry, problem.layout, est.state.theta)
     space = workspace_space(view, gauge=problem.frame == "tracker")
@@ -269,10 +260,7 @@ def campaign_step(
         if est.noise_learned
         else "the covariance at the declared noise (too few redundant observations to learn it)"
     )
-    suspect = est.set_aside | (est.statistic > chi2.ppf(LIVE_SUSPECT_LEVEL, 6))
-    suspect[:new_from] = est.set_aside[:new_from]
-    suspect[list(asked)] = False
-    set_aside = tuple(int(k) for k in np.flatnonzero(suspect))
+    set_aside = _suspects(est, asked, new_from)
     done, reason, needed = _verdict(plan, n, est, space, (position, orientation))
     if done:
         return CampaignStep(n, est, position, orientation, basis, np.zeros((0, 6)), True, reason, needed, set_aside)
@@ -284,6 +272,14 @@ def campaign_step(
         chosen, _ = choose_poses(session.geometry, candidates, est.covariance, Q, session.noise, est.variance_factor, k)
     next_poses = np.concatenate([remeasure, chosen])
     return CampaignStep(n, est, position, orientation, basis, next_poses, False, reason, needed, set_aside)
+
+
+def _suspects(est: LiveEstimate, asked: Sequence[int], new_from: int) -> tuple[int, ...]:
+    """Samples to ask for again: new ones beyond the suspect level, any beyond the outlier threshold, none twice."""
+    suspect = est.set_aside | (est.statistic > chi2.ppf(LIVE_SUSPECT_LEVEL, 6))
+    suspect[:new_from] = est.set_aside[:new_from]
+    suspect[list(asked)] = False
+    return tuple(int(k) for k in np.flatnonzero(suspect))
 
 
 def _verdict(plan: CampaignPlan, n: int, est: LiveEstimate, space, predicted) -> tuple[bool, str, int | None]:
