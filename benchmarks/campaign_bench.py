@@ -80,6 +80,10 @@ def campaign_trial(preset: str, factor: float, target: float, seed: int, max_pos
         "batch_predicted_mm": result.accuracy.predicted_position_mm,
         "reason": run.steps[-1].reason.split(":")[0],
         "impulses": len(hits),
+        "updates": sum(step.estimate is not None for step in run.steps),
+        "updates_not_converged": sum(
+            step.estimate is not None and not step.estimate.termination.converged for step in run.steps
+        ),
         "impulses_asked_again": len(hits & flagged),
         "impulses_after_first_design": sum(k >= first for k in hits),
         "impulses_asked_in_their_answer": answered,
@@ -280,12 +284,16 @@ def _verdicts(r: dict) -> list[str]:
         for x in row["trials"]
     )
     total = sum(len(row["trials"]) for row in floor)
+    trials = [x for row in r["rows"] for x in row["trials"]]
+    updates, unconverged = sum(x["updates"] for x in trials), sum(x["updates_not_converged"] for x in trials)
     return [
         f"- Realised error at stop within 1.25x the target in >= 90 % of trials: {within} of {n} rows.",
         f"- Poses used <= 1.2x the oracle fixed design: {oracle} of {n} rows; <= 0.5x the Latin hypercube: {lhs} "
         f"of {n} rows.",
         f"- The stop's reason right (the target below what the noise allows within max_poses = 60, reached with "
         f"300): {right} of {total} campaigns.",
+        f"- Updates whose solve did not meet its tolerance (`converged` false in the answer): {unconverged} of "
+        f"{updates}.",
         "- Misses: " + ("; ".join(misses) if misses else "none") + ".",
         "- A spoiled reading among the first design's poses (42 parameters, 12 redundant observations) is seldom "
         "found: its leverage leaves little of it in the residuals. Later ones are judged by what the other samples "
