@@ -10,7 +10,6 @@ here touches storage, so a restart loses nothing that was stored.
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import gtsam
@@ -90,8 +89,8 @@ def add(doc: dict[str, Any], geometry: Geometry, samples: Any) -> dict[str, Any]
     n_before, limit = len(doc["samples"]), doc["plan"]["max_poses"]
     if n_before + len(samples) > limit:
         raise InputError("samples", f"{n_before} measured and {len(samples)} posted exceed max_poses = {limit}")
-    new = copy.deepcopy(doc)
-    new["samples"] = [*doc["samples"], *posted.to_dict()["samples"]]
+    # a new document: the lists that change are new, the rest (the stored samples among them) shared, not copied
+    new = {**doc, "samples": [*doc["samples"], *posted.to_dict()["samples"]], "history": list(doc["history"])}
     session = _session(new, geometry, new["samples"])
     plan = CampaignPlan(**new["plan"])
     planned = poses_deg_to_rad(np.array(doc["planned"], float).reshape(-1, 6))

@@ -114,9 +114,9 @@ class CommandSpace:
         self.reframing = None if G is None else np.linalg.qr(J @ G)[0]
 
     @classmethod
-    def of(cls, result_a: CalibrationResult, result_b: CalibrationResult, n_poses: int, gauge: bool):
-        """The space of ``result_a``'s commands at ``n_poses`` seeded workspace poses (and conditions)."""
-        poses = workspace_poses(result_a.nominal, n_poses)
+    def of(cls, result_a: CalibrationResult, result_b: CalibrationResult, n_poses: int, gauge: bool, seed: int = 0):
+        """The space of ``result_a``'s commands at ``n_poses`` workspace poses of ``seed`` (and conditions)."""
+        poses = workspace_poses(result_a.nominal, n_poses, seed)
         features = None
         if result_a.layout.terms:
             low, high = result_a.conditions.data_range[:, 0], result_a.conditions.data_range[:, 1]

@@ -62,7 +62,7 @@ from factors.thresholds import (
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
-from kinematics.parameters import ParameterLayout
+from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Noise, Session
 
@@ -151,20 +151,19 @@ class CampaignStep:
             "poses_needed": self.poses_needed,
         }
         if est is not None:
-            poses = np.zeros((est.problem.n_samples, 6))
-            poses[list(self.set_aside)] = commanded_poses(est.problem.session, self.set_aside)
+            poses = poses_rad_to_deg(commanded_poses(est.problem.session, self.set_aside))
             doc["outliers"] = [
                 {
                     "index": int(k),
                     "statistic": float(est.statistic[k]),
-                    "pose": poses_rad_to_deg(poses[k : k + 1])[0].tolist(),
+                    "pose": pose.tolist(),
                     "left_out": bool(est.set_aside[k]),
                     "suggestion": f"re-measure sample {k}'s pose (first among next_poses): its reading is "
                     f"{'beyond' if est.set_aside[k] else 'at the edge of'} what the other samples and the noise "
                     f"allow (deletion statistic {est.statistic[k]:.1f}, chi-square with 6 degrees of freedom)"
                     + ("; it is left out of the estimate" if est.set_aside[k] else ""),
                 }
-                for k in self.set_aside
+                for k, pose in zip(self.set_aside, poses, strict=True)
             ]
         return doc
 
@@ -214,7 +213,7 @@ def first_poses(
     covariance = np.diag(sigmas**2)
     view = ModelView(geometry, layout, np.zeros(layout.n_params))
     space = workspace_space(view, gauge=frame == "tracker")
-    n0 = max(plan.batch, -(-(layout.n_params + MIN_REDUNDANT_OBSERVATIONS) // 6))
+    n0 = max(plan.batch, -(-(layout.n_params + MIN_REDUNDANT_OBSERVATIONS) // N_LEGS))
     Q = criterion_weight(criterion_space(view, gauge=frame == "tracker"), *plan.targets())
     poses, _ = choose_poses(geometry, candidates, covariance, Q, noise, 1.0, min(n0, plan.max_poses))
     position, orientation = predicted_accuracy(space, covariance)

@@ -25,15 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from factors.drift_commands import CommandSpace, command_jacobian, gauge_directions
+from factors.drift_commands import CommandSpace
 from factors.thresholds import ACCURACY_DRAWS, ACCURACY_POSES
 from kinematics.design import add_block, candidate_poses, criterion_gains, information_blocks
 from kinematics.geometry import Geometry, workspace_for
-from kinematics.jacobians import dl_dq
-from kinematics.leg_noise import invert_jacobians
 from kinematics.parameters import ParameterLayout
 from kinematics.session import Noise
-from kinematics.simulate import workspace_poses
 
 N_CANDIDATES = 2000  # candidate poses the next ones are chosen from (seeded, inside stroke and workspace)
 # The criterion's workspace poses: more than the prediction's and drawn apart from them. Measured: with the
@@ -63,10 +60,7 @@ class ModelView:
 def workspace_space(view: ModelView, gauge: bool, n_poses: int = ACCURACY_POSES, seed: int = 0) -> CommandSpace:
     """The command space of ``view`` at ``n_poses`` seeded workspace poses (default: the accuracy block's);
     ``gauge``: remove re-framings (tracker-frame data)."""
-    poses = workspace_poses(view.nominal, n_poses, seed)
-    J = command_jacobian(view, poses, None)
-    inverse = invert_jacobians(dl_dq(view.model, poses), "workspace poses")
-    return CommandSpace(J, inverse, gauge_directions(view) if gauge else None)
+    return CommandSpace.of(view, view, n_poses, gauge, seed)  # a static model: no conditions to draw
 
 
 def predicted_accuracy(space: CommandSpace, covariance: np.ndarray) -> tuple[float, float]:
