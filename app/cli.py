@@ -112,17 +112,17 @@ def _noise_from_args(args: argparse.Namespace) -> Noise | None:
     )
 
 
-def _priors_from_arg(text: str) -> dict[str, float]:
-    """``"platform_joints_mm=0.58,length_offsets_mm=0.3"`` -> {group: sigma}."""
+def _pairs_from_arg(text: str, option: str = "--priors", cast=float, what: str = "group=sigma") -> dict:
+    """``"platform_joints_mm=0.58,length_offsets_mm=0.3"`` -> {group: sigma} (``--materials``: {part: name})."""
     out = {}
     for part in text.split(","):
         name, sep, value = part.partition("=")
         try:
-            out[name.strip()] = float(value)
+            out[name.strip()] = cast(value.strip())
         except ValueError:
-            raise DocumentError("--priors", "", f"expected group=sigma pairs, got {part!r}") from None
+            raise DocumentError(option, "", f"expected {what} pairs, got {part!r}") from None
         if not sep:
-            raise DocumentError("--priors", "", f"expected group=sigma pairs, got {part!r}")
+            raise DocumentError(option, "", f"expected {what} pairs, got {part!r}")
     return out
 
 
@@ -145,7 +145,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "quality_gate": not args.no_quality_gate,
             "terms": _terms_option(args.terms),
             "share_base_T_tracker": args.share_base_T_tracker,
-            **({"priors": _priors_from_arg(args.priors)} if args.priors else {}),
+            **({"priors": _pairs_from_arg(args.priors)} if args.priors else {}),
+            **(
+                {"materials": _pairs_from_arg(args.materials, "--materials", str, "part=material")}
+                if args.materials
+                else {}
+            ),
         },
     )
     n_samples = sum(s.n_samples for s in sessions)

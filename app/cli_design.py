@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from app import services
 from app.cli_files import DocumentError, load_model, note, wrap, write_json
@@ -19,6 +20,9 @@ def cmd_design(args: argparse.Namespace) -> int:
     stroke = None
     if args.stroke_min_mm is not None or args.stroke_max_mm is not None:
         stroke = (args.stroke_min_mm or 0.0, args.stroke_max_mm or float("inf"))
+    plan = _condition_plan(args) if args.conditions else None
+    if plan is not None and sys.stderr.isatty() and {"gravity-statics", "thermal-plates"} & set(plan["terms"]):
+        note(f"designing {args.samples} poses for the full model at {len(plan['calibration'])} conditions (~5 s) ...")
     try:
         doc = services.design(
             geometry,
@@ -30,15 +34,17 @@ def cmd_design(args: argparse.Namespace) -> int:
             candidates=args.candidates,
             stroke_mm=stroke,
             seed=args.seed,
+            plan=plan,
         )
     except InputError as exc:  # name the option the user typed
         option = {"stroke_mm": "--stroke-min-mm/--stroke-max-mm"}.get(exc.field, f"--{exc.field.replace('_', '-')}")
         raise DocumentError(option, "", exc.message) from None
-    if args.conditions:
-        doc["conditions"] = _condition_plan(args)
+    if plan is not None:
+        doc["conditions"] = plan
     write_json(doc, args.output)
-    plan = doc.get("conditions")
     where = f" and {len(plan['calibration'])} conditions (+1 held out)" if plan else ""
+    if doc.get("term_sigmas"):
+        where += " for the full model: " + _term_sigmas_line(doc["term_sigmas"])
     note(f"designed {len(doc['poses'])} poses ({args.criterion}){where}" + _written(args.output))
     return 0
 
@@ -59,3 +65,13 @@ def _condition_plan(args: argparse.Namespace) -> dict:
     except InputError as exc:
         option = {"elevation_range_deg": "--elevation-range", "temperature_range_c": "--temperature-range"}
         raise DocumentError(option.get(exc.field, f"--{exc.field}"), "", exc.message) from None
+
+
+def _term_sigmas_line(sigmas: dict) -> str:
+    """``gravity-statics 1-sigma 0.012 (a Latin hypercube: 0.020), ...`` of a design's term sigmas."""
+    lhs = sigmas["latin_hypercube"]
+    return ", ".join(
+        f"{term} 1-sigma {value:.3g} (a Latin hypercube: {lhs[term]:.3g})"
+        for term, value in sigmas.items()
+        if term != "latin_hypercube"
+    )

@@ -96,8 +96,13 @@ def _calibrate(sub, fn) -> None:
     p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
     p.add_argument(
         "--terms",
-        help="condition terms to estimate: gravity,thermal (sessions need conditions); auto: chosen by how well "
-        "they predict held-out sessions",
+        help="condition terms to estimate: gravity, gravity-statics, thermal, thermal-plates, comma-separated "
+        "(sessions need conditions); auto: chosen by how well they predict held-out sessions",
+    )
+    p.add_argument(
+        "--materials",
+        help="legs=steel,base=aluminium,platform=aluminium: the expansion priors and plausible ranges "
+        "(steel, aluminium, titanium, invar, cfrp)",
     )
     p.add_argument(
         "--share-base-T-tracker", action="store_true", help="tracker-frame sessions measured from one tracker position"

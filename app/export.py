@@ -13,6 +13,7 @@ import json
 from typing import Any
 
 from factors.result import CalibrationResult
+from kinematics.conditions import STATICS_KEYS
 from kinematics.errors import InputError
 from kinematics.parameters import N_LEGS
 
@@ -91,9 +92,11 @@ def terms_header(result: CalibrationResult) -> str | None:
     terms = result.condition_terms
     if terms is None or not terms.terms:
         return None
+    statics = " (at home: the statics' pose dependence stays in the terms)" if terms.statics is not None else ""
     return (
         f"{','.join(terms.terms)}; the Geometry is the model at its reference conditions "
-        f"({terms.reference[0]:.6g} deg, {terms.reference[1]:.6g} C): yaml carries the terms, compensation a table"
+        f"({terms.reference[0]:.6g} deg, {terms.reference[1]:.6g} C){statics}: yaml carries the terms, compensation "
+        "a table"
     )
 
 
@@ -111,18 +114,33 @@ def _terms_block(result: CalibrationResult) -> dict[str, Any]:
             leg["gravity_a_mm"], leg["gravity_b_mm"] = terms.gravity[i].tolist()
             leg["gravity_a_sigma_mm"] = float(std[i, layout.column("ga")])
             leg["gravity_b_sigma_mm"] = float(std[i, layout.column("gb")])
+        if terms.statics is not None:
+            for k, key in enumerate(STATICS_KEYS):
+                leg[f"statics_{key}_mm"] = float(terms.statics[i, k])
+                leg[f"statics_{key}_sigma_mm"] = float(std[i, layout.column("s" + key)])
         if terms.thermal is not None:
             leg["thermal_per_k"] = float(terms.thermal[i])
             leg["thermal_sigma_per_k"] = float(std[i, layout.column("ta")])
         legs.append(leg)
-    return {
-        "condition_terms": {
-            "reference": {"elevation_deg": float(terms.reference[0]), "temperature_c": float(terms.reference[1])},
-            "commanded_length_at_conditions": "(|L_i| (1 - alpha_i dT) - length_offset_i - a_i (cos el - cos el_ref)"
-            " - b_i (sin el - sin el_ref)) / length_scale_i, dT = T - T_ref (docs/conditions.md)",
-            "legs": legs,
-        }
+    formula = (
+        "(|L_i| (1 - alpha_i dT) - length_offset_i - a_i (cos el - cos el_ref) - b_i (sin el - sin el_ref)"
+        + (" - f_i(q, el) . s_i" if terms.statics is not None else "")
+        + (" + dT (beta_base u_i . b_i - beta_platform u_i . R p_i)" if terms.plates is not None else "")
+        + ") / length_scale_i, dT = T - T_ref (docs/conditions.md)"
+    )
+    block: dict[str, Any] = {
+        "reference": {"elevation_deg": float(terms.reference[0]), "temperature_c": float(terms.reference[1])},
+        "commanded_length_at_conditions": formula,
+        "legs": legs,
     }
+    if terms.plates is not None:  # shared by the legs: leg 1's column holds it
+        block["thermal_plates"] = {
+            "base_per_k": float(terms.plates[0]),
+            "base_sigma_per_k": float(std[0, layout.column("tb")]),
+            "platform_per_k": float(terms.plates[1]),
+            "platform_sigma_per_k": float(std[0, layout.column("tp")]),
+        }
+    return {"condition_terms": block}
 
 
 def _reference_pose(model, pose_deg):

@@ -221,6 +221,7 @@ def design_document(d) -> dict[str, Any]:
         "predicted_rms_position_error_mm": d.predicted_rms_mm,
         "candidates": d.n_candidates,
         "exchanges": d.exchanges,
+        **({"term_sigmas": d.term_sigmas} if d.term_sigmas else {}),
     }
 
 

@@ -8,6 +8,7 @@ from pydantic import BaseModel, Field
 
 from app.result_schemas import RegistrationPublic, ValidationPublic
 from app.schemas import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, ConditionsDoc, NoiseDoc, Strict, Vector6
+from kinematics.conditions import TERMS
 
 
 class ConditionsUsed(BaseModel):
@@ -55,9 +56,7 @@ class PosesOut(BaseModel):
 class ConditionPlanCreate(Strict):
     """The conditions a design should recommend (docs/conditions.md, "Designing")."""
 
-    terms: list[Literal["gravity", "thermal"]] = Field(
-        default_factory=lambda: ["gravity", "thermal"], min_length=1, max_length=2
-    )
+    terms: list[Literal[TERMS]] = Field(default_factory=lambda: ["gravity", "thermal"], min_length=1, max_length=4)
     elevation_range_deg: list[float] = Field([20.0, 88.0], min_length=2, max_length=2, description="[min, max], deg")
     temperature_range_c: list[float] = Field([5.0, 20.0], min_length=2, max_length=2, description="[min, max], C")
 
@@ -86,6 +85,11 @@ class DesignPublic(BaseModel):
     predicted_rms_position_error_mm: float
     candidates: int
     exchanges: int
+    term_sigmas: dict[str, Any] | None = Field(
+        None,
+        description="with pose-dependent terms (gravity-statics, thermal-plates): each term's RMS predicted 1-sigma "
+        "with this design and (latin_hypercube) with a Latin hypercube of the same size",
+    )
     conditions: dict[str, Any] | None = Field(
         None, description="the recommended conditions: calibration, held_out, per_leg_functions, why"
     )

@@ -9,7 +9,9 @@ from typing import Any
 import numpy as np
 
 from factors.result import CalibrationResult
+from kinematics.conditions import STATICS_KEYS
 from kinematics.parameters import N_LEGS
+from kinematics.statics import STANDARD_GRAVITY
 
 
 def error_curves(result: CalibrationResult, conditions: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,16 +66,27 @@ def conditions_section(result: CalibrationResult) -> dict[str, Any] | None:
         return None
     layout, std = result.layout, result.layout.blocks(result.std)
     terms = result.condition_terms
+    payload = result.nominal.payload
     rows = []
     for i in range(N_LEGS):
         row = [str(i + 1)]
         if terms.gravity is not None:
             for k, col in enumerate(("ga", "gb")):
                 row.append(f"{terms.gravity[i, k]:+.4f} +- {2 * std[i, layout.column(col)]:.4f}")
+        if terms.statics is not None:
+            for k, key in enumerate(STATICS_KEYS):
+                row.append(f"{terms.statics[i, k]:+.4f} +- {2 * std[i, layout.column('s' + key)]:.4f}")
+            if payload is not None:  # s_w = -c m g: the compliance, um per kN
+                weight = payload.mass_kg * STANDARD_GRAVITY
+                row.append(
+                    f"{-1e6 * terms.statics[i, 0] / weight:.2f} +- {2e6 * std[i, layout.column('sw')] / weight:.2f}"
+                )
         if terms.thermal is not None:
             row.append(f"{1e6 * terms.thermal[i]:.2f} +- {2e6 * std[i, layout.column('ta')]:.2f}")
         rows.append(row)
     header = ["leg"] + (["a (mm)", "b (mm)"] if terms.gravity is not None else [])
+    header += [f"statics {key} (mm)" for key in STATICS_KEYS] if terms.statics is not None else []
+    header += ["compliance (um/kN)"] if terms.statics is not None and payload is not None else []
     header += ["alpha (ppm/K)"] if terms.thermal is not None else []
     tests = [
         [
@@ -95,5 +108,49 @@ def conditions_section(result: CalibrationResult) -> dict[str, Any] | None:
         "header": header,
         "rows": rows,
         "tests": tests,
+        "expansion": expansion_rows(result),
         "figure": _figure(result),
     }
+
+
+# a coefficient whose posterior sigma is above this share of its prior's was set by the prior, not the data
+PRIOR_DOMINATED_SHARE = 0.7
+
+
+def expansion_rows(result: CalibrationResult) -> list[list[str]]:
+    """Rows (what, estimate +- 2 sigma ppm/K, prior ppm/K, declared material and its range, remark) of the
+    expansion coefficients: the legs' mean alpha and, with ``thermal-plates``, each ring's beta. The remark
+    flags an estimate outside the declared material's range and one the data hardly moved from its prior."""
+    from kinematics.materials import plausible_range
+
+    layout, options = result.layout, result.options
+    if not layout.thermal:
+        return []
+    std = layout.blocks(result.std)
+    blocks = layout.blocks(result.theta)
+    entries = [("legs (mean alpha)", "legs", "ta", blocks[:, layout.column("ta")].mean(), std[:, layout.column("ta")])]
+    if layout.plates:
+        for what, part, col in (("base ring beta", "base", "tb"), ("platform ring beta", "platform", "tp")):
+            entries.append((what, part, col, blocks[0, layout.column(col)], std[:1, layout.column(col)]))
+    rows = []
+    for what, part, _, value, sigmas in entries:
+        mean, prior_sigma = options.expansion_prior(part)
+        sigma = float(np.sqrt(np.mean(sigmas**2)))  # per leg for alpha: the typical leg's
+        material = getattr(options.materials, part) if options.materials is not None else None
+        remarks = []
+        if material is not None:
+            low, high = plausible_range(material)
+            if not low <= value <= high:
+                remarks.append(f"outside {material}'s {1e6 * low:.1f}-{1e6 * high:.1f} ppm/K")
+        if sigma > PRIOR_DOMINATED_SHARE * prior_sigma:
+            remarks.append("set mostly by the prior (the data hardly determine it)")
+        rows.append(
+            [
+                what,
+                f"{1e6 * value:.2f} +- {2e6 * sigma:.2f}",
+                f"{1e6 * mean:.2f} +- {2e6 * prior_sigma:.2f}",
+                material or "not declared",
+                "; ".join(remarks) or "-",
+            ]
+        )
+    return rows

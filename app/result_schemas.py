@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from kinematics.conditions import TERMS
+
 Number = float | None  # non-finite numbers are stored as null
 
 
@@ -172,10 +174,13 @@ class Software(Open):
     version: str
 
 
+TermName = Literal[TERMS]
+
+
 class TermTestPublic(Open):
     """The likelihood-ratio test of one condition term."""
 
-    term: Literal["gravity", "thermal"]
+    term: TermName
     n_parameters: int
     lr_statistic: Number
     p_value: Number
@@ -196,16 +201,22 @@ class ConditionTermsPublic(Open):
 
     reference: dict[str, Number] = Field(description="elevation_deg, temperature_c where the terms vanish")
     gravity_mm: dict[str, list[Number]] | None = Field(None, description="a and b per leg, mm")
+    gravity_statics_mm: dict[str, list[Number]] | None = Field(
+        None, description="w, x, y, z per leg (compliance times weight and its first moment per metre), mm"
+    )
     thermal_per_k: list[Number] | None = Field(None, description="alpha per leg, 1/K")
+    thermal_plates_per_k: dict[str, Number] | None = Field(
+        None, description="base and platform ring expansion coefficients (shared by the legs), 1/K"
+    )
     range: ConditionRangePublic | None = None
 
 
 class ConditionsPublic(Open):
     """The ``conditions`` block of a Result with condition terms."""
 
-    terms: list[Literal["gravity", "thermal"]] = Field(description="terms in the model")
-    requested: list[Literal["gravity", "thermal"]]
-    dropped: list[Literal["gravity", "thermal"]] = Field(description="requested, unsupported by the tests")
+    terms: list[TermName] = Field(description="terms in the model")
+    requested: list[TermName]
+    dropped: list[TermName] = Field(description="requested, unsupported by the tests")
     reference: dict[str, Number]
     range: ConditionRangePublic
     tests: list[TermTestPublic]

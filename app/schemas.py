@@ -19,7 +19,7 @@ from fastapi import Path
 from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator
 
 from app.result_schemas import GeometryPublic, ResultPublic
-from factors.options import CalibrationOptions, PriorSigmas
+from factors.options import CalibrationOptions, Materials, PriorSigmas
 
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
@@ -56,6 +56,13 @@ class WorkspaceDoc(Strict):
     orientation_deg: Vector3 = Field(description="roll, pitch, yaw half ranges, deg")
 
 
+class PayloadDoc(Strict):
+    """The mass the platform carries (the gravity-statics term: one compliance per leg)."""
+
+    mass_kg: float = Field(gt=0, le=1e5, description="kg")
+    center_of_mass_mm: Vector3 = Field(description="x, y, z in the platform frame, mm")
+
+
 class GeometryDoc(Strict):
     """A Geometry document (mm). ``{"preset": "paper"}`` or ``"paper"`` is accepted instead."""
 
@@ -68,6 +75,7 @@ class GeometryDoc(Strict):
         None, description="[min, max] commanded leg length for all legs, or one pair per leg, mm"
     )
     workspace: WorkspaceDoc | None = Field(None, description="declared workspace about home")
+    payload: PayloadDoc | None = Field(None, description="the payload: with gravity-statics, one compliance per leg")
 
 
 class PresetRef(Strict):
@@ -93,6 +101,9 @@ class ConditionDefaults(Strict):
     thermal_prior_sigma_per_k: float | None = Field(None, ge=1e-9, le=1e-2, description="its prior 1-sigma, 1/K")
     reference_conditions: ConditionsDoc | None = Field(
         None, description="fixed reference conditions, so that campaigns' length offsets compare (drift)"
+    )
+    materials: Materials | None = Field(
+        None, description="legs, base, platform materials: the expansion priors and plausible ranges"
     )
 
 

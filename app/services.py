@@ -155,8 +155,13 @@ def design(
     stroke_mm: tuple[float, float] | None = None,
     seed: int = 0,
     time_budget_s: float | None = None,
+    plan: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """A designed pose set (the document ``subcal ik --poses`` reads); see :func:`kinematics.design.design_poses`.
+
+    With a condition ``plan`` (:func:`kinematics.condition_plan.condition_plan`) whose terms depend on the pose
+    (``gravity-statics``, ``thermal-plates``) the poses are chosen for the full model measured at the plan's
+    calibration conditions, and the document says how well each term is then determined.
 
     Raises:
         InputError: naming the argument that makes the design impossible.
@@ -175,6 +180,7 @@ def design(
             stroke_mm=stroke_mm,
             seed=seed,
             time_budget_s=time_budget_s,
+            **_plan_design(plan),
         )
     except InputError:
         raise
@@ -182,6 +188,19 @@ def design(
         field, _, message = str(exc).partition(": ")
         raise InputError({"n_samples": "samples", "n_candidates": "candidates"}.get(field, field), message) from None
     return design_document(d)
+
+
+def _plan_design(plan: dict[str, Any] | None) -> dict[str, Any]:
+    """design_poses' ``layout`` and ``conditions`` for a plan with pose-dependent terms (else nothing)."""
+    from kinematics.parameters import ParameterLayout
+
+    if plan is None:
+        return {}
+    layout = ParameterLayout.for_terms(False, plan["terms"])
+    if not layout.pose_dependent:
+        return {}
+    conditions = np.array([[c["elevation_deg"], c["temperature_c"]] for c in plan["calibration"]])
+    return {"layout": layout, "conditions": conditions}
 
 
 def check_session(session: Session) -> list[str]:

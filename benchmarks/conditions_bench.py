@@ -18,7 +18,10 @@ noise with the paper's impulses; held out 30 poses at each of (30, 12) and
 * the truth without condition terms: share of trials reporting each term
   supported, and the accuracy cost of asking for them;
 * wall time of 4 x 30 samples with both terms (covariance and tests included)
-  beside the scipy fit, in the same run.
+  beside the scipy fit, in the same run;
+* then the physics rows (:mod:`benchmarks.conditions_physics`): statics and
+  plate-expansion truths, the ``gravity-statics`` and ``thermal-plates`` terms
+  and ``--terms auto``.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from benchmarks.common import emit, machine
+import benchmarks.conditions_physics as physics
+from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
 from factors.problem import State
 from factors.solver import build_problem, calibrate
@@ -281,6 +285,12 @@ likelihood ratios (docs/conditions.md, "keep the tracker in place"):
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run, print, and write JSON / the Markdown section when asked."""
+    """Run, print, and write JSON / the Markdown section when asked (the physics rows of
+    :mod:`benchmarks.conditions_physics` after the protocol's)."""
     r = run(trials=2 if args.quick else args.trials)
-    return emit(args, "conditions", r, markdown(r))
+    n = 1 if args.quick else args.trials
+    rows = physics.QUICK_ROWS if args.quick else physics.ROWS
+    progress = Progress(n * len(rows), "conditions, physics rows")
+    r["physics"] = physics.run(n, args.quick, lambda *_: progress.step())
+    progress.close()
+    return emit(args, "conditions", r, markdown(r) + physics.markdown(r["physics"]))

@@ -172,7 +172,7 @@ def term_tests(
         if not refit.termination.converged:
             warnings.append(f"the refit without the {term} term did not converge: {refit.termination.message}")
         reduced = _data_chi2(problem, refit.state, weights)
-        k = fixed.size
+        k = problem.term_dof(term)  # a shared column counts once, a tied one not at all
         lr = reduced - full
         if lr < -NEGATIVE_LR_ROUNDING:
             warnings.append(

@@ -121,7 +121,8 @@ class CommandSpace:
         if result_a.layout.terms:
             low, high = result_a.conditions.data_range[:, 0], result_a.conditions.data_range[:, 1]
             conditions = np.random.default_rng(1).uniform(low, high, (n_poses, 2))
-            features = condition_features(conditions, result_a.conditions.reference)
+            at = poses if result_a.layout.pose_dependent else None
+            features = condition_features(conditions, result_a.conditions.reference, result_a.nominal, at)
         J = command_jacobian(result_a, poses, features)
         inverse = invert_jacobians(dl_dq(result_a.model, poses), "workspace poses")
         return cls(J, inverse, gauge_directions(result_a) if gauge else None)

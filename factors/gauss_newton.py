@@ -172,7 +172,11 @@ class _Objective:
         H, g = (H + self.P)[np.ix_(f, f)], (g + self.P @ x)[f]
         d = np.zeros(self.problem.n_unknowns)
         try:
-            d[f] = -np.linalg.lstsq(H, g, rcond=rcond)[0] if rcond is not None else -np.linalg.solve(H, g)
+            if rcond is None:
+                d[f] = -np.linalg.solve(H, g)
+            else:  # equilibrated first: the cut-off is relative, and the units (mm, 1/K) span 1e10 in H
+                s = 1.0 / np.sqrt(np.maximum(np.diag(H), np.finfo(float).tiny))
+                d[f] = -s * np.linalg.lstsq(s[:, None] * H * s[None, :], s * g, rcond=rcond)[0]
         except np.linalg.LinAlgError:
             return None
         return d if np.all(np.isfinite(d)) else None

@@ -95,20 +95,22 @@ def problem_identifiability(problem: CalibrationProblem, state: State, weights: 
     """:func:`identifiability` of a problem's parameters at ``state`` with component ``weights`` (N, 6).
 
     Registration unknowns (tracker frame) are eliminated first (the trailing block of
-    a QR with their columns first), and the gauge's rows are appended at the scale of
-    the data columns: what is left unidentified is then what neither data nor the
-    gauge's definition fix. Priors are excluded.
+    a QR with their columns first), and the gauge's rows (and the ties of shared columns)
+    are appended at the scale of the data columns: what is left unidentified is then what
+    neither data nor the gauge's definition fix. Priors are excluded.
     """
     ev = problem.evaluate(state, want_jacobian=True)
     M = np.sqrt(weights)[:, :, None] * problem.W
     R = triangular_factor(M, ev.G, ev.P, pose_first=True)
     p = 0 if ev.P is None else ev.P.shape[2]
     R = R[p:, p:] if R.shape[0] > p else np.zeros((0, problem.n_params))
-    C = problem.gauge_matrix()
+    columns = np.linalg.norm(R, axis=0)
+    C = problem.frame_gauge_matrix()
     if C is not None:
-        columns = np.linalg.norm(R, axis=0)
         scale = np.median(columns[columns > 0]) if np.any(columns > 0) else 1.0
         R = np.vstack([R, C * scale / np.median(np.linalg.norm(C, axis=1))])
+    for ties, _ in problem.tie_matrices():  # each tie as strong as the data on its columns: a definition
+        R = np.vstack([R, ties * columns[None, :]])
     return identifiability(
         R, names=problem.layout.names, prior_sigmas=problem.prior_sigmas, groups=problem.layout.groups
     )

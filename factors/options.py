@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS
 from kinematics.errors import InputError, unknown_fields
+from kinematics.materials import MATERIAL_NAMES, material_prior
 
 METHODS = ("robust", "huber", "least-squares")
 
@@ -76,9 +77,26 @@ class PriorSigmas(StrictModel):
     length_offsets_mm: float | None = Field(None, ge=1e-6, le=1e6, description="dl{i}: leg-length offsets, mm")
     length_scales: float | None = Field(None, ge=1e-9, le=0.1, description="ds{i}: length scales (1)")
     gravity_mm: float | None = Field(None, ge=1e-6, le=1e6, description="ga{i}, gb{i}: gravity terms, mm")
+    gravity_statics_mm: float | None = Field(
+        None, ge=1e-6, le=1e6, description="sw{i} .. sz{i}: the gravity-statics term's coefficients, mm"
+    )
     thermal_per_k: float | None = Field(
         None, ge=1e-9, le=1e-2, description="ta{i}: expansion coefficients about their prior mean, 1/K"
     )
+    thermal_plates_per_k: float | None = Field(
+        None, ge=1e-9, le=1e-2, description="tb, tp: the rings' expansion coefficients about their prior mean, 1/K"
+    )
+
+
+class Materials(StrictModel):
+    """What the legs and the plates are made of (:mod:`kinematics.materials`): sets the expansion coefficients'
+    priors and the range the report checks them against."""
+
+    field_prefix: ClassVar[str] = "options.materials"
+
+    legs: Literal[MATERIAL_NAMES] | None = Field(None, description="the legs' material (the thermal term's alpha)")
+    base: Literal[MATERIAL_NAMES] | None = Field(None, description="the base ring's (thermal-plates beta_base)")
+    platform: Literal[MATERIAL_NAMES] | None = Field(None, description="the platform ring's (beta_platform)")
 
 
 class ReferenceConditions(StrictModel):
@@ -114,12 +132,15 @@ class CalibrationOptions(StrictModel):
         quality_gate: a calibration that fails the quality gate (:mod:`factors.quality`) is not usable;
             false reports the reasons but keeps it usable.
         max_rejected_share: the gate's limit on the share of rejected pose components.
-        terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns)
-            and/or ``"thermal"`` (6); the sessions must carry conditions (docs/conditions.md). ``"auto"``
+        terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns),
+            ``"gravity-statics"`` (24 more; brings ``"gravity"``), ``"thermal"`` (6) and/or ``"thermal-plates"``
+            (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). ``"auto"``
             chooses the set by cross-validation (:mod:`factors.term_selection`).
         reference_conditions: where the terms vanish; default the mean of the data's conditions.
         thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
+        materials: the legs', base's and platform's materials: their expansion priors (instead of the two
+            above) and the plausible ranges the report checks (:mod:`kinematics.materials`).
         term_test_level: a term is reported supported when its likelihood-ratio test's p-value is below this.
         drop_unsupported_terms: refit without the unsupported terms (default); false keeps every requested term.
         required_accuracy_mm: mean command position error the use needs (mm; the service fills in the actuator's):
@@ -149,9 +170,11 @@ class CalibrationOptions(StrictModel):
     max_rejected_share: float = Field(
         MAX_REJECTED_SHARE, gt=0, le=1, description="quality gate: rejected components at most"
     )
-    terms: list[Literal["gravity", "thermal"]] | Literal["auto"] = Field(
+    terms: list[Literal[TERMS]] | Literal["auto"] = Field(
         default_factory=list,
-        description='condition terms: gravity, thermal (docs/conditions.md); "auto": the set that predicts '
+        description="condition terms: gravity, gravity-statics (with gravity), thermal, thermal-plates (with "
+        "thermal; docs/conditions.md); "
+        '"auto": the set that predicts '
         "held-out sessions best, the likelihood-ratio tests as a guard",
     )
     reference_conditions: ReferenceConditions | None = Field(
@@ -177,6 +200,9 @@ class CalibrationOptions(StrictModel):
     share_base_T_tracker: bool = Field(
         False, description="tracker-frame sessions share one base_T_tracker (the tracker stayed in place)"
     )
+    materials: Materials | None = Field(
+        None, description="legs, base, platform materials: the expansion priors and their plausible ranges"
+    )
 
     @field_validator("terms")
     @classmethod
@@ -185,7 +211,20 @@ class CalibrationOptions(StrictModel):
             return terms
         if len(set(terms)) != len(terms):
             raise ValueError("each term at most once")
+        if "gravity-statics" in terms:  # the statics term is the pose dependence of the per-leg curve
+            terms = [*terms, "gravity"]
+        if "thermal-plates" in terms:  # the rings expand alongside the legs
+            terms = [*terms, "thermal"]
         return [t for t in TERMS if t in terms]
+
+    def expansion_prior(self, part: str) -> tuple[float, float]:
+        """(mean, 1-sigma) 1/K of the expansion prior of ``part`` (``legs``, ``base`` or ``platform``): the
+        declared material's (:func:`kinematics.materials.material_prior`), else ``thermal_expansion_per_k`` and
+        ``thermal_prior_sigma_per_k``."""
+        material = getattr(self.materials, part) if self.materials is not None else None
+        if material is not None:
+            return material_prior(material)
+        return self.thermal_expansion_per_k, self.thermal_prior_sigma_per_k
 
     @property
     def requested_terms(self) -> tuple[str, ...]:

@@ -24,10 +24,15 @@ import numpy as np
 from factors.normal_equations import normal_equations
 from kinematics.conditions import condition_features
 from kinematics.errors import InputError
+from kinematics.forward import forward_kinematics
 from kinematics.leg_noise import invert_jacobians, whitening_from_jacobians
 from kinematics.leg_residual import leg_residual_and_jacobian
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.session import Noise, Session
+
+# priors whose means are physics (the materials' expansion), not tolerances
+PHYSICS_PRIOR_GROUPS = ("thermal_per_k", "thermal_plates_per_k")
+SHARED_UNIT = 1e-6  # 1/K: the shared expansion coefficients' ties are written per ppm/K
 
 
 @dataclass(frozen=True)
@@ -80,16 +85,17 @@ class CalibrationProblem:
         prior_mean: (n_params,) their means (zero but for the thermal expansion coefficients).
         reference: (2,) reference conditions [deg, C] of the condition terms, or None.
         features: (N, 3) condition features of the samples (:func:`kinematics.conditions.condition_features`),
-            or None without condition terms.
+            (N, 3 + 36) with a pose-dependent term (``gravity-statics``, ``thermal-plates``; at the measured
+            poses in the base frame), or None without condition terms.
         pose_keys: GTSAM keys of the registration poses (empty in the base frame).
         pose_names: their frame-explicit names.
-        n_gauge: directions no data fix, defined by a gauge (0 in the base frame).
+        n_gauge: directions held by gauge rows: those no data fix (12 in the tracker frame) and the ties of the
+            shared columns.
     """
 
     frame = "base"
     pose_keys: tuple[int, ...] = ()
     pose_names: tuple[str, ...] = ()
-    n_gauge = 0
 
     def __init__(
         self,
@@ -111,7 +117,23 @@ class CalibrationProblem:
         if layout.terms:
             if session.conditions is None or reference is None:
                 raise InputError("options.terms", "condition terms need sessions with conditions")
-            self.features = condition_features(session.conditions, reference)
+            # the statics' forces at the measured base-frame poses (tracker frame: at the nominal forward
+            # kinematics of the commands until the registration is known, see :meth:`set_feature_poses`)
+            poses = None
+            if layout.pose_dependent:
+                poses = (
+                    session.poses
+                    if self.frame == "base"
+                    else forward_kinematics(self.nominal, session.leg_lengths).poses
+                )
+            self.set_feature_poses(poses)
+
+    def set_feature_poses(self, poses: np.ndarray | None) -> None:
+        """Take the pose-dependent terms' features (the statics' forces, the rings' leg directions) at base-frame
+        poses (N, 6; mm, rad): constants of the solve (they change by ~0.1 % per mm of pose, far below what moves
+        the estimate)."""
+        self.features = condition_features(self.session.conditions, self.reference, self.nominal, poses)
+        self._last = None
 
     def residuals(self, R: np.ndarray, offsets: np.ndarray, theta: np.ndarray, want_jacobian: bool):
         """:func:`kinematics.leg_residual.leg_residual_and_jacobian` of the samples with this problem's layout."""
@@ -186,9 +208,39 @@ class CalibrationProblem:
     def update_whitening(self, state: State) -> None:
         """Re-evaluate the whitening at ``state`` where it depends on the estimate (no-op by default)."""
 
-    def gauge_matrix(self) -> np.ndarray | None:
-        """(n_gauge, n_params) rows the gauge holds at zero, or None."""
+    def frame_gauge_matrix(self) -> np.ndarray | None:
+        """(n_frame_gauge, n_params) rows the builder's gauge holds at zero (its frames' definition), or None."""
         return None
+
+    def tie_matrices(self) -> list[tuple[np.ndarray, float]]:
+        """The model's ties, each ((r, n_params) rows held at zero, their unit): the shared columns' equality
+        across the legs (:meth:`kinematics.parameters.ParameterLayout.shared_constraints`, per
+        :data:`SHARED_UNIT`) and, with a declared payload, the statics' moment columns at its centre of mass
+        (:meth:`kinematics.parameters.ParameterLayout.payload_constraints`, per :data:`PAYLOAD_TIE_UNIT`)."""
+        ties = (
+            (self.layout.shared_constraints(), SHARED_UNIT),
+            (self.layout.payload_constraints(self.nominal.payload), PAYLOAD_TIE_UNIT),
+        )
+        return [(rows, unit) for rows, unit in ties if rows is not None]
+
+    def gauge_matrix(self) -> np.ndarray | None:
+        """(n_gauge, n_params) rows held at zero, or None: the frames' gauge, then the ties (:meth:`tie_matrices`,
+        each row over its unit, so that ``gauge_sigma`` holds them to 1e-9 /K and 1e-6 mm)."""
+        rows = [self.frame_gauge_matrix(), *(rows / unit for rows, unit in self.tie_matrices())]
+        rows = [r for r in rows if r is not None]
+        return np.vstack(rows) if rows else None
+
+    def term_dof(self, term: str) -> int:
+        """Free parameters of one term: :meth:`kinematics.parameters.ParameterLayout.term_dof`, less the
+        payload's ties for ``gravity-statics``."""
+        ties = self.layout.payload_constraints(self.nominal.payload) if term == "gravity-statics" else None
+        return self.layout.term_dof(term) - (0 if ties is None else ties.shape[0])
+
+    @property
+    def n_gauge(self) -> int:
+        """Directions no data fix (the frames' gauge) or the model ties (shared columns), held by the gauge rows."""
+        C = self.gauge_matrix()
+        return 0 if C is None else C.shape[0]
 
     # --- shared -------------------------------------------------------------------------
     def set_noise(self, noise: Noise, state: State) -> None:
@@ -227,7 +279,7 @@ class CalibrationProblem:
         """
         if self.prior_sigmas is None:
             return True
-        tolerance = np.array([g != "thermal_per_k" for g in self.layout.groups])
+        tolerance = np.array([g not in PHYSICS_PRIOR_GROUPS for g in self.layout.groups])
         return bool(np.all(np.isinf(self.prior_sigmas[tolerance])))
 
     @property
@@ -283,25 +335,42 @@ class CalibrationProblem:
         return T
 
 
+PAYLOAD_TIE_UNIT = 1e-3  # mm: the payload's ties are written per micrometre
+
+
 def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:
     """(n_params,) prior 1-sigmas from the options: per group (``options.priors``), else
-    ``prior_sigma_mm`` for mm parameters, ``scale_prior_sigma`` for ``ds`` and
-    ``thermal_prior_sigma_per_k`` for ``ta``; ``inf`` where a group has no prior; None when no
-    parameter has one (priors off). The thermal prior stays on with the others off: its mean is
-    physics (steel), not a tolerance."""
+    ``prior_sigma_mm`` for mm parameters, ``scale_prior_sigma`` for ``ds`` and the expansion priors
+    (:meth:`factors.options.CalibrationOptions.expansion_prior`) for ``ta``, ``tb``, ``tp``; ``inf`` where a
+    group has no prior; None when no parameter has one (priors off). The expansion priors stay on with the
+    others off: their means are physics (the materials), not tolerances. A shared column's prior is spread
+    over the six legs that carry it (each sqrt(6) wider), so that the shared value has the stated one."""
     groups = options.priors.model_dump() if options.priors is not None else {}
     default_mm = np.inf if options.prior_sigma_mm is None else float(options.prior_sigma_mm)
     defaults = {
         "length_scales": np.inf if options.prior_sigma_mm is None else float(options.scale_prior_sigma),
-        "thermal_per_k": float(options.thermal_prior_sigma_per_k),
+        "thermal_per_k": options.expansion_prior("legs")[1],
     }
     sigmas = np.array([groups.get(group) or defaults.get(group, default_mm) for group in layout.groups], dtype=float)
+    if layout.plates:
+        for prefix, part in (("tb", "base"), ("tp", "platform")):
+            sigma = groups.get("thermal_plates_per_k") or options.expansion_prior(part)[1]
+            sigmas[_column_indices(layout, prefix)] = sigma * np.sqrt(N_LEGS)
     return None if np.all(np.isinf(sigmas)) else sigmas
 
 
+def _column_indices(layout: ParameterLayout, prefix: str) -> np.ndarray:
+    """(6,) indices of one column in every leg's block."""
+    return layout.per_leg * np.arange(N_LEGS) + layout.column(prefix)
+
+
 def prior_mean_for(layout: ParameterLayout, options) -> np.ndarray:
-    """(n_params,) prior means: zero, but the expansion coefficients' (``thermal_expansion_per_k``)."""
+    """(n_params,) prior means: zero, but the expansion coefficients' (the materials', or
+    ``thermal_expansion_per_k``)."""
     mean = np.zeros(layout.n_params)
     if layout.thermal:
-        mean[layout.term_indices("thermal")] = options.thermal_expansion_per_k
+        mean[layout.term_indices("thermal")] = options.expansion_prior("legs")[0]
+    if layout.plates:
+        mean[_column_indices(layout, "tb")] = options.expansion_prior("base")[0]
+        mean[_column_indices(layout, "tp")] = options.expansion_prior("platform")[0]
     return mean

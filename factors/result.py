@@ -104,12 +104,17 @@ class CalibrationResult:
         if self.conditions is None:
             return None
         blocks = self.layout.blocks(self.theta)
-        gravity = thermal = None  # terms the tests dropped are absent: the model has none
+        gravity = thermal = statics = plates = None  # terms the tests dropped are absent: the model has none
         if self.layout.gravity:
             gravity = blocks[:, [self.layout.column("ga"), self.layout.column("gb")]]
+        if self.layout.statics:
+            statics = blocks[:, [self.layout.column(p) for p in ("sw", "sx", "sy", "sz")]]
         if self.layout.thermal:
             thermal = blocks[:, self.layout.column("ta")]
-        return ConditionTerms(self.conditions.reference, gravity, thermal, self.conditions.data_range)
+        if self.layout.plates:  # shared by the legs: leg 1's block holds it
+            plates = blocks[0, [self.layout.column("tb"), self.layout.column("tp")]]
+        terms = ConditionTerms(self.conditions.reference, gravity, thermal, self.conditions.data_range, statics)
+        return replace(terms, plates=plates)
 
     @property
     def static_covariance(self) -> np.ndarray:
@@ -199,7 +204,8 @@ class CalibrationResult:
         features = None
         if self.conditions is not None:
             c = self.condition_terms.broadcast(conditions, poses.shape[0])
-            features = condition_features(c, self.conditions.reference)
+            at = poses if self.layout.pose_dependent else None
+            features = condition_features(c, self.conditions.reference, self.nominal, at)
         S = condition_pose_sensitivity(self.nominal, self.layout, self.theta, poses, features)
         return expected_command_errors(S, self.covariance)
 

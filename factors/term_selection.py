@@ -1,10 +1,11 @@
 """``terms: "auto"``: choose the condition terms by how well they predict held-out sessions (docs/conditions.md).
 
-Every identifiable candidate set (:data:`CANDIDATES`: static, gravity, thermal,
-both) is calibrated with its terms kept; each is scored by its cross-validated
-prediction of held-out data (:mod:`factors.cross_validation`: leave one session
-out), the raw mean squared pose misfit of the held-out clean samples in units of
-the *declared* noise (the same for every candidate, so that a model whose
+Every identifiable candidate set (:data:`CANDIDATES`: static, gravity,
+gravity-statics, thermal, thermal-plates and their combinations) is calibrated
+with its terms kept; each is scored by its cross-validated prediction of
+held-out data (:mod:`factors.cross_validation`: leave one session out), the
+raw mean squared pose misfit of the held-out clean samples in units of the
+*declared* noise (the same for every candidate, so that a model whose
 misfit inflated its learned noise is not flattered). A candidate is eligible
 when it could be cross-validated and the likelihood-ratio test supports each of
 its terms (the guard); the eligible candidate with the lowest score wins. When
@@ -28,7 +29,17 @@ from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
 from kinematics.session import Session
 
-CANDIDATES: tuple[tuple[str, ...], ...] = ((), ("gravity",), ("thermal",), ("gravity", "thermal"))
+CANDIDATES: tuple[tuple[str, ...], ...] = (
+    (),
+    ("gravity",),
+    ("gravity", "gravity-statics"),
+    ("thermal",),
+    ("thermal", "thermal-plates"),
+    ("gravity", "thermal"),
+    ("gravity", "gravity-statics", "thermal"),
+    ("gravity", "thermal", "thermal-plates"),
+    ("gravity", "gravity-statics", "thermal", "thermal-plates"),
+)
 
 
 def _score(result: CalibrationResult, noise) -> float | None:

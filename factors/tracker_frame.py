@@ -83,7 +83,6 @@ class TrackerFrameProblem(CalibrationProblem):
     """
 
     frame = "tracker"
-    n_gauge = 12
 
     def __init__(
         self,
@@ -134,7 +133,7 @@ class TrackerFrameProblem(CalibrationProblem):
         self.initial_state()
         return self._commanded
 
-    def gauge_matrix(self) -> np.ndarray:
+    def frame_gauge_matrix(self) -> np.ndarray:
         """(12, n_params) the gauge rows (module docstring)."""
         return self._gauge
 
@@ -159,8 +158,11 @@ class TrackerFrameProblem(CalibrationProblem):
         return J
 
     def update_whitening(self, state: State) -> None:
-        """Whiten at the current estimate: the hand-eye start may be off by a degree."""
+        """Whiten (and take the pose-dependent features) at the current estimate: the hand-eye start may be off by a
+        degree."""
         self.set_noise(self.noise, state)
+        if self.layout.pose_dependent:
+            self.set_feature_poses(self.base_frame_poses(state))
 
     def _evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Residuals (N, 6) mm; per-leg Jacobians (N, 6, k) and the (N, 6, 6 n_poses) Jacobian on the tangents."""

@@ -36,7 +36,7 @@ def pose_corrections(model: Geometry, terms: ConditionTerms, poses: np.ndarray, 
     P, C = poses.shape[0], conditions.shape[0]
     q = np.repeat(poses, C, axis=0)
     c = np.tile(conditions, (P, 1))
-    commands = terms.commands_from_static(model, leg_lengths(model, q), c)
+    commands = terms.commands_from_static(model, leg_lengths(model, q), c, q)
     fk = forward_kinematics(model, commands, initial=q)
     dq = fk.poses - q
     dq[:, 3:] = np.rad2deg(dq[:, 3:])

@@ -52,6 +52,20 @@ def _range(value: Sequence[float], name: str, limits: tuple[float, float], unit:
     return low, high
 
 
+def _temperatures(terms: Sequence[str], el: np.ndarray, t_low: float, t_high: float, seed: int) -> np.ndarray:
+    """(n,) the temperatures to pair with elevations (n,): in the order least explained by elevation."""
+    n = el.size
+    levels = np.linspace(t_low, t_high, n)
+    if "thermal" in terms and "gravity" in terms:
+        rng = np.random.default_rng(seed)
+        orders = permutations(range(n)) if n <= 7 else (rng.permutation(n) for _ in range(MAX_PERMUTATIONS))
+        best = min(orders, key=lambda order: temperature_explained_by_elevation(el, levels[list(order)]))
+        return levels[list(best)]
+    if "thermal" in terms:
+        return levels[np.argsort(np.arange(n) % 2, kind="stable")]  # alternate: the temperature varies by itself
+    return np.full(n, 0.5 * (t_low + t_high))
+
+
 def condition_plan(
     terms: Sequence[str],
     elevation_range_deg: Sequence[float] = DEFAULT_ELEVATION_RANGE_DEG,
@@ -78,21 +92,14 @@ def condition_plan(
     unknown = [t for t in terms if t not in TERMS]
     if unknown or not terms:
         raise InputError("terms", f"expected one or more of {', '.join(TERMS)}, got {list(terms)}")
+    implied = {"gravity-statics": "gravity", "thermal-plates": "thermal"}  # each comes with its base term
+    terms = [t for t in TERMS if t in terms or any(implied.get(u) == t for u in terms)]
     el_low, el_high = _range(elevation_range_deg, "elevation_range_deg", ELEVATION_RANGE_DEG, "deg")
     t_low, t_high = _range(temperature_range_c, "temperature_range_c", TEMPERATURE_RANGE_C, "C")
     f = per_leg_functions(terms)
     n = f + EXTRA_CONDITIONS
     el = np.linspace(el_low, el_high, n)
-    levels = np.linspace(t_low, t_high, n)
-    if "thermal" in terms and "gravity" in terms:
-        rng = np.random.default_rng(seed)
-        orders = permutations(range(n)) if n <= 7 else (rng.permutation(n) for _ in range(MAX_PERMUTATIONS))
-        best = min(orders, key=lambda order: temperature_explained_by_elevation(el, levels[list(order)]))
-        T = levels[list(best)]
-    elif "thermal" in terms:
-        T = levels[np.argsort(np.arange(n) % 2, kind="stable")]  # alternate: the temperature varies by itself
-    else:
-        T = np.full(n, 0.5 * (t_low + t_high))
+    T = _temperatures(terms, el, t_low, t_high, seed)
     held = np.array([0.5 * (el[n // 2 - 1] + el[n // 2]), 0.5 * (t_low + t_high)])
     return {
         "terms": list(terms),
@@ -107,5 +114,11 @@ def condition_plan(
             + (", temperature" if "thermal" in terms else "")
             + f"): {f} conditions would absorb any session effect; {n} leave one out for cross-validation with one "
             "to spare, and the held-out condition, inside the range, validates the terms"
+            + (
+                "; the pose-dependent terms are identified by the poses, not by more conditions: measure the "
+                "designed poses at every condition"
+                if "gravity-statics" in terms or "thermal-plates" in terms
+                else ""
+            )
         ),
     }

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics.bound import pose_sensitivity
+from kinematics.condition_design import CONDITION_DESIGN_CANDIDATES, condition_blocks, design_prior, term_sigmas
 from kinematics.geometry import N_PARAMS, Geometry, Workspace
 from kinematics.inverse import leg_lengths
 from kinematics.jacobians import dl_dq, dl_dtheta
@@ -50,6 +51,8 @@ class Design:
         predicted_rms_mm: predicted RMS position error over the validation poses (mm).
         n_candidates: candidates that satisfied the stroke limits.
         exchanges: accepted exchanges.
+        term_sigmas: with condition terms, {term: RMS predicted 1-sigma of its coefficients} of the design and,
+            under ``"latin_hypercube"``, of a Latin hypercube of the same size (both at the same conditions).
     """
 
     poses: np.ndarray
@@ -58,6 +61,7 @@ class Design:
     predicted_rms_mm: float
     n_candidates: int
     exchanges: int
+    term_sigmas: dict | None = None
 
 
 def information_blocks(geometry: Geometry, poses: np.ndarray, noise: Noise) -> np.ndarray:
@@ -87,8 +91,8 @@ def evaluate(A: np.ndarray, P: np.ndarray, Q_pos: np.ndarray) -> tuple[float, fl
 def criterion_gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np.ndarray:
     """(M,) criterion gain of adding each candidate block ``A`` (M, 6, n) to a design of covariance ``Finv`` (n, n):
     the log-determinant gain, or with ``Q`` (n, n) the decrease of ``trace(Q Finv)`` (larger is better)."""
-    B = A @ Finv  # (M, 6, 42)
-    D = np.eye(6) + B @ np.swapaxes(A, 1, 2)  # I + A F^-1 A^T
+    B = A @ Finv  # (M, r, n): r = 6 rows per measurement
+    D = np.eye(A.shape[1]) + B @ np.swapaxes(A, 1, 2)  # I + A F^-1 A^T
     if Q is None:
         return np.linalg.slogdet(D)[1]
     C = (B @ Q) @ np.swapaxes(B, 1, 2)  # B Q B^T
@@ -96,14 +100,14 @@ def criterion_gains(Finv: np.ndarray, A: np.ndarray, Q: np.ndarray | None) -> np
 
 
 def add_block(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """(n, n) the covariance ``Finv`` after the information of one block ``A`` (6, n) is added (Woodbury)."""
+    """(n, n) the covariance ``Finv`` after the information of one block ``A`` (r, n) is added (Woodbury)."""
     B = A @ Finv
-    return Finv - B.T @ np.linalg.solve(np.eye(6) + B @ A.T, B)
+    return Finv - B.T @ np.linalg.solve(np.eye(A.shape[0]) + B @ A.T, B)
 
 
 def _remove(Finv: np.ndarray, A: np.ndarray) -> np.ndarray:
     B = A @ Finv
-    return Finv + B.T @ np.linalg.solve(np.eye(6) - B @ A.T, B)
+    return Finv + B.T @ np.linalg.solve(np.eye(A.shape[0]) - B @ A.T, B)
 
 
 MAX_CANDIDATE_BATCHES = 20  # a narrow stroke keeps few of the box's poses: draw again, up to this many times
@@ -203,6 +207,8 @@ def design_poses(
     exchange_passes: int = 2,
     seed: int = 0,
     time_budget_s: float | None = None,
+    layout=None,
+    conditions: np.ndarray | None = None,
 ) -> Design:
     """Choose ``n_samples`` poses by greedy selection and exchange (see the module docstring).
 
@@ -219,16 +225,13 @@ def design_poses(
         exchange_passes: passes of the exchange over all selected poses.
         seed: candidate draw.
         time_budget_s: stop exchanging after this much time (the greedy design stands).
+        layout, conditions: a ParameterLayout with condition terms and the (C, 2) conditions (deg, C) each pose
+            is measured at: the full model's information (:mod:`kinematics.condition_design`; d-optimal only).
 
     Raises:
         ValueError: naming the argument (unknown criterion, too few candidates, ...).
     """
-    if criterion not in CRITERIA:
-        raise ValueError(f"criterion: unknown {criterion!r}; known {list(CRITERIA)}")
-    if n_samples < -(-N_PARAMS // 6):
-        raise ValueError(f"n_samples: at least {-(-N_PARAMS // 6)} poses are needed for {N_PARAMS} parameters")
-    if not 0 < scale <= 10:
-        raise ValueError(f"scale: must be in (0, 10], got {scale}")
+    _check_design_arguments(criterion, n_samples, scale, conditions)
     candidates = candidate_poses(geometry, workspace, n_candidates, scale, stroke_mm, seed)
     if len(candidates) < n_samples:
         raise ValueError(
@@ -239,9 +242,36 @@ def design_poses(
     P = np.eye(N_PARAMS) / prior_sigma_mm**2
     Q, Q_pos = validation_weight(geometry, workspace, noise)
     Qc = None if criterion == "d-optimal" else Q
-    chosen, Finv = _greedy(A, P, Qc, n_samples)
-    chosen, exchanges = _exchange(A, Finv, Qc, chosen, exchange_passes, time_budget_s)
+    A_c, P_c = A, P  # the criterion's information: the full model's with condition terms
+    if conditions is not None:
+        candidates = candidates[:CONDITION_DESIGN_CANDIDATES]  # each carries C blocks: a bounded cost
+        A, A_c = A[: len(candidates)], condition_blocks(geometry, candidates, noise, layout, conditions)
+        P_c = design_prior(layout, prior_sigma_mm)
+    chosen, Finv = _greedy(A_c, P_c, Qc, n_samples)
+    chosen, exchanges = _exchange(A_c, Finv, Qc, chosen, exchange_passes, time_budget_s)
+    sigmas = None if conditions is None else _sigmas(geometry, workspace, noise, A_c[chosen], P_c, (layout, conditions))
     log_det, rms = evaluate(A[chosen], P, Q_pos)
     if not (np.isfinite(log_det) and np.isfinite(rms)):
         raise ValueError("scale: the candidate poses give a singular information matrix; use a smaller scale")
-    return Design(candidates[chosen], criterion, log_det, rms, len(candidates), exchanges)
+    return Design(candidates[chosen], criterion, log_det, rms, len(candidates), exchanges, sigmas)
+
+
+def _sigmas(geometry, workspace, noise, chosen_blocks: np.ndarray, P: np.ndarray, model) -> dict:
+    """The design's term sigmas and, under ``latin_hypercube``, those of a Latin hypercube of the same size that
+    can be run, at the same conditions (``model``: the layout and the conditions)."""
+    layout, conditions = model
+    lhs = candidate_poses(geometry, workspace, len(chosen_blocks), 1.0, None, 1)
+    lhs_blocks = condition_blocks(geometry, lhs, noise, layout, conditions)
+    return {**term_sigmas(chosen_blocks, P, layout), "latin_hypercube": term_sigmas(lhs_blocks, P, layout)}
+
+
+def _check_design_arguments(criterion: str, n_samples: int, scale: float, conditions) -> None:
+    """ValueError naming the argument of :func:`design_poses` that makes the design impossible."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion: unknown {criterion!r}; known {list(CRITERIA)}")
+    if conditions is not None and criterion != "d-optimal":
+        raise ValueError("criterion: with condition terms the design is d-optimal over the full model")
+    if n_samples < -(-N_PARAMS // 6):
+        raise ValueError(f"n_samples: at least {-(-N_PARAMS // 6)} poses are needed for {N_PARAMS} parameters")
+    if not 0 < scale <= 10:
+        raise ValueError(f"scale: must be in (0, 10], got {scale}")

@@ -25,6 +25,7 @@ import numpy as np
 
 from kinematics.errors import InputError, unknown_fields
 from kinematics.parameters import KINEMATIC_COLUMNS, N_LEGS, ParameterLayout
+from kinematics.payload import Payload
 
 PARAMS_PER_LEG = len(KINEMATIC_COLUMNS)
 N_PARAMS = ParameterLayout().n_params
@@ -140,6 +141,7 @@ class Geometry:
             calibrated with the 48-parameter model).
         stroke_mm: (6, 2) [min, max] commanded leg length per leg (mm), or None (not declared).
         workspace: the box of poses the actuator may be commanded to, or None (not declared).
+        payload: the mass the platform carries (:class:`kinematics.payload.Payload`), or None (not declared).
     """
 
     platform_joints: np.ndarray
@@ -149,6 +151,7 @@ class Geometry:
     length_scales: np.ndarray = field(default_factory=lambda: np.ones(N_LEGS))
     stroke_mm: np.ndarray | None = None
     workspace: Workspace | None = None
+    payload: Payload | None = None
 
     def __post_init__(self) -> None:
         for name, shape in (("platform_joints", (N_LEGS, 3)), ("base_joints", (N_LEGS, 3)), ("length_offsets", (6,))):
@@ -187,6 +190,8 @@ class Geometry:
             doc["stroke_mm"] = self.stroke_mm[0].tolist() if same else self.stroke_mm.tolist()
         if self.workspace is not None:
             doc["workspace"] = self.workspace.to_dict()
+        if self.payload is not None:
+            doc["payload"] = self.payload.to_dict()
         return doc
 
     @classmethod
@@ -214,6 +219,7 @@ class Geometry:
             "length_scales",
             "stroke_mm",
             "workspace",
+            "payload",
         }
         extra = set(doc) - allowed
         if extra:
@@ -230,6 +236,7 @@ class Geometry:
                 length_scales=_default(doc.get("length_scales"), np.ones(N_LEGS)),
                 stroke_mm=doc.get("stroke_mm"),
                 workspace=None if doc.get("workspace") is None else Workspace.from_dict(doc["workspace"], "workspace"),
+                payload=None if doc.get("payload") is None else Payload.from_dict(doc["payload"]),
             )
         except InputError as exc:
             raise InputError(f"{field_name}.{exc.field}", exc.message) from None
@@ -253,6 +260,7 @@ class Geometry:
             length_scales=scales,
             stroke_mm=self.stroke_mm,
             workspace=self.workspace,
+            payload=self.payload,
         )
 
     def parameters_relative_to(self, nominal: Geometry) -> np.ndarray:

@@ -62,4 +62,4 @@ def leg_lengths_at(
     static = leg_lengths(geometry, poses)
     if terms is None:
         return static
-    return terms.commands_from_static(geometry, static, terms.broadcast(conditions, poses.shape[0]))
+    return terms.commands_from_static(geometry, static, terms.broadcast(conditions, poses.shape[0]), poses)

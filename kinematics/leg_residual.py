@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinematics.conditions import N_PLATES, leg_features
 from kinematics.geometry import N_LEGS, PARAMS_PER_LEG, Geometry
 from kinematics.parameters import ParameterLayout
 from kinematics.rotations import rpy_to_matrix
+from kinematics.statics import N_STATICS
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,7 @@ def leg_residual_and_jacobian(
     """Residuals ``l - l_model`` and their per-leg Jacobians.
 
     With condition terms (:mod:`kinematics.conditions`) the model's command is
-    ``(|L| (1 - alpha dT) - offset - dl - a dcos - b dsin) / s``.
+    ``(|L| (1 - alpha dT) - offset - dl - a dcos - b dsin - f . s_stat) / s``.
 
     Args:
         R: (..., 3, 3) measured rotations.
@@ -72,7 +74,8 @@ def leg_residual_and_jacobian(
         length_scales: (6,) nominal length scales (default ones).
         layout: the parameter layout (default: inferred from k, without condition terms).
         features: (..., 3) ``[cos el - cos el_ref, sin el - sin el_ref, T - T_ref]`` per sample
-            (:func:`kinematics.conditions.condition_features`); required with condition terms.
+            (:func:`kinematics.conditions.condition_features`), (..., 3 + 24) with the ``gravity-statics``
+            features; required with condition terms.
 
     Returns:
         ((..., 6) residuals mm, (..., 6, k) ``d r_i / d theta_i`` (per unit of each column) or None).
@@ -90,8 +93,13 @@ def leg_residual_and_jacobian(
     residual = measured_lengths - extension / scale
     if not want_jacobian:
         return residual, None
-    u = L / norm[..., None]
-    G = np.empty((*L.shape[:-1], theta.shape[1]))
+    G = _jacobian(L / norm[..., None], R, norm, shrink, scale, extension, layout, theta, features)
+    return residual, G
+
+
+def _jacobian(u, R, norm, shrink, scale, extension, layout: ParameterLayout, theta, features) -> np.ndarray:
+    """(..., 6, k) ``d r_i / d theta_i`` (see :func:`leg_residual_and_jacobian`); u (..., 6, 3) the legs' directions."""
+    G = np.empty((*u.shape[:-1], theta.shape[1]))
     G[..., 0:3] = -(u @ R)
     G[..., 3] = 1.0
     G[..., 4:7] = u
@@ -102,18 +110,33 @@ def leg_residual_and_jacobian(
     if layout.gravity:
         G[..., layout.column("ga")] = features[..., 0:1]
         G[..., layout.column("gb")] = features[..., 1:2]
+    if layout.statics:
+        first = layout.column("sw")
+        G[..., first : first + N_STATICS] = leg_features(features)[..., :N_STATICS]
+    if layout.plates:  # the rings' expansion lengthens the leg the pose needs: the command grows
+        first = layout.column("tb")
+        G[..., first : first + N_PLATES] = leg_features(features)[..., N_STATICS:]
     G /= scale[:, None]
     if layout.scale_factors:  # not per unit of command: d r / d ds = extension / (s (1 + ds))
         G[..., layout.column("ds")] = extension / (scale * (1.0 + theta[:, layout.column("ds")]))
-    return residual, G
+    return G
 
 
 def _condition_parts(layout: ParameterLayout, theta: np.ndarray, features: np.ndarray | None):
-    """(thermal factor ``1 - alpha dT``, gravity offset ``a dcos + b dsin`` mm), each (..., 6) or a scalar."""
+    """(thermal factor ``1 - alpha dT``, length offset ``a dcos + b dsin (+ f_stat . s_stat + f_plates . beta)``
+    mm), each (..., 6) or a scalar."""
     shrink, gravity = 1.0, 0.0
     if layout.gravity:
         a, b = theta[:, layout.column("ga")], theta[:, layout.column("gb")]
         gravity = features[..., 0:1] * a + features[..., 1:2] * b
+    if layout.statics:
+        first = layout.column("sw")
+        f = leg_features(features)[..., :N_STATICS]
+        gravity = gravity + np.einsum("...ij,ij->...i", f, theta[:, first : first + N_STATICS])
+    if layout.plates:  # plate_features are minus the geometric change: it enters like a length offset
+        first = layout.column("tb")
+        f = leg_features(features)[..., N_STATICS:]
+        gravity = gravity + np.einsum("...ij,ij->...i", f, theta[:, first : first + N_PLATES])
     if layout.thermal:
         shrink = 1.0 - features[..., 2:3] * theta[:, layout.column("ta")]
     return shrink, gravity

@@ -7,7 +7,14 @@ db{i}z`` (mm); optional columns follow:
 
 * ``ds{i}``: length-scale error (dimensionless), the 48-parameter model;
 * ``ga{i}``, ``gb{i}``: gravity term coefficients ``a_i``, ``b_i`` (mm), see :mod:`kinematics.conditions`;
-* ``ta{i}``: thermal expansion coefficient ``alpha_i`` (1/K).
+* ``sw{i}``, ``sx{i}``, ``sy{i}``, ``sz{i}``: the ``gravity-statics`` term's coefficients (mm), leg i's
+  compliance times the payload's weight and its first moment (:func:`kinematics.statics.statics_features`);
+  they come with the gravity columns;
+* ``ta{i}``: thermal expansion coefficient ``alpha_i`` (1/K);
+* ``tb{i}``, ``tp{i}``: the ``thermal-plates`` term's expansion coefficients of the base and platform rings
+  (1/K); one value shared by the legs, carried in every leg's block and held equal across the legs by
+  constraint rows (:meth:`ParameterLayout.shared_constraints`), so that each leg's block stays whole;
+  they come with the thermal column.
 
 The kinematic columns and ``ds`` are the *static* part (what a Geometry holds);
 the condition columns follow them.
@@ -25,6 +32,9 @@ import numpy as np
 from kinematics.errors import InputError
 
 N_LEGS = 6
+# The statics' moment columns are per unit weight one metre off the platform origin, so that the four
+# coefficients of a leg all come out in mm (docs/conditions.md, "Physics terms").
+STATICS_ARM_MM = 1000.0
 KINEMATIC_COLUMNS: tuple[tuple[str, str], ...] = (
     ("dp{}x", "mm"),
     ("dp{}y", "mm"),
@@ -36,7 +46,9 @@ KINEMATIC_COLUMNS: tuple[tuple[str, str], ...] = (
 )
 SCALE_COLUMNS: tuple[tuple[str, str], ...] = (("ds{}", "1"),)
 GRAVITY_COLUMNS: tuple[tuple[str, str], ...] = (("ga{}", "mm"), ("gb{}", "mm"))
+STATICS_COLUMNS: tuple[tuple[str, str], ...] = (("sw{}", "mm"), ("sx{}", "mm"), ("sy{}", "mm"), ("sz{}", "mm"))
 THERMAL_COLUMNS: tuple[tuple[str, str], ...] = (("ta{}", "1/K"),)
+PLATE_COLUMNS: tuple[tuple[str, str], ...] = (("tb{}", "1/K"), ("tp{}", "1/K"))
 # Parameter groups, for priors and reports: column index within a leg block -> group name.
 GROUP_OF_COLUMN = {
     "dp": "platform_joints_mm",
@@ -45,8 +57,22 @@ GROUP_OF_COLUMN = {
     "ds": "length_scales",
     "ga": "gravity_mm",
     "gb": "gravity_mm",
+    "sw": "gravity_statics_mm",
+    "sx": "gravity_statics_mm",
+    "sy": "gravity_statics_mm",
+    "sz": "gravity_statics_mm",
     "ta": "thermal_per_k",
+    "tb": "thermal_plates_per_k",
+    "tp": "thermal_plates_per_k",
 }
+TERM_PREFIXES = {
+    "gravity": ("ga", "gb"),
+    "gravity-statics": ("sw", "sx", "sy", "sz"),
+    "thermal": ("ta",),
+    "thermal-plates": ("tb", "tp"),
+}
+# Columns every leg carries with one shared value (held equal across the legs by constraint rows)
+SHARED_PREFIXES = ("tb", "tp")
 
 
 @dataclass(frozen=True)
@@ -57,21 +83,44 @@ class ParameterLayout:
         scale_factors: the leg carries a length-scale error ``ds{i}`` (48-parameter model).
         gravity: the leg carries the gravity term's ``ga{i}``, ``gb{i}`` (mm).
         thermal: the leg carries the thermal term's ``ta{i}`` (1/K).
+        statics: the leg carries the ``gravity-statics`` term's ``sw{i} .. sz{i}`` (mm); implies ``gravity``.
+        plates: the leg carries the ``thermal-plates`` term's ``tb{i}``, ``tp{i}`` (1/K); implies ``thermal``.
     """
 
     scale_factors: bool = False
     gravity: bool = False
     thermal: bool = False
+    statics: bool = False
+    plates: bool = False
+
+    def __post_init__(self) -> None:
+        if self.statics and not self.gravity:
+            raise ValueError("statics: the gravity-statics term comes with the gravity term")
+        if self.plates and not self.thermal:
+            raise ValueError("plates: the thermal-plates term comes with the thermal term")
 
     @classmethod
     def for_terms(cls, scale_factors: bool, terms: tuple[str, ...] | list[str]) -> ParameterLayout:
-        """The layout of a model with ``terms`` (a subset of ``("gravity", "thermal")``)."""
-        return cls(scale_factors, "gravity" in terms, "thermal" in terms)
+        """The layout of a model with ``terms`` (a subset of :data:`kinematics.conditions.TERMS`;
+        ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``)."""
+        statics, plates = "gravity-statics" in terms, "thermal-plates" in terms
+        return cls(scale_factors, "gravity" in terms or statics, "thermal" in terms or plates, statics, plates)
 
     @property
     def terms(self) -> tuple[str, ...]:
         """The condition terms this layout carries."""
-        return tuple(t for t, on in (("gravity", self.gravity), ("thermal", self.thermal)) if on)
+        on = (
+            ("gravity", self.gravity),
+            ("gravity-statics", self.statics),
+            ("thermal", self.thermal),
+            ("thermal-plates", self.plates),
+        )
+        return tuple(t for t, present in on if present)
+
+    @property
+    def pose_dependent(self) -> bool:
+        """Whether a term's features depend on the pose (``gravity-statics``, ``thermal-plates``)."""
+        return self.statics or self.plates
 
     @property
     def static(self) -> ParameterLayout:
@@ -85,7 +134,9 @@ class ParameterLayout:
             KINEMATIC_COLUMNS
             + (SCALE_COLUMNS if self.scale_factors else ())
             + (GRAVITY_COLUMNS if self.gravity else ())
+            + (STATICS_COLUMNS if self.statics else ())
             + (THERMAL_COLUMNS if self.thermal else ())
+            + (PLATE_COLUMNS if self.plates else ())
         )
 
     @property
@@ -146,10 +197,39 @@ class ParameterLayout:
         return np.asarray(theta, dtype=float)[self.static_indices()]
 
     def term_indices(self, term: str) -> np.ndarray:
-        """Indices in a full vector of one condition term's parameters (``"gravity"``: 12, ``"thermal"``: 6)."""
-        prefixes = ("ga", "gb") if term == "gravity" else ("ta",)
-        cols = [self.column(p) for p in prefixes]
+        """Indices in a full vector of one condition term's parameters (``"gravity"``: 12, ``"gravity-statics"``:
+        24, ``"thermal"``: 6)."""
+        cols = [self.column(p) for p in TERM_PREFIXES[term]]
         return np.array([self.per_leg * i + c for i in range(N_LEGS) for c in cols])
+
+    def term_dof(self, term: str) -> int:
+        """Free parameters of one term: its columns times the legs, once for a shared column."""
+        return sum(1 if p in SHARED_PREFIXES else N_LEGS for p in TERM_PREFIXES[term])
+
+    def shared_constraints(self) -> np.ndarray | None:
+        """(r, n_params) rows ``x_{i+1} - x_i`` of every shared column (zero when the legs agree), or None."""
+        shared = [self.column(p) for p in SHARED_PREFIXES if any(c.startswith(p) for c, _ in self.columns)]
+        if not shared:
+            return None
+        C = np.zeros((len(shared) * (N_LEGS - 1), self.n_params))
+        for r, (c, i) in enumerate((c, i) for c in shared for i in range(N_LEGS - 1)):
+            C[r, self.per_leg * i + c] = -1.0
+            C[r, self.per_leg * (i + 1) + c] = 1.0
+        return C
+
+    def payload_constraints(self, payload) -> np.ndarray | None:
+        """(18, n_params) rows ``s_j,i - (c_j / 1 m) s_w,i`` (j = x, y, z) of a declared payload's centre of mass
+        c (platform frame, :class:`kinematics.payload.Payload`): with them each leg's four statics coefficients
+        are one, ``-c_i m g [1, c / 1 m]``; None without the statics columns or a payload."""
+        if not self.statics or payload is None:
+            return None
+        C = np.zeros((3 * N_LEGS, self.n_params))
+        w = self.column("sw")
+        for i in range(N_LEGS):
+            for j in range(3):
+                C[3 * i + j, self.per_leg * i + w + 1 + j] = 1.0
+                C[3 * i + j, self.per_leg * i + w] = -payload.center_of_mass_mm[j] / STATICS_ARM_MM
+        return C
 
     @classmethod
     def from_names(cls, names: list[str] | tuple[str, ...], field_name: str = "parameters") -> ParameterLayout:
@@ -173,4 +253,13 @@ class ParameterLayout:
 
 
 def _all_layouts() -> tuple[ParameterLayout, ...]:
-    return tuple(ParameterLayout(s, g, t) for g in (False, True) for t in (False, True) for s in (False, True))
+    flags = (False, True)
+    return tuple(
+        ParameterLayout(s, g or st, t or pl, st, pl)
+        for g in flags
+        for st in flags
+        for t in flags
+        for pl in flags
+        for s in flags
+        if not (st and not g) and not (pl and not t)
+    )

@@ -15,7 +15,8 @@ lacks, computed from its physics and independently of the estimator's code:
   from session to session (``size`` K from one side to the other, in a random
   direction per session): leg i expands by ``alpha_i dT_i |L_i|``;
 * ``plates``: the base and platform rings expand with ``beta = size`` (1/K)
-  about the true reference temperature, the legs with their own ``alpha_i``;
+  about the true reference temperature (the joints scaled about their frames' origins, exactly, so the
+  legs a pose needs change by ``|L'| - |L|``), the legs with their own ``alpha_i``;
 * ``drift``: the tracker drifts linearly during each session, by ``size`` mm (and
   ``size`` mdeg per mm in orientation) from the first sample to the last, in a
   random direction per session (a measurement effect: the machine is exact);
@@ -95,9 +96,10 @@ class MismatchTruth:
             dT = 0.5 * self.size * (middle @ direction) / radius  # K, +-size/2 across the platform
             return self.terms.thermal * dT * np.linalg.norm(_legs(g, poses), axis=-1)
         if self.kind == "plates":
+            # the joints move apart: the pose needs a leg longer by |L'| - |L|, as if the leg had shrunk by that
             dT = conditions[:, 1:2, None] - self.terms.reference[1]
             scaled = _legs(g, poses, 1.0 + self.size * dT)
-            return np.linalg.norm(scaled, axis=-1) - np.linalg.norm(_legs(g, poses), axis=-1)
+            return np.linalg.norm(_legs(g, poses), axis=-1) - np.linalg.norm(scaled, axis=-1)
         return np.zeros((poses.shape[0], 6))
 
     def measured(self, poses: np.ndarray, session: int) -> np.ndarray:

@@ -23,6 +23,7 @@ import numpy as np
 
 from kinematics.geometry import Geometry
 from kinematics.inverse import leg_vectors
+from kinematics.parameters import STATICS_ARM_MM
 from kinematics.rotations import rpy_to_matrix
 
 STANDARD_GRAVITY = 9.80665  # m/s^2
@@ -98,4 +99,29 @@ def load_basis(geometry: Geometry, poses: np.ndarray, elevation_deg: np.ndarray)
         full = payload_wrench(q, elevation_deg, 1.0 / STANDARD_GRAVITY, offset)
         full[:, :3] = 0.0  # the moment part only
         out[:, :, 1 + j] = leg_forces(geometry, q, full)
+    return out
+
+
+N_STATICS = 4  # coefficients per leg: weight and its first moment (3)
+
+
+def statics_features(geometry: Geometry, poses: np.ndarray, elevation_deg: np.ndarray) -> np.ndarray:
+    """(N, 6, 4) the pose-dependent part of the leg forces per unit payload (the ``gravity-statics`` term).
+
+    ``load_basis(q, el) - load_basis(home, el)`` with the moment columns per unit weight at
+    :data:`STATICS_ARM_MM`: dimensionless (N per N of weight). At the home pose it is zero at every
+    elevation, so the per-leg gravity curve holds the sag at home and this term only how it changes with
+    the pose. Leg i's length change is ``features[n, i] @ s_i`` with ``s_i = -c_i m g [1, c / 1 m]`` (mm).
+
+    Args:
+        geometry: the machine (joints in mm); the nominal in calibration.
+        poses: (N, 6) poses (mm, rad) at which the forces are taken.
+        elevation_deg: (N,) elevations, deg.
+    """
+    q = np.atleast_2d(np.asarray(poses, dtype=float))
+    el = np.broadcast_to(np.asarray(elevation_deg, dtype=float), (q.shape[0],))
+    at_pose = load_basis(geometry, q, el)
+    at_home = load_basis(geometry, np.tile(geometry.home_pose, (q.shape[0], 1)), el)
+    out = at_pose - at_home
+    out[:, :, 1:] *= STATICS_ARM_MM
     return out

@@ -161,3 +161,32 @@ def test_multi_session_requests_are_checked_before_queueing(tmp_path, campaign):
             json={"name": "k", "geometry": "paper", "condition_defaults": {"thermal_expansion_per_k": 0.1}},
         )
         assert bad.status_code == 422
+
+
+def test_a_payload_and_materials_declared_on_the_actuator_reach_the_physics_terms(server):
+    """The geometry's payload ties the statics to one compliance per leg; the actuator's materials set the priors."""
+    from app.client import Subcal
+    from kinematics.simulate_mismatch import draw_truth, simulate_mismatch_campaign
+
+    p = PRESETS["paper"]
+    six = (*PROTOCOL, (30.0, 18.0), (60.0, 8.0))
+    c = simulate_mismatch_campaign(
+        p.geometry, p.workspace, noise_for_level("mid"), draw_truth(p.geometry, "statics", 1), six
+    )
+    geometry = {**p.geometry.to_dict(), "payload": {"mass_kg": 1 / 9.80665, "center_of_mass_mm": [0, 0, 300]}}
+    defaults = {"materials": {"legs": "steel", "base": "steel", "platform": "steel"}}
+    with Subcal(server.url, TOKEN) as api:
+        actuator = api.create_actuator("statics rig", geometry, condition_defaults=defaults)["id"]
+        ids = []
+        for s in c.sessions:
+            doc = s.to_dict()
+            doc["geometry"] = geometry
+            ids.append(api.upload_session(actuator, doc)["id"])
+        job = api.calibrate_sessions(actuator, ids, {"terms": ["gravity-statics", "thermal-plates"]}, timeout=180)
+        assert job["status"] == "succeeded", job.get("error")
+        result = job["result"]
+        assert result["options"]["materials"] == defaults["materials"]
+        tests = {t["term"]: t for t in result["conditions"]["tests"]}
+        assert tests["gravity-statics"]["n_parameters"] == 6 and tests["gravity-statics"]["supported"]
+        assert tests["thermal-plates"]["n_parameters"] == 2
+        assert "gravity_statics_mm" in result["conditions"]["estimates"]

@@ -54,12 +54,16 @@ def test_the_conditions_page_runs_as_written(tmp_path):
     assert (tmp_path / "compensation.json").stat().st_size > 0
 
 
-def test_the_conditions_design_block_runs_as_written(tmp_path):
-    (block,) = _blocks(ROOT / "docs" / "conditions.md", "bash")
-    p = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+def test_the_conditions_design_blocks_run_as_written(tmp_path):
+    plan, statics = _blocks(ROOT / "docs" / "conditions.md", "bash")
+    p = subprocess.run(["bash", "-c", plan], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-2000:]
     assert p.stdout.count("elevation_deg") == 6  # four per-leg functions + 2 conditions
     assert "and 6 conditions (+1 held out)" in p.stderr
+    p = subprocess.run(["bash", "-c", statics], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "'gravity-statics'" in p.stdout and "latin_hypercube" in p.stdout
+    assert "for the full model: gravity 1-sigma" in p.stderr
 
 
 def test_the_walkthrough_stops_at_once_and_says_why_without_a_token(tmp_path):

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import gtsam
 import numpy as np
 import pytest
 
 from factors.base_frame import BaseFrameProblem
-from factors.leg_factor import LEG_KEYS, BatchEvaluator, build_graph
 from factors.options import CalibrationOptions
 from factors.problem import State, prior_mean_for, prior_sigmas_for
 from factors.result import CalibrationResult
@@ -30,7 +28,7 @@ from kinematics.session import Session
 from kinematics.simulate import latin_hypercube_poses, noise_for_level
 from kinematics.simulate_conditions import simulate_conditions_campaign
 from kinematics.transforms import invert, matrix_pose, pose_matrix
-from tests.factors.test_leg_factor import DERIVATIVES
+from tests.factors.test_leg_factor import assert_factor_matches_numerical_derivative
 
 PROTOCOL = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
 BOTH = CalibrationOptions(terms=["gravity", "thermal"])
@@ -87,25 +85,9 @@ def test_gtsam_factor_with_ten_dimensional_leg_variables_matches_numerical_deriv
         prior_mean=prior_mean_for(layout, BOTH),
         reference=session.conditions.mean(axis=0),
     )
-    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
-    graph = build_graph(evaluator)
     theta = problem.prior_mean + rng.uniform(-0.5, 0.5, problem.n_params) * (np.array(layout.units) != "1/K")
-    values = evaluator.values(State(theta))
-    factor = graph.at(7)  # a sample of the second session
-
-    def error(*phis):
-        v = gtsam.Values()
-        for key, phi in zip(LEG_KEYS, phis, strict=True):
-            v.insert(key, phi)
-        return factor.unwhitenedError(v)
-
-    A, _ = factor.linearize(values).jacobian()
-    phi = [values.atVector(key) for key in LEG_KEYS]
-    k = layout.per_leg
-    assert k == 10
-    for i in range(6):
-        numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
-        np.testing.assert_allclose(A[:, k * i : k * (i + 1)], numeric, atol=1e-5, rtol=1e-7)
+    assert layout.per_leg == 10
+    assert_factor_matches_numerical_derivative(problem, theta, 7)  # a sample of the second session
 
 
 def test_tracker_frame_multi_session_pose_jacobian_matches_central_differences(rng):

@@ -56,6 +56,26 @@ DERIVATIVES = (
 )
 
 
+def assert_factor_matches_numerical_derivative(problem, theta, sample, delta=1e-6, atol=1e-5, rtol=1e-7):
+    """The GTSAM factor of ``sample`` against GTSAM's central differences in the preconditioned variables."""
+    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
+    factor = build_graph(evaluator).at(sample)
+    values = evaluator.values(State(theta))
+
+    def error(*phis):
+        v = gtsam.Values()
+        for key, phi in zip(LEG_KEYS, phis, strict=True):
+            v.insert(key, phi)
+        return factor.unwhitenedError(v)
+
+    A, _ = factor.linearize(values).jacobian()
+    phi = [values.atVector(key) for key in LEG_KEYS]
+    k = problem.layout.per_leg
+    for i in range(6):
+        numeric = DERIVATIVES[i](error, *phi, delta=delta)
+        np.testing.assert_allclose(A[:, k * i : k * (i + 1)], numeric, atol=atol, rtol=rtol)
+
+
 def _graph(paper, leg_sigma=0.0):
     c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=8, seed=3)
     session = c.session

@@ -12,6 +12,7 @@ import pytest
 from factors.options import CalibrationOptions
 from factors.result import CalibrationResult
 from factors.solver import calibrate
+from factors.term_selection import CANDIDATES
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level
@@ -34,7 +35,7 @@ def test_a_machine_with_both_terms_gets_both_and_the_table_says_why():
     r = calibrate(sessions(0), AUTO)
     selection = r.term_selection
     assert selection["chosen"] == ["gravity", "thermal"] == list(r.layout.terms)
-    assert [row["terms"] for row in selection["candidates"]] == [[], ["gravity"], ["thermal"], ["gravity", "thermal"]]
+    assert [tuple(row["terms"]) for row in selection["candidates"]] == list(CANDIDATES)
     scores = {tuple(row["terms"]): row["score"] for row in selection["candidates"]}
     assert scores[("gravity", "thermal")] == min(scores.values())
     assert "predicts held-out sessions best" in selection["why"]
@@ -60,7 +61,9 @@ def test_without_conditions_only_the_static_model_is_a_candidate():
     plain = [replace(s, conditions=None) for s in sessions(2)]
     r = calibrate(plain, AUTO)
     rows = r.term_selection["candidates"]
-    assert r.term_selection["chosen"] == [] and [row["identifiable"] for row in rows] == [True, False, False, False]
+    assert r.term_selection["chosen"] == [] and [row["identifiable"] for row in rows] == [
+        not terms for terms in CANDIDATES
+    ]
     assert "need conditions" in rows[1]["reason"]
 
 

@@ -126,12 +126,16 @@ async def design(actuator: ActuatorDep, body: DesignCreate, interactive: Interac
         "time_budget_s": 10.0,
     }
     noise = body.noise.model_dump() if body.noise else None
-    doc = await interactive.run(design_document, actuator.geometry, noise, options, timeout_s=60)
+    plan = None
     if body.conditions is not None:
         from kinematics.condition_plan import condition_plan
 
         c = body.conditions
-        doc["conditions"] = condition_plan(c.terms, c.elevation_range_deg, c.temperature_range_c, body.samples)
+        plan = condition_plan(c.terms, c.elevation_range_deg, c.temperature_range_c, body.samples)
+        options["plan"] = plan
+    doc = await interactive.run(design_document, actuator.geometry, noise, options, timeout_s=60)
+    if plan is not None:
+        doc["conditions"] = plan
     return doc
 
 
