@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
-from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS
+from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS, with_base_terms
 from kinematics.errors import InputError, unknown_fields
 from kinematics.materials import MATERIAL_NAMES, material_prior
 
@@ -211,11 +211,7 @@ class CalibrationOptions(StrictModel):
             return terms
         if len(set(terms)) != len(terms):
             raise ValueError("each term at most once")
-        if "gravity-statics" in terms:  # the statics term is the pose dependence of the per-leg curve
-            terms = [*terms, "gravity"]
-        if "thermal-plates" in terms:  # the rings expand alongside the legs
-            terms = [*terms, "thermal"]
-        return [t for t in TERMS if t in terms]
+        return with_base_terms(terms)
 
     def expansion_prior(self, part: str) -> tuple[float, float]:
         """(mean, 1-sigma) 1/K of the expansion prior of ``part`` (``legs``, ``base`` or ``platform``): the

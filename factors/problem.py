@@ -33,6 +33,7 @@ from kinematics.session import Noise, Session
 # priors whose means are physics (the materials' expansion), not tolerances
 PHYSICS_PRIOR_GROUPS = ("thermal_per_k", "thermal_plates_per_k")
 SHARED_UNIT = 1e-6  # 1/K: the shared expansion coefficients' ties are written per ppm/K
+PAYLOAD_TIE_UNIT = 1e-3  # mm: the payload's ties are written per micrometre
 
 
 @dataclass(frozen=True)
@@ -333,9 +334,6 @@ class CalibrationProblem:
             w = np.maximum(w, max(w[-1], 1.0) * 1e-12)
             T[i] = (V / np.sqrt(w)) @ V.T
         return T
-
-
-PAYLOAD_TIE_UNIT = 1e-3  # mm: the payload's ties are written per micrometre
 
 
 def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:

@@ -113,8 +113,7 @@ class CalibrationResult:
             thermal = blocks[:, self.layout.column("ta")]
         if self.layout.plates:  # shared by the legs: leg 1's block holds it
             plates = blocks[0, [self.layout.column("tb"), self.layout.column("tp")]]
-        terms = ConditionTerms(self.conditions.reference, gravity, thermal, self.conditions.data_range, statics)
-        return replace(terms, plates=plates)
+        return ConditionTerms(self.conditions.reference, gravity, thermal, self.conditions.data_range, statics, plates)
 
     @property
     def static_covariance(self) -> np.ndarray:

@@ -18,7 +18,13 @@ from itertools import permutations
 
 import numpy as np
 
-from kinematics.conditions import ELEVATION_RANGE_DEG, TEMPERATURE_RANGE_C, TERMS, conditions_to_dict
+from kinematics.conditions import (
+    ELEVATION_RANGE_DEG,
+    TEMPERATURE_RANGE_C,
+    TERMS,
+    conditions_to_dict,
+    with_base_terms,
+)
 from kinematics.errors import InputError
 
 DEFAULT_ELEVATION_RANGE_DEG = (20.0, 88.0)
@@ -92,8 +98,7 @@ def condition_plan(
     unknown = [t for t in terms if t not in TERMS]
     if unknown or not terms:
         raise InputError("terms", f"expected one or more of {', '.join(TERMS)}, got {list(terms)}")
-    implied = {"gravity-statics": "gravity", "thermal-plates": "thermal"}  # each comes with its base term
-    terms = [t for t in TERMS if t in terms or any(implied.get(u) == t for u in terms)]
+    terms = with_base_terms(terms)
     el_low, el_high = _range(elevation_range_deg, "elevation_range_deg", ELEVATION_RANGE_DEG, "deg")
     t_low, t_high = _range(temperature_range_c, "temperature_range_c", TEMPERATURE_RANGE_C, "C")
     f = per_leg_functions(terms)

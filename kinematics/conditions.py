@@ -36,6 +36,17 @@ from kinematics.rotations import rpy_to_matrix
 from kinematics.statics import N_STATICS, statics_features
 
 TERMS = ("gravity", "gravity-statics", "thermal", "thermal-plates")
+# the pose-dependent terms refine a base term and come with it: the statics are the pose dependence of the
+# per-leg curve, the rings expand alongside the legs
+BASE_TERM = {"gravity-statics": "gravity", "thermal-plates": "thermal"}
+
+
+def with_base_terms(terms) -> list[str]:
+    """``terms`` (names of :data:`TERMS`) with the base term of each refinement (:data:`BASE_TERM`), in TERMS order."""
+    wanted = set(terms) | {BASE_TERM[t] for t in terms if t in BASE_TERM}
+    return [t for t in TERMS if t in wanted]
+
+
 CONDITION_FIELDS = ("elevation_deg", "temperature_c")
 # Physical ranges, not tuned to any actuator: an elevation axis turns through at most
 # -90..180 deg, and no observatory runs below -100 C or above 100 C (288 would be Kelvin).
