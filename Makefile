@@ -9,7 +9,7 @@ TOOLS_STAMP := $(TOOLS)/.installed
 
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: serve test lint format bench clean
+.PHONY: serve test lint format bench clean docker-check
 
 # serving needs the product only; testing adds the test tools
 $(SERVE_STAMP): pyproject.toml
@@ -46,6 +46,10 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/subcal bench kinematics --markdown BENCHMARKS.md
+
+# builds docker/Dockerfile and runs it on a private dockerd (docker/check.sh; needs root, no registry)
+docker-check:
+	bash docker/check.sh
 
 clean:
 	rm -rf $(VENV) $(TOOLS) build *.egg-info

@@ -15,7 +15,7 @@ from app.api.routes import health, ui
 from app.core.config import Settings, get_settings
 from app.core.logging import configure_logging
 from app.core.metrics import Metrics
-from app.core.middleware import AuthMiddleware, BodyLimitMiddleware, ObserveMiddleware
+from app.core.middleware import AuthMiddleware, BodyLimitMiddleware, HeadMiddleware, ObserveMiddleware
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
@@ -53,8 +53,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(api_router)
     app.include_router(ui.router)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s)
     app.add_middleware(AuthMiddleware, token_of=_served_token)  # before any body is read
+    app.add_middleware(HeadMiddleware)  # HEAD runs the GET route (auth included), without the body
     app.add_middleware(ObserveMiddleware, metrics=app.state.metrics)  # outermost: sees every answer
     if settings.cors_origins:
         app.add_middleware(
@@ -102,7 +103,7 @@ def _lifespan(settings: Settings):
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         secure_data_dir(settings)
-        engine = make_engine(settings.resolved_database_url)
+        engine = make_engine(settings.resolved_database_url, settings.db_lock_timeout_s)
         upgrade_schema(engine)
         app.state.engine = engine
         app.state.sessionmaker = make_sessionmaker(engine)

@@ -28,6 +28,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.verdicts import main
         elif args.which == "hardening":
             from benchmarks.hardening import main
+        elif args.which == "production":
+            from benchmarks.production import main
         elif args.which == "adequacy":
             from benchmarks.adequacy import main
         elif args.which == "campaign":

@@ -18,6 +18,7 @@ WHICH = (
     "conditions",
     "verdicts",
     "hardening",
+    "production",
     "adequacy",
     "campaign",
 )
@@ -33,7 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--scheduler", help="Dask distributed scheduler address (bench paper)")
     p.add_argument("--quick", action="store_true", help="one cell, for tests")
-    p.add_argument("--server-tree", help="bench hardening: run the server from this checkout (before/after)")
+    p.add_argument(
+        "--server-tree", help="bench hardening, production: run the server from this checkout (before/after)"
+    )
     return p
 
 

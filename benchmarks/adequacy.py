@@ -29,7 +29,7 @@ import numpy as np
 
 from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level
 from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign

@@ -1,13 +1,13 @@
 """``subcal bench campaign``: live campaigns against fixed designs (BENCHMARKS.md, "campaign").
 
 Per cell (preset x true-noise factor x target): seeded trials of a campaign closed with
-the simulator (:func:`factors.live_simulation.run_simulated_campaign`: mid noise declared,
+the simulator (:func:`factors.live.simulation.run_simulated_campaign`: mid noise declared,
 the true noise 0.5, 1 or 2 times it, 5 % of the poses spoiled by a 5-sigma reading, batch 4),
 finished by the batch calibration of its samples. Reported: poses used, the realised mean
 command error over 500 held-out workspace poses on the true machine / the target (and the
 share of trials within 1.25x), impulses asked again in the answer to their measurement
 (and good poses asked again). The oracle: the fewest poses N (on a grid) at which a fixed
-design of the same criterion (:func:`factors.next_pose.choose_poses` from the priors), and
+design of the same criterion (:func:`factors.live.next_pose.choose_poses` from the priors), and
 a Latin-hypercube design inside the stroke, measured on the same machines with the same
 noise, reach on average the campaigns' mean realised error. Timings, side by side at 100
 poses: the update (estimate, covariance, prediction) and the choice among 2,000
@@ -24,10 +24,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from benchmarks.common import emit, machine
-from factors.live_campaign import CampaignPlan
-from factors.live_estimate import live_estimate
-from factors.live_simulation import commanded, run_simulated_campaign, spoil
-from factors.next_pose import (
+from factors.live.campaign import CampaignPlan
+from factors.live.estimate import live_estimate
+from factors.live.next_pose import (
     ModelView,
     campaign_candidates,
     choose_poses,
@@ -36,9 +35,10 @@ from factors.next_pose import (
     predicted_accuracy,
     workspace_space,
 )
+from factors.live.simulation import commanded, run_simulated_campaign, spoil
 from factors.options import CalibrationOptions
-from factors.problem import prior_sigmas_for
-from factors.solver import build_problem, calibrate
+from factors.problem.core import prior_sigmas_for
+from factors.solve.pipeline import build_problem, calibrate
 from kinematics.geometry import N_PARAMS, PRESETS, workspace_for
 from kinematics.inverse import leg_lengths
 from kinematics.metrics import commanded_pose_errors
@@ -189,7 +189,7 @@ def markdown(r: dict) -> str:
     lines = [
         "## Live campaigns: measure until the target is reached (`subcal bench campaign`)",
         "",
-        "Each trial closes the loop with the simulator (factors/live_simulation.py): the nominal commands each "
+        "Each trial closes the loop with the simulator (factors/live/simulation.py): the nominal commands each "
         "suggested pose, the true machine (parameters U(-1, 1) mm) reaches it, the tracker reads it with the true "
         "noise; the campaign stops by its own verdict and its samples are calibrated by the batch pipeline. "
         "Realised: the mean command position error over 500 held-out workspace poses on the true machine. Oracle: "

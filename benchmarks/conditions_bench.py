@@ -35,8 +35,8 @@ from scipy.optimize import least_squares
 import benchmarks.conditions_physics as physics
 from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
-from factors.problem import State
-from factors.solver import build_problem, calibrate
+from factors.problem.core import State
+from factors.solve.pipeline import build_problem, calibrate
 from kinematics.campaign import combine_sessions
 from kinematics.conditions import ConditionTerms
 from kinematics.geometry import PRESETS
@@ -60,7 +60,7 @@ def scipy_fit(sessions, terms: tuple[str, ...]):
         return problem.whitened(State(x)).reshape(-1)
 
     def jac(x):
-        from factors.normal_equations import dense_jacobian
+        from factors.problem.normal_equations import dense_jacobian
 
         ev = problem.evaluate(State(x))
         return dense_jacobian(problem.W, ev.G, None).reshape(-1, x.size)

@@ -13,7 +13,7 @@ import argparse
 import numpy as np
 
 from benchmarks.common import emit, machine
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.design import design_poses, evaluate, information_blocks, validation_weight
 from kinematics.geometry import PRESETS
 from kinematics.metrics import commanded_pose_errors

@@ -5,7 +5,7 @@ previous release, so that before and after are measured by the same probe) and m
 
 1. memory: the server's resident memory while eight clients without a token each POST 60 MiB to
    ``/v1/actuators`` at once (peak and after, growth over the idle server);
-2. the interactive pool: ten parallel heavy designs (200 samples, 3,000 candidates, validation criterion):
+2. the interactive pool: ten parallel heavy designs (100 samples, 2,000 candidates, validation criterion):
    the status codes; then the pool's process SIGKILLed (as the OOM killer would) and the status of the
    next design;
 3. lists with large sessions stored (three of 20,000 samples, two of them calibrated, and one of 100,000):
@@ -28,9 +28,9 @@ from pathlib import Path
 import httpx
 
 from benchmarks.common import emit, machine
+from benchmarks.local_server import TOKEN, Server, _children, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
-from tests.local_server import TOKEN, Server, _children, wait_for_job
 
 BIG_BODY = 60 * 1024 * 1024
 
@@ -88,7 +88,7 @@ def pool(server: Server, c: httpx.Client, actuator: int) -> dict:
     """Statuses of ten parallel heavy designs, then of a design after the pool's process was SIGKILLed."""
     before = set(_children(server.process.pid))
     c.post(f"/v1/actuators/{actuator}/designs", json={"samples": 10})  # starts the interactive pool
-    heavy = {"samples": 200, "candidates": 3000, "criterion": "validation"}
+    heavy = {"samples": 100, "candidates": 2000, "criterion": "validation"}  # the largest design admitted
     statuses: list[int] = []
 
     def design() -> None:

@@ -17,7 +17,7 @@ CHILD = """
 import json, resource, sys, time
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 n = int(sys.argv[1])
 p = PRESETS["paper"]
 c = simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=n, seed=1)

@@ -22,7 +22,7 @@ import numpy as np
 from benchmarks.baselines import paper_lm, scipy_huber
 from benchmarks.common import Progress, machine, update_markdown_section
 from factors.options import CalibrationOptions, PriorSigmas
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.bound import bayesian_covariance, expected_validation_errors, fisher_information
 from kinematics.geometry import PRESETS, Workspace
 from kinematics.metrics import commanded_pose_errors

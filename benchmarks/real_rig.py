@@ -23,9 +23,9 @@ import numpy as np
 
 from benchmarks.common import emit, machine
 from factors.options import CalibrationOptions, PriorSigmas
-from factors.problem import State
-from factors.solver import calibrate
-from factors.tracker_frame import TrackerFrameProblem
+from factors.problem.core import State
+from factors.problem.tracker_frame import TrackerFrameProblem
+from factors.solve.pipeline import calibrate
 from kinematics.bound import bayesian_covariance, expected_validation_errors, pose_sensitivity
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import PRESETS
@@ -185,7 +185,7 @@ def tolerance_prior(trials: int) -> dict:
 
 def rig(trials: int) -> dict:
     """The large-stroke rig, tracker frame, counts, noise declared 2x: error against the bound; re-registration."""
-    from factors.registration import reregister
+    from factors.result.registration import reregister
 
     errors, bounds = [], []
     for seed in range(11, 11 + trials):

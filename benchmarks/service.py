@@ -17,9 +17,9 @@ from pathlib import Path
 import httpx
 
 from benchmarks.common import emit, machine
+from benchmarks.local_server import Server, wait_for_job
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
-from tests.local_server import Server, wait_for_job
 
 
 def _session_doc(seed: int) -> dict:

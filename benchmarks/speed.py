@@ -22,7 +22,7 @@ from pathlib import Path
 
 from benchmarks.baselines import scipy_huber
 from benchmarks.common import Progress, best_time, emit, machine
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 

@@ -27,9 +27,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from benchmarks.common import emit, machine
-from factors.drift import compare
+from factors.drift.compare import compare
 from factors.options import CalibrationOptions
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.inverse import leg_lengths

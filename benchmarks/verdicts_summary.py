@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from factors.options import CalibrationOptions
-from factors.solver import calibrate
+from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level
 from kinematics.simulate_conditions import simulate_conditions_campaign

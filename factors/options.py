@@ -109,7 +109,7 @@ class ReferenceConditions(StrictModel):
 
 
 class CalibrationOptions(StrictModel):
-    """Options of :func:`factors.solver.calibrate` (all optional).
+    """Options of :func:`factors.solve.pipeline.calibrate` (all optional).
 
     Attributes:
         method: ``"robust"`` (per-component Huber then Tukey, GTSAM LM on the kept
@@ -129,13 +129,13 @@ class CalibrationOptions(StrictModel):
         estimate_noise: learn the noise scale per group (position, orientation, leg length) from the
             residuals (method robust); false keeps the declared noise for users who know it.
         priors: tolerance priors per parameter group (default: the actuator's, else ``prior_sigma_mm``).
-        quality_gate: a calibration that fails the quality gate (:mod:`factors.quality`) is not usable;
+        quality_gate: a calibration that fails the quality gate (:mod:`factors.solve.quality`) is not usable;
             false reports the reasons but keeps it usable.
         max_rejected_share: the gate's limit on the share of rejected pose components.
         terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns),
             ``"gravity-statics"`` (24 more; brings ``"gravity"``), ``"thermal"`` (6) and/or ``"thermal-plates"``
             (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). ``"auto"``
-            chooses the set by cross-validation (:mod:`factors.term_selection`).
+            chooses the set by cross-validation (:mod:`factors.terms.selection`).
         reference_conditions: where the terms vanish; default the mean of the data's conditions.
         thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).

@@ -11,11 +11,11 @@ values unless said otherwise.
 
 from __future__ import annotations
 
-# --- robust weights (factors.robust) ----------------------------------------------------------------------------
+# --- robust weights (factors.solve.robust) ----------------------------------------------------------------------------
 # Huber's textbook 95 %-efficiency constant, per whitened component.
 HUBER_K = 1.345
 # Tukey's biweight only decides which components to reject (beyond c); 3.5 costs a clean component a
-# rejection probability of 4.7e-4 and catches impulses of 5 sigma (measured in factors.robust's docstring).
+# rejection probability of 4.7e-4 and catches impulses of 5 sigma (measured in factors.solve.robust's docstring).
 TUKEY_C = 3.5
 # 6-D Huber acts on the whitened norm, chi(6)-distributed on clean data (mean 2.35): a 1-D threshold would
 # down-weight most clean samples. sqrt(scipy.stats.chi2.ppf(0.95, 6)), a literal so that the CLI does not
@@ -28,7 +28,7 @@ MAX_RESELECTIONS = 5
 # Tukey, kept set and variance-component rounds while learning the noise.
 MAX_NOISE_ROUNDS = 8
 
-# --- the Gauss-Newton / IRLS kernel (factors.gauss_newton) ------------------------------------------------------
+# --- the Gauss-Newton / IRLS kernel (factors.solve.gauss_newton) ------------------------------------------------------
 # A step below this (mm, rad, dimensionless) ends a solve as converged.
 STEP_TOL = 1e-6
 # The estimate is called converged when the Gauss-Newton step still left at it is below this many posterior
@@ -37,7 +37,7 @@ OPTIMALITY_SIGMA = 1e-3
 # A step that raises the cost by more than this share of it is refused (rounding stays below it).
 COST_INCREASE_TOL = 1e-10
 
-# --- noise learned from the data (factors.noise) ----------------------------------------------------------------
+# --- noise learned from the data (factors.solve.noise) ----------------------------------------------------------------
 MAD_TO_SIGMA = 1.4826  # sigma of Gaussian data per median absolute deviation
 # A group needs this much redundancy (tr(R C_g), about the number of redundant components) to learn its sigma;
 # below it the declared sigma is used unchecked, and the result says so.
@@ -50,7 +50,7 @@ NOISE_SETTLED = 1e-3
 # noise: noise-free, degenerate or absurd input); hitting the limit is a warning.
 NOISE_RATIO_RANGE = (1e-2, 1e2)
 
-# --- the quality gate (factors.quality) -------------------------------------------------------------------------
+# --- the quality gate (factors.solve.quality) -------------------------------------------------------------------------
 # Noise estimated above this many times the declared: data worse than the model claims (a reason). Below the
 # lower value the data are better than declared: a warning, the learned noise is used.
 PLAUSIBLE_NOISE_RATIO = (0.1, 10.0)
@@ -70,7 +70,7 @@ MIN_REDUNDANT_OBSERVATIONS = 10
 COMPUTED_POSE_MM = 1e-6
 COMPUTED_SHARE = 0.5
 
-# --- input checks (factors.checks) ------------------------------------------------------------------------------
+# --- input checks (factors.solve.checks) ------------------------------------------------------------------------------
 # A measured pose may lie outside the declared workspace by noise and parameter errors; beyond this share of
 # the half range (plus a floor) it was not commanded there.
 WORKSPACE_MARGIN = 0.1
@@ -80,17 +80,17 @@ UNIT_RATIO = 0.2
 # The unit check runs when the nominal misfits by more than this many leg-noise sigmas.
 UNIT_CHECK_SIGMA = 10.0
 
-# --- identifiability (factors.identifiability) ------------------------------------------------------------------
+# --- identifiability (factors.solve.identifiability) ------------------------------------------------------------------
 RANK_TOL = 1e-8  # relative singular value below which a combination is unidentifiable
 WEAK_TOL = 1e-4  # ... below which it is identifiable but hardly (a warning)
 CORRELATION_WARNING = 0.9
 
-# --- condition terms (factors.conditions_fit) -------------------------------------------------------------------
+# --- condition terms (factors.terms.fit) -------------------------------------------------------------------
 TERM_TEST_LEVEL = 0.01  # default p-value below which a term is supported (option term_test_level)
 COLLINEAR_R2 = 0.9  # warn above this share of temperature explained by elevation
 MIN_ELEVATION_SPAN_DEG = 10.0  # below it gravity is weakly determined: warned
 
-# --- drift (factors.drift) --------------------------------------------------------------------------------------
+# --- drift (factors.drift.compare) --------------------------------------------------------------------------------
 FAMILY_ALPHA = 0.05  # single parameters (Bonferroni) and a single leg's change are tested at this level
 # The joint test of the commands: "significant" below this p-value. Not 5 %: the robust pipeline's covariance
 # (noise learned from ~130 redundant components per group) is ~5 % optimistic in variance, which made a 5 % test
@@ -99,7 +99,7 @@ DRIFT_ALPHA = 0.01
 REST_ALPHA = 0.01  # what a single leg's change leaves must be consistent with no change at this level
 RELATIVE_RANK_TOL = 1e-10  # directions of the difference's covariance kept in the test
 
-# --- accuracy and adequacy (factors.adequacy) -------------------------------------------------------------------
+# --- accuracy and adequacy (factors.accuracy.adequacy) -------------------------------------------------------------
 # The structure tests and the cross-validation are one family: significant below ADEQUACY_LEVEL divided by the
 # number of tests run (Bonferroni), so that an adequate model is called inadequate in about 1 % of calibrations
 # (measured: BENCHMARKS.md "adequacy").
@@ -113,7 +113,7 @@ WIDEN_SE = 1.0
 # Below this share of kept pose components the checks do not speak for the model (model_adequate null).
 MIN_CHECKED_SHARE = 0.5
 
-# --- live campaigns (factors.live_campaign) ---------------------------------------------------------------------
+# --- live campaigns (factors.live.campaign) ---------------------------------------------------------------------
 # A campaign judges the target (reached, or beyond max_poses) only once the kept samples carry this many redundant
 # observations: the learned noise is then known to about 1 / sqrt(2 * 30) = 13 % (a campaign whose noise is twice
 # the declared must not stop on the declared noise's promise). Measured: BENCHMARKS.md "campaign".

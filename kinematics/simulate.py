@@ -1,7 +1,7 @@
 """Simulation of the accuracy protocol of docs/formats.md (the paper's, made precise).
 
 Per trial: true parameters i.i.d. U(-1, 1) mm; calibration and validation poses,
-each an independent Latin hypercube (``scipy.stats.qmc``) in the workspace
+each an independent Latin hypercube (:func:`latin_hypercube_unit`) in the workspace
 scaled by ``scale``; legs are the exact commands that put the true machine at
 the true pose; the measured pose gets Gaussian noise plus, per component with
 probability 0.05, an impulse of 0.5 mm or 0.05 deg of random sign.
@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import qmc
 
 from kinematics.geometry import N_PARAMS, Geometry, Workspace
 from kinematics.inverse import leg_lengths
@@ -51,8 +50,23 @@ def latin_hypercube_poses(
 ) -> np.ndarray:
     """(n, 6) poses (mm, rad), a Latin hypercube in the workspace box scaled by ``scale``."""
     lower, upper = workspace.bounds(home_pose, scale)
-    unit = qmc.LatinHypercube(d=6, rng=rng).random(n)
-    return qmc.scale(unit, lower, upper)
+    return latin_hypercube_unit(n, 6, rng) * (upper - lower) + lower
+
+
+def latin_hypercube_unit(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, d) points of a Latin hypercube in the unit cube: each dimension's n strata hit once, jittered.
+
+    The numbers of ``scipy.stats.qmc.LatinHypercube(d, rng=rng).random(n)`` (scrambled, strength 1; the
+    test compares them), written out because importing ``scipy.stats`` costs ~1.5 s of every command's
+    start. Like scipy's engines it draws from a child of ``rng`` (``rng.spawn``): ``rng``'s own stream
+    is not consumed.
+    """
+    own = rng.spawn(1)[0]
+    jitter = own.uniform(size=(n, d))
+    strata = np.tile(np.arange(1, n + 1), (d, 1))
+    for row in strata:
+        own.shuffle(row)
+    return (strata.T - jitter) / n
 
 
 def workspace_poses(geometry: Geometry, n: int, seed: int = 0) -> np.ndarray:

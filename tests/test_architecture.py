@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,3 +85,43 @@ def test_modules_and_functions_stay_small():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and (rel, node.name) not in DECLARATIVE:
                 lines = node.end_lineno - node.lineno + 1
                 assert lines <= MAX_FUNCTION_LINES, f"{rel}:{node.name} has {lines} lines"
+
+
+def _product_packages() -> set[str]:
+    """Every product package (a folder with an ``__init__.py``) as ``factors/solve/``, migrations aside."""
+    found = set()
+    for top in PRODUCT:
+        for init in (ROOT / top).rglob("__init__.py"):
+            if "migrations" not in init.parts:
+                found.add(init.parent.relative_to(ROOT).as_posix() + "/")
+    return found
+
+
+def test_the_architecture_page_names_every_package_and_only_packages_that_exist():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    layout = text[text.index("## The layout") : text.index("## Where does a change go")]
+    named, stack = set(), []
+    for line in layout.splitlines():
+        match = re.match(r"^( *)([a-z_]+/)", line)
+        if not match:
+            continue
+        depth = len(match.group(1)) // 2
+        stack[depth:] = [match.group(2)]
+        named.add("".join(stack))
+    product = {n for n in named if n.split("/")[0] in PRODUCT}
+    missing = _product_packages() - product
+    assert not missing, f"packages docs/architecture.md does not draw: {sorted(missing)}"
+    for name in named:
+        assert (ROOT / name).is_dir(), f"docs/architecture.md draws {name}, which does not exist"
+    # the "where does a change go" table names real files and folders
+    table = text[text.index("## Where does a change go") : text.index("## factors/ (the estimator)")]
+    for path in re.findall(r"`((?:kinematics|factors|app|benchmarks)/[\w/.<>]*)`", table):
+        if "<" in path:
+            path = path[: path.index("<")]
+        assert (ROOT / path).exists(), f"the change table names {path}, which does not exist"
+
+
+def test_every_package_says_what_belongs_in_it():
+    for package in _product_packages():
+        init = ROOT / package / "__init__.py"
+        assert ast.get_docstring(ast.parse(init.read_text())), f"{package}__init__.py has no docstring"

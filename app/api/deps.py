@@ -13,13 +13,13 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session
 
-from app import crud
+from app.api.schemas.documents import Id
 from app.core.config import Settings
-from app.core.security import SESSION_COOKIE, session_cookie_valid, token_matches
+from app.core.security import request_session_cookie, session_cookie_valid, token_matches
+from app.db import crud
 from app.db.models import Actuator, CalibrationJob, MeasurementSession
 from app.jobs.interactive import InteractivePool
-from app.schemas import Id
-from factors.result import CalibrationResult
+from factors.result.document import CalibrationResult
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 
@@ -51,7 +51,7 @@ def require_token(request: Request, token: TokenDep) -> None:
     scheme, _, presented = header.partition(" ")
     if scheme.lower() == "bearer" and token_matches(presented.strip(), token):
         return
-    if request.method == "GET" and session_cookie_valid(request.cookies.get(SESSION_COOKIE), token):
+    if request.method == "GET" and session_cookie_valid(request_session_cookie(request), token):
         return
     if request.method == "GET" and "text/html" in request.headers.get("accept", "") and not header:
         # a browser navigating without a session: to the login page, not a JSON 401

@@ -7,7 +7,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 from pydantic.json_schema import models_json_schema
 
-from app.schemas import Problem, SessionCreate
+from app.api.schemas.documents import Problem, SessionCreate
 
 # Every /v1 operation may answer with these problem documents (RFC 9457).
 PROBLEM_RESPONSES = {

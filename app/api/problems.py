@@ -8,8 +8,10 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.db.session import storage_fault
 from app.jobs.interactive import InteractiveBusy, InteractiveTimeout
 from app.jobs.queue import QueueFull
 from kinematics.errors import InputError
@@ -26,7 +28,9 @@ TITLES = {
     413: "Payload too large",
     415: "Unsupported media type",
     503: "Service unavailable",
+    507: "Insufficient storage",
 }
+RETRY_AFTER_STORAGE_S = 5
 
 
 def problem(
@@ -103,6 +107,16 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(InteractiveTimeout)
     async def _timeout(_request: Request, exc: InteractiveTimeout):
         return problem(503, "Service unavailable", str(exc), headers={"Retry-After": "30"})
+
+    @app.exception_handler(SQLAlchemyError)
+    async def _storage(_request: Request, exc: SQLAlchemyError):
+        if (fault := storage_fault(exc)) is None:
+            log.exception("unhandled storage error")
+            return problem(500, "Internal error", "an unexpected error occurred; it has been logged")
+        status, detail = fault
+        log.warning("storage fault: %s (%s)", detail, type(exc).__name__)
+        headers = {"Retry-After": str(RETRY_AFTER_STORAGE_S)} if status == 503 else None
+        return problem(status, TITLES.get(status, "Error"), detail, headers=headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(_request: Request, exc: Exception):

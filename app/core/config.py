@@ -29,8 +29,15 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(default_factory=list, description="CORS is off unless origins are listed")
     log_level: str = "INFO"
     run_workers: bool = Field(True, description="run the job dispatcher inside the API process")
+    db_lock_timeout_s: float = Field(
+        5.0, gt=0, le=120, description="a write waits this long for another process's lock, then 503"
+    )
     header_timeout_s: float = Field(10.0, gt=0, le=300, description="a connection's request headers are due within")
+    body_timeout_s: float = Field(30.0, gt=0, le=3600, description="a request's body is due within, after its headers")
     max_connections: int = Field(1000, ge=10, le=100_000, description="concurrent connections; beyond them 503")
+    max_connections_per_client: int = Field(
+        64, ge=2, le=100_000, description="connections of one client address; a new one closes its oldest idle one"
+    )
 
     @property
     def resolved_database_url(self) -> str:

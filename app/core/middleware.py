@@ -15,11 +15,13 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import time
 import uuid
 
+from app.core.formats import json_body_unencodable
 from app.core.metrics import Metrics
 
 access_log = logging.getLogger("subcal.access")
@@ -32,6 +34,7 @@ HTML_HEADERS = [
 ]
 
 
+NOSNIFF = (b"x-content-type-options", b"nosniff")
 FORM_MAX_BYTES = 16_384  # the login form and sign-out: a token, never more
 
 
@@ -69,10 +72,12 @@ class AuthMiddleware:
 
 
 class BodyLimitMiddleware:
-    """Reject bodies above ``max_bytes`` with a 413 problem document, by header or while streaming."""
+    """Reject bodies above ``max_bytes`` with a 413 problem document, by header or while streaming, and
+    bodies not received within ``body_timeout_s`` of the headers with a 408 (a client trickling one byte at
+    a time must not hold a connection and a request slot for ever)."""
 
-    def __init__(self, app, max_bytes: int):
-        self.app, self.max_bytes = app, max_bytes
+    def __init__(self, app, max_bytes: int, body_timeout_s: float = 30.0):
+        self.app, self.max_bytes, self.body_timeout_s = app, max_bytes, body_timeout_s
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -82,8 +87,13 @@ class BodyLimitMiddleware:
         if length is not None and (not length.isdigit() or len(length) > 18 or int(length) > limit):
             return await self._reject(send, limit)
         chunks, seen, more = [], 0, True
+        deadline = time.monotonic() + self.body_timeout_s
         while more:
-            message = await receive()
+            try:
+                message = await asyncio.wait_for(receive(), max(0.0, deadline - time.monotonic()))
+            except TimeoutError:
+                detail = f"the request body did not arrive within {self.body_timeout_s:g} s"
+                return await _send_problem(send, 408, "Request timeout", detail, [(b"connection", b"close")])
             if message["type"] != "http.request":  # the client went away
                 return await self.app(scope, _replay([message]), send)
             chunk = message.get("body", b"")
@@ -97,6 +107,10 @@ class BodyLimitMiddleware:
         if body["body"].strip() and not any(name == b"content-type" for name, _ in headers):
             # a client that forgot the header: its body is read as the JSON the API speaks, not refused unnamed
             scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
+        if (field := json_body_unencodable(body["body"])) is not None:
+            # a lone surrogate stored would break every page and answer that shows it: refused at the door
+            detail = f"{field}: not valid Unicode text (a lone surrogate escape such as \\ud800); send UTF-8 text"
+            return await _send_problem(send, 422, "Invalid input", detail, [], field=field)
         await self.app(scope, _replay([body], receive), send)
 
     async def _reject(self, send, limit: int):
@@ -104,9 +118,14 @@ class BodyLimitMiddleware:
         await _send_problem(send, 413, "Payload too large", detail, [(b"connection", b"close")])
 
 
-async def _send_problem(send, status: int, title: str, detail: str, headers: list[tuple[bytes, bytes]]) -> None:
+async def _send_problem(
+    send, status: int, title: str, detail: str, headers: list[tuple[bytes, bytes]], field: str | None = None
+) -> None:
     """A complete problem+json response, sent from the middleware (the app never runs)."""
-    body = json.dumps({"type": "about:blank", "title": title, "status": status, "detail": detail}).encode()
+    problem = {"type": "about:blank", "title": title, "status": status, "detail": detail}
+    if field is not None:
+        problem["field"] = field
+    body = json.dumps(problem).encode()
     await send(
         {
             "type": "http.response.start",
@@ -135,6 +154,24 @@ def _replay(messages: list[dict], then=None):
     return receive
 
 
+class HeadMiddleware:
+    """``HEAD`` answered for every ``GET`` route: the app runs the GET, the body is dropped (RFC 9110 9.3.2)."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope.get("method") != "HEAD":
+            return await self.app(scope, receive, send)
+
+        async def send_headers_only(message):
+            if message["type"] == "http.response.body":
+                message = {**message, "body": b""}
+            await send(message)
+
+        await self.app({**scope, "method": "GET"}, receive, send_headers_only)
+
+
 class ObserveMiddleware:
     """Metrics, access log, request id and HTML security headers (module docstring)."""
 
@@ -156,6 +193,8 @@ class ObserveMiddleware:
                 content_type = dict(headers).get(b"content-type", b"")
                 if content_type.startswith(b"text/html"):
                     headers += HTML_HEADERS
+                elif not any(name == b"x-content-type-options" for name, _ in headers):
+                    headers.append(NOSNIFF)  # JSON and text answers too: never sniffed into HTML
                 message = {**message, "headers": headers}
             await send(message)
 

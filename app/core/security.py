@@ -110,6 +110,31 @@ def session_cookie_valid(value: str | None, token: str, now: float | None = None
     return verified is not None and verified[0] not in _revoked  # a dict lookup: O(1), no lock needed to read
 
 
+MAX_COOKIE_HEADER_BYTES = 65_536  # h11's cap on all headers: a longer Cookie header is not read at all
+
+
+def session_cookie(header: bytes | str | None) -> str | None:
+    """The value of the ``subcal_session`` cookie in a raw ``Cookie`` header, or None.
+
+    Linear in the header's length, reading nothing but that one cookie: ``http.cookies.SimpleCookie``
+    (and Starlette's ``request.cookies``, which unquotes every value) take quadratic time on values
+    of many ``\\"`` characters, so one client could stall the event loop for seconds. Our cookie's value
+    is ``[0-9a-f.]`` only, never quoted; anything else is simply not a valid session.
+    """
+    if not header:
+        return None
+    if isinstance(header, str):
+        header = header.encode("latin-1", "replace")
+    if len(header) > MAX_COOKIE_HEADER_BYTES:
+        return None
+    name = SESSION_COOKIE.encode() + b"="
+    for part in header.split(b";"):
+        part = part.strip()
+        if part.startswith(name):
+            return part[len(name) :].decode("latin-1")
+    return None
+
+
 def authorized(headers: dict[bytes, bytes], method: str, token: str) -> bool:
     """A request's raw ASGI headers carry the token (``Authorization: Bearer``) or, for GET, a valid session cookie."""
     scheme, _, presented = headers.get(b"authorization", b"").decode("latin-1").partition(" ")
@@ -117,12 +142,9 @@ def authorized(headers: dict[bytes, bytes], method: str, token: str) -> bool:
         return True
     if method != "GET":
         return False
-    from http.cookies import CookieError, SimpleCookie
+    return session_cookie_valid(session_cookie(headers.get(b"cookie")), token)
 
-    cookies = SimpleCookie()
-    try:
-        cookies.load(headers.get(b"cookie", b"").decode("latin-1"))
-    except CookieError:
-        return False
-    morsel = cookies.get(SESSION_COOKIE)
-    return morsel is not None and session_cookie_valid(morsel.value, token)
+
+def request_session_cookie(request) -> str | None:
+    """``session_cookie`` of a Starlette request (never ``request.cookies``: see :func:`session_cookie`)."""
+    return session_cookie(request.headers.get("cookie"))

@@ -1,4 +1,4 @@
-"""Storage models (SQLAlchemy 2). Schemas seen by clients live in :mod:`app.schemas`."""
+"""Storage models (SQLAlchemy 2). Schemas seen by clients live in :mod:`app.api.schemas.documents`."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class MeasurementSession(Base):
     raw: Mapped[str] = mapped_column(Text)
     document: Mapped[dict] = mapped_column(JSON)
     n_samples: Mapped[int] = mapped_column(Integer)
-    # frame, conditions range, instrument and name, from the document at upload (app.summary.session_summary)
+    # frame, conditions range, instrument and name, from the document at upload (app.services.summary.session_summary)
     summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
@@ -64,7 +64,7 @@ class CalibrationJob(Base):
     status: Mapped[str] = mapped_column(String(20), default="queued")
     options: Mapped[dict] = mapped_column(JSON, default=dict)
     result: Mapped[dict | None] = mapped_column(JSON, nullable=True)
-    # key figures and drift against the previous comparable calibration (app.summary), set at completion
+    # key figures and drift against the previous comparable calibration (app.services.summary), set at completion
     summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     error: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     attempts: Mapped[int] = mapped_column(Integer, default=0)

@@ -2,18 +2,68 @@
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import sessionmaker
 
-MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
+MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url``; SQLite gets WAL, a busy timeout and foreign keys."""
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
+
+
+def _text(value: str) -> str:
+    """``value`` with lone surrogates replaced by U+FFFD (pairs joined): text UTF-8 can encode."""
+    return value.encode("utf-16", "surrogatepass").decode("utf-16", "replace")
+
+
+def load_stored_json(text: str | bytes) -> Any:
+    """A stored JSON column, parsed; strings that are not valid Unicode (a lone surrogate an older version
+    stored) are repaired, so that no page or answer that shows them can fail. Uploads refuse them now."""
+    if isinstance(text, bytes | bytearray | memoryview):
+        text = bytes(text).decode("utf-8")  # psycopg hands JSON columns over as bytes
+    document = json.loads(text)
+    if not _SURROGATE_ESCAPE.search(text):
+        return document
+    stack = [document]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            for key in list(item):
+                value = item.pop(key)
+                item[_text(key)] = _text(value) if isinstance(value, str) else value
+                stack.append(item[_text(key)])
+        elif isinstance(item, list):
+            for k, value in enumerate(item):
+                if isinstance(value, str):
+                    item[k] = _text(value)
+                stack.append(value)
+    return _text(document) if isinstance(document, str) else document
+
+
+LOCK_TIMEOUT_S = 5.0  # default of SUBCAL_DB_LOCK_TIMEOUT_S
+
+
+def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
+    """An engine for ``url``; SQLite gets WAL, a busy timeout and foreign keys.
+
+    ``lock_timeout_s``: how long a statement waits for a lock another process holds (SQLite's busy
+    timeout, PostgreSQL's ``lock_timeout``) and a request waits for a pooled connection; then the
+    storage error is raised and the API answers 503 with Retry-After (:func:`storage_fault`).
+    """
     if url.startswith("sqlite"):
-        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, pool_pre_ping=True)
+        engine = create_engine(
+            url,
+            connect_args={"check_same_thread": False, "timeout": lock_timeout_s},
+            pool_pre_ping=True,
+            pool_timeout=lock_timeout_s,
+            json_deserializer=load_stored_json,
+        )
+        busy_ms = int(lock_timeout_s * 1000)
 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_connection, _record):
@@ -21,11 +71,67 @@ def make_engine(url: str) -> Engine:
             cursor.execute("PRAGMA journal_mode=WAL")
             cursor.execute("PRAGMA synchronous=NORMAL")
             cursor.execute("PRAGMA foreign_keys=ON")
-            cursor.execute("PRAGMA busy_timeout=30000")
+            cursor.execute(f"PRAGMA busy_timeout={busy_ms}")
             cursor.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+    return create_engine(
+        url,
+        pool_pre_ping=True,
+        pool_size=10,
+        max_overflow=20,
+        pool_timeout=lock_timeout_s,
+        connect_args={"options": f"-c lock_timeout={int(lock_timeout_s * 1000)}"},
+        json_deserializer=load_stored_json,
+    )
+
+
+def storage_fault(exc: BaseException) -> tuple[int, str] | None:
+    """(HTTP status, detail) for a storage fault that is the database's state, not a bug: 503 for a
+    database locked by another process or a pool with no free connection within the lock timeout, 507 for a
+    full disk; None for anything else. The request's transaction was rolled back: nothing half-written."""
+    from sqlalchemy.exc import DBAPIError
+    from sqlalchemy.exc import TimeoutError as PoolTimeout
+
+    if isinstance(exc, PoolTimeout):
+        return 503, "every database connection is busy; retry shortly"
+    if not isinstance(exc, DBAPIError):
+        return None
+    text = str(exc.orig).lower()
+    code = getattr(exc.orig, "sqlstate", None) or getattr(exc.orig, "pgcode", None)
+    if code == "53100" or "disk is full" in text or "no space left" in text:
+        return 507, "the database's disk is full; nothing was stored: free space and retry"
+    if code in ("55P03", "40P01", "40001") or "database is locked" in text or "database is busy" in text:
+        return 503, "the database is locked by another process; nothing was stored: retry shortly"
+    return None
+
+
+class DatabaseRefused(Exception):
+    """The configured database cannot hold subcal's documents (a message for the operator, no traceback)."""
+
+
+def check_database(engine: Engine) -> None:
+    """Refuse a PostgreSQL database whose encoding is not UTF-8 (SQL_ASCII stores bytes unchecked: names
+    and metadata would come back as other text, or not at all).
+
+    Raises:
+        DatabaseRefused: naming the database, its encoding and how to create a UTF-8 one.
+    """
+    if engine.dialect.name != "postgresql":
+        return
+    import psycopg
+
+    # psycopg itself, not the engine: on a SQL_ASCII database text comes back as bytes, which SQLAlchemy's
+    # first-connect checks cannot read (a TypeError, not this message)
+    args = engine.url.translate_connect_args(username="user", database="dbname")
+    with psycopg.connect(**args, **dict(engine.url.query), connect_timeout=10) as connection:
+        encoding = connection.info.parameter_status("server_encoding") or "unknown"
+    if encoding.upper() not in ("UTF8", "UTF-8"):
+        name = engine.url.database
+        raise DatabaseRefused(
+            f"database {name!r} has encoding {encoding}; subcal stores UTF-8 text: create it with "
+            f"createdb -E UTF8 -T template0 {name} (or initdb -E UTF8) and set SUBCAL_DATABASE_URL to it"
+        )
 
 
 def make_sessionmaker(engine: Engine) -> sessionmaker:

@@ -205,8 +205,8 @@ class Dispatcher:
         """The result's summary with its drift against the previous comparable calibration (computed here, once,
         before the job is marked done: no page view recomputes it)."""
         from app.db.models import CalibrationJob
-        from app.summary import summary_with_drift
-        from factors.result import CalibrationResult
+        from app.services.summary import summary_with_drift
+        from factors.result.document import CalibrationResult
 
         summary = outcome["summary"]  # computed in the solver process
         if not succeeded:  # a result the gate rejected is no drift baseline, and has none

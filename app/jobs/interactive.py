@@ -9,7 +9,10 @@ event loop.
 
 At most one piece of work per pool process is admitted at a time; when all are
 busy the request is answered 503 with ``Retry-After`` at once, so a time limit
-counts from the start of the work, never from a wait in line. A pool whose
+counts from the start of the work, never from a wait in line. Two lanes share
+the pool: ``heavy`` work (designs, reports, validations: seconds) may occupy all
+processes but ``QUICK_RESERVE``, which only ``quick`` work (a campaign's update:
+milliseconds) may use, so two designs never make a measurement wait. A pool whose
 process died (the OOM killer, a SIGKILL) is rebuilt and the work tried once
 more; a time-out stops the pool's processes (the work is abandoned) and the
 next call starts a fresh pool. Rendered reports are cached by the content of
@@ -48,8 +51,8 @@ def render_report_document(
     result: dict[str, Any], previous: dict[str, Any] | None, context: dict[str, Any] | None = None
 ) -> str:
     """HTML report of a stored Result document (and the previous one), in a pool process."""
-    from app.services import report_html
-    from factors.result import CalibrationResult
+    from app.services.use_cases import report_html
+    from factors.result.document import CalibrationResult
 
     return report_html(
         CalibrationResult.from_dict(result, "result"),
@@ -59,8 +62,8 @@ def render_report_document(
 
 
 def design_document(geometry: dict[str, Any], noise: dict[str, Any] | None, request: dict[str, Any]) -> dict:
-    """A pose-set design for a stored geometry, in a pool process (see :func:`app.services.design`)."""
-    from app.services import design
+    """A pose-set design for a stored geometry, in a pool process (see :func:`app.services.use_cases.design`)."""
+    from app.services.use_cases import design
     from kinematics.geometry import Geometry, workspace_for
     from kinematics.session import Noise
     from kinematics.simulate import noise_for_level
@@ -75,10 +78,10 @@ def validation_document(
 ) -> tuple[dict, dict, dict]:
     """(the validation block, the stored result with it, its summary) of a Result on a stored session, in a
     pool process."""
-    from app.formats import sanitize
-    from app.services import reregistered, validate
-    from app.summary import result_summary
-    from factors.result import CalibrationResult
+    from app.core.formats import sanitize
+    from app.services.summary import result_summary
+    from app.services.use_cases import reregistered, validate
+    from factors.result.document import CalibrationResult
     from kinematics.session import Session
 
     typed = CalibrationResult.from_dict(result, "result")
@@ -91,9 +94,9 @@ def validation_document(
 
 def registration_document(result: dict[str, Any], session: dict[str, Any], estimate_target: bool) -> dict:
     """The re-registration of a stored tracker-frame session (solved once) and its validation, in a pool process."""
-    from app.formats import sanitize
-    from app.services import reregister, reregistered, validate
-    from factors.result import CalibrationResult
+    from app.core.formats import sanitize
+    from app.services.use_cases import reregister, reregistered, validate
+    from factors.result.document import CalibrationResult
     from kinematics.session import Session
 
     typed = CalibrationResult.from_dict(result, "result")
@@ -107,7 +110,7 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
     """Inverse (``kind = "ik"``) or forward kinematics of many rows with a stored model, in a pool process."""
     import numpy as np
 
-    from app import services
+    from app.services import use_cases
     from kinematics.conditions import ConditionTerms
     from kinematics.geometry import Geometry
 
@@ -118,19 +121,24 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
         "terms": None if terms is None else ConditionTerms.from_dict(terms, "result.conditions.estimates"),
         "conditions": None if conditions is None else np.array(conditions, dtype=float),
     }
-    fn = services.inverse_kinematics if kind == "ik" else services.forward_kinematics
+    fn = use_cases.inverse_kinematics if kind == "ik" else use_cases.forward_kinematics
     return fn(Geometry.from_dict(model, "result.model"), np.array(rows, dtype=float), **kwargs)
 
 
-class InteractivePool:
-    """A lazily started process pool with admission, a time limit per call, self-healing and a report cache."""
+QUICK_RESERVE = 1  # pool processes heavy work leaves to quick work
+LANES = ("heavy", "quick")
 
-    def __init__(self, workers: int = 2, cache_size: int = 32):
-        self.workers = workers
+
+class InteractivePool:
+    """A lazily started process pool with admission by lane, a time limit per call, self-healing and a report
+    cache. ``workers`` processes at most: heavy work gets ``workers - QUICK_RESERVE`` of them."""
+
+    def __init__(self, workers: int = 3, cache_size: int = 32):
+        self.workers = max(workers, QUICK_RESERVE + 1)
         self.cache_size = cache_size
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
-        self._busy = 0
+        self._busy = {lane: 0 for lane in LANES}
         self._cache: OrderedDict[str, str] = OrderedDict()
 
     def _executor(self) -> ProcessPoolExecutor:
@@ -141,24 +149,27 @@ class InteractivePool:
                 )
             return self._pool
 
-    def _admit(self) -> None:
+    def _admit(self, lane: str) -> None:
         with self._lock:
-            if self._busy >= self.workers:
+            heavy_cap = self.workers - QUICK_RESERVE
+            if lane == "heavy" and self._busy["heavy"] >= heavy_cap:
+                raise InteractiveBusy(f"all {heavy_cap} worker processes for designs, reports and validations are busy")
+            if sum(self._busy.values()) >= self.workers:
                 raise InteractiveBusy(f"all {self.workers} interactive worker processes are busy; retry shortly")
-            self._busy += 1
+            self._busy[lane] += 1
 
-    def _release(self) -> None:
+    def _release(self, lane: str) -> None:
         with self._lock:
-            self._busy -= 1
+            self._busy[lane] -= 1
 
-    async def run(self, fn, *args: Any, timeout_s: float = 120.0) -> Any:
-        """``fn(*args)`` in the pool (module docstring).
+    async def run(self, fn, *args: Any, timeout_s: float = 120.0, lane: str = "heavy") -> Any:
+        """``fn(*args)`` in the pool (module docstring); ``lane`` "quick" for work of milliseconds.
 
         Raises:
             InteractiveBusy: every process busy, or the pool broke again after a rebuild (503).
             InteractiveTimeout: the work ran longer than ``timeout_s`` (503; the pool is restarted).
         """
-        self._admit()
+        self._admit(lane)
         try:
             for attempt in range(2):
                 try:
@@ -172,7 +183,7 @@ class InteractivePool:
                     self.close()
                     raise InteractiveTimeout(f"the work did not finish within {timeout_s:g} s") from None
         finally:
-            self._release()
+            self._release(lane)
 
     async def report(
         self,

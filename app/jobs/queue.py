@@ -42,8 +42,11 @@ def enqueue(
     options: dict[str, Any],
     queue_limit: int,
     session_ids: list[int] | None = None,
+    commit: bool = True,
 ) -> CalibrationJob:
-    """Add a queued job (committed); raises QueueFull beyond ``queue_limit``.
+    """Add a queued job (committed, or with ``commit=False`` flushed within the caller's transaction, which
+    then holds the count's lock until it commits); raises QueueFull beyond ``queue_limit``, after rolling
+    back the whole transaction (nothing the caller added in it is stored).
 
     ``session_ids``: several sessions calibrated together (``session_id`` is the first).
 
@@ -65,7 +68,10 @@ def enqueue(
             attempts=0,
         )
         db.add(job)
-        db.commit()
+        if commit:
+            db.commit()
+        else:
+            db.flush()
         return job
 
 

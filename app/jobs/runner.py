@@ -14,7 +14,7 @@ def init_worker() -> None:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")
-    import factors.solver  # noqa: F401  (import cost paid before the first job)
+    import factors.solve.pipeline  # noqa: F401  (import cost paid before the first job)
 
 
 def _exit_with_parent() -> None:
@@ -45,13 +45,13 @@ def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str,
     """Calibrate a stored Session document (or several, together).
 
     Returns:
-        ``{"ok": True, "result": <Result document>, "summary": <its app.summary>, "seconds": float}`` (plus
+        ``{"ok": True, "result": <Result document>, "summary": <its app.services.summary>, "seconds": float}`` (plus
         ``not_usable``, the
         quality gate's reasons, when the result is not usable) or
         ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
     """
-    from app.formats import sanitize
-    from app.services import calibrate
+    from app.core.formats import sanitize
+    from app.services.use_cases import calibrate
     from factors.options import CalibrationOptions
     from kinematics.errors import InputError
     from kinematics.session import Session
@@ -65,7 +65,7 @@ def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str,
         result = calibrate(session, CalibrationOptions.from_dict(options))
     except InputError as exc:
         return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}
-    from app.summary import result_summary
+    from app.services.summary import result_summary
 
     out = {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}
     out["summary"] = sanitize(result_summary(result))  # here, where the typed result is at hand

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.local_server import TOKEN, Server
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.inverse import leg_lengths
 from kinematics.rotations import poses_deg_to_rad
 from kinematics.simulate import noise_for_level, simulate_campaign
-from tests.local_server import TOKEN, Server
 
 ROOT = Path(__file__).resolve().parents[2]
 TOOLS_BIN = ROOT / ".venv-tools" / "bin"

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from benchmarks.verdicts import drift_pair, simulated_session, tracker_view
-from factors.drift import compare
-from factors.gauss_newton import CONVERGED, COULD_NOT_DECREASE, ITERATION_LIMIT, STALLED
+from factors.drift.compare import compare
 from factors.options import CalibrationOptions
-from factors.solver import calibrate
+from factors.solve.gauss_newton import CONVERGED, COULD_NOT_DECREASE, ITERATION_LIMIT, STALLED
+from factors.solve.pipeline import calibrate
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.inverse import leg_lengths
@@ -101,12 +101,12 @@ def test_an_iteration_limit_is_not_converged_and_fails_the_gate():
 def test_lm_giving_up_at_maximum_damping_is_judged_by_where_it_stopped():
     # GTSAM stops when it "cannot decrease error with maximum lambda" and does not tell that from convergence:
     # the verdict asks whether the stop is at the optimum
-    from factors import lm
+    from factors.solve import lm
 
     session = simulated_session("paper", 6, impulses=0.0)
     options = CalibrationOptions(method="least-squares")
     done = calibrate(session, options)
-    problem = __import__("factors.solver", fromlist=["build_problem"]).build_problem(session, options)
+    problem = __import__("factors.solve.pipeline", fromlist=["build_problem"]).build_problem(session, options)
     weights = np.ones((session.n_samples, 6))
 
     class GaveUp:  # what GTSAM's optimizer reports after giving up at its damping limit
@@ -119,7 +119,7 @@ def test_lm_giving_up_at_maximum_damping_is_judged_by_where_it_stopped():
     params = lm.lm_params(options)
     stop = lm._stop_reason(GaveUp(), params, options)
     assert stop == COULD_NOT_DECREASE
-    from factors.problem import State
+    from factors.problem.core import State
 
     away = lm._termination(problem, problem.initial_state(), weights, options, stop, True, 1.0, 3, 0)
     assert away.status == COULD_NOT_DECREASE and not away.converged and "could not decrease" in away.message
@@ -143,7 +143,7 @@ def test_robust_stages_out_of_iterations_are_warned_about():
 
 
 def test_reregistration_uses_the_calibrations_robust_options():
-    from factors.registration import reregister
+    from factors.result.registration import reregister
 
     first = simulated_session("paper", 9, frame="tracker")
     result = calibrate(first)
@@ -156,7 +156,7 @@ def test_reregistration_uses_the_calibrations_robust_options():
 
 
 def test_an_unavailable_model_covariance_gives_a_null_registration_covariance():
-    from factors.registration import reregister
+    from factors.result.registration import reregister
 
     result = calibrate(simulated_session("paper", 11, frame="tracker"))
     broken = replace(result, covariance=np.full_like(result.covariance, np.nan))
@@ -172,7 +172,7 @@ def test_no_redundancy_is_warned_about():
 
 
 def test_validation_on_the_calibrations_own_samples_is_refused_or_marked_in_sample():
-    from app.services import validate
+    from app.services.use_cases import validate
 
     session = simulated_session("paper", 14)
     result = calibrate(session)
@@ -185,7 +185,7 @@ def test_validation_on_the_calibrations_own_samples_is_refused_or_marked_in_samp
 
 
 def test_designs_stay_inside_the_declared_stroke_and_workspace():
-    from app.services import design
+    from app.services.use_cases import design
     from kinematics.geometry import workspace_for
 
     paper = PRESETS["paper"].geometry

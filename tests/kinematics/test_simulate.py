@@ -80,3 +80,18 @@ def test_validation_scale_extrapolation(paper):
     c = _campaign(paper, scale=0.1, validation_scale=1.0, seed=5)
     assert np.abs(c.calibration_poses[:, 0]).max() <= 5.0
     assert np.abs(c.validation_poses[:, 0]).max() > 5.0
+
+
+def test_the_latin_hypercube_is_scipys_to_the_bit_and_leaves_the_parent_stream_alone():
+    from scipy.stats import qmc
+
+    from kinematics.simulate import latin_hypercube_unit
+
+    for seed in range(4):
+        for n in (1, 9, 50, 300):
+            ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
+            assert np.array_equal(latin_hypercube_unit(n, 6, ours), qmc.LatinHypercube(d=6, rng=theirs).random(n))
+            assert np.array_equal(ours.random(4), theirs.random(4))  # the same stream afterwards
+    unit = latin_hypercube_unit(40, 3, np.random.default_rng(1))
+    strata = np.sort(np.floor(unit * 40), axis=0)
+    assert np.array_equal(strata, np.tile(np.arange(40.0)[:, None], (1, 3)))  # each stratum once per dimension

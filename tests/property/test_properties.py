@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from factors.solver import CalibrationOptions, calibrate
+from factors.solve.pipeline import CalibrationOptions, calibrate
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import PRESETS, Geometry, Workspace
 from kinematics.inverse import leg_lengths

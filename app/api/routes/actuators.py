@@ -6,14 +6,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query
 
-from app import crud, services
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep
-from app.operation_schemas import (
-    DesignCreate,
-    DesignPublic,
-    DriftPublic,
-)
-from app.schemas import (
+from app.api.schemas.documents import (
     MAX_ID,
     ActuatorCreate,
     ActuatorPublic,
@@ -21,8 +15,16 @@ from app.schemas import (
     SessionPublic,
     geometry_document,
 )
-from app.summary import ensure_summaries
-from factors.result import CalibrationResult
+from app.api.schemas.operations import (
+    DesignCreate,
+    DesignPublic,
+    DriftPublic,
+)
+from app.db import crud
+from app.services import use_cases
+from app.services.summary import ensure_summaries
+from factors.result.document import CalibrationResult
+from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 
 router = APIRouter(prefix="/actuators", tags=["actuators"])
@@ -84,6 +86,8 @@ def drift(
     (same model and nominal; any frame convention). ``changed`` needs a significant change above the
     practical threshold (default: the larger predicted command error of the two).
     """
+    if from_id is not None and from_id == to_id:
+        raise InputError("from_id", f"from_id and to_id are both {to_id}: drift compares two different calibrations")
     done = {job.id: job for job in crud.succeeded_calibrations(db, actuator.id)}  # no result bodies loaded
     ensure_summaries(db, list(done.values()))
     order = list(done)
@@ -101,7 +105,7 @@ def drift(
             raise HTTPException(409, f"no earlier comparable calibration of another session before {to_id}")
     a = CalibrationResult.from_dict(crud.load_result(db, from_id), "a")
     b = CalibrationResult.from_dict(crud.load_result(db, to_id), "b")
-    doc = services.drift(a, b, threshold_mm, threshold_deg)
+    doc = use_cases.drift(a, b, threshold_mm, threshold_deg)
     return DriftPublic(from_calibration=from_id, to_calibration=to_id, **doc)
 
 

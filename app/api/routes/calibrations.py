@@ -7,7 +7,6 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
 
-from app import crud, services
 from app.api.deps import (
     ActuatorDep,
     CalibrationDep,
@@ -18,9 +17,12 @@ from app.api.deps import (
     SucceededCalibrationDep,
     WakeDep,
 )
-from app.formats import pose_from_text
-from app.jobs.queue import enqueue
-from app.operation_schemas import (
+from app.api.schemas.documents import (
+    CalibrationAccepted,
+    CalibrationPublic,
+    MultiCalibrationCreate,
+)
+from app.api.schemas.operations import (
     LegLengthsIn,
     LegLengthsOut,
     PosesIn,
@@ -29,12 +31,11 @@ from app.operation_schemas import (
     ReregistrationPublic,
     ValidationCreate,
 )
-from app.result_schemas import ValidationRunPublic
-from app.schemas import (
-    CalibrationAccepted,
-    CalibrationPublic,
-    MultiCalibrationCreate,
-)
+from app.api.schemas.results import ValidationRunPublic
+from app.core.formats import pose_from_text
+from app.db import crud
+from app.jobs.queue import enqueue
+from app.services import use_cases
 from factors.options import CalibrationOptions
 from kinematics.errors import InputError
 
@@ -82,7 +83,7 @@ def start_multi_session_calibration(
     if total > settings.max_samples:
         raise InputError("sessions", f"{total} samples together exceed the limit of {settings.max_samples}")
     options = body.options or CalibrationOptions()
-    services.check_sessions([r.document for r in stored], options)  # refused now, not as a failed job
+    use_cases.check_sessions([r.document for r in stored], options)  # refused now, not as a failed job
     chosen = _with_actuator_priors(body.options, actuator)
     ids = body.sessions if len(body.sessions) > 1 else None
     job = enqueue(db, body.sessions[0], actuator.id, chosen, settings.queue_limit, session_ids=ids)
@@ -163,7 +164,7 @@ async def _kinematics(kind: str, calibration, rows, body, interactive):
 
     conditions = _conditions(body.conditions)
     if len(rows) <= INLINE_ROWS:
-        fn = services.inverse_kinematics if kind == "ik" else services.forward_kinematics
+        fn = use_cases.inverse_kinematics if kind == "ik" else use_cases.forward_kinematics
         return fn(
             calibration.model,
             np.array(rows, dtype=float),
@@ -244,7 +245,7 @@ def model(
     ``compensation`` (models with condition terms): per-axis polynomial pose corrections in elevation
     and temperature at home, with their residual over the workspace (docs/conditions.md).
     """
-    from app.export import export_model, terms_header
+    from app.services.export import export_model, terms_header
 
     result = calibration.result
     pose = None

@@ -8,14 +8,14 @@ from collections import defaultdict
 
 from fastapi import APIRouter, HTTPException, Response
 
-from app import campaigns, crud
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep, SettingsDep, WakeDep
 from app.api.routes.calibrations import _with_actuator_priors
-from app.campaign_schemas import CampaignCreate, CampaignFinished, CampaignPublic, MeasurementsCreate
+from app.api.schemas.campaigns import CampaignCreate, CampaignFinished, CampaignPublic, MeasurementsCreate
+from app.api.schemas.documents import Id
+from app.db import crud
 from app.jobs.queue import enqueue
-from app.schemas import Id
-from app.summary import session_summary
-from kinematics.errors import InputError
+from app.services import campaigns
+from app.services.summary import session_summary
 from kinematics.geometry import Geometry
 
 router = APIRouter(tags=["campaigns"])
@@ -41,7 +41,9 @@ async def start_campaign(
     identifies the model with redundancy to spare, inside the declared stroke and workspace."""
     options = _with_actuator_priors(body.options, actuator)
     plan = body.model_dump(exclude={"options"}, exclude_none=True, mode="json")
-    doc = await interactive.run(campaigns.start_document, actuator.geometry, plan, options, timeout_s=TIMEOUT_S)
+    doc = await interactive.run(
+        campaigns.start_document, actuator.geometry, plan, options, timeout_s=TIMEOUT_S, lane="quick"
+    )
     campaign = crud.create_campaign(db, actuator.id, doc)
     response.headers["Location"] = f"/v1/campaigns/{campaign.id}"
     return CampaignPublic.of(campaign)
@@ -71,9 +73,14 @@ async def post_measurements(
         for _ in range(MAX_RETRIES):
             campaign = _campaign(db, campaign_id)
             if campaign.status == "finished":
-                raise InputError("samples", f"campaign {campaign_id} is finished: start a new campaign")
+                raise _finished_conflict(campaign)
             doc = await interactive.run(
-                campaigns.add_document, campaign.document, campaign.actuator.geometry, samples, timeout_s=TIMEOUT_S
+                campaigns.add_document,
+                campaign.document,
+                campaign.actuator.geometry,
+                samples,
+                timeout_s=TIMEOUT_S,
+                lane="quick",
             )
             status = "done" if doc["answer"]["done"] else "measuring"
             try:
@@ -85,34 +92,53 @@ async def post_measurements(
     raise HTTPException(409, f"campaign {campaign_id} is being written by other requests: post again")
 
 
+def _finished_conflict(campaign) -> HTTPException:
+    """409 for a campaign finished already, naming what its finish stored."""
+    return HTTPException(
+        409,
+        f"campaign {campaign.id} is finished already: session {campaign.session_id}, "
+        f"calibration /v1/calibrations/{campaign.calibration_id}",
+    )
+
+
 @router.post("/campaigns/{campaign_id}/finish", status_code=202, response_model=CampaignFinished)
-async def finish_campaign(
+def finish_campaign(
     campaign_id: Id, db: SessionDep, settings: SettingsDep, wake: WakeDep, response: Response
 ) -> CampaignFinished:
     """Store the measurements as a session and queue its calibration (the batch pipeline, exactly as
-    ``POST /v1/sessions/{id}/calibrations`` with the campaign's options)."""
-    async with _locks[campaign_id]:
-        campaign = _campaign(db, campaign_id)
-        if campaign.status == "finished":
-            raise InputError("campaign", f"campaign {campaign_id} is finished already: session {campaign.session_id}")
-        geometry = Geometry.from_dict(campaign.actuator.geometry, "actuator.geometry")
-        session = campaigns.session_of(campaign.document, geometry)
-        document = session.to_dict()
-        document["metadata"] = {"campaign": campaign.id}
-        stored = crud.create_session(
-            db,
-            campaign.actuator_id,
-            "application/json",
-            json.dumps(document),
-            document,
-            session.n_samples,
-            session_summary(document),
-        )
-        options = _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator)
-        job = enqueue(db, stored.id, campaign.actuator_id, options, settings.queue_limit)
-        crud.save_campaign(
-            db, campaign, campaign.version, status="finished", session_id=stored.id, calibration_id=job.id
-        )
+    ``POST /v1/sessions/{id}/calibrations`` with the campaign's options).
+
+    One transaction: the campaign is marked finished (guarded by its version), the session stored and the
+    job queued, committed together. A second finish, on this process or another, answers 409 naming the
+    calibration; a full queue answers 503 and stores nothing; too few samples for a calibration: 422.
+    A plain ``def``: the transaction may wait for another process's lock, on a worker thread, never on
+    the event loop."""
+    campaign = _campaign(db, campaign_id)
+    if campaign.status == "finished":
+        raise _finished_conflict(campaign)
+    geometry = Geometry.from_dict(campaign.actuator.geometry, "actuator.geometry")
+    session = campaigns.session_of(campaign.document, geometry)
+    options = _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator)
+    campaigns.check_enough_samples(session, options)
+    document = session.to_dict()
+    document["metadata"] = {"campaign": campaign.id}
+    try:
+        crud.claim_campaign_finish(db, campaign, campaign.version)
+    except crud.CampaignConflict:
+        raise _finished_conflict(_campaign(db, campaign_id)) from None
+    stored = crud.create_session(
+        db,
+        campaign.actuator_id,
+        "application/json",
+        json.dumps(document),
+        document,
+        session.n_samples,
+        session_summary(document),
+        commit=False,
+    )
+    job = enqueue(db, stored.id, campaign.actuator_id, options, settings.queue_limit, commit=False)
+    campaign.session_id, campaign.calibration_id = stored.id, job.id
+    db.commit()
     wake()
     url = f"/v1/calibrations/{job.id}"
     response.headers["Location"] = url

@@ -8,9 +8,9 @@ from fastapi import APIRouter, Depends, Request, Response
 from sqlalchemy import text
 
 from app.api.deps import SessionDep
+from app.api.schemas.documents import Health
 from app.core.metrics import Metrics
 from app.jobs.queue import queue_length
-from app.schemas import Health
 from kinematics import __version__
 
 router = APIRouter(tags=["health"])

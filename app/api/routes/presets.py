@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app import services
-from app.schemas import PresetPublic
+from app.api.schemas.documents import PresetPublic
+from app.services import use_cases
 
 router = APIRouter(tags=["presets"])
 
@@ -13,4 +13,4 @@ router = APIRouter(tags=["presets"])
 @router.get("/presets", response_model=list[PresetPublic])
 def list_presets() -> list[dict]:
     """Geometry presets with their workspaces (mm, deg)."""
-    return services.presets()
+    return use_cases.presets()

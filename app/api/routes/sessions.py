@@ -7,11 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Request
 from starlette.concurrency import run_in_threadpool
 
-from app import crud, services
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
-from app.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
-from app.schemas import SessionPublic
-from app.summary import session_summary
+from app.api.schemas.documents import SessionPublic
+from app.core.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
+from app.db import crud
+from app.services import use_cases
+from app.services.summary import session_summary
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry, same_geometry
 from kinematics.session import Noise, Session
@@ -51,7 +52,7 @@ def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
             "under a new name, e.g. with a revision suffix), so that its calibrations and drift stay comparable; "
             "or leave geometry out to use the actuator's",
         )
-    return session, services.check_session(session)
+    return session, use_cases.check_session(session)
 
 
 def parse_session_csv(text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int) -> Session:

@@ -7,21 +7,22 @@ import html
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
-from app import crud
 from app.api.deps import SessionDep, TokenDep
 from app.core.security import (
     SESSION_COOKIE,
     SESSION_SECONDS,
     make_session_cookie,
+    request_session_cookie,
     revoke_session_cookie,
     session_cookie_valid,
     token_matches,
 )
+from app.db import crud
 from app.db.models import CalibrationJob, MeasurementSession
-from app.history import drift_text, history
-from app.summary import ensure_summaries
-from app.ui_campaigns import campaigns_section
-from app.ui_plots import trend_svg
+from app.services.summary import ensure_summaries
+from app.web.campaigns import campaigns_section
+from app.web.history import drift_text, history
+from app.web.plots import trend_svg
 
 router = APIRouter(include_in_schema=False)
 
@@ -48,7 +49,7 @@ def _page(title: str, body: str, status_code: int = 200, logout: bool = True) ->
 
 
 def _logged_in(request: Request, token: str) -> bool:
-    return session_cookie_valid(request.cookies.get(SESSION_COOKIE), token)
+    return session_cookie_valid(request_session_cookie(request), token)
 
 
 def _number(value, digits: int = 3) -> str:
@@ -92,7 +93,7 @@ def login(request: Request, real: TokenDep, token: str = Form(...)) -> Response:
 def logout(request: Request, token: TokenDep) -> Response:
     """End the browser session (a cookie this server signed is revoked on the server, not only deleted in the
     browser; anything else is not remembered)."""
-    revoke_session_cookie(request.cookies.get(SESSION_COOKIE), token)
+    revoke_session_cookie(request_session_cookie(request), token)
     response = RedirectResponse("/login", status_code=303)
     response.delete_cookie(SESSION_COOKIE)
     return response
@@ -211,7 +212,7 @@ def _calibrations_table(jobs, points) -> str:
 
 
 def _sessions_table(db, sessions) -> str:
-    from app.summary import ensure_session_summaries
+    from app.services.summary import ensure_session_summaries
 
     ensure_session_summaries(db, sessions)
     rows = []

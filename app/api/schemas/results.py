@@ -1,0 +1,296 @@
+"""Public schemas of the calibration Result document (docs/formats.md), for the OpenAPI description.
+
+They mirror :meth:`factors.result.document.CalibrationResult.to_dict` (a round-trip test
+validates real results against them). Non-finite numbers are stored as null,
+so numbers are nullable; extra fields are allowed, so that documents written by
+a newer version still read back.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from kinematics.conditions import TERMS
+
+Number = float | None  # non-finite numbers are stored as null
+
+
+class Open(BaseModel):
+    """Base of response documents: extra fields are allowed (documents from newer versions)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class GeometryPublic(Open):
+    """A Geometry document (mm)."""
+
+    platform_joints: list[list[float]]
+    base_joints: list[list[float]]
+    length_offsets: list[float]
+    home_height: float
+    length_scales: list[float] | None = None
+
+
+class ParameterPublic(Open):
+    """One estimated parameter (mm; ``ds{i}`` dimensionless)."""
+
+    name: str
+    value: Number
+    std: Number
+
+
+class CorrelationWarning(Open):
+    """A strongly correlated parameter pair."""
+
+    a: str
+    b: str
+    r: float
+
+
+class SampleReport(Open):
+    """Per-sample outcome of a calibration."""
+
+    index: int
+    weight: float
+    outlier: bool
+    residual_mm: list[Number]
+    whitened_norm: Number = None
+    whitened_residual: list[Number] | None = None
+    component_weights: list[float]
+    rejected_components: list[str]
+    pose: list[float] | None = Field(None, description="the measured pose in the base frame (mm, deg)")
+
+
+class Term(Open):
+    """A parameter's coefficient in a combination."""
+
+    name: str
+    coefficient: float
+
+
+class PriorShare(Open):
+    """The prior group that sets a weak direction, and the prior's 1-sigma along it."""
+
+    group: str
+    sigma: float
+
+
+class WeakDirection(Open):
+    """A weakly identified parameter combination."""
+
+    singular_value: Number
+    combination: list[Term]
+    prior: PriorShare | None = None
+
+
+class IdentifiabilityPublic(Open):
+    """SVD of the column-scaled measurement Jacobian."""
+
+    rank: int
+    condition_number: Number
+    singular_values: list[Number]
+    weak_directions: list[WeakDirection]
+
+
+class MeanMax(Open):
+    """Mean and max of an error."""
+
+    mean: Number
+    max: Number
+
+
+class ErrorSummaryPublic(Open):
+    """Pose errors over a set of poses (mm, deg)."""
+
+    position_mm: MeanMax | None = None
+    orientation_deg: MeanMax | None = None
+    n_poses: int | None = None
+    unreachable_samples: list[int] | None = None
+
+
+class MeasuredPublic(Open):
+    """FK of the measured legs against the measured poses, model and nominal."""
+
+    model: ErrorSummaryPublic
+    nominal: ErrorSummaryPublic
+
+
+class ValidationPublic(ErrorSummaryPublic):
+    """Accuracy on held-out samples: the model's figures, the nominal's beside them."""
+
+    basis: Literal["truth", "measured"]
+    in_sample: bool = Field(False, description="the samples include the calibration's own: no held-out accuracy")
+    nominal: ErrorSummaryPublic
+    measured: MeasuredPublic
+
+
+class ValidationRunPublic(ValidationPublic):
+    """A validation run over HTTP: the validation block, the held-out session and whether it was re-registered."""
+
+    session_id: int
+    reregistered: bool
+
+
+class RegistrationPublic(Open):
+    """Where the tracker stood: poses [x, y, z, roll, pitch, yaw] (mm, deg), 6x6 covariances [rad, mm]."""
+
+    frame: Literal["tracker"]
+    gauge: str
+    base_T_tracker: list[float]
+    platform_T_target: list[float]
+    base_T_tracker_covariance: list[list[Number]]
+    platform_T_target_covariance: list[list[Number]]
+    initial_base_T_tracker: list[float] | None = None
+
+
+class NoisePublic(Open):
+    """Declared and estimated 1-sigma noise (mm, deg), estimated over declared per group."""
+
+    learned: bool
+    declared: dict[str, float]
+    estimated: dict[str, float]
+    ratio: dict[str, float]
+    redundancy: dict[str, float]
+    fixed: list[str]
+    iterations: int
+
+
+class QualityPublic(Open):
+    """The quality gate's verdict: usable or not, and why."""
+
+    usable: bool
+    reasons: list[str]
+    rejected_share: float
+    gate: bool
+    checks: dict[str, Any] = Field(default_factory=dict)
+
+
+class Software(Open):
+    """What computed the result."""
+
+    name: str
+    version: str
+
+
+TermName = Literal[TERMS]
+
+
+class TermTestPublic(Open):
+    """The likelihood-ratio test of one condition term."""
+
+    term: TermName
+    n_parameters: int
+    lr_statistic: Number
+    p_value: Number
+    delta_aic: Number
+    delta_bic: Number
+    supported: bool
+
+
+class ConditionRangePublic(Open):
+    """[min, max] of the calibrated conditions."""
+
+    elevation_deg: list[Number]
+    temperature_c: list[Number]
+
+
+class ConditionTermsPublic(Open):
+    """The estimated condition terms (docs/conditions.md)."""
+
+    reference: dict[str, Number] = Field(description="elevation_deg, temperature_c where the terms vanish")
+    gravity_mm: dict[str, list[Number]] | None = Field(None, description="a and b per leg, mm")
+    gravity_statics_mm: dict[str, list[Number]] | None = Field(
+        None, description="w, x, y, z per leg (compliance times weight and its first moment per metre), mm"
+    )
+    thermal_per_k: list[Number] | None = Field(None, description="alpha per leg, 1/K")
+    thermal_plates_per_k: dict[str, Number] | None = Field(
+        None, description="base and platform ring expansion coefficients (shared by the legs), 1/K"
+    )
+    range: ConditionRangePublic | None = None
+
+
+class ConditionsPublic(Open):
+    """The ``conditions`` block of a Result with condition terms."""
+
+    terms: list[TermName] = Field(description="terms in the model")
+    requested: list[TermName]
+    dropped: list[TermName] = Field(description="requested, unsupported by the tests")
+    reference: dict[str, Number]
+    range: ConditionRangePublic
+    tests: list[TermTestPublic]
+    estimates: ConditionTermsPublic
+
+
+class SessionSummaryPublic(Open):
+    """One of the sessions calibrated together."""
+
+    index: int
+    n_samples: int
+    conditions: dict[str, Number] | None = None
+    base_T_tracker: list[Number] | None = Field(None, description="x, y, z, roll, pitch, yaw (mm, deg)")
+    session_id: int | None = Field(None, description="the stored session (REST)")
+
+
+class AdequacyTestPublic(Open):
+    """One adequacy test of the ``accuracy`` block (docs/estimator.md, "Accuracy and adequacy")."""
+
+    name: str
+    effect: str = Field(description="the unmodelled effect a significant test points at")
+    statistic: Number
+    dof: int
+    p_value: Number
+    significant: bool
+    level: Number = Field(description="the Bonferroni level of the family")
+
+
+class AccuracyPublic(Open):
+    """What command accuracy to expect, and on what grounds (mm, deg; docs/formats.md)."""
+
+    covariance_position_mm: Number | None = Field(description="the covariance's mean command error over the workspace")
+    covariance_orientation_deg: Number | None
+    covariance_basis: str
+    cross_validated_position_mm: Number | None = Field(description="held-out prediction error, noise removed")
+    cross_validated_orientation_deg: Number | None
+    cross_validation: dict[str, Any] | None
+    predicted_position_mm: Number | None = Field(description="what you will get: mean command position error")
+    predicted_orientation_deg: Number | None
+    predicted_basis: str
+    model_adequate: bool | None
+    reasons: list[str]
+    tests: list[AdequacyTestPublic]
+    unseen: dict[str, Number] = Field(description="declared sources the data cannot reveal, and their share (mm)")
+
+
+class ResultPublic(Open):
+    """The calibration Result document (docs/formats.md)."""
+
+    model: GeometryPublic
+    nominal: GeometryPublic
+    parameters: list[ParameterPublic]
+    covariance: list[list[Number]] = Field(description="mm^2, rows and columns in parameter order")
+    covariance_method: str
+    correlation_warnings: list[CorrelationWarning]
+    converged: bool
+    iterations: int
+    stage_iterations: dict[str, int]
+    registration: RegistrationPublic | None = None
+    final_error: Number
+    variance_factor: Number
+    noise: NoisePublic | None = None
+    quality: QualityPublic | None = None
+    accuracy: AccuracyPublic | None = None
+    term_selection: dict[str, Any] | None = Field(
+        None, description='with terms "auto": candidates (terms, held-out RMS, score, eligible), chosen, why'
+    )
+    samples: list[SampleReport]
+    identifiability: IdentifiabilityPublic
+    validation: ValidationPublic | None = None
+    warnings: list[str]
+    method: str
+    options: dict[str, Any] = Field(description="the CalibrationOptions used (huber_k as applied)")
+    timings_s: dict[str, float]
+    software: Software
+    conditions: ConditionsPublic | None = None
+    sessions: list[SessionSummaryPublic] | None = None

@@ -1,0 +1,123 @@
+"""``subcal campaign``: a live campaign over files (docs/live-campaign.md).
+
+The campaign file is the service's campaign document with the nominal ``geometry``
+beside it: ``start`` writes it, ``add`` reads measured samples and rewrites it, ``next``
+prints the poses to measure, ``finish`` writes the Session and its calibration Result,
+and ``run --simulate TRUTH`` closes the loop with the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from app.cli.files import DocumentError, load_model, note, read_json, wrap, write_json
+from app.cli.simulate import noise_for_level_checked
+from app.services import campaigns
+from kinematics.errors import InputError
+from kinematics.geometry import Geometry, get_preset
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """``subcal campaign ...`` (module docstring)."""
+    return {"start": _start, "add": _add, "next": _next, "finish": _finish, "run": _run}[args.action](args)
+
+
+def _geometry(args) -> Geometry:
+    return load_model(args.model) if args.model else wrap("--preset", get_preset, args.preset, "preset").geometry
+
+
+def _started(args) -> dict:
+    geometry = _geometry(args)
+    body = {
+        "target_position_mm": args.target_position_mm,
+        "target_orientation_deg": args.target_orientation_deg,
+        "max_poses": args.max_poses,
+        "batch": args.batch,
+        "frame": args.frame,
+        "noise": noise_for_level_checked(args.noise_level, args.sigma_reading).to_dict(),
+    }
+    try:
+        doc = campaigns.start(geometry, {k: v for k, v in body.items() if v is not None})
+    except InputError as exc:
+        raise DocumentError(f"--{exc.field.replace('_', '-')}", "", exc.message) from None
+    return {**doc, "geometry": geometry.to_dict()}
+
+
+def _start(args) -> int:
+    doc = _started(args)
+    write_json(doc, args.output)
+    write_json(doc["answer"], "-")
+    note(f"campaign started: measure the {len(doc['answer']['next_poses'])} poses of next_poses")
+    return 0
+
+
+def _load(path: str) -> tuple[dict, Geometry]:
+    doc = read_json(path)
+    if not isinstance(doc, dict) or "plan" not in doc or "geometry" not in doc:
+        raise DocumentError(path, "", "not a campaign file (written by subcal campaign start)")
+    return doc, wrap(path, Geometry.from_dict, doc["geometry"], "geometry")
+
+
+def _add(args) -> int:
+    doc, geometry = _load(args.campaign)
+    samples = read_json(args.samples)
+    samples = samples.get("samples") if isinstance(samples, dict) else samples
+    doc = wrap(args.samples, campaigns.add, doc, geometry, samples)
+    write_json(doc, args.campaign)
+    write_json(doc["answer"], "-")
+    _progress(doc["answer"])
+    return 0
+
+
+def _next(args) -> int:
+    doc, _ = _load(args.campaign)
+    write_json({"poses": doc["answer"]["next_poses"]}, args.output)
+    return 0
+
+
+def _finish(args) -> int:
+    from factors.solve.pipeline import calibrate
+
+    doc, geometry = _load(args.campaign)
+    session = wrap(args.campaign, campaigns.session_of, doc, geometry)
+    write_json(session.to_dict(), args.session)
+    result = calibrate(session, campaigns.options_of(doc))
+    write_json(result.to_dict(), args.output)
+    note(f"{session.n_samples} samples written to {args.session}; calibrated")
+    return 0
+
+
+def _run(args) -> int:
+    from factors.live.campaign import CampaignPlan
+    from factors.live.simulation import run_simulated_campaign
+    from factors.solve.pipeline import calibrate
+
+    geometry = _geometry(args)
+    truth = None if args.simulate == "random" else load_model(args.simulate)
+    body = _started(args)
+    plan = CampaignPlan(**body["plan"])
+    noise = noise_for_level_checked(args.noise_level, args.sigma_reading)
+    run = run_simulated_campaign(
+        plan,
+        geometry,
+        noise,
+        truth=truth,
+        true_noise_factor=args.true_noise_factor,
+        impulse_probability=args.impulses,
+        seed=args.seed,
+        on_step=lambda s: _progress(s.summary()),
+    )
+    if args.output:
+        write_json({"session": run.session.to_dict(), "answers": [s.summary() for s in run.steps]}, args.output)
+    if args.result:
+        write_json(calibrate(run.session, campaigns.options_of(body)).to_dict(), args.result)
+    write_json(run.steps[-1].summary(), "-")
+    return 0
+
+
+def _progress(answer: dict) -> None:
+    predicted = answer["predicted_position_mm"]
+    figure = "not predicted yet" if predicted is None else f"predicted {predicted:.4f} mm"
+    flagged = f"; measure again: samples {[o['index'] for o in answer['outliers']]}" if answer["outliers"] else ""
+    print(f"subcal: {answer['n_samples']} samples, {figure}: {answer['reason']}{flagged}", file=sys.stderr)

@@ -1,0 +1,243 @@
+"""Database queries of the REST service (one place, no query in a route).
+
+Every function takes a SQLAlchemy session and returns ORM rows or plain values;
+lists are bounded, ordered and fetched in a fixed number of queries (no N+1).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, defer
+
+from app.db.models import Actuator, CalibrationJob, Campaign, MeasurementSession, utcnow
+
+
+class NameTaken(Exception):
+    """An actuator with this name exists."""
+
+
+def create_actuator(
+    db: Session,
+    name: str,
+    geometry: dict[str, Any],
+    priors: dict | None = None,
+    condition_defaults: dict | None = None,
+    required_accuracy_mm: float | None = None,
+) -> Actuator:
+    """Store a new actuator (committed); raises NameTaken for a duplicate name."""
+    actuator = Actuator(
+        name=name,
+        geometry=geometry,
+        priors=priors,
+        condition_defaults=condition_defaults,
+        required_accuracy_mm=required_accuracy_mm,
+    )
+    db.add(actuator)
+    try:
+        db.commit()
+    except IntegrityError:
+        db.rollback()
+        raise NameTaken(name) from None
+    return actuator
+
+
+def get_actuator(db: Session, actuator_id: int) -> Actuator | None:
+    """The actuator with this id, or None."""
+    return db.get(Actuator, actuator_id)
+
+
+def list_actuators(db: Session, limit: int = 100, offset: int = 0) -> list[Actuator]:
+    """Actuators, oldest first."""
+    return list(db.scalars(select(Actuator).order_by(Actuator.id).limit(limit).offset(offset)))
+
+
+def actuator_overview(db: Session) -> list[tuple[Actuator, int, CalibrationJob | None]]:
+    """Every actuator with its session count and latest calibration, in three queries."""
+    actuators = list(db.scalars(select(Actuator).order_by(Actuator.id)))
+    counts = dict(
+        db.execute(select(MeasurementSession.actuator_id, func.count()).group_by(MeasurementSession.actuator_id)).all()
+    )
+    latest_ids = select(func.max(CalibrationJob.id)).group_by(CalibrationJob.actuator_id)
+    latest = {
+        job.actuator_id: job for job in db.scalars(select(CalibrationJob).where(CalibrationJob.id.in_(latest_ids)))
+    }
+    return [(a, int(counts.get(a.id, 0)), latest.get(a.id)) for a in actuators]
+
+
+def create_session(
+    db: Session,
+    actuator_id: int,
+    content_type: str,
+    raw: str,
+    document: dict[str, Any],
+    n_samples: int,
+    summary: dict[str, Any] | None = None,
+    commit: bool = True,
+) -> MeasurementSession:
+    """Store a parsed session with its body as uploaded and its summary (committed unless ``commit`` is False:
+    then flushed, its id known, within the caller's transaction)."""
+    stored = MeasurementSession(
+        actuator_id=actuator_id,
+        content_type=content_type,
+        raw=raw,
+        document=document,
+        n_samples=n_samples,
+        summary=summary,
+    )
+    db.add(stored)
+    if commit:
+        db.commit()
+    else:
+        db.flush()
+    return stored
+
+
+def get_session(db: Session, session_id: int) -> MeasurementSession | None:
+    """The stored session with this id, or None."""
+    return db.get(MeasurementSession, session_id)
+
+
+def list_sessions(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[MeasurementSession]:
+    """An actuator's sessions, newest first (bodies not loaded: the raw upload and the document are deferred)."""
+    return list(
+        db.scalars(
+            select(MeasurementSession)
+            .options(defer(MeasurementSession.raw), defer(MeasurementSession.document))
+            .where(MeasurementSession.actuator_id == actuator_id)
+            .order_by(MeasurementSession.id.desc())
+            .limit(limit)
+            .offset(offset)
+        )
+    )
+
+
+def count_rows(db: Session, model, actuator_id: int) -> int:
+    """How many sessions or calibrations (``model``) an actuator has."""
+    return int(db.scalar(select(func.count()).select_from(model).where(model.actuator_id == actuator_id)) or 0)
+
+
+def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:
+    """The calibration job with this id, or None."""
+    return db.get(CalibrationJob, calibration_id)
+
+
+def list_calibrations(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[CalibrationJob]:
+    """An actuator's calibrations, newest first (result bodies deferred: read ``summary``)."""
+    return list(
+        db.scalars(
+            select(CalibrationJob)
+            .options(defer(CalibrationJob.result))
+            .where(CalibrationJob.actuator_id == actuator_id)
+            .order_by(CalibrationJob.id.desc())
+            .limit(limit)
+            .offset(offset)
+        )
+    )
+
+
+def succeeded_calibrations(db: Session, actuator_id: int) -> list[CalibrationJob]:
+    """An actuator's succeeded calibrations, newest first (result bodies deferred)."""
+    return list(
+        db.scalars(
+            select(CalibrationJob)
+            .options(defer(CalibrationJob.result))
+            .where(CalibrationJob.actuator_id == actuator_id, CalibrationJob.status == "succeeded")
+            .order_by(CalibrationJob.id.desc())
+        )
+    )
+
+
+def earlier_summaries(db: Session, job: CalibrationJob) -> list[CalibrationJob]:
+    """Succeeded calibrations of ``job``'s actuator before it, of other sessions, newest first (no bodies)."""
+    return list(db.scalars(_earlier_of_other_sessions(job).options(defer(CalibrationJob.result))))
+
+
+def _earlier_of_other_sessions(job: CalibrationJob):
+    """The query of the succeeded calibrations of ``job``'s actuator before it, of other sessions, newest first."""
+    return (
+        select(CalibrationJob)
+        .where(
+            CalibrationJob.actuator_id == job.actuator_id,
+            CalibrationJob.status == "succeeded",
+            CalibrationJob.id < job.id,
+            CalibrationJob.session_id != job.session_id,
+        )
+        .order_by(CalibrationJob.id.desc())
+    )
+
+
+def load_result(db: Session, job_id: int) -> dict[str, Any] | None:
+    """One calibration's result body."""
+    return db.scalar(select(CalibrationJob.result).where(CalibrationJob.id == job_id))
+
+
+def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | None:
+    """The newest succeeded calibration of the same actuator before ``job`` from another session, or None.
+
+    Another session: a re-run of the same measurements with other options is not a drift baseline.
+    """
+    return db.scalar(_earlier_of_other_sessions(job).limit(1))
+
+
+def store_result(db: Session, job: CalibrationJob, result: dict[str, Any], summary: dict[str, Any]) -> CalibrationJob:
+    """Replace a job's stored result and summary (a validation added to it), committed; the drift is kept."""
+    job.result = result
+    job.summary = {**summary, "drift": (job.summary or {}).get("drift")}
+    db.commit()
+    return job
+
+
+class CampaignConflict(Exception):
+    """Another request stored a measurement of this campaign first."""
+
+
+def create_campaign(db: Session, actuator_id: int, document: dict[str, Any]) -> Campaign:
+    """Store a new live campaign (committed)."""
+    campaign = Campaign(actuator_id=actuator_id, status="measuring", document=document, version=0)
+    db.add(campaign)
+    db.commit()
+    return campaign
+
+
+def get_campaign(db: Session, campaign_id: int) -> Campaign | None:
+    """The campaign with this id, or None (always read afresh: another request may have stored since)."""
+    return db.get(Campaign, campaign_id, populate_existing=True)
+
+
+def list_campaigns(db: Session, actuator_id: int, limit: int = 100) -> list[Campaign]:
+    """An actuator's campaigns, newest first."""
+    query = select(Campaign).where(Campaign.actuator_id == actuator_id).order_by(Campaign.id.desc()).limit(limit)
+    return list(db.scalars(query))
+
+
+def claim_campaign_finish(db: Session, campaign: Campaign, version: int) -> None:
+    """Mark the campaign finished if it is still at ``version`` and not finished, *without* committing: the
+    caller stores the session and the job in the same transaction and commits once. The UPDATE takes the
+    write lock (SQLite) or the row lock (PostgreSQL) first, so a racing finish waits for this transaction and
+    then matches no row: it raises CampaignConflict (after a rollback) and stores nothing."""
+    done = db.execute(
+        update(Campaign)
+        .where(Campaign.id == campaign.id, Campaign.version == version, Campaign.status != "finished")
+        .values(version=version + 1, updated_at=utcnow(), status="finished")
+    )
+    if done.rowcount != 1:
+        db.rollback()
+        raise CampaignConflict(campaign.id)
+
+
+def save_campaign(db: Session, campaign: Campaign, version: int, **values: Any) -> Campaign:
+    """Store ``values`` on the campaign if it is still at ``version`` (committed); raises CampaignConflict when
+    another request stored first (the caller re-reads and computes again)."""
+    done = db.execute(
+        update(Campaign)
+        .where(Campaign.id == campaign.id, Campaign.version == version)
+        .values(version=version + 1, updated_at=utcnow(), **values)
+    )
+    db.commit()
+    if done.rowcount != 1:
+        raise CampaignConflict(campaign.id)
+    db.refresh(campaign)
+    return campaign

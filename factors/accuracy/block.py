@@ -1,0 +1,101 @@
+"""The ``accuracy`` block of a Result: what command accuracy to expect, and on what grounds (docs/formats.md).
+
+Computed by :mod:`factors.accuracy.adequacy`; read and written here (mm and deg at the
+document edge, ``null`` where a figure is not available).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from kinematics.errors import InputError
+
+
+def _number(value: Any) -> float | None:
+    return None if value is None or not math.isfinite(float(value)) else float(value)
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """The accuracy claim.
+
+    Attributes:
+        covariance_position_mm, covariance_orientation_deg: mean command error over the declared workspace that
+            the covariance predicts (within the calibrated conditions for a model with terms; modulo a re-framing
+            for tracker-frame data), or None.
+        covariance_basis: how that was computed.
+        cross_validated_position_mm, cross_validated_orientation_deg: the refits' RMS prediction error on held-out
+            data with the noise removed (:mod:`factors.accuracy.cross_validation`), or None.
+        cross_validation: its details (basis, folds, chi2, dof, p-value, model error), or None.
+        predicted_position_mm, predicted_orientation_deg: what you will get: the covariance prediction widened by
+            the model error the checks reveal and the declared sources self-calibration cannot see; never smaller
+            than the covariance prediction.
+        predicted_basis: what the prediction is made of.
+        model_adequate: True (no check found an unmodelled effect), False, or None (no check could run).
+        reasons: one sentence each: why not adequate, what could not be checked.
+        tests: every structure test with its p-value (:mod:`factors.accuracy.structure_tests`).
+        unseen: sources declared by the session that the data cannot reveal, and their share (mm).
+    """
+
+    covariance_position_mm: float | None
+    covariance_orientation_deg: float | None
+    covariance_basis: str
+    cross_validated_position_mm: float | None
+    cross_validated_orientation_deg: float | None
+    cross_validation: dict[str, Any] | None
+    predicted_position_mm: float | None
+    predicted_orientation_deg: float | None
+    predicted_basis: str
+    model_adequate: bool | None
+    reasons: tuple[str, ...] = ()
+    tests: tuple[dict[str, Any], ...] = ()
+    unseen: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "covariance_position_mm": _number(self.covariance_position_mm),
+            "covariance_orientation_deg": _number(self.covariance_orientation_deg),
+            "covariance_basis": self.covariance_basis,
+            "cross_validated_position_mm": _number(self.cross_validated_position_mm),
+            "cross_validated_orientation_deg": _number(self.cross_validated_orientation_deg),
+            "cross_validation": self.cross_validation,
+            "predicted_position_mm": _number(self.predicted_position_mm),
+            "predicted_orientation_deg": _number(self.predicted_orientation_deg),
+            "predicted_basis": self.predicted_basis,
+            "model_adequate": self.model_adequate,
+            "reasons": list(self.reasons),
+            "tests": [dict(t) for t in self.tests],
+            "unseen": dict(self.unseen),
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str = "accuracy") -> Accuracy:
+        """Read :meth:`to_dict`'s form.
+
+        Raises:
+            InputError: naming ``where`` when it is not an accuracy block.
+        """
+        if not isinstance(doc, dict):
+            raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}")
+        try:
+            adequate = doc.get("model_adequate")
+            return cls(
+                _number(doc.get("covariance_position_mm")),
+                _number(doc.get("covariance_orientation_deg")),
+                str(doc.get("covariance_basis", "")),
+                _number(doc.get("cross_validated_position_mm")),
+                _number(doc.get("cross_validated_orientation_deg")),
+                doc.get("cross_validation"),
+                _number(doc.get("predicted_position_mm")),
+                _number(doc.get("predicted_orientation_deg")),
+                str(doc.get("predicted_basis", "")),
+                None if adequate is None else bool(adequate),
+                tuple(str(r) for r in doc.get("reasons") or ()),
+                tuple(dict(t) for t in doc.get("tests") or ()),
+                {str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
+            )
+        except (TypeError, ValueError, AttributeError):
+            raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}") from None

@@ -1,0 +1,237 @@
+"""Residual structure tests: does the kept set show an effect the model lacks? (docs/estimator.md, "Adequacy").
+
+Each test asks one question of the whitened residuals at the solution and
+names the likely unmodelled effect when the answer is yes:
+
+* score (Lagrange-multiplier) tests of a candidate leg-length effect ``d = X beta``
+  the model does not have (whitened columns ``X``, N x 6 x q): with the score
+  ``u = X^T e``, the efficient information ``I = X^T X - X^T A H^-1 A^T X``
+  (what the model's own unknowns cannot absorb), ``u^T I^+ u / s^2`` is
+  chi-square with rank(I) degrees of freedom when beta = 0 (directions of which the
+  model absorbs all but :data:`MIN_UNABSORBED` are left out: they carry no power,
+  only degrees of freedom):
+
+  - ``session_offsets``: per-session leg-length constants (a condition effect the
+    terms lack, or a change between sessions);
+  - ``leg_load``: the legs' axial load from a payload's weight (a common compliance,
+    centre of mass free; :mod:`kinematics.statics`): gravity acting through statics;
+  - ``height_gravity``: a per-leg gravity curve that grows with the platform's height;
+  - ``sample_order_trend``: a pose offset growing linearly through each session
+    (the instrument drifting during it);
+
+* ``autocorrelation``: lag-1 autocorrelation of each component in sample order
+  (Ljung-Box, ``sum n r1^2``): drift, or a slow change during a session;
+* ``rms_trend``: the squared residuals of the position (orientation) components
+  against elevation and temperature (Koenker's studentised Breusch-Pagan test,
+  ``n R^2``): a condition term missing or of the wrong form.
+
+Tests are run only where the data can answer them (conditions for the condition
+tests, several sessions for the session test). Every p-value is reported; a
+test is *significant* below ``ADEQUACY_LEVEL`` divided by the number of tests run
+(Bonferroni), so that the family's false-alarm rate on an adequate model is
+about ``ADEQUACY_LEVEL``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import chdtrc
+
+from factors.problem.linearized import Linearized
+from kinematics.campaign import session_slices
+from kinematics.geometry import workspace_for
+from kinematics.parameters import N_LEGS
+from kinematics.statics import load_basis
+
+# Share of a (unit-norm) candidate direction the model's unknowns must leave unabsorbed for the test to use it.
+MIN_UNABSORBED = 1e-3
+EFFECTS = {
+    "session_offsets": "per-session leg-length changes that no term explains (a condition effect the terms "
+    "lack, or the machine changing between sessions)",
+    "leg_load": "leg lengths that follow the legs' axial load (gravity acting through the platform's statics: "
+    "leg compliance under the payload)",
+    "height_gravity": "a gravity effect that depends on the platform's height (a pose-dependent sag)",
+    "sample_order_trend": "a trend of the residuals in sample order (the instrument drifting during a session)",
+    "autocorrelation": "residuals correlated from one sample to the next (drift or a slow change during a "
+    "session, or poses measured along a path with a pose-dependent effect)",
+    "rms_trend_position": "position residuals whose size changes with elevation or temperature (a condition "
+    "term missing or of the wrong form)",
+    "rms_trend_orientation": "orientation residuals whose size changes with elevation or temperature (a "
+    "condition term missing or of the wrong form)",
+}
+
+
+@dataclass(frozen=True)
+class StructureTest:
+    """One test's outcome.
+
+    Attributes:
+        name: a key of :data:`EFFECTS`; effect: its sentence.
+        statistic, dof, p_value: chi-square statistic, degrees of freedom, p-value.
+        significant: p below the family's Bonferroni level; level: that level.
+        explained_position_ms, explained_orientation_ms: for score tests, the mean squared pose misfit (mm^2,
+            rad^2) the candidate effect explains beyond what noise explains (0 otherwise).
+        parameter_bias: (n_u,) for score tests, the change of the unknowns the estimated effect caused (what the
+            model absorbed of it, shrunk as the explained part), or None.
+        coefficients: (q,) for score tests, the effect's estimated coefficients in the columns' units (mm of leg
+            per unit of the candidate's variable; ``sample_order_trend``: the pose drift over each session, mm and
+            rad), shrunk likewise, or None.
+        columns: the candidate's column count (its dof before the model absorbed some of them).
+    """
+
+    name: str
+    effect: str
+    statistic: float
+    dof: int
+    p_value: float
+    significant: bool = False
+    level: float = 0.0
+    explained_position_ms: float = 0.0
+    explained_orientation_ms: float = 0.0
+    parameter_bias: np.ndarray | None = None
+    coefficients: np.ndarray | None = None
+    columns: int = 0
+
+    def to_dict(self) -> dict:
+        """JSON form."""
+        keys = ("name", "effect", "statistic", "dof", "p_value", "significant", "level")
+        return {k: getattr(self, k) for k in keys}
+
+
+def score_test(lin: Linearized, name: str, X: np.ndarray) -> StructureTest | None:
+    """The score test of the candidate effect with whitened columns ``X`` (N, 6, q); None when the model's own
+    unknowns absorb it entirely (no redundancy for it)."""
+    sw = np.sqrt(lin.w)
+    Xw = (sw[:, :, None] * X).reshape(-1, X.shape[2])
+    Aw = (sw[:, :, None] * lin.A).reshape(-1, lin.A.shape[2])
+    ew = (sw * lin.e).reshape(-1)
+    scale = np.sqrt(np.einsum("ij,ij->j", Xw, Xw))
+    scale[scale == 0] = 1.0
+    Xw = Xw / scale
+    XA = Xw.T @ Aw
+    HinvAX = np.linalg.solve(lin.H, XA.T)
+    info = Xw.T @ Xw - XA @ HinvAX
+    evals, evecs = np.linalg.eigh(0.5 * (info + info.T))
+    keep = evals > MIN_UNABSORBED  # the columns have unit norm: an eigenvalue is the share the model leaves
+    if not keep.any():
+        return None
+    u = Xw.T @ ew
+    z = evecs[:, keep].T @ u
+    statistic = float(np.sum(z**2 / evals[keep])) / lin.s2
+    dof = int(keep.sum())
+    beta = evecs[:, keep] @ (z / evals[keep])
+    # the effect's unabsorbed part at the samples, whitened, then in mm and rad
+    part = (X.reshape(-1, X.shape[2]) / scale) @ beta - (lin.A.reshape(-1, lin.A.shape[2]) @ (HinvAX @ beta))
+    pose = lin.pose_space(part.reshape(-1, N_LEGS), np.arange(lin.e.shape[0]))
+    shrink = max(0.0, 1.0 - dof / statistic) if statistic > 0 else 0.0  # the share beyond noise
+    return StructureTest(
+        name,
+        EFFECTS[name],
+        statistic,
+        dof,
+        float(chdtrc(dof, statistic)),
+        explained_position_ms=shrink * float(np.mean(np.sum(pose[:, :3] ** 2, axis=1))),
+        explained_orientation_ms=shrink * float(np.mean(np.sum(pose[:, 3:] ** 2, axis=1))),
+        parameter_bias=-np.sqrt(shrink) * (HinvAX @ beta),
+        coefficients=np.sqrt(shrink) * beta / scale,
+        columns=X.shape[2],
+    )
+
+
+def _leg_columns(lin: Linearized, d: np.ndarray) -> np.ndarray:
+    """Whitened columns (N, 6, q) of leg-length effects ``d`` (N, 6, q) mm."""
+    return np.einsum("nij,njq->niq", lin.problem.W, d)
+
+
+def candidate_effects(lin: Linearized) -> dict[str, np.ndarray]:
+    """Leg-space columns (N, 6, q) mm of each candidate effect these data can test (module docstring)."""
+    problem = lin.problem
+    session = problem.session
+    n = problem.n_samples
+    out: dict[str, np.ndarray] = {}
+    slices = session_slices(session)
+    if len(slices) > 1:
+        d = np.zeros((n, N_LEGS, N_LEGS * len(slices)))
+        for s, rows in enumerate(slices):
+            for i in range(N_LEGS):
+                d[rows, i, N_LEGS * s + i] = 1.0
+        out["session_offsets"] = d
+    conditions = session.conditions
+    poses = problem.base_frame_poses(lin.state)
+    if conditions is not None and np.ptp(conditions[:, 0]) > 0:
+        model = problem.nominal.with_parameters(problem.layout.static_part(lin.state.theta))
+        out["leg_load"] = load_basis(model, poses, conditions[:, 0])
+        el = np.deg2rad(conditions[:, 0])
+        reference = np.deg2rad(problem.reference[0] if problem.reference is not None else conditions[:, 0].mean())
+        height = (poses[:, 2] - problem.nominal.home_pose[2]) / workspace_for(problem.nominal).half_range_mm[2]
+        curves = np.stack([np.cos(el) - np.cos(reference), np.sin(el) - np.sin(reference)], axis=1)
+        d = np.zeros((n, N_LEGS, 2 * N_LEGS))
+        for i in range(N_LEGS):
+            d[:, i, 2 * i : 2 * i + 2] = height[:, None] * curves
+        out["height_gravity"] = d
+    trend = np.zeros((n, N_LEGS, 6 * len(slices)))
+    J = problem.measurement_J  # a pose offset delta moves the model's legs by J delta
+    for s, rows in enumerate(slices):
+        if rows.size > 2:
+            t = np.linspace(-0.5, 0.5, rows.size)
+            trend[rows, :, 6 * s : 6 * s + 6] = t[:, None, None] * J[rows]
+    out["sample_order_trend"] = trend
+    return out
+
+
+def autocorrelation_test(lin: Linearized) -> StructureTest | None:
+    """Ljung-Box at lag 1 of each component of each session (kept pairs of consecutive samples)."""
+    statistic, dof = 0.0, 0
+    for rows in session_slices(lin.problem.session):
+        e, kept = lin.e[rows], lin.kept[rows]
+        for c in range(6):
+            pair = kept[1:, c] & kept[:-1, c]
+            values = e[kept[:, c], c]
+            if pair.sum() < 10:
+                continue
+            centred = e[:, c] - values.mean()
+            r1 = np.sum((centred[1:] * centred[:-1])[pair]) / np.sum(centred[kept[:, c]] ** 2)
+            statistic += pair.sum() * r1**2
+            dof += 1
+    if dof == 0:
+        return None
+    return StructureTest(
+        "autocorrelation", EFFECTS["autocorrelation"], float(statistic), dof, float(chdtrc(dof, statistic))
+    )
+
+
+def rms_trend_tests(lin: Linearized) -> list[StructureTest]:
+    """Koenker's Breusch-Pagan test of the squared residuals of each group on elevation and temperature."""
+    conditions = lin.problem.session.conditions
+    if conditions is None:
+        return []
+    varying = [c for c in range(2) if np.unique(np.round(conditions[:, c], 6)).size >= 3]
+    if not varying:
+        return []
+    out = []
+    for name, columns in (("rms_trend_position", slice(0, 3)), ("rms_trend_orientation", slice(3, 6))):
+        kept = lin.kept[:, columns]
+        rows = kept.any(axis=1)
+        y = np.where(kept, lin.e[:, columns] ** 2, 0.0).sum(axis=1)[rows] / kept.sum(axis=1)[rows]
+        Z = np.column_stack([np.ones(rows.sum()), conditions[rows][:, varying]])
+        fit, *_ = np.linalg.lstsq(Z, y, rcond=None)
+        rest = y - Z @ fit
+        total = np.sum((y - y.mean()) ** 2)
+        if total <= 0:
+            continue
+        statistic = float(y.size * (1.0 - rest @ rest / total))
+        out.append(StructureTest(name, EFFECTS[name], statistic, len(varying), float(chdtrc(len(varying), statistic))))
+    return out
+
+
+def structure_tests(lin: Linearized) -> list[StructureTest]:
+    """Every test these data can answer (module docstring), unflagged (the caller sets the family level)."""
+    tests = []
+    for name, d in candidate_effects(lin).items():
+        test = score_test(lin, name, _leg_columns(lin, d))
+        if test is not None:
+            tests.append(test)
+    auto = autocorrelation_test(lin)
+    return tests + ([auto] if auto is not None else []) + rms_trend_tests(lin)

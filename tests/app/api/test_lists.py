@@ -1,0 +1,98 @@
+"""Lists read stored summaries, never the stored bodies (sessions, results, raw uploads)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.api.deps import get_interactive, get_token, wake_dispatcher
+from app.core.config import Settings
+from app.main import create_app
+from benchmarks.local_server import TOKEN
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+PAPER = PRESETS["paper"]
+
+
+@pytest.fixture
+def client(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused-real-token"))
+    app.dependency_overrides[get_token] = lambda: TOKEN
+    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
+    pool = _RecordingPool()
+    app.dependency_overrides[get_interactive] = lambda: pool
+    with TestClient(app, headers={"Authorization": f"Bearer {TOKEN}"}) as c:
+        c.pool = pool
+        yield c
+
+
+class _RecordingPool:
+    """Stands in for the interactive pool: records what would run off the request thread."""
+
+    def __init__(self):
+        self.calls = []
+
+    async def run(self, fn, *args, timeout_s=120.0, lane="heavy"):
+        self.calls.append(fn.__name__)
+        return fn(*args)
+
+
+def test_lists_do_not_read_stored_bodies(client):
+    from app.db.models import CalibrationJob, MeasurementSession
+    from app.services.summary import result_summary
+    from factors.solve.pipeline import calibrate
+
+    a = client.post("/v1/actuators", json={"name": "large-lists", "geometry": "paper"}).json()["id"]
+    c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=50, seed=8)
+    result = calibrate(c.session)
+    big_result = result.to_dict()
+    big_result["samples"] = big_result["samples"] * 2000  # 100,000 per-sample blocks
+    big_session = c.session.to_dict()
+    big_session["samples"] = big_session["samples"] * 2000
+    with client.app.state.sessionmaker() as db:
+        for _ in range(3):
+            session = MeasurementSession(
+                actuator_id=a,
+                content_type="application/json",
+                raw="x" * 10_000_000,
+                document=big_session,
+                n_samples=100_000,
+            )
+            db.add(session)
+            db.flush()
+            summary = result_summary(result)
+            db.add(
+                CalibrationJob(
+                    session_id=session.id, actuator_id=a, status="succeeded", result=big_result, summary=summary
+                )
+            )
+        db.commit()
+    from sqlalchemy import event
+
+    engine = client.app.state.engine
+    loaded = []
+
+    def record(_conn, _cursor, statement, *_args):
+        loaded.append(statement)
+
+    event.listen(engine, "after_cursor_execute", record)
+    timings = {}
+    for name, url in (
+        ("sessions", f"/v1/actuators/{a}/sessions"),
+        ("history", f"/v1/actuators/{a}/calibrations"),
+        ("drift 404", f"/v1/actuators/{a}/drift?to_id=999999"),
+    ):
+        t0 = time.perf_counter()
+        r = client.get(url)
+        timings[name] = time.perf_counter() - t0
+        assert r.status_code in (200, 404), r.text
+    event.remove(engine, "after_cursor_execute", record)
+    # the statements are the check; the time only a coarse guard, half the fastest of the old 1.0, 2.1 and 1.8 s
+    # (0.1 s failed once on a loaded 2-core machine at 0.101 s with the bodies unread)
+    assert all(t < 0.5 for t in timings.values()), timings
+    statements = " ".join(loaded).lower()
+    assert "calibrations.result" not in statements and "sessions.document" not in statements
+    assert "sessions.raw" not in statements

@@ -1,0 +1,95 @@
+"""The service's middleware, in-process: a string that is not valid Unicode refused at the door (422 naming the
+field, nothing stored), one stored before anyway rendered rather than a 500, ``nosniff`` on every answer,
+``HEAD`` wherever ``GET`` is. Each failed on the main of 2026-12-18 (201 then 500 on every load; no nosniff on
+JSON; ``HEAD /docs`` 405)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from app.api.deps import get_token, wake_dispatcher
+from app.core.config import Settings
+from app.core.formats import unencodable_path
+from app.db import crud
+from app.db.models import MeasurementSession
+from app.main import create_app
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level, simulate_campaign
+
+
+@pytest.fixture
+def client(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused"))
+    app.dependency_overrides[get_token] = lambda: "t"
+    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
+    with TestClient(app, headers={"Authorization": "Bearer t"}) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def session_doc():
+    p = PRESETS["paper"]
+    return simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=20, seed=4).session.to_dict()
+
+
+def test_the_first_unencodable_string_is_named_by_its_json_path():
+    assert unencodable_path({"a": [1, {"b": "ok"}, {"c": "\ud800"}]}) == "a[2].c"
+    assert unencodable_path({"metadata": {"\udfff": 1}}) == "metadata"
+    assert unencodable_path({"fine": ["\U0001f600", "é"]}) is None
+    deep = current = {}
+    for _ in range(5000):  # iterative: no recursion limit
+        current["x"] = {}
+        current = current["x"]
+    current["y"] = "\ud800"
+    assert unencodable_path(deep).endswith(".y")
+
+
+@pytest.mark.parametrize(
+    ("where", "field"),
+    [("metadata", "metadata.name"), ("name", "name")],
+)
+def test_a_lone_surrogate_is_refused_at_upload_naming_the_field(client, session_doc, where, field):
+    raw_name = '"\\ud800"'
+    if where == "name":
+        body = '{"name": ' + raw_name + ', "geometry": "paper"}'
+        r = client.post("/v1/actuators", content=body, headers={"content-type": "application/json"})
+    else:
+        actuator = client.post("/v1/actuators", json={"name": "s", "geometry": "paper"}).json()["id"]
+        text = json.dumps({**session_doc, "metadata": {"name": "PLACEHOLDER"}}).replace('"PLACEHOLDER"', raw_name)
+        r = client.post(
+            f"/v1/actuators/{actuator}/sessions", content=text, headers={"content-type": "application/json"}
+        )
+    assert r.status_code == 422, r.text
+    assert r.json()["field"] == field and "Unicode" in r.json()["detail"]
+    with client.app.state.sessionmaker() as db:
+        assert db.scalar(select(func.count()).select_from(MeasurementSession)) == 0
+
+
+def test_a_surrogate_stored_earlier_still_renders(client, session_doc):
+    actuator = client.post("/v1/actuators", json={"name": "old", "geometry": "paper"}).json()["id"]
+    document = {**session_doc, "metadata": {"name": "bad \ud800 name"}}
+    with client.app.state.sessionmaker() as db:  # as an older version stored it
+        stored = crud.create_session(db, actuator, "application/json", "{}", document, 20, {"name": "bad \ud800"})
+    for path in (f"/v1/sessions/{stored.id}", f"/v1/actuators/{actuator}/sessions", f"/ui/actuators/{actuator}", "/ui"):
+        r = client.get(path)
+        assert r.status_code == 200, (path, r.status_code, r.text[:200])
+
+
+def test_every_answer_says_nosniff_and_head_answers_where_get_does(client):
+    for path in ("/health", "/v1/presets", "/openapi.json"):
+        assert client.get(path).headers["x-content-type-options"] == "nosniff", path
+    assert client.post("/v1/actuators", json={}).headers["x-content-type-options"] == "nosniff"
+    for path in ("/docs", "/health", "/v1/presets"):
+        head, get = client.head(path), client.get(path)
+        assert head.status_code == get.status_code == 200, path
+        assert head.content == b"" and head.headers["content-type"] == get.headers["content-type"]
+
+
+def test_drift_of_a_calibration_with_itself_is_refused(client):
+    actuator = client.post("/v1/actuators", json={"name": "d", "geometry": "paper"}).json()["id"]
+    r = client.get(f"/v1/actuators/{actuator}/drift", params={"from_id": 1, "to_id": 1})
+    assert r.status_code == 422 and r.json()["field"] == "from_id", r.text

@@ -1,0 +1,144 @@
+"""The live campaign's kernel: the update solves the batch problem, the deletion statistic is chi-square(6) on clean
+data and finds a spoiled reading, the prediction is the accuracy block's figure, the next poses stay inside the
+declared limits, and a plan without a target is refused naming the field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from factors.live.campaign import CampaignPlan, campaign_step, first_poses
+from factors.live.estimate import live_estimate
+from factors.live.next_pose import campaign_candidates
+from factors.options import CalibrationOptions
+from factors.solve.pipeline import build_problem, calibrate
+from kinematics.errors import InputError
+from kinematics.geometry import PRESETS
+from kinematics.inverse import leg_lengths
+from kinematics.limits import leg_limits
+from kinematics.session import Session
+from kinematics.simulate import noise_for_level, reachable_poses
+
+NOISE = noise_for_level("mid")
+
+
+def session_of(preset: str, n: int, seed: int, spoil: int | None = None) -> Session:
+    nominal = PRESETS[preset].geometry
+    rng = np.random.default_rng(seed)
+    truth = nominal.with_parameters(rng.uniform(-1, 1, 42))
+    poses = reachable_poses(nominal, PRESETS[preset].workspace, n, 1.0, rng, truth)
+    measured = poses + rng.standard_normal(poses.shape) * NOISE.pose_sigmas
+    if spoil is not None:
+        measured[spoil, 1] += 6 * NOISE.position_mm
+    return Session(nominal, NOISE, leg_lengths(truth, poses), measured)
+
+
+def test_the_update_reaches_the_batch_estimate_from_the_previous_solution():
+    session = session_of("large-stroke", 40, 0)
+    options = CalibrationOptions(method="least-squares")
+    batch = calibrate(session, options)
+    previous = live_estimate(
+        build_problem(
+            Session(**{**session.__dict__, "leg_lengths": session.leg_lengths[:36], "poses": session.poses[:36]}),
+            options,
+        )
+    ).state
+    est = live_estimate(build_problem(session, options), previous)
+    assert est.termination.converged and not est.set_aside.any()
+    assert np.allclose(est.state.theta, batch.theta, atol=1e-3 * np.sqrt(np.diag(batch.covariance)).min())
+
+
+def test_the_deletion_statistic_is_chi_square_6_on_clean_data_and_finds_a_spoiled_reading():
+    t = np.concatenate(
+        [live_estimate(build_problem(session_of("paper", 40, s), CalibrationOptions())).statistic for s in range(6)]
+    )
+    assert stats.kstest(t, stats.chi2(6).cdf).pvalue > 0.01  # whatever the leverage
+    est = live_estimate(build_problem(session_of("paper", 40, 7, spoil=12), CalibrationOptions()))
+    assert np.flatnonzero(est.set_aside).tolist() == [12]
+
+
+def test_the_prediction_is_the_accuracy_blocks_covariance_figure():
+    session = session_of("paper", 50, 1)
+    options = CalibrationOptions(method="least-squares", estimate_noise=False)
+    plan = CampaignPlan(target_position_mm=1e-4, max_poses=60)
+    step = campaign_step(plan, session, options, None, campaign_candidates(session.geometry), np.zeros((0, 6)))
+    batch = calibrate(session, options)
+    # the batch keeps the declared noise; the campaign learns one scale of it
+    expected = batch.accuracy.covariance_position_mm * np.sqrt(step.estimate.variance_factor)
+    assert step.predicted_position_mm == pytest.approx(expected, rel=0.03)
+
+
+@pytest.mark.parametrize("preset", ["paper", "large-stroke"])
+def test_the_next_poses_stay_inside_the_declared_stroke_and_workspace(preset):
+    nominal = PRESETS[preset].geometry
+    candidates = campaign_candidates(nominal)
+    plan = CampaignPlan(target_position_mm=0.01, batch=6)
+    first = first_poses(plan, nominal, NOISE, CalibrationOptions(), "base", candidates)
+    assert len(first.next_poses) == 9  # 42 parameters and 10 redundant observations
+    session = session_of(preset, 20, 2)
+    step = campaign_step(plan, session, CalibrationOptions(), None, candidates, first.next_poses)
+    assert len(step.next_poses) == 6 and not step.done
+    low, high = leg_limits(nominal)
+    for poses in (first.next_poses, step.next_poses):
+        legs = leg_lengths(nominal, poses)
+        assert np.all((legs >= low) & (legs <= high))
+        if nominal.workspace is not None:
+            assert np.all(np.abs(poses - nominal.home_pose) <= nominal.workspace.half_range * (1 + 1e-9))
+
+
+def test_a_plan_needs_a_target_and_positive_limits():
+    with pytest.raises(InputError) as err:
+        CampaignPlan()
+    assert err.value.field == "target_position_mm"
+    with pytest.raises(InputError) as err:
+        CampaignPlan(target_position_mm=0.01, batch=0)
+    assert err.value.field == "batch"
+
+
+def test_an_unreachable_target_stops_with_the_noise_floor_reason():
+    session = session_of("paper", 40, 3)
+    plan = CampaignPlan(target_position_mm=1e-4, max_poses=60)
+    step = campaign_step(
+        plan, session, CalibrationOptions(), None, campaign_candidates(session.geometry), np.zeros((0, 6))
+    )
+    assert step.done and step.reason.startswith("the target is below what this noise allows")
+    assert step.poses_needed > 60
+
+
+def test_a_tracker_frame_campaign_predicts_the_batch_figure_modulo_re_framing():
+    from kinematics.transforms import invert, matrix_pose, pose_matrix
+
+    session = session_of("paper", 30, 4)
+    tracker_T_base = invert(pose_matrix(np.array([2000.0, -1500.0, 300.0, 0.1, -0.2, 0.7])))
+    tracked = Session(
+        session.geometry,
+        NOISE,
+        session.leg_lengths,
+        matrix_pose(tracker_T_base @ pose_matrix(session.poses)),
+        frame="tracker",
+    )
+    plan = CampaignPlan(target_position_mm=0.004, max_poses=500)
+    step = campaign_step(
+        plan, tracked, CalibrationOptions(), None, campaign_candidates(session.geometry), np.zeros((0, 6))
+    )
+    assert step.estimate.termination.converged and not step.done
+    batch = calibrate(tracked)
+    # modulo re-framing: a few thousandths of a mm, not the gauge's millimetre
+    assert step.predicted_position_mm == pytest.approx(batch.accuracy.covariance_position_mm, rel=0.1)
+    assert step.predicted_position_mm < 0.05
+
+
+def test_poses_computed_from_the_commands_stop_the_campaign_with_check_the_data():
+    nominal = PRESETS["paper"].geometry
+    poses = reachable_poses(nominal, PRESETS["paper"].workspace, 14, 1.0, np.random.default_rng(8), nominal)
+    computed = Session(nominal, NOISE, leg_lengths(nominal, poses), poses)
+    step = campaign_step(
+        CampaignPlan(target_position_mm=0.01),
+        computed,
+        CalibrationOptions(),
+        None,
+        campaign_candidates(nominal),
+        np.zeros((0, 6)),
+    )
+    assert step.done and step.reason.startswith("check the data")
