@@ -134,3 +134,37 @@ LIVE_TARGET_PROBABILITY = 0.9
 # 5-sigma reading is asked again in most cases at the cost of re-measuring 5 % of good poses (measured:
 # BENCHMARKS.md "campaign").
 LIVE_SUSPECT_LEVEL = 0.95
+
+# --- the drift test's workspace commands (factors.drift.compare) -------------------------------------------------
+# Workspace poses at which two calibrations' commands are compared, and covariance draws behind its predicted
+# command error. More draws than the accuracy block's ACCURACY_DRAWS: "changed" compares two noisy figures.
+DRIFT_POSES = 200
+DRIFT_DRAWS = 500
+
+# --- accuracy checks' internals (factors.accuracy) ---------------------------------------------------------------
+K_FOLDS = 5  # k-fold cross-validation in sample order when there is a single session
+# An unknown keeping less than this share of its data information without the fold is held at the solution.
+HELD_SHARE = 1e-6
+# Share of a (unit-norm) candidate direction the model's unknowns must leave unabsorbed for a structure test to
+# use it (below it the test has no power).
+MIN_UNABSORBED = 1e-3
+
+# --- numerical tolerances of the kernels (factors.solve, factors.problem, factors.result) -------------------------
+MAX_HALVINGS = 4  # a Gauss-Newton step that raises the cost is halved at most this often
+# Relative singular value below which a least-squares solve or covariance treats a direction as singular: a few
+# hundred times double precision, so that only exact degeneracy (a gauge, a tie) is cut.
+LSTSQ_RCOND = 1e-14
+# Relative slack of comparisons that must not flip on rounding (a ratio at its limit, a fit that is exact, two
+# residual vectors that are the same): far above double precision, far below any physical effect.
+ROUNDING = 1e-9
+DIVISION_FLOOR = 1e-300  # guards a division by a norm or a variance that may be exactly zero
+WEIGHT_FLOOR = 1e-12  # a whitening eigenvalue kept at least this share of the largest (a degenerate pose noise)
+GAUGE_SIGMA_MM = 1e-3  # 1-sigma with which the gauge and tie rows are held at zero
+# Step tolerance of the Huber stage: looser while the noise is still being learned (the scale moves), then tight.
+HUBER_TOL_LEARNING = 1e-4
+HUBER_TOL = 1e-6
+REGISTRATION_TOL = 1e-10  # step tolerance of re-registration (six pose unknowns: cheap to converge tightly)
+# Two poses coincide (a held-out sample that is one of the calibration's own) when they agree to 1e-6 mm in
+# position and 1e-9 rad in angle: re-uploads of the same measurements are caught, new ones never coincide.
+# Written as the scale of the rounding (per mm, per rad).
+SAME_POSE_SCALE = (1e6, 1e6, 1e6, 1e9, 1e9, 1e9)

@@ -67,10 +67,6 @@ class CompensationTable:
     workspace_max: np.ndarray
     n_workspace_poses: int
 
-    def correction(self, conditions: np.ndarray) -> np.ndarray:
-        """(C, 6) table corrections (mm, deg) at (C, 2) conditions."""
-        return _basis(np.atleast_2d(conditions), self.reference) @ self.coefficients.T
-
 
 def compensation_table(
     model: Geometry,

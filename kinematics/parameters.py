@@ -150,11 +150,6 @@ class ParameterLayout:
         return N_LEGS * self.per_leg
 
     @property
-    def n_kinematic(self) -> int:
-        """Number of kinematic parameters (joints and offsets), 42."""
-        return N_LEGS * len(KINEMATIC_COLUMNS)
-
-    @property
     def names(self) -> tuple[str, ...]:
         """Parameter names in order, e.g. ``dp1x ... db6z`` (and ``ds{i}`` inside each leg's block)."""
         return tuple(pattern.format(i) for i in range(1, N_LEGS + 1) for pattern, _ in self.columns)
@@ -182,10 +177,6 @@ class ParameterLayout:
         if theta.shape != (self.n_params,):
             raise InputError("parameters", f"expected shape [{self.n_params}], got {list(theta.shape)}")
         return theta.reshape(N_LEGS, self.per_leg)
-
-    def kinematic_part(self, theta: np.ndarray) -> np.ndarray:
-        """(42,) kinematic parameters of a full (n_params,) vector."""
-        return self.blocks(theta)[:, : len(KINEMATIC_COLUMNS)].reshape(-1)
 
     def static_indices(self) -> np.ndarray:
         """(n_static,) indices of the static parameters (kinematic and ``ds``) in a full vector."""

@@ -42,11 +42,6 @@ def invert(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points (..., 3) mapped by one transform T (4, 4): ``R p + t`` (mm)."""
-    return np.asarray(points, dtype=float) @ T[:3, :3].T + T[:3, 3]
-
-
 def skew(v: np.ndarray) -> np.ndarray:
     """(3, 3) cross-product matrix of a (3,) vector: ``skew(a) @ b == a x b``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

@@ -46,6 +46,8 @@ CV_EFFECT = (
     "changes between sessions or along a session"
 )
 
+PPM = 1e-6  # parts per million: the tracker's declared scale error is in ppm of the distance
+
 
 def workspace_commands(result: CalibrationResult) -> CommandSpace:
     """The command space of ``result`` over its declared workspace (and calibrated conditions), with the
@@ -72,7 +74,7 @@ def unseen_sources(result: CalibrationResult, problem: CalibrationProblem) -> di
         tracker_T_base = invert(result.registration.base_T_tracker)
         points = points @ tracker_T_base[:3, :3].T + tracker_T_base[:3, 3]
     distance = float(np.mean(np.linalg.norm(points, axis=1)))
-    share = float(np.hypot(scale_ppm * 1e-6 * distance, drift_mm))
+    share = float(np.hypot(scale_ppm * PPM * distance, drift_mm))
     return {
         "tracker_scale_ppm": float(scale_ppm),
         "tracker_drift_mm": float(drift_mm),

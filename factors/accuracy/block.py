@@ -17,7 +17,7 @@ def _number(value: Any) -> float | None:
     return None if value is None or not math.isfinite(float(value)) else float(value)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Accuracy:
     """The accuracy claim.
 
@@ -53,6 +53,23 @@ class Accuracy:
     tests: tuple[dict[str, Any], ...] = ()
     unseen: dict[str, float] = field(default_factory=dict)
 
+    @classmethod
+    def unchecked(cls, reason: str) -> Accuracy:
+        """The block of a calibration whose checks could not run: no figure, ``model_adequate`` None, ``reason``."""
+        return cls(
+            covariance_position_mm=None,
+            covariance_orientation_deg=None,
+            covariance_basis="",
+            cross_validated_position_mm=None,
+            cross_validated_orientation_deg=None,
+            cross_validation=None,
+            predicted_position_mm=None,
+            predicted_orientation_deg=None,
+            predicted_basis="",
+            model_adequate=None,
+            reasons=(reason,),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {
@@ -83,19 +100,19 @@ class Accuracy:
         try:
             adequate = doc.get("model_adequate")
             return cls(
-                _number(doc.get("covariance_position_mm")),
-                _number(doc.get("covariance_orientation_deg")),
-                str(doc.get("covariance_basis", "")),
-                _number(doc.get("cross_validated_position_mm")),
-                _number(doc.get("cross_validated_orientation_deg")),
-                doc.get("cross_validation"),
-                _number(doc.get("predicted_position_mm")),
-                _number(doc.get("predicted_orientation_deg")),
-                str(doc.get("predicted_basis", "")),
-                None if adequate is None else bool(adequate),
-                tuple(str(r) for r in doc.get("reasons") or ()),
-                tuple(dict(t) for t in doc.get("tests") or ()),
-                {str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
+                covariance_position_mm=_number(doc.get("covariance_position_mm")),
+                covariance_orientation_deg=_number(doc.get("covariance_orientation_deg")),
+                covariance_basis=str(doc.get("covariance_basis", "")),
+                cross_validated_position_mm=_number(doc.get("cross_validated_position_mm")),
+                cross_validated_orientation_deg=_number(doc.get("cross_validated_orientation_deg")),
+                cross_validation=doc.get("cross_validation"),
+                predicted_position_mm=_number(doc.get("predicted_position_mm")),
+                predicted_orientation_deg=_number(doc.get("predicted_orientation_deg")),
+                predicted_basis=str(doc.get("predicted_basis", "")),
+                model_adequate=None if adequate is None else bool(adequate),
+                reasons=tuple(str(r) for r in doc.get("reasons") or ()),
+                tests=tuple(dict(t) for t in doc.get("tests") or ()),
+                unseen={str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
             )
         except (TypeError, ValueError, AttributeError):
             raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}") from None

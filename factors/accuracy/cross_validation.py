@@ -27,16 +27,13 @@ from scipy.special import chdtrc
 
 from factors.problem.linearized import Linearized
 from factors.terms.fit import check_terms
+from factors.thresholds import HELD_SHARE, K_FOLDS
 from kinematics.campaign import session_slices
 from kinematics.condition_plan import per_leg_functions
 from kinematics.errors import InputError
 
-K_FOLDS = 5
-# an unknown keeping less than this share of its data information without the fold is held at the solution
-HELD_SHARE = 1e-6
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CrossValidation:
     """What the folds' predictions say (module docstring).
 
@@ -145,20 +142,20 @@ def cross_validate(lin: Linearized) -> tuple[CrossValidation | None, str | None]
     se = np.sqrt(total["variance"]) / n
     misfit = np.maximum((total["observed"] - total["noise"]) / n, 0.0)
     return CrossValidation(
-        basis,
-        len(fold_rows),
-        float(np.sqrt(misfit[0])),
-        float(np.rad2deg(np.sqrt(misfit[1]))),
-        float(excess[0]),
-        float(se[0]),
-        float(excess[1]),
-        float(se[1]),
-        chi2,
-        dof,
-        float(chdtrc(dof, chi2)),
-        n,
-        float(total["observed"][0] / n),
-        float(total["observed"][1] / n),
+        basis=basis,
+        folds=len(fold_rows),
+        position_mm=float(np.sqrt(misfit[0])),
+        orientation_deg=float(np.rad2deg(np.sqrt(misfit[1]))),
+        model_position_ms=float(excess[0]),
+        model_position_se=float(se[0]),
+        model_orientation_ms=float(excess[1]),
+        model_orientation_se=float(se[1]),
+        chi2=chi2,
+        dof=dof,
+        p_value=float(chdtrc(dof, chi2)),
+        n_samples=n,
+        observed_position_ms=float(total["observed"][0] / n),
+        observed_orientation_ms=float(total["observed"][1] / n),
     ), None
 
 

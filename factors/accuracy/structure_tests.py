@@ -40,13 +40,12 @@ import numpy as np
 from scipy.special import chdtrc
 
 from factors.problem.linearized import Linearized
+from factors.thresholds import MIN_UNABSORBED
 from kinematics.campaign import session_slices
 from kinematics.geometry import workspace_for
 from kinematics.parameters import N_LEGS
 from kinematics.statics import load_basis
 
-# Share of a (unit-norm) candidate direction the model's unknowns must leave unabsorbed for the test to use it.
-MIN_UNABSORBED = 1e-3
 EFFECTS = {
     "session_offsets": "per-session leg-length changes that no term explains (a condition effect the terms "
     "lack, or the machine changing between sessions)",

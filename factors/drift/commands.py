@@ -139,7 +139,7 @@ class CommandSpace:
         if self.G is None:
             return None
         U, s, _ = np.linalg.svd(T @ self.G, full_matrices=False)
-        return U[:, s > s.max() * 1e-10]
+        return U[:, s > s.max() * RELATIVE_RANK_TOL]
 
     def test(self, d: np.ndarray, S: np.ndarray) -> CommandTest:
         """The joint test of a parameter difference ``d`` (n,) with covariance ``S`` (n, n)."""

@@ -41,12 +41,18 @@ from scipy.special import chdtrc, fdtrc, ndtri
 
 from factors.drift.commands import CommandSpace
 from factors.result.document import CalibrationResult
-from factors.thresholds import DRIFT_ALPHA, FAMILY_ALPHA, RELATIVE_RANK_TOL, REST_ALPHA
+from factors.thresholds import (
+    DIVISION_FLOOR,
+    DRIFT_ALPHA,
+    DRIFT_DRAWS,
+    DRIFT_POSES,
+    FAMILY_ALPHA,
+    RELATIVE_RANK_TOL,
+    REST_ALPHA,
+    ROUNDING,
+)
 from kinematics.errors import InputError
 from kinematics.geometry import N_PARAMS, same_geometry
-
-N_POSES = 200
-N_DRAWS = 500
 
 
 def z_significant(n_tests: int) -> float:
@@ -225,7 +231,7 @@ def comparable(result_a: CalibrationResult, result_b: CalibrationResult) -> str 
         )
     if result_a.layout.terms:
         ra, rb = result_a.conditions.reference, result_b.conditions.reference
-        if not np.allclose(ra, rb, rtol=0, atol=1e-9):
+        if not np.allclose(ra, rb, rtol=0, atol=ROUNDING):
             return (
                 f"the calibrations have different reference conditions ({ra[0]:g} deg, {ra[1]:g} C and "
                 f"{rb[0]:g} deg, {rb[1]:g} C): their length offsets hold the terms at different conditions. "
@@ -260,17 +266,17 @@ def compare(
         raise InputError("calibrations", f"not comparable: {reason}")
     frames = (frame_convention(result_a), frame_convention(result_b))
     # a tracker-frame calibration's frames are a convention its data hardly see: compare modulo re-framing
-    space = CommandSpace.of(result_a, result_b, N_POSES, gauge="tracker" in frames)
+    space = CommandSpace.of(result_a, result_b, DRIFT_POSES, gauge="tracker" in frames)
     d = result_b.theta - result_a.theta
     S = result_a.covariance + result_b.covariance
     test = space.test(d, S)
     legs = space.leg_attribution(test, result_a.layout, result_a.names)
-    change = space.command_change(test, S, N_DRAWS)
+    change = space.command_change(test, S, DRIFT_DRAWS)
     return Drift(
         names=result_a.names,
         a=result_a.theta,
         b=result_b.theta,
-        std=np.sqrt(np.clip(np.diag(S), 1e-300, None)),
+        std=np.sqrt(np.clip(np.diag(S), DIVISION_FLOOR, None)),
         frames=frames,
         mahalanobis_squared=test.chi2,
         dof=test.dof,

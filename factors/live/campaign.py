@@ -57,6 +57,7 @@ from factors.thresholds import (
     LIVE_TARGET_SLACK,
     MIN_REDUNDANT_OBSERVATIONS,
     NOISE_RATIO_RANGE,
+    ROUNDING,
 )
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -291,7 +292,7 @@ def _verdict(plan: CampaignPlan, n: int, est: LiveEstimate, space, predicted) ->
             f"learning the noise ({est.redundancy:.0f} of {LIVE_NOISE_REDUNDANCY} redundant observations)",
             None,
         )
-    if est.variance_factor <= NOISE_RATIO_RANGE[0] ** 2 * (1 + 1e-9):
+    if est.variance_factor <= NOISE_RATIO_RANGE[0] ** 2 * (1 + ROUNDING):
         return (
             True,
             (

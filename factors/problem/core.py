@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 
 from factors.problem.normal_equations import normal_equations
-from factors.thresholds import MIN_REDUNDANCY
+from factors.thresholds import GAUGE_SIGMA_MM, MIN_REDUNDANCY, WEIGHT_FLOOR
 from kinematics.conditions import condition_features
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -276,8 +276,8 @@ class CalibrationProblem:
 
     @property
     def gauge_sigma(self) -> float:
-        """1-sigma (mm) with which the gauge rows are held at zero."""
-        return 1e-3
+        """1-sigma (mm) with which the gauge rows are held at zero (:data:`GAUGE_SIGMA_MM`)."""
+        return GAUGE_SIGMA_MM
 
     @property
     def tolerance_priors_off(self) -> bool:
@@ -338,7 +338,7 @@ class CalibrationProblem:
             block = slice(k * i, k * (i + 1))
             w, V = np.linalg.eigh(H[block, block])
             # a leg the data do not constrain at all keeps a finite scale
-            w = np.maximum(w, max(w[-1], 1.0) * 1e-12)
+            w = np.maximum(w, max(w[-1], 1.0) * WEIGHT_FLOOR)
             T[i] = (V / np.sqrt(w)) @ V.T
         return T
 

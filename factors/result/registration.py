@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from factors.solve.gauss_newton import Termination
+from factors.thresholds import REGISTRATION_TOL
 from kinematics.errors import InputError
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 from kinematics.transforms import invert, matrix_pose, pose_matrix
@@ -182,7 +183,12 @@ def reregister(result, session, estimate_target: bool = False) -> Reregistration
     before = float("nan") if old is None else _rms(problem, result.theta, old.base_T_tracker, old.platform_T_target)
     free = np.zeros(problem.n_unknowns, bool)
     free[state.theta.size : state.theta.size + (12 if estimate_target else 6)] = True
-    kw = {"free": free, "tol": 1e-10, "max_linearizations": 50, "max_reweightings": options.irls_max_iterations}
+    kw = {
+        "free": free,
+        "tol": REGISTRATION_TOL,
+        "max_linearizations": 50,
+        "max_reweightings": options.irls_max_iterations,
+    }
     stages = []
     if options.method == "least-squares":
         stages.append(solve(problem, state, Loss("fixed", weights=np.ones((session.n_samples, 6))), **kw))

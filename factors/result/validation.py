@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from factors.result.registration import Registration
+from factors.thresholds import SAME_POSE_SCALE
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
@@ -197,7 +198,7 @@ def shared_samples(result, session: Session) -> np.ndarray:
     if result.poses is None or (session.frame == "tracker" and result.registration is None):
         return np.zeros(0, int)
     poses = to_base_frame(session, result.registration).poses
-    scale = np.r_[1e6, 1e6, 1e6, 1e9, 1e9, 1e9]
+    scale = np.array(SAME_POSE_SCALE)
     known = {tuple(row) for row in np.round(result.poses * scale).astype(np.int64)}
     keys = np.round(poses * scale).astype(np.int64)
     return np.array([k for k, row in enumerate(keys) if tuple(row) in known], dtype=int)

@@ -15,6 +15,7 @@ import gtsam
 import numpy as np
 
 from factors.solve.leg_factor import LEG_KEYS, BatchEvaluator
+from factors.thresholds import LSTSQ_RCOND
 
 MARGINALS = "gtsam.Marginals"
 
@@ -33,7 +34,7 @@ def joint_covariance(
             ordering.push_back(key)
         A, _ = graph.linearize(values).jacobian(ordering)
         _, s, Vt = np.linalg.svd(A, full_matrices=False)
-        if s[-1] <= s[0] * 1e-14:
+        if s[-1] <= s[0] * LSTSQ_RCOND:
             n = A.shape[1]
             return np.full((n, n), np.nan), "unavailable (singular information)"
         phi = (Vt.T / s**2) @ Vt

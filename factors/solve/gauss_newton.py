@@ -26,7 +26,15 @@ import numpy as np
 
 from factors.problem.core import CalibrationProblem, State
 from factors.problem.normal_equations import apply_jacobian, normal_equations
-from factors.thresholds import COST_INCREASE_TOL, MAX_RESELECTIONS, OPTIMALITY_SIGMA, STEP_TOL
+from factors.thresholds import (
+    COST_INCREASE_TOL,
+    DIVISION_FLOOR,
+    LSTSQ_RCOND,
+    MAX_HALVINGS,
+    MAX_RESELECTIONS,
+    OPTIMALITY_SIGMA,
+    STEP_TOL,
+)
 
 CONVERGED = 1
 ITERATION_LIMIT = 0
@@ -45,7 +53,6 @@ TERMINATION_MESSAGES = {
     SINGULAR: "the normal equations are singular or not finite: no step is defined",
     STALLED: "stalled: the error decrease fell below the tolerance away from the optimum",
 }
-MAX_HALVINGS = 4
 
 
 @dataclass(frozen=True)
@@ -108,10 +115,10 @@ class Loss:
             return self.weights
         if self.kind == "huber-norm":
             norms = np.linalg.norm(e, axis=-1, keepdims=True)
-            return np.broadcast_to(np.minimum(1.0, self.threshold / np.maximum(norms, 1e-300)), e.shape).copy()
+            return np.broadcast_to(np.minimum(1.0, self.threshold / np.maximum(norms, DIVISION_FLOOR)), e.shape).copy()
         a = np.abs(e)
         if self.kind == "huber":
-            return np.where(a <= self.threshold, 1.0, self.threshold / np.maximum(a, 1e-300))
+            return np.where(a <= self.threshold, 1.0, self.threshold / np.maximum(a, DIVISION_FLOOR))
         t = np.clip(1.0 - (e / self.threshold) ** 2, 0.0, None)
         return t * t
 
@@ -302,7 +309,7 @@ def optimality(problem: CalibrationProblem, state: State, weights: np.ndarray) -
     the LM stage calls the estimate converged when it is below ``OPTIMALITY_SIGMA``.
     """
     H, g, _ = problem.information(state, weights)
-    step = np.linalg.lstsq(H, g, rcond=1e-14)[0]
+    step = np.linalg.lstsq(H, g, rcond=LSTSQ_RCOND)[0]
     value = float(np.sqrt(max(float(g @ step), 0.0)))
     return value if np.isfinite(value) else float("inf")
 

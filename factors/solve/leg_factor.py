@@ -50,7 +50,6 @@ class BatchEvaluator:
             self.set_weights(weights)
         self._lock = threading.Lock()
         self._cache: tuple | None = None
-        self.evaluations = 0  # vectorised evaluations (for benchmarks)
 
     def set_weights(self, weights: np.ndarray) -> None:
         """Per-component robust weights (N, 6) in [0, 1] for every factor; the whitening of the problem."""
@@ -104,7 +103,6 @@ class BatchEvaluator:
             ev = self.problem.evaluate(state, want_jacobian=True)
             entry = {"e": (self.M @ ev.r[:, :, None])[:, :, 0], "ev": ev}
             self._cache = ((key, entry), *(self._cache or ())[:1])
-            self.evaluations += 1
             return entry
 
     def _blocks(self, entry: dict) -> tuple[np.ndarray, np.ndarray | None]:

@@ -29,7 +29,14 @@ from typing import Any
 import numpy as np
 
 from factors.problem.core import CalibrationProblem, State
-from factors.thresholds import MAD_TO_SIGMA, MIN_REDUNDANCY, NOISE_DIFFERENCE_WARNING, NOISE_RATIO_RANGE, NOISE_SETTLED
+from factors.thresholds import (
+    MAD_TO_SIGMA,
+    MIN_REDUNDANCY,
+    NOISE_DIFFERENCE_WARNING,
+    NOISE_RATIO_RANGE,
+    NOISE_SETTLED,
+    ROUNDING,
+)
 from kinematics.errors import InputError
 from kinematics.parameters import N_LEGS
 from kinematics.session import Noise
@@ -81,7 +88,7 @@ class NoiseEstimate:
                     f"{self.redundancy.get(group, 0.0):.3g} < {MIN_REDUNDANCY:g}): the declared {a:.3g} {unit} is "
                     "used unchecked"
                 )
-            elif self.learned and ratio <= NOISE_RATIO_RANGE[0] * (1 + 1e-9):
+            elif self.learned and ratio <= NOISE_RATIO_RANGE[0] * (1 + ROUNDING):
                 out.append(
                     f"the data scatter less than {NOISE_RATIO_RANGE[0]:g} times the declared {group} noise "
                     f"{a:.3g} {unit}: the learned sigma is held at that limit ({b:.3g} {unit}), so the covariance "

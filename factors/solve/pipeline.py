@@ -137,7 +137,7 @@ def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
     try:
         accuracy = assess_accuracy(result, *fit)
     except np.linalg.LinAlgError:
-        accuracy = Accuracy(None, None, "", None, None, None, None, None, "", None, (UNCHECKED,))
+        accuracy = Accuracy.unchecked(UNCHECKED)
     warnings, quality = list(result.warnings), result.quality
     predicted, required = accuracy.predicted_position_mm, result.options.required_accuracy_mm
     if accuracy.model_adequate is False:

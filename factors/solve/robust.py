@@ -22,7 +22,17 @@ from factors.problem.core import CalibrationProblem, State
 from factors.solve import noise
 from factors.solve.gauss_newton import CONVERGED, ITERATION_LIMIT, Loss, Termination, kept_components, solve
 from factors.solve.noise import NoiseEstimate
-from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_NOISE_ROUNDS, MAX_RESELECTIONS, OUTLIER_NORM_6D, TUKEY_C
+from factors.thresholds import (
+    HUBER_6D_K,
+    HUBER_K,
+    HUBER_TOL,
+    HUBER_TOL_LEARNING,
+    MAX_NOISE_ROUNDS,
+    MAX_RESELECTIONS,
+    OUTLIER_NORM_6D,
+    ROUNDING,
+    TUKEY_C,
+)
 
 if TYPE_CHECKING:  # the options are passed in, never imported at run time (options import the thresholds)
     from factors.options import CalibrationOptions
@@ -107,7 +117,7 @@ class _Stages:
         self.terminations[stage] = out.termination
         return out
 
-    def settle(self, state: State, tol: float = 1e-9):
+    def settle(self, state: State, tol: float = ROUNDING):
         """The kept set at ``state``, polished by Gauss-Newton and decided again until it settles."""
         c = self.options.tukey_c
         return self.run("gauss_newton", state, Loss("fixed"), kept_set_c=c, tol=tol, max_linearizations=8)
@@ -134,7 +144,9 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
     stages = _Stages(problem, options)
     learn = options.estimate_noise
     # learning restarts Tukey at the learned scale: the Huber start need not be as tight
-    huber = stages.run("huber_irls", state, Loss("huber", options.effective_huber_k), tol=1e-4 if learn else 1e-6)
+    huber = stages.run(
+        "huber_irls", state, Loss("huber", options.effective_huber_k), tol=HUBER_TOL_LEARNING if learn else HUBER_TOL
+    )
     state = huber.state
     problem.update_whitening(state)
     if learn:
@@ -151,7 +163,7 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
         rounds += 1
         scales_settled, redundancy = noise.update(problem, state, weights, declared)
         # the kept set decided again at the new scales, at the least-squares solution of the kept set
-        settled = stages.settle(state, tol=1e-6)
+        settled = stages.settle(state, tol=HUBER_TOL)
         state, weights = settled.state, settled.weights
     stages.terminations["noise_rounds"] = _noise_termination(scales_settled, rounds)
     fixed = noise.fixed_groups(declared, redundancy)

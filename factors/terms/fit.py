@@ -23,7 +23,7 @@ from scipy.special import chdtrc  # chi2.sf without importing scipy.stats (~1.5 
 
 from factors.problem.core import CalibrationProblem, State
 from factors.solve.gauss_newton import Loss, solve
-from factors.thresholds import COLLINEAR_R2, MIN_ELEVATION_SPAN_DEG
+from factors.thresholds import COLLINEAR_R2, LSTSQ_RCOND, MIN_ELEVATION_SPAN_DEG, ROUNDING
 from kinematics.condition_plan import temperature_explained_by_elevation
 from kinematics.conditions import conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
 from kinematics.errors import InputError
@@ -83,7 +83,7 @@ def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:
         )
     if "gravity" in terms and "thermal" in terms:
         r2 = elevation_explains_temperature(session.conditions)
-        if r2 > 1 - 1e-9:
+        if r2 > 1 - ROUNDING:
             raise InputError(
                 "options.terms",
                 "gravity and thermal together: temperature is a function of elevation in these sessions "
@@ -154,7 +154,7 @@ def _refit_without(problem: CalibrationProblem, state: State, weights: np.ndarra
         Loss("fixed", weights=weights),
         free=free,
         max_linearizations=20,
-        rcond=1e-14,
+        rcond=LSTSQ_RCOND,
     )
 
 
