@@ -130,6 +130,25 @@ def parse_column_map(text: str | None, field: str = "columns") -> dict[str, str]
     return mapping
 
 
+DELIMITERS = ",;\t"
+SNIFF_LINES = 5
+
+
+def csv_delimiter(text: str) -> str:
+    """The delimiter of a CSV text: comma, semicolon (European exports, with decimal commas) or tab.
+
+    ``csv.Sniffer`` on the first lines (the header and a few rows: a comma inside one header such as
+    ``Y, mm`` does not outvote the semicolons every row has); a text it cannot read (a single column)
+    falls back to the header's most frequent candidate, comma on a tie.
+    """
+    sample = "\n".join(text.split("\n", SNIFF_LINES)[:SNIFF_LINES])
+    try:
+        return csv.Sniffer().sniff(sample, delimiters=DELIMITERS).delimiter
+    except csv.Error:
+        first = sample.split("\n", 1)[0]
+        return max(DELIMITERS, key=lambda d: (first.count(d), d == ","))
+
+
 def parse_csv_session(
     text: str, geometry: Geometry, noise: Noise, columns: dict[str, str] | None = None, field: str = ""
 ) -> Session:
@@ -143,8 +162,7 @@ def parse_csv_session(
     """
     columns = columns or {}
     text = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n").strip()  # BOM; CR-only exports
-    first = text.split("\n", 1)[0]
-    delimiter = ";" if first.count(";") > first.count(",") else ","  # European exports use ;
+    delimiter = csv_delimiter(text)
     try:
         rows = list(csv.reader(io.StringIO(text), delimiter=delimiter))
     except csv.Error as exc:

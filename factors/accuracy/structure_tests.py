@@ -180,25 +180,48 @@ def candidate_effects(lin: Linearized) -> dict[str, np.ndarray]:
     return out
 
 
-def autocorrelation_test(lin: Linearized) -> StructureTest | None:
-    """Ljung-Box at lag 1 of each component of each session (kept pairs of consecutive samples)."""
+def lag1_portmanteau(series: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, int]:
+    """Box-Pierce statistic at lag 1 summed over series: ``sum n_pairs r1^2`` with one dof per series.
+
+    Each item is ``(values (n,), kept (n,) bool)``: the mean and the variance are those of the kept values, and
+    a pair counts when both of its samples are kept (series with fewer than 10 pairs are skipped). With every
+    value kept this is statsmodels' ``acorr_ljungbox(x, lags=[1], boxpierce=True)`` Box-Pierce statistic times
+    ``(n - 1) / n`` (the pairs, not the samples, weigh ``r1``; the test checks both against it).
+    """
     statistic, dof = 0.0, 0
-    for rows in session_slices(lin.problem.session):
-        e, kept = lin.e[rows], lin.kept[rows]
-        for c in range(6):
-            pair = kept[1:, c] & kept[:-1, c]
-            values = e[kept[:, c], c]
-            if pair.sum() < 10:
-                continue
-            centred = e[:, c] - values.mean()
-            r1 = np.sum((centred[1:] * centred[:-1])[pair]) / np.sum(centred[kept[:, c]] ** 2)
-            statistic += pair.sum() * r1**2
-            dof += 1
+    for values, kept in series:
+        pair = kept[1:] & kept[:-1]
+        if pair.sum() < 10:
+            continue
+        centred = values - values[kept].mean()
+        r1 = np.sum((centred[1:] * centred[:-1])[pair]) / np.sum(centred[kept] ** 2)
+        statistic += pair.sum() * r1**2
+        dof += 1
+    return float(statistic), dof
+
+
+def autocorrelation_test(lin: Linearized) -> StructureTest | None:
+    """Ljung-Box (Box-Pierce form) at lag 1 of each component of each session (kept pairs of consecutive
+    samples): :func:`lag1_portmanteau`."""
+    series = [
+        (lin.e[rows][:, c], lin.kept[rows][:, c]) for rows in session_slices(lin.problem.session) for c in range(6)
+    ]
+    statistic, dof = lag1_portmanteau(series)
     if dof == 0:
         return None
-    return StructureTest(
-        "autocorrelation", EFFECTS["autocorrelation"], float(statistic), dof, float(chdtrc(dof, statistic))
-    )
+    return StructureTest("autocorrelation", EFFECTS["autocorrelation"], statistic, dof, float(chdtrc(dof, statistic)))
+
+
+def koenker_lm(y: np.ndarray, Z: np.ndarray) -> float | None:
+    """Koenker's studentised Breusch-Pagan statistic ``n R^2`` of ``y`` (n,) (squared residuals) regressed on
+    ``Z`` (n, k) (with its constant column); None when ``y`` does not vary. statsmodels'
+    ``het_breuschpagan(sqrt(y), Z, robust=True)`` (the test compares them)."""
+    fit, *_ = np.linalg.lstsq(Z, y, rcond=None)
+    rest = y - Z @ fit
+    total = np.sum((y - y.mean()) ** 2)
+    if total <= 0:
+        return None
+    return float(y.size * (1.0 - rest @ rest / total))
 
 
 def rms_trend_tests(lin: Linearized) -> list[StructureTest]:
@@ -215,12 +238,9 @@ def rms_trend_tests(lin: Linearized) -> list[StructureTest]:
         rows = kept.any(axis=1)
         y = np.where(kept, lin.e[:, columns] ** 2, 0.0).sum(axis=1)[rows] / kept.sum(axis=1)[rows]
         Z = np.column_stack([np.ones(rows.sum()), conditions[rows][:, varying]])
-        fit, *_ = np.linalg.lstsq(Z, y, rcond=None)
-        rest = y - Z @ fit
-        total = np.sum((y - y.mean()) ** 2)
-        if total <= 0:
+        statistic = koenker_lm(y, Z)
+        if statistic is None:
             continue
-        statistic = float(y.size * (1.0 - rest @ rest / total))
         out.append(StructureTest(name, EFFECTS[name], statistic, len(varying), float(chdtrc(len(varying), statistic))))
     return out
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from app.core.formats import parse_column_map, parse_csv_session
+from app.core.formats import csv_delimiter, parse_column_map, parse_csv_session
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -80,3 +80,25 @@ def test_csv_conditions_columns_per_sample_and_mapped(campaign):
         parse_csv_session("\n".join(bad) + "\n", g, n)
     with pytest.raises(InputError, match=r"missing.*temperature_c"):
         parse_csv_session("\n".join(line.rsplit(",", 1)[0] for line in rows) + "\n", g, n)
+
+
+@pytest.mark.parametrize(
+    ("text", "delimiter"),
+    [
+        ("l1,l2,l3,x\n657.5,657.5,657.6,0.1\n657.4,657.5,657.6,0.1\n", ","),
+        ("L1;L2;L3;X;Y, mm\n657,5;657,5;657,6;0,1;0,2\n657,4;657,5;657,6;0,1;0,2\n", ";"),  # a comma in a header
+        ("L1;L2;L3;X\n657.5;657.5;657.6;0.1\n", ";"),
+        ("l1\tl2\tl3\tx\n657.5\t657.5\t657.6\t0.1\n", "\t"),
+        ("x\n1\n2\n", ","),  # one column: the sniffer cannot tell, comma
+    ],
+)
+def test_the_delimiter_is_sniffed_from_the_first_lines(text, delimiter):
+    assert csv_delimiter(text) == delimiter
+
+
+def test_a_tab_separated_export_reads_as_the_comma_one(campaign):
+    g, n = PRESETS["paper"].geometry, campaign.session.noise
+    header = ["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw"]
+    comma = parse_csv_session(_rows(campaign, header), g, n)
+    tab = parse_csv_session(_rows(campaign, header).replace(",", "\t"), g, n)  # was refused: one unknown column
+    assert np.array_equal(comma.poses, tab.poses) and np.array_equal(comma.leg_lengths, tab.leg_lengths)
