@@ -15,7 +15,7 @@ from app.api.routes import health, ui
 from app.core.config import Settings, get_settings
 from app.core.logging import configure_logging
 from app.core.metrics import Metrics
-from app.core.middleware import AuthMiddleware, BodyLimitMiddleware, HeadMiddleware, ObserveMiddleware
+from app.core.middleware import AuthMiddleware, BodyLimitMiddleware, HeadMiddleware, ObserveMiddleware, values_for
 from app.core.security import load_or_create_token
 from app.db.session import make_engine, make_sessionmaker, upgrade_schema
 from app.jobs import queue
@@ -53,7 +53,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(api_router)
     app.include_router(ui.router)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s)
+    app.add_middleware(
+        BodyLimitMiddleware,
+        max_bytes=settings.max_body_bytes,
+        body_timeout_s=settings.body_timeout_s,
+        max_values=values_for(settings.max_samples),
+    )
     app.add_middleware(AuthMiddleware, token_of=_served_token)  # before any body is read
     app.add_middleware(HeadMiddleware)  # HEAD runs the GET route (auth included), without the body
     app.add_middleware(ObserveMiddleware, metrics=app.state.metrics)  # outermost: sees every answer

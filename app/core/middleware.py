@@ -35,6 +35,15 @@ HTML_HEADERS = [
 
 
 NOSNIFF = (b"x-content-type-options", b"nosniff")
+VALUES_PER_SAMPLE = 24  # commas of one sample at most: 6 legs, a pose (6, or 3 + 4 as a quaternion), conditions
+DOCUMENT_VALUES = 70_000  # and of the rest: metadata (at most 64 KiB), geometry, noise, options
+
+
+def values_for(max_samples: int) -> int:
+    """Commas a JSON body may hold: ``max_samples`` samples and the rest of a document around them."""
+    return VALUES_PER_SAMPLE * max_samples + DOCUMENT_VALUES
+
+
 FORM_MAX_BYTES = 16_384  # the login form and sign-out: a token, never more
 
 
@@ -76,8 +85,9 @@ class BodyLimitMiddleware:
     bodies not received within ``body_timeout_s`` of the headers with a 408 (a client trickling one byte at
     a time must not hold a connection and a request slot for ever)."""
 
-    def __init__(self, app, max_bytes: int, body_timeout_s: float = 30.0):
+    def __init__(self, app, max_bytes: int, body_timeout_s: float = 30.0, max_values: int | None = None):
         self.app, self.max_bytes, self.body_timeout_s = app, max_bytes, body_timeout_s
+        self.max_values = max_values
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -107,6 +117,13 @@ class BodyLimitMiddleware:
         if body["body"].strip() and not any(name == b"content-type" for name, _ in headers):
             # a client that forgot the header: its body is read as the JSON the API speaks, not refused unnamed
             scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
+        if self.max_values is not None and body["body"].count(b",") > self.max_values:
+            # more values than the sample limit allows: refused before a Python object is built (a 60 MiB list of
+            # floats cost +378 MiB to parse before its 422)
+            detail = (
+                f"the body holds more values than {self.max_values:,} (the sample limit's worth): send fewer samples"
+            )
+            return await _send_problem(send, 413, "Payload too large", detail, [(b"connection", b"close")])
         if (field := json_body_unencodable(body["body"])) is not None:
             # a lone surrogate stored would break every page and answer that shows it: refused at the door
             detail = f"{field}: not valid Unicode text (a lone surrogate escape such as \\ud800); send UTF-8 text"

@@ -93,3 +93,22 @@ def test_drift_of_a_calibration_with_itself_is_refused(client):
     actuator = client.post("/v1/actuators", json={"name": "d", "geometry": "paper"}).json()["id"]
     r = client.get(f"/v1/actuators/{actuator}/drift", params={"from_id": 1, "to_id": 1})
     assert r.status_code == 422 and r.json()["field"] == "from_id", r.text
+
+
+def test_a_body_with_more_values_than_the_sample_limit_is_refused_before_it_is_parsed(tmp_path):
+    import tracemalloc
+
+    from app.core.middleware import values_for
+
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused", max_samples=1000))
+    app.dependency_overrides[get_token] = lambda: "t"
+    with TestClient(app, headers={"Authorization": "Bearer t"}) as c:
+        actuator = c.post("/v1/actuators", json={"name": "values", "geometry": "paper"}).json()["id"]
+        body = b"[" + b"1.5," * (2 * values_for(1000)) + b"1]"  # 1.5 MB of floats, twice the bound
+        tracemalloc.start()
+        r = c.post(f"/v1/actuators/{actuator}/sessions", content=body, headers={"content-type": "application/json"})
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    assert r.status_code == 413 and "sample limit" in r.json()["detail"], r.text  # was a 422 after parsing it
+    # the body's bytes are held a few times (client, chunks, join); its ~190,000 floats parsed would add ~15 MB
+    assert peak < 6 * len(body), (peak, len(body))
