@@ -4,8 +4,12 @@ more on a loaded machine); tests that need other settings, a kill or a full queu
 from __future__ import annotations
 
 import pytest
+from fastapi.testclient import TestClient
 
-from benchmarks.local_server import Server
+from app.api.deps import get_interactive, get_token, wake_dispatcher
+from app.core.config import Settings
+from app.main import create_app
+from benchmarks.local_server import TOKEN, Server
 
 LIVE_MAX_BODY = 400_000  # small enough that the body-limit tests stay cheap
 
@@ -31,3 +35,29 @@ def live_actuator(live) -> int:
     """A paper-preset actuator on the live server."""
     with live.client() as c:
         return c.post("/v1/actuators", json={"name": "live", "geometry": "paper"}).json()["id"]
+
+
+class RecordingPool:
+    """Stands in for the interactive pool: runs the work in-process and records what would run off the request
+    thread (``calls``: the functions' names)."""
+
+    def __init__(self):
+        self.calls = []
+
+    async def run(self, fn, *args, timeout_s=120.0, lane="heavy"):
+        self.calls.append(fn.__name__)
+        return fn(*args)
+
+
+@pytest.fixture
+def client(tmp_path):
+    """The app in-process (FastAPI's TestClient): no server, no job workers, the interactive pool recorded
+    (``client.pool``); modules that need another app define their own ``client``."""
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused-real-token"))
+    app.dependency_overrides[get_token] = lambda: TOKEN
+    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
+    pool = RecordingPool()
+    app.dependency_overrides[get_interactive] = lambda: pool
+    with TestClient(app, headers={"Authorization": f"Bearer {TOKEN}"}) as c:
+        c.pool = pool
+        yield c

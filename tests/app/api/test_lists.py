@@ -4,40 +4,10 @@ from __future__ import annotations
 
 import time
 
-import pytest
-from fastapi.testclient import TestClient
-
-from app.api.deps import get_interactive, get_token, wake_dispatcher
-from app.core.config import Settings
-from app.main import create_app
-from benchmarks.local_server import TOKEN
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
 PAPER = PRESETS["paper"]
-
-
-@pytest.fixture
-def client(tmp_path):
-    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused-real-token"))
-    app.dependency_overrides[get_token] = lambda: TOKEN
-    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
-    pool = _RecordingPool()
-    app.dependency_overrides[get_interactive] = lambda: pool
-    with TestClient(app, headers={"Authorization": f"Bearer {TOKEN}"}) as c:
-        c.pool = pool
-        yield c
-
-
-class _RecordingPool:
-    """Stands in for the interactive pool: records what would run off the request thread."""
-
-    def __init__(self):
-        self.calls = []
-
-    async def run(self, fn, *args, timeout_s=120.0, lane="heavy"):
-        self.calls.append(fn.__name__)
-        return fn(*args)
 
 
 def test_lists_do_not_read_stored_bodies(client):

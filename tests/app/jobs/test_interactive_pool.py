@@ -11,12 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
-from app.api.deps import get_interactive, get_token, wake_dispatcher
-from app.core.config import Settings
-from app.main import create_app
-from benchmarks.local_server import TOKEN, _children
+from benchmarks.local_server import _children
 from kinematics.geometry import PRESETS
 
 PAPER = PRESETS["paper"]
@@ -52,29 +48,6 @@ def test_a_killed_pool_heals_and_a_saturated_one_answers_503(live, live_actuator
         assert {code for code, _ in answers} <= {200, 503} and (200, None) in answers, answers
         assert all(retry for code, retry in answers if code == 503)  # 503 with Retry-After, never a 500
         assert c.post(f"/v1/actuators/{live_actuator}/designs", json={"samples": 10}).status_code == 200
-
-
-class _RecordingPool:
-    """Stands in for the interactive pool: records what would run off the request thread."""
-
-    def __init__(self):
-        self.calls = []
-
-    async def run(self, fn, *args, timeout_s=120.0, lane="heavy"):
-        self.calls.append(fn.__name__)
-        return fn(*args)
-
-
-@pytest.fixture
-def client(tmp_path):
-    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused-real-token"))
-    app.dependency_overrides[get_token] = lambda: TOKEN
-    app.dependency_overrides[wake_dispatcher] = lambda: lambda: None
-    pool = _RecordingPool()
-    app.dependency_overrides[get_interactive] = lambda: pool
-    with TestClient(app, headers={"Authorization": f"Bearer {TOKEN}"}) as c:
-        c.pool = pool
-        yield c
 
 
 def _succeeded_tracker(client):
