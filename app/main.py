@@ -126,7 +126,7 @@ def _lifespan(settings: Settings):
             dispatcher.start()
         app.state.dispatcher = dispatcher
         app.state.interactive = InteractivePool()
-        log.info("subcal %s ready (database %s, %d workers)", __version__, engine.dialect.name, settings.workers)
+        log.info("subcal %s started (database %s, %d workers)", __version__, engine.dialect.name, settings.workers)
         try:
             yield
         finally:

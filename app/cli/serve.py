@@ -45,8 +45,17 @@ def serve(host: str, port: int) -> int:
     HeaderDeadlineProtocol.header_timeout_s = settings.header_timeout_s
     HeaderDeadlineProtocol.max_connections = settings.max_connections
     HeaderDeadlineProtocol.per_client = min(settings.max_connections_per_client, settings.max_connections)
-    logging.getLogger("subcal").info("listening on http://%s:%d (API documentation at /docs)", host, port)
-    uvicorn.run(
+    log = logging.getLogger("subcal")
+    url = f"http://{host}:{port}"
+    log.info("starting on %s", url)
+
+    class Server(uvicorn.Server):
+        async def startup(self, sockets=None) -> None:
+            await super().startup(sockets)
+            if self.started:  # the app's start-up is done and the socket accepts: only now "ready"
+                log.info("ready on %s (API documentation at %s/docs)", url, url)
+
+    config = uvicorn.Config(
         app,
         host=host,
         port=port,
@@ -57,6 +66,7 @@ def serve(host: str, port: int) -> int:
         limit_concurrency=settings.max_connections,
         h11_max_incomplete_event_size=64 * 1024,  # request line and headers at most 64 KiB
     )
+    Server(config).run()
     return 0
 
 

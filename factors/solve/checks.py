@@ -17,7 +17,14 @@ import numpy as np
 
 from factors.problem.core import CalibrationProblem
 from factors.solve.identifiability import problem_identifiability
-from factors.thresholds import COMPUTED_POSE_MM, COMPUTED_SHARE, UNIT_CHECK_SIGMA, UNIT_RATIO, WORKSPACE_MARGIN
+from factors.thresholds import (
+    COMPUTED_POSE_MM,
+    COMPUTED_SHARE,
+    MIN_REDUNDANCY,
+    UNIT_CHECK_SIGMA,
+    UNIT_RATIO,
+    WORKSPACE_MARGIN,
+)
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
 from kinematics.inverse import leg_lengths, leg_vectors
@@ -180,12 +187,15 @@ def check_input(problem: CalibrationProblem) -> list[str]:
     """
     session, geometry = problem.session, problem.nominal
     warnings: list[str] = []
-    n, n_min = session.n_samples, problem.min_samples
+    n, n_min = session.n_samples, problem.required_samples
     if n < n_min:
+        # refused at the door (upload, the CLI's start): without MIN_REDUNDANCY redundant components no outlier
+        # can be found, the noise not learned and the residuals check nothing, so no verdict would mean anything
         raise InputError(
             "samples",
-            f"{n} samples cannot determine {problem.n_params} parameters: at least {n_min} are needed "
-            "(6 leg equations each); 50 well-spread poses are recommended",
+            f"{n} samples cannot calibrate {problem.n_params} parameters: at least {n_min} are needed (6 leg "
+            f"equations each: the {problem.n_unknowns - problem.n_gauge} free unknowns and {MIN_REDUNDANCY:g} "
+            "redundant ones to find outliers and learn the noise); 50 well-spread poses are recommended",
         )
     check_stroke(geometry, session.leg_lengths, "samples", measured=True)
     poses = problem.base_frame_poses(problem.initial_state())

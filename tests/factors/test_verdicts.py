@@ -165,10 +165,13 @@ def test_an_unavailable_model_covariance_gives_a_null_registration_covariance():
     assert any("covariance unavailable" in w for w in fit.warnings)
 
 
-def test_no_redundancy_is_warned_about():
-    session = simulated_session("paper", 13, n_samples=7, impulses=0.0)
-    r = calibrate(session, CalibrationOptions(prior_sigma_mm=None))
-    assert any("redundant observations" in w and "outliers cannot be detected" in w for w in r.warnings), r.warnings
+def test_too_little_redundancy_is_refused_at_the_start_saying_how_many_samples():
+    for n in (7, 8):  # 42 or 48 equations for 42 unknowns: no outlier can be found, no noise learned
+        session = simulated_session("paper", 13, n_samples=n, impulses=0.0)
+        with pytest.raises(InputError, match="at least 9 are needed") as info:
+            calibrate(session, CalibrationOptions(prior_sigma_mm=None))
+        assert info.value.field == "samples" and f"{n} samples" in str(info.value)
+    assert calibrate(simulated_session("paper", 13, n_samples=9, impulses=0.0)).converged
 
 
 def test_validation_on_the_calibrations_own_samples_is_refused_or_marked_in_sample():

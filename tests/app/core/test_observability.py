@@ -19,4 +19,9 @@ def test_unknown_methods_share_one_metrics_label(live):
 
 def test_server_logs_its_url(live):
     live.log.flush()
-    assert f"listening on http://127.0.0.1:{live.port}" in (live.data_dir / f"server-{live.port}.log").read_text()
+    lines = (live.data_dir / f"server-{live.port}.log").read_text().splitlines()
+    url = f"http://127.0.0.1:{live.port}"
+    starting = next(k for k, line in enumerate(lines) if f"starting on {url}" in line)
+    ready = next(k for k, line in enumerate(lines) if f"ready on {url}" in line)
+    assert starting == 0 and ready > starting  # "starting" first; "ready" once the port accepts (was "listening"
+    # ~21 s before it did)

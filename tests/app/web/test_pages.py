@@ -1,5 +1,6 @@
-"""The operator pages and /docs on a live server: a result without a variance factor renders, ids out of range
-are 404, /docs is offline and runs no inline script, a browser without a session goes to the login page."""
+"""The operator pages and /docs (on a live server, and in-process): a result without a variance factor renders,
+ids out of range are 404, /docs is offline and runs no inline script, a browser without a session goes to the
+login page."""
 
 from __future__ import annotations
 
@@ -7,24 +8,32 @@ import re
 
 import httpx
 
-from benchmarks.local_server import wait_for_job
+from benchmarks.local_server import TOKEN
 from kinematics.geometry import PRESETS
-from tests.app.live import login, paper_session_doc, upload
+from kinematics.session import Session
+from tests.app.live import login, paper_session_doc
 
 PAPER = PRESETS["paper"]
 
 
-def test_a_result_without_variance_factor_renders_in_the_ui(live, live_actuator):
-    with live.client() as c:
-        sid = upload(c, live_actuator, paper_session_doc(7, seed=3)).json()[
-            "id"
-        ]  # 42 equations for 42 parameters: no redundancy
-        job = wait_for_job(c, c.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
-        assert job["result"]["variance_factor"] is None
-        cookie = login(live)
-    with httpx.Client(base_url=live.url, cookies={"subcal_session": cookie}) as c:
-        r = c.get(f"/ui/actuators/{live_actuator}")
-        assert r.status_code == 200 and "variance factor -" in r.text
+def test_a_result_without_variance_factor_renders_in_the_ui(client):
+    """A stored result with no variance factor (an older version calibrated sessions without redundancy, which
+    are refused at upload now) still renders: shown as "-"."""
+    from app.db.models import CalibrationJob, utcnow
+    from tests.app.api.test_routes import _succeeded
+
+    class Campaign:
+        session = Session.from_dict(paper_session_doc(20, seed=3))
+
+    actuator, job_id, _ = _succeeded(client, Campaign, "no-variance-factor")
+    with client.app.state.sessionmaker() as db:
+        job = db.get(CalibrationJob, job_id)
+        job.result = {**job.result, "variance_factor": None}
+        job.summary, job.finished_at = None, utcnow()
+        db.commit()
+    assert client.post("/login", data={"token": TOKEN}, follow_redirects=False).status_code in (200, 303)
+    r = client.get(f"/ui/actuators/{actuator}", headers={"Authorization": ""})
+    assert r.status_code == 200 and "variance factor -" in r.text
 
 
 def test_out_of_range_ui_ids_are_404(live):

@@ -56,6 +56,7 @@ def test_first_screen_answers_before_the_figures(results):
     first_figure = html.index("<img")
     for text in ("QTT subreflector / session 7", "2026-12-01 22:10 UTC", "Leica AT960", 'id="verdict"', "Usable."):
         assert -1 < html.index(text) < first_figure, text
+    assert '<meta name="viewport" content="width=device-width, initial-scale=1">' in html  # phones: no 980 px shrink
     facts = dict(row for row in _cells(html, "facts") if len(row) == 2)
     assert facts["temperature (C)"] == "-3.5" and facts["wind (m/s)"] == "4" and "notes" not in facts
     assert facts["solver"].startswith("converged: the estimate is at the optimum")  # one plain sentence

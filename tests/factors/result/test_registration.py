@@ -165,7 +165,7 @@ def test_too_few_tracker_samples_is_an_input_error():
 
     tracker, *_ = _tracker_campaign(9)
     few = replace(tracker, leg_lengths=tracker.leg_lengths[:3], poses=tracker.poses[:3])
-    with pytest.raises(InputError, match="at least 7"):
+    with pytest.raises(InputError, match="at least 9"):  # 42 free unknowns (the gauge holds 12) + 10 redundant
         calibrate(few)
 
 

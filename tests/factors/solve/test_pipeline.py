@@ -111,7 +111,7 @@ def test_rank_deficient_without_priors_is_an_error(paper):
 
 def test_too_few_samples_states_the_minimum(paper):
     c = _campaign(paper, n_samples=6, seed=7)
-    with pytest.raises(InputError, match="at least 7") as info:
+    with pytest.raises(InputError, match="at least 9") as info:  # 42 unknowns and 10 redundant: 52 equations
         calibrate(c.session)
     assert info.value.field == "samples"
 
