@@ -139,5 +139,9 @@ def load_session(
         ]
         if needed:
             raise DocumentError(path, "", f"a CSV session needs {' and '.join(needed)} (a CSV file carries neither)")
-        return wrap(path, parse_csv_session, read_text(path), geometry, noise, columns)
+        notes: list[str] = []
+        session = wrap(path, parse_csv_session, read_text(path), geometry, noise, columns, notes=notes)
+        for text in notes:
+            note(f"{path}: {text}")
+        return session
     return wrap(path, Session.from_dict, read_json(path), geometry)

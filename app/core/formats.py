@@ -150,15 +150,21 @@ def csv_delimiter(text: str) -> str:
 
 
 def parse_csv_session(
-    text: str, geometry: Geometry, noise: Noise, columns: dict[str, str] | None = None, field: str = ""
+    text: str,
+    geometry: Geometry,
+    noise: Noise,
+    columns: dict[str, str] | None = None,
+    field: str = "",
+    notes: list[str] | None = None,
 ) -> Session:
     """Session from CSV (mm, deg).
 
     The header names the columns ``l1..l6,x,y,z`` and either ``roll,pitch,yaw``
     (deg) or a unit quaternion ``qx,qy,qz,qw``, and optionally the sample's
     conditions ``elevation_deg,temperature_c`` (both). ``columns`` maps these names to
-    the file's own headers (a tracker export's ``Leg 1``, ``X [mm]``, ...);
-    other columns of the file (timestamps, comments) are then ignored.
+    the file's own headers (a tracker export's ``Leg 1``, ``X [mm]``, ...).
+    Other columns of the file (timestamps, comments) are ignored, and ``notes`` (when given) gets one
+    sentence naming them; a missing column is refused, naming the file's columns it may have meant.
     """
     columns = columns or {}
     text = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n").strip()  # BOM; CR-only exports
@@ -179,7 +185,9 @@ def parse_csv_session(
         wanted += list(CONDITION_COLUMNS)
     missing = [name_of[c] for c in wanted if name_of[c] not in header]
     extra = [h for h in header if h not in {name_of[c] for c in wanted}]
-    if missing or (extra and not columns):
+    if extra and not missing and notes is not None:
+        notes.append(f"columns {extra} are not session columns: ignored")
+    if missing:
         raise InputError(
             "header",
             f"expected columns {','.join(CSV_COLUMNS)} (or qx,qy,qz,qw for the angles); missing {missing}, "

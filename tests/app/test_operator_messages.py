@@ -171,3 +171,24 @@ def test_unknown_csv_headers_name_the_column_map(tmp_path):
     (tmp_path / "odd.csv").write_bytes(_excel_csv(_session_doc(), headers))
     cli = _cli("calibrate", "odd.csv", *CSV_OPTIONS, cwd=tmp_path)
     assert cli.returncode == 2 and "missing ['roll']" in cli.stderr and "--csv-columns" in cli.stderr, cli.stderr
+
+
+def test_an_extra_spreadsheet_column_is_ignored_and_named_by_both(client, tmp_path):
+    doc = _session_doc()
+    headers = [*EXCEL_HEADERS, "Bemerkung"]  # a remarks column, as an operator adds one in Excel
+    rows = _excel_csv(doc, EXCEL_HEADERS).decode("cp1252").split("\r\n")
+    rows = [f"{rows[0]};Bemerkung"] + [f"{row};gut" for row in rows[1:] if row]
+    data = ("\r\n".join(rows) + "\r\n").encode("cp1252")
+    assert rows[0].split(";") == headers
+    (tmp_path / "remarks.csv").write_bytes(data)
+    cli = _cli("calibrate", "remarks.csv", *CSV_OPTIONS, "-o", "r.json", cwd=tmp_path)
+    said = "columns ['Bemerkung'] are not session columns: ignored"
+    assert cli.returncode == 0 and said in cli.stderr, cli.stderr  # was refused: "unknown ['Bemerkung']"
+    a = client.post("/v1/actuators", json={"name": "remarks", "geometry": "paper"}).json()["id"]
+    r = client.post(
+        f"/v1/actuators/{a}/sessions",
+        params={"position_mm": 0.0167, "orientation_deg": 0.00167},
+        content=data,
+        headers={"content-type": "text/csv"},
+    )
+    assert r.status_code == 201 and said in r.json()["warnings"], r.text

@@ -55,9 +55,11 @@ def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
     return session, use_cases.check_session(session)
 
 
-def parse_session_csv(text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int) -> Session:
-    """A Session from a CSV body (noise from the query parameters)."""
-    session = parse_csv_session(text, geometry, noise, parse_column_map(columns, "columns"))
+def parse_session_csv(
+    text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int, notes: list[str]
+) -> Session:
+    """A Session from a CSV body (noise from the query parameters); ``notes`` gets what was ignored."""
+    session = parse_csv_session(text, geometry, noise, parse_column_map(columns, "columns"), notes=notes)
     if session.n_samples > max_samples:
         raise InputError("samples", f"{session.n_samples} samples exceed the limit of {max_samples}")
     return session
@@ -109,9 +111,11 @@ async def upload_session(
                 "position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)"
             )
         noise = Noise(position_mm, orientation_deg, leg_length_mm)
+        notes: list[str] = []
         session, warnings = await run_in_threadpool(
-            parse_and_check, parse_session_csv, text, geometry, noise, columns, settings.max_samples
+            parse_and_check, parse_session_csv, text, geometry, noise, columns, settings.max_samples, notes
         )
+        warnings = [*notes, *warnings]
     else:
         session, warnings = await run_in_threadpool(
             parse_and_check, parse_session_json, text, geometry, settings.max_samples
