@@ -140,6 +140,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             "quality_gate": not args.no_quality_gate,
             "terms": _terms_option(args.terms),
             "share_base_T_tracker": args.share_base_T_tracker,
+            "required_accuracy_mm": args.required_accuracy_mm,
             **({"priors": _pairs_from_arg(args.priors)} if args.priors else {}),
             **(
                 {"materials": _pairs_from_arg(args.materials, "--materials", str, "part=material")}

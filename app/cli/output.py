@@ -51,9 +51,10 @@ def accuracy_line(accuracy) -> str:
         False: "the model MISSES an effect (see warnings)",
         None: ("the model's adequacy could not be checked"),
     }[accuracy.model_adequate]
+    requirement = f"; {accuracy.requirement['statement']}" if accuracy.requirement else ""
     if accuracy.predicted_position_mm is None:
-        return f"predicted command accuracy unavailable; {adequate}"
+        return f"predicted command accuracy unavailable; {adequate}{requirement}"
     return (
         f"predicted command accuracy: {accuracy.predicted_position_mm:.4f} mm, "
-        f"{accuracy.predicted_orientation_deg:.5f} deg mean ({accuracy.predicted_basis}); {adequate}"
+        f"{accuracy.predicted_orientation_deg:.5f} deg mean ({accuracy.predicted_basis}); {adequate}{requirement}"
     )

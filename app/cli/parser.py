@@ -114,6 +114,11 @@ def _calibrate(sub, fn) -> None:
     p.add_argument("--declared-noise", action="store_true", help="keep the declared noise (do not learn it)")
     p.add_argument("--no-quality-gate", action="store_true", help="report the gate's reasons but keep exit code 0")
     p.add_argument(
+        "--required-accuracy-mm",
+        type=float,
+        help="mean command position error the use needs: the result says whether the prediction meets it",
+    )
+    p.add_argument(
         "--priors",
         help="tolerance priors, 1 sigma: platform_joints_mm=0.58,base_joints_mm=0.58,length_offsets_mm=0.58",
     )

@@ -78,6 +78,10 @@ def result_summary(result: CalibrationResult, drift: dict[str, Any] | None = Non
         "predicted_position_mm": None if accuracy is None else _finite(accuracy.predicted_position_mm),
         "predicted_orientation_deg": None if accuracy is None else _finite(accuracy.predicted_orientation_deg),
         "model_adequate": None if accuracy is None else accuracy.model_adequate,
+        "required_position_mm": None
+        if accuracy is None or not accuracy.requirement
+        else accuracy.requirement["required_position_mm"],
+        "meets_requirement": None if accuracy is None or not accuracy.requirement else accuracy.requirement["meets"],
         "comparison_key": comparison_key(result),
         "drift": drift,
     }

@@ -297,6 +297,7 @@ def render_report(
         subtitle=subtitle or "",
         usable=result.usable,
         gate_reasons=list(gate.reasons) if gate else [],
+        requirement=result.accuracy.requirement if result.accuracy is not None else None,
         accuracy=_accuracy(result, predicted),
         facts=_facts(result, context),
         n_samples=result.weights.shape[0],

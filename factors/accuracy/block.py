@@ -7,7 +7,7 @@ document edge, ``null`` where a figure is not available).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from kinematics.errors import InputError
@@ -37,6 +37,9 @@ class Accuracy:
         reasons: one sentence each: why not adequate, what could not be checked.
         tests: every structure test with its p-value (:mod:`factors.accuracy.structure_tests`).
         unseen: sources declared by the session that the data cannot reveal, and their share (mm).
+        requirement: the use's required mean command position error and whether the prediction meets it
+            (``{"required_position_mm", "meets", "statement"}``; ``meets`` None when nothing was predicted), or None
+            when no requirement was declared. A separate answer from ``usable``: a usable model may not meet it.
     """
 
     covariance_position_mm: float | None
@@ -52,6 +55,7 @@ class Accuracy:
     reasons: tuple[str, ...] = ()
     tests: tuple[dict[str, Any], ...] = ()
     unseen: dict[str, float] = field(default_factory=dict)
+    requirement: dict[str, Any] | None = None
 
     @classmethod
     def unchecked(cls, reason: str) -> Accuracy:
@@ -70,6 +74,19 @@ class Accuracy:
             reasons=(reason,),
         )
 
+    def against(self, required_mm: float | None) -> Accuracy:
+        """This block with its ``requirement`` verdict for ``required_mm`` (mm; None: no requirement)."""
+        if required_mm is None:
+            return replace(self, requirement=None)
+        predicted = self.predicted_position_mm
+        if predicted is None:
+            meets, statement = None, f"cannot tell whether it meets the required {required_mm:g} mm: no prediction"
+        elif predicted <= required_mm:
+            meets, statement = True, f"meets the required {required_mm:g} mm (predicted {predicted:.2g})"
+        else:
+            meets, statement = False, f"does not meet the required {required_mm:g} mm (predicted {predicted:.2g})"
+        return replace(self, requirement={"required_position_mm": required_mm, "meets": meets, "statement": statement})
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {
@@ -86,6 +103,7 @@ class Accuracy:
             "reasons": list(self.reasons),
             "tests": [dict(t) for t in self.tests],
             "unseen": dict(self.unseen),
+            "requirement": self.requirement,
         }
 
     @classmethod
@@ -113,6 +131,7 @@ class Accuracy:
                 reasons=tuple(str(r) for r in doc.get("reasons") or ()),
                 tests=tuple(dict(t) for t in doc.get("tests") or ()),
                 unseen={str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
+                requirement=doc.get("requirement"),  # absent in documents of earlier versions
             )
         except (TypeError, ValueError, AttributeError):
             raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}") from None

@@ -156,6 +156,9 @@ def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
                 else f"the adequacy checks found an effect the model lacks: {found}"
             )
     warnings += [r for r in accuracy.reasons if r.startswith("not cross-validated") and "redundancy" in r]
+    accuracy = accuracy.against(required)
+    if accuracy.requirement is not None and accuracy.requirement["meets"] is not True:
+        warnings.append(f"the calibration {accuracy.requirement['statement']}")
     timings = {**result.timings_s, "accuracy": time.perf_counter() - start}
     timings["total"] = result.timings_s.get("total", 0.0) + timings["accuracy"]
     return replace(result, accuracy=accuracy, warnings=warnings, quality=quality, timings_s=timings)

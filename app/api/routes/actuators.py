@@ -164,6 +164,8 @@ def calibration_history(actuator: ActuatorDep, db: SessionDep) -> list[Calibrati
                 validation_position_mm=validation_mm,
                 predicted_position_mm=s.get("predicted_position_mm"),
                 model_adequate=s.get("model_adequate"),
+                required_position_mm=s.get("required_position_mm"),
+                meets_requirement=s.get("meets_requirement"),
             )
         )
     return out

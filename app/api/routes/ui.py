@@ -143,6 +143,9 @@ def _figures(job: CalibrationJob) -> str:
     if s.get("predicted_position_mm") is not None:
         adequate = {True: "", False: " (model misses an effect)", None: " (adequacy not checked)"}
         figures += f", predicted {s['predicted_position_mm']:.4f} mm{adequate[s.get('model_adequate')]}"
+    if s.get("required_position_mm") is not None:  # usable and meeting the requirement are two answers
+        verdict = {True: "meets", False: "DOES NOT MEET", None: "cannot tell against"}[s.get("meets_requirement")]
+        figures += f", {verdict} the required {s['required_position_mm']:g} mm"
     if s.get("validation_position_mm") is not None:
         kind = "in-sample check" if s.get("in_sample") else "validation"
         figures += f", {kind} {s['validation_position_mm']:.4f} mm"

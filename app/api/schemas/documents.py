@@ -352,6 +352,10 @@ class CalibrationSummary(BaseModel):
     validation_position_mm: float | None = None
     predicted_position_mm: float | None = Field(None, description="what the calibration will give, mm (accuracy)")
     model_adequate: bool | None = None
+    required_position_mm: float | None = Field(None, description="the requirement it was held to, mm (or null)")
+    meets_requirement: bool | None = Field(
+        None, description="whether the predicted accuracy meets it (null: no requirement, or no prediction)"
+    )
 
 
 class PresetPublic(BaseModel):

@@ -261,6 +261,11 @@ class AccuracyPublic(Open):
     reasons: list[str]
     tests: list[AdequacyTestPublic]
     unseen: dict[str, Number] = Field(description="declared sources the data cannot reveal, and their share (mm)")
+    requirement: dict[str, Any] | None = Field(
+        None,
+        description="the required mean command position error (mm), whether the prediction meets it "
+        "(meets: true, false, or null without a prediction) and the sentence saying so; null when none was declared",
+    )
 
 
 class ResultPublic(Open):

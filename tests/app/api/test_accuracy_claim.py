@@ -59,6 +59,32 @@ def test_an_inadequate_model_is_held_to_the_actuators_required_accuracy(srv, sta
     assert "predicted command error (mm); red: the model misses an effect" in page
 
 
+def test_a_declared_requirement_is_a_verdict_of_its_own_everywhere(srv):
+    from kinematics.simulate import simulate_campaign
+
+    p = PRESETS["paper"]
+    session = simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=50, seed=1).session
+    with Subcal(srv.url, TOKEN) as api:
+        actuator = api.create_actuator("required", "paper", required_accuracy_mm=0.005)["id"]
+        job = api.calibrate(api.upload_session(actuator, session.to_dict())["id"])
+        result = job["result"]
+        predicted = result["accuracy"]["predicted_position_mm"]
+        assert predicted > 0.005 and result["quality"]["usable"] is True  # usable, yet short of the requirement
+        requirement = result["accuracy"]["requirement"]
+        assert requirement["meets"] is False and requirement["required_position_mm"] == 0.005
+        said = f"does not meet the required 0.005 mm (predicted {predicted:.2g})"
+        assert requirement["statement"] == said and any(said in w for w in result["warnings"])
+        history = api.history(actuator)[0]
+        assert history["meets_requirement"] is False and history["required_position_mm"] == 0.005
+        report = api.report(job["id"])
+        assert "Does NOT meet the requirement." in report and said in report
+    with httpx.Client(base_url=srv.url) as c:
+        cookie = c.post("/login", data={"token": TOKEN}).cookies["subcal_session"]
+    with httpx.Client(base_url=srv.url, cookies={"subcal_session": cookie}) as c:
+        page = c.get(f"/ui/actuators/{actuator}").text
+    assert "DOES NOT MEET the required 0.005 mm" in page  # was a green "Usable" and nothing else
+
+
 def test_a_design_recommends_conditions_and_names_a_bad_range(srv):
     with Subcal(srv.url, TOKEN) as api:
         actuator = api.create_actuator("design", "paper")["id"]

@@ -308,3 +308,22 @@ def test_too_few_samples_to_cross_validate_say_so():
     assert r.accuracy.cross_validation is None
     assert any("too few for 5-fold cross-validation" in reason for reason in r.accuracy.reasons)
     assert r.accuracy.predicted_position_mm == pytest.approx(r.accuracy.covariance_position_mm)
+
+
+def test_the_requirement_verdict_is_its_own_answer_and_old_documents_have_none():
+    from factors.accuracy.block import Accuracy
+
+    block = Accuracy.unchecked("nothing to check")
+    assert block.against(0.01).requirement["meets"] is None  # no prediction: cannot tell
+    predicted = replace(block, predicted_position_mm=0.0081)
+    assert predicted.against(0.005).requirement == {
+        "required_position_mm": 0.005,
+        "meets": False,
+        "statement": "does not meet the required 0.005 mm (predicted 0.0081)",
+    }
+    assert predicted.against(0.0081).requirement["meets"] is True  # at the requirement: met
+    assert predicted.against(None).requirement is None
+    old = predicted.to_dict()
+    del old["requirement"]  # a Result stored by an earlier version
+    assert Accuracy.from_dict(old).requirement is None
+    assert Accuracy.from_dict(predicted.against(0.005).to_dict()) == predicted.against(0.005)
