@@ -44,6 +44,7 @@ def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") 
             raise InputError(
                 f"{field_name}[{k}].geometry", f"differs from {field_name}[0]'s: sessions of one actuator share it"
             )
+    _refuse_repeated_samples(sessions, field_name)
     if any(with_conditions) and not all(with_conditions):
         k = with_conditions.index(False)
         raise InputError(
@@ -65,6 +66,28 @@ def combine_sessions(sessions: Sequence[Session], field_name: str = "sessions") 
         max(s.tracker_scale_ppm for s in sessions),  # one instrument's declared errors: the largest holds
         max(s.tracker_drift_mm for s in sessions),
     )
+
+
+def _refuse_repeated_samples(sessions: Sequence[Session], field_name: str) -> None:
+    """Refuse a sample that repeats one of an earlier session to the bit (legs and pose): the same measurement
+    counted twice halves the claimed variance. Raises InputError naming both samples."""
+    seen: dict[bytes, tuple[int, int]] = {}
+    for k, s in enumerate(sessions):
+        rows = np.ascontiguousarray(np.c_[s.leg_lengths, s.poses])
+        mine: dict[bytes, int] = {}
+        for i, row in enumerate(rows):
+            key = row.tobytes()
+            if key in seen:
+                j, m = seen[key]
+                repeated = sum(1 for r in rows if r.tobytes() in seen)
+                raise InputError(
+                    f"{field_name}[{k}].samples[{i}]",
+                    f"repeats {field_name}[{j}].samples[{m}] ({repeated} of its {s.n_samples} samples are in "
+                    f"{field_name}[{j}]): the same measurements counted twice would claim an accuracy the data do "
+                    "not give; calibrate each session once",
+                )
+            mine.setdefault(key, i)
+        seen.update({key: (k, i) for key, i in mine.items()})
 
 
 def session_slices(session: Session) -> list[np.ndarray]:

@@ -192,8 +192,11 @@ def _calibrate_files(paths: list[str], sessions: list, options):
         import re
 
         match = re.match(r"sessions\[(\d+)\]\.?(.*)", exc.field)
-        if match and len(paths) > 1:
-            raise DocumentError(paths[int(match.group(1))], match.group(2), exc.message) from None
+        if match and len(paths) > 1:  # sessions[j] in the message is file j too
+            message = re.sub(
+                r"sessions\[(\d+)\](\.)?", lambda m: paths[int(m.group(1))] + (": " if m.group(2) else ""), exc.message
+            )
+            raise DocumentError(paths[int(match.group(1))], match.group(2), message) from None
         raise DocumentError(paths[0] if len(paths) == 1 else ", ".join(paths), exc.field, exc.message) from None
 
 

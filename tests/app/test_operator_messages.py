@@ -192,3 +192,11 @@ def test_an_extra_spreadsheet_column_is_ignored_and_named_by_both(client, tmp_pa
         headers={"content-type": "text/csv"},
     )
     assert r.status_code == 201 and said in r.json()["warnings"], r.text
+
+
+def test_the_same_session_given_twice_is_refused_naming_the_files(tmp_path):
+    (tmp_path / "s.json").write_text(json.dumps(_session_doc()))
+    (tmp_path / "copy.json").write_text(json.dumps(_session_doc()))
+    cli = _cli("calibrate", "s.json", "copy.json", cwd=tmp_path)
+    assert cli.returncode == 2, cli.stderr  # was accepted with a warning, predicting a better accuracy
+    assert "copy.json: samples[0]: repeats s.json: samples[0]" in cli.stderr and "counted twice" in cli.stderr
