@@ -20,6 +20,7 @@ from app.cli.files import (
     load_session,
     load_truth,
     note,
+    progress,
     read_json,
     wrap,
     write_json,
@@ -162,6 +163,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         )
     write_json(result.to_dict(), args.output)
     if args.report:
+        progress(f"rendering the report {args.report} (figures: seconds) ...")
         context = {"session": ", ".join(args.session), "metadata": sessions[0].metadata, "date": _now()}
         write_text(use_cases.report_html(result, None, context), args.report)
     for warning in result.warnings:
@@ -280,6 +282,7 @@ def cmd_register(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     result = load_result(args.result)
     previous = load_result(args.previous) if args.previous else None
+    progress(f"rendering the report of {args.result} (figures: seconds) ...")
     html = wrap(
         args.previous or args.result, use_cases.report_html, result, previous, {"session": args.result, "date": _now()}
     )

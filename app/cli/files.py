@@ -29,6 +29,12 @@ def note(message: str) -> None:
     print(f"subcal: {message}", file=sys.stderr)
 
 
+def progress(message: str) -> None:
+    """A line saying what takes a while, on stderr when it is a terminal (never in logs or pipes)."""
+    if sys.stderr.isatty():
+        note(message)
+
+
 def wrap(source: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """Call ``fn`` and turn an InputError into a DocumentError for ``source``."""
     try:

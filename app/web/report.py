@@ -270,6 +270,16 @@ def _figures(result: CalibrationResult, predicted: tuple | None) -> list[tuple[s
     return out
 
 
+def _calibrated_at(result: CalibrationResult) -> str | None:
+    """``result.calibrated_at`` as "2026-12-18 20:15 UTC", or None when the Result does not say."""
+    from datetime import datetime
+
+    try:
+        return f"{datetime.strptime(result.calibrated_at, '%Y-%m-%dT%H:%M:%SZ'):%Y-%m-%d %H:%M} UTC"
+    except ValueError:
+        return None
+
+
 def render_report(
     result: CalibrationResult, previous: CalibrationResult | None = None, context: ReportContext | None = None
 ) -> str:
@@ -277,7 +287,8 @@ def render_report(
     from factors.solve.identifiability import describe_direction
 
     context = context or ReportContext()
-    title = " / ".join(p for p in (context.actuator, context.session, context.date) if p) or "calibration"
+    date = _calibrated_at(result) or context.date  # the calibration's own time; the context's for older Results
+    title = " / ".join(p for p in (context.actuator, context.session, date) if p) or "calibration"
     instrument = context.metadata.get("instrument")
     subtitle = f"measured with {instrument}" if isinstance(instrument, str) and instrument else ""
     drift_verdict, drift_detail, drift_rows = _drift(result, previous)

@@ -56,6 +56,7 @@ class CalibrationResult:
         stage_iterations: iterations per stage.
         registration: base_T_tracker and platform_T_target for tracker-frame data.
         software_version: of the subcal that computed it.
+        calibrated_at: when the calibration ran, ISO 8601 UTC to the second ("" for Results of earlier versions).
         noise: the declared noise and the one the calibration used (learned from the data by default).
         quality: the quality gate's verdict (:mod:`factors.solve.quality`).
         poses: (N, 6) the measured poses in the base frame (mm, rad; tracker frame: mapped at the solution).
@@ -89,6 +90,7 @@ class CalibrationResult:
     registration: Registration | None = None
     layout: ParameterLayout = field(default_factory=ParameterLayout)
     software_version: str = __version__
+    calibrated_at: str = ""  # when the calibration ran: ISO 8601 UTC ("2026-12-18T20:15:03Z"); "" when unknown
     noise: NoiseEstimate | None = None
     quality: Quality | None = None
     poses: np.ndarray | None = None
@@ -276,6 +278,7 @@ class CalibrationResult:
             "options": self.options.to_dict(),
             "timings_s": self.timings_s,
             "software": {"name": "subcal", "version": self.software_version},
+            "calibrated_at": self.calibrated_at or None,
         }
         if self.conditions is not None:
             doc["conditions"] = {**self.conditions.to_dict(), "estimates": self.condition_terms.to_dict()}
@@ -332,6 +335,7 @@ class CalibrationResult:
             else Registration.from_dict(registration, f"{prefix}registration"),
             layout=layout,
             software_version=str((doc.get("software") or {}).get("version", "")),
+            calibrated_at=str(doc.get("calibrated_at") or ""),  # absent in Results of earlier versions
             noise=NoiseEstimate.from_dict(doc["noise"]) if doc.get("noise") else None,
             quality=Quality.from_dict(doc["quality"]) if doc.get("quality") else None,
             poses=_sample_poses(samples),

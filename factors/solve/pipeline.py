@@ -25,6 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from datetime import UTC, datetime
 
 import gtsam
 import numpy as np
@@ -161,7 +162,10 @@ def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
         warnings.append(f"the calibration {accuracy.requirement['statement']}")
     timings = {**result.timings_s, "accuracy": time.perf_counter() - start}
     timings["total"] = result.timings_s.get("total", 0.0) + timings["accuracy"]
-    return replace(result, accuracy=accuracy, warnings=warnings, quality=quality, timings_s=timings)
+    calibrated_at = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")  # the Result's own time, not its report's
+    return replace(
+        result, accuracy=accuracy, warnings=warnings, quality=quality, timings_s=timings, calibrated_at=calibrated_at
+    )
 
 
 def _noise_declarations(sessions: Sequence[Session]) -> list[str]:

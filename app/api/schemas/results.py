@@ -277,6 +277,7 @@ class ResultPublic(Open):
     covariance: list[list[Number]] = Field(description="mm^2, rows and columns in parameter order")
     covariance_method: str
     correlation_warnings: list[CorrelationWarning]
+    calibrated_at: str | None = Field(None, description="when the calibration ran, ISO 8601 UTC")
     converged: bool
     iterations: int
     stage_iterations: dict[str, int]

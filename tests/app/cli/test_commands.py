@@ -261,3 +261,37 @@ def test_register_and_validate_with_reregistration(tmp_path):
     (tmp_path / "few.json").write_text(json.dumps(few.to_dict()))
     p = run("register", "r.json", "few.json", cwd=tmp_path)
     assert p.returncode == 2 and "at least 6 poses" in p.stderr
+
+
+def test_a_report_says_it_is_rendering_on_a_terminal_and_nothing_in_a_pipe(tmp_path):
+    import os
+    import pty
+
+    session = tmp_path / "s.json"
+    p = run("simulate", "--preset", "paper", "--samples", "30", "--seed", "3", "-o", str(session), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert run("calibrate", str(session), "-o", str(tmp_path / "r.json"), cwd=tmp_path).returncode == 0
+    piped = run("report", str(tmp_path / "r.json"), "-o", str(tmp_path / "r.html"), cwd=tmp_path)
+    assert piped.returncode == 0 and "rendering" not in piped.stderr  # a pipe (a log) gets no progress
+    primary, secondary = pty.openpty()
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "app", "report", str(tmp_path / "r.json"), "-o", str(tmp_path / "t.html")],
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=secondary,
+            timeout=300,
+        )
+        os.close(secondary)
+        said = b""
+        while True:
+            try:
+                chunk = os.read(primary, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            said += chunk
+    finally:
+        os.close(primary)
+    assert proc.returncode == 0 and b"rendering the report" in said, said  # was silent for 11.6 s

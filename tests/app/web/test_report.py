@@ -6,6 +6,8 @@ import base64
 import csv
 import io
 import re
+from dataclasses import replace
+from datetime import datetime
 from unittest import mock
 
 import numpy as np
@@ -54,8 +56,12 @@ def test_first_screen_answers_before_the_figures(results):
     previous, result = results
     html = render_report(result, previous, CONTEXT)
     first_figure = html.index("<img")
-    for text in ("QTT subreflector / session 7", "2026-12-01 22:10 UTC", "Leica AT960", 'id="verdict"', "Usable."):
+    ran = datetime.strptime(result.calibrated_at, "%Y-%m-%dT%H:%M:%SZ").strftime("%Y-%m-%d %H:%M UTC")
+    for text in ("QTT subreflector / session 7", ran, "Leica AT960", 'id="verdict"', "Usable."):
         assert -1 < html.index(text) < first_figure, text
+    assert "2026-12-01 22:10 UTC" not in html  # the calibration's own time, not the context's (the report's)
+    older = render_report(replace(result, calibrated_at=""), previous, CONTEXT)  # a Result of an earlier version
+    assert "QTT subreflector / session 7 / 2026-12-01 22:10 UTC" in older
     assert '<meta name="viewport" content="width=device-width, initial-scale=1">' in html  # phones: no 980 px shrink
     facts = dict(row for row in _cells(html, "facts") if len(row) == 2)
     assert facts["temperature (C)"] == "-3.5" and facts["wind (m/s)"] == "4" and "notes" not in facts
@@ -138,7 +144,7 @@ def test_the_report_reads_at_a_glance(results):
     previous, result = results
     html = render_report(result, previous, CONTEXT)
     title = re.search(r"<h1>(.*?)</h1>", html).group(1)
-    assert "QTT subreflector" in title and "session 7" in title and "2026-12-01" in title
+    assert "QTT subreflector" in title and "session 7" in title and result.calibrated_at[:10] in title
     assert html.index('id="contents"') < html.index('id="verdict"') and 'href="#figures"' in html
     assert "Residuals per axis against pose index (mm, deg)" in html
     assert "Predicted command accuracy over the workspace (mm, deg)" in html

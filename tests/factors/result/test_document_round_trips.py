@@ -102,3 +102,19 @@ def test_non_finite_numbers_survive_as_null(campaign):
     assert doc["variance_factor"] is None and doc["covariance"][0][0] is None
     back = CalibrationResult.from_dict(doc)
     assert np.isnan(back.variance_factor) and np.all(np.isnan(back.covariance))
+
+
+def test_a_result_carries_when_it_was_calibrated_in_utc_and_older_documents_read_without():
+    from datetime import UTC, datetime
+
+    p = PRESETS["paper"]
+    session = simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=20, seed=2).session
+    before = datetime.now(UTC).replace(microsecond=0)
+    result = calibrate(session)
+    ran = datetime.strptime(result.calibrated_at, "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=UTC)
+    assert before <= ran <= datetime.now(UTC)
+    doc = _json(result.to_dict())
+    assert doc["calibrated_at"] == result.calibrated_at
+    assert CalibrationResult.from_dict(doc).calibrated_at == result.calibrated_at
+    del doc["calibrated_at"]  # a Result stored by an earlier version
+    assert CalibrationResult.from_dict(doc).calibrated_at == ""
