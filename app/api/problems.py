@@ -15,6 +15,7 @@ from app.db.session import storage_fault
 from app.jobs.interactive import InteractiveBusy, InteractiveTimeout
 from app.jobs.queue import QueueFull
 from kinematics.errors import InputError
+from kinematics.geometry import Geometry
 
 log = logging.getLogger("subcal.api")
 PROBLEM = "application/problem+json"
@@ -79,6 +80,28 @@ def validation_input_error(errors: list[dict[str, Any]]) -> InputError:
     return InputError(json_path(loc), message)
 
 
+def kernel_geometry_error(exc: RequestValidationError) -> InputError | None:
+    """The kernel's own message for a body whose ``geometry`` has the wrong shape (the CLI's words for the same
+    mistake: "expected shape [6, 3] in mm, got [5, 3]", not pydantic's "List should have at least 6 items ...
+    (and 7 more)"), or None for any other error or when the kernel accepts the geometry."""
+    errors = list(exc.errors())
+    body = getattr(exc, "body", None)
+    if not errors or not isinstance(body, dict) or tuple(errors[0].get("loc", ()))[:2] != ("body", "geometry"):
+        return None
+    if errors[0].get("type") not in ("too_short", "too_long"):
+        return None  # a wrong value: pydantic's path names the element (platform_joints[0][0]), keep it
+    geometry = body.get("geometry")
+    if not isinstance(geometry, dict) or "preset" in geometry:
+        return None
+    try:
+        Geometry.from_dict(geometry, "geometry")
+    except InputError as kernel:
+        return kernel
+    except (TypeError, ValueError):
+        return None
+    return None
+
+
 def install(app: FastAPI) -> None:
     """Register the exception handlers."""
 
@@ -88,7 +111,7 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError):
-        err = validation_input_error(list(exc.errors()))
+        err = kernel_geometry_error(exc) or validation_input_error(list(exc.errors()))
         return problem(422, "Invalid input", str(err), err.field or None)
 
     @app.exception_handler(StarletteHTTPException)

@@ -150,4 +150,7 @@ def load_session(
         for text in notes:
             note(f"{path}: {text}")
         return session
-    return wrap(path, Session.from_dict, read_json(path), geometry)
+    text = read_text(path)
+    if not text.strip():  # the words of the service for the same mistake
+        raise DocumentError(path, "body", "is empty: expected a Session JSON object or CSV")
+    return wrap(path, Session.from_dict, wrap(path, parse_json, text), geometry)

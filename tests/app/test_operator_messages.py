@@ -200,3 +200,23 @@ def test_the_same_session_given_twice_is_refused_naming_the_files(tmp_path):
     cli = _cli("calibrate", "s.json", "copy.json", cwd=tmp_path)
     assert cli.returncode == 2, cli.stderr  # was accepted with a warning, predicting a better accuracy
     assert "copy.json: samples[0]: repeats s.json: samples[0]" in cli.stderr and "counted twice" in cli.stderr
+
+
+def test_an_empty_body_and_a_five_joint_geometry_are_worded_alike_by_both(client, tmp_path):
+    (tmp_path / "empty.json").write_text("")
+    cli = _cli("calibrate", "empty.json", cwd=tmp_path)
+    a = client.post("/v1/actuators", json={"name": "empty", "geometry": "paper"}).json()["id"]
+    http = client.post(f"/v1/actuators/{a}/sessions", content=b"", headers={"content-type": "application/json"})
+    said = "is empty: expected a Session JSON object or CSV"
+    assert cli.returncode == 2 and said in cli.stderr, cli.stderr  # was "invalid JSON at line 1 column 1"
+    assert http.status_code == 422 and said in http.json()["detail"]
+    five = PAPER.geometry.to_dict()
+    five["platform_joints"] = five["platform_joints"][:5]
+    (tmp_path / "five.json").write_text(json.dumps(five))
+    (tmp_path / "poses.json").write_text(json.dumps({"poses": [[0, 0, 564.124, 0, 0, 0]]}))
+    cli = _cli("ik", "--model", "five.json", "--poses", "poses.json", cwd=tmp_path)
+    http = client.post("/v1/actuators", json={"name": "five", "geometry": five})
+    said = "platform_joints: expected shape [6, 3] in mm, got [5, 3]"
+    assert cli.returncode == 2 and said in cli.stderr, cli.stderr
+    assert http.status_code == 422 and said in http.json()["detail"], http.text  # was "at least 6 items (and 7 more)"
+    assert http.json()["field"] == "geometry.platform_joints"
