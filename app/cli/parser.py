@@ -214,8 +214,11 @@ def _compare(sub, fn) -> None:
 
 
 def _export(sub, fn) -> None:
-    """``subcal export``: the calibrated model for a control system: json, csv or yaml (with sigmas)."""
-    p = sub.add_parser("export", help="the calibrated model for a control system: json, csv or yaml (with sigmas)")
+    """``subcal export``: the calibrated model for a control system: json, csv, yaml (with sigmas) or the
+    compensation table."""
+    p = sub.add_parser(
+        "export", help="the calibrated model for a control system: json, csv, yaml (with sigmas), compensation"
+    )
     p.add_argument("result")
     p.add_argument("--format", choices=("json", "csv", "yaml", "compensation"), default="json")
     p.add_argument("--reference-pose", help="compensation: fit at x,y,z,roll,pitch,yaw (mm, deg; default home)")
