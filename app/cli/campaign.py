@@ -27,6 +27,17 @@ def _geometry(args) -> Geometry:
     return load_model(args.model) if args.model else wrap("--preset", get_preset, args.preset, "preset").geometry
 
 
+def _declared_noise(args) -> dict:
+    """The declared noise as REST takes it (1 sigma, mm and deg): ``--position-sigma-mm`` and
+    ``--orientation-sigma-deg`` when given (both), else the paper's ``--noise-level``."""
+    given = (args.position_sigma_mm, args.orientation_sigma_deg)
+    if any(v is not None for v in given):
+        if any(v is None for v in given):
+            raise DocumentError("--position-sigma-mm", "", "give --orientation-sigma-deg with it (1 sigma, deg)")
+        return {"position_mm": args.position_sigma_mm, "orientation_deg": args.orientation_sigma_deg}
+    return noise_for_level_checked(args.noise_level, args.sigma_reading).to_dict()
+
+
 def _started(args) -> dict:
     geometry = _geometry(args)
     body = {
@@ -35,7 +46,7 @@ def _started(args) -> dict:
         "max_poses": args.max_poses,
         "batch": args.batch,
         "frame": args.frame,
-        "noise": noise_for_level_checked(args.noise_level, args.sigma_reading).to_dict(),
+        "noise": _declared_noise(args),
     }
     try:
         doc = campaigns.start(geometry, {k: v for k, v in body.items() if v is not None})

@@ -284,8 +284,17 @@ def add_campaign_parser(sub, fn) -> None:
         q.add_argument("--target-orientation-deg", type=float, help="... orientation, deg")
         q.add_argument("--max-poses", type=int, default=200)
         q.add_argument("--batch", type=int, default=4, help="poses suggested per step")
-        q.add_argument("--noise-level", choices=("high", "low", "mid"), default="mid", help="the declared noise")
-        q.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3)
+        q.add_argument(
+            "--position-sigma-mm", type=float, help="the tracker's declared 1-sigma position noise, mm (as REST)"
+        )
+        q.add_argument("--orientation-sigma-deg", type=float, help="... its 1-sigma angle noise, deg")
+        q.add_argument(
+            "--noise-level",
+            choices=("high", "low", "mid"),
+            default="mid",
+            help="without the sigmas: the paper's noise level, read with --sigma-reading",
+        )
+        q.add_argument("--sigma-reading", type=int, choices=(3, 1), default=3, help="the paper's +- as 3 or 1 sigma")
         q.add_argument("--frame", choices=("base", "tracker"), default="base")
         q.add_argument("-o", "--output", required=q is start, help="the campaign file to write")
     run.add_argument(

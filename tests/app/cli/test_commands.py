@@ -295,3 +295,18 @@ def test_a_report_says_it_is_rendering_on_a_terminal_and_nothing_in_a_pipe(tmp_p
     finally:
         os.close(primary)
     assert proc.returncode == 0 and b"rendering the report" in said, said  # was silent for 11.6 s
+
+
+def test_campaign_start_takes_the_noise_in_mm_and_deg_as_rest_does(tmp_path):
+    p = run(
+        "campaign", "start", "--target-position-mm", "0.02", "--position-sigma-mm", "0.02",
+        "--orientation-sigma-deg", "0.002", "-o", "c.json", cwd=tmp_path,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    noise = json.loads((tmp_path / "c.json").read_text())["noise"]
+    assert noise["position_mm"] == 0.02 and noise["orientation_deg"] == 0.002  # was only --noise-level
+    p = run(
+        "campaign", "start", "--target-position-mm", "0.02", "--position-sigma-mm", "0.02", "-o", "d.json", cwd=tmp_path
+    )
+    assert p.returncode == 2 and "--orientation-sigma-deg" in p.stderr
+    assert "1-sigma position noise, mm" in run("campaign", "start", "--help", cwd=tmp_path).stdout
