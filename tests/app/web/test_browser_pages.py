@@ -1,8 +1,9 @@
 """The browser pages in headless Chromium (Debian's chromium + chromium-driver, via Selenium).
 
 Login page -> token -> HttpOnly SameSite=Strict cookie -> index -> actuator ->
-report. Also writes the screenshots shown in the README (docs/). CI installs
-Chromium; elsewhere the test is skipped when it is missing.
+report, at a desktop and a phone width. The screenshots shown in the README (docs/*.png) are written
+there only when asked (``SUBCAL_SCREENSHOTS=docs``), else beside the test's temporary files, so that a test
+run never rewrites tracked files. CI installs Chromium; elsewhere the test is skipped when it is missing.
 """
 
 from __future__ import annotations
@@ -76,7 +77,16 @@ def _wait(browser, condition):
     return WebDriverWait(browser, 20).until(condition)
 
 
-def test_login_index_report(browser, server):
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> Path:
+    """Where screenshots go: ``SUBCAL_SCREENSHOTS`` (relative to the repository, e.g. ``docs``), else a temp dir."""
+    asked = os.environ.get("SUBCAL_SCREENSHOTS")
+    folder = (ROOT / asked) if asked else tmp_path_factory.mktemp("screenshots")
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def test_login_index_report(browser, server, shots):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
 
@@ -102,9 +112,8 @@ def test_login_index_report(browser, server):
     assert "no change, command moves" in browser.page_source  # the history table's drift column: same actuator
     sessions = browser.find_element(By.ID, "sessions").text
     assert "base" in sessions and "simulated" in sessions and "50" in sessions  # frame, name, samples
-    (ROOT / "docs").mkdir(exist_ok=True)
     browser.set_window_size(1280, 1400)
-    browser.save_screenshot(str(ROOT / "docs" / "ui-actuator.png"))
+    browser.save_screenshot(str(shots / "ui-actuator.png"))
     page = browser.current_url
     browser.set_window_size(390, 844)  # a phone: the page fits its width, the tables scroll inside it
     browser.get(page)
@@ -112,7 +121,7 @@ def test_login_index_report(browser, server):
     width = browser.execute_script("return window.innerWidth")
     assert browser.execute_script("return document.documentElement.scrollWidth") <= width + 1
     assert browser.find_element(By.ID, "trend").size["width"] <= width
-    browser.save_screenshot(str(ROOT / "docs" / "ui-actuator-phone.png"))
+    browser.save_screenshot(str(shots / "ui-actuator-phone.png"))
     browser.set_window_size(1200, 1600)
     browser.find_elements(By.LINK_TEXT, "report")[0].click()  # newest first: it has a previous calibration
     _wait(browser, ec.text_to_be_present_in_element((By.TAG_NAME, "h1"), "Calibration report"))
@@ -124,7 +133,13 @@ def test_login_index_report(browser, server):
     assert len(images) >= 4
     # every inline figure decoded and laid out by the browser
     assert all(browser.execute_script("return arguments[0].naturalWidth", img) > 100 for img in images)
-    browser.save_screenshot(str(ROOT / "docs" / "report.png"))
+    browser.save_screenshot(str(shots / "report.png"))
+    browser.set_window_size(390, 844)  # the report on a phone: it fits the width (viewport meta; wide tables scroll)
+    browser.get(browser.current_url)
+    _wait(browser, ec.presence_of_element_located((By.ID, "verdict")))
+    width = browser.execute_script("return window.innerWidth")
+    assert browser.execute_script("return document.documentElement.scrollWidth") <= width + 1
+    browser.set_window_size(1200, 1600)
 
 
 def test_sign_out_revokes_the_session(browser, server):
