@@ -123,33 +123,10 @@ def _pairs_from_arg(text: str, option: str = "--priors", cast=float, what: str =
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from factors.options import CalibrationOptions
-
     geometry = load_model(args.geometry) if args.geometry else None
     columns = wrap("--csv-columns", parse_column_map, args.csv_columns, "--csv-columns")
     sessions = [load_session(path, geometry, _noise_from_args(args), columns) for path in args.session]
-    prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
-    options = wrap(
-        "arguments",
-        CalibrationOptions.from_dict,
-        {
-            "method": args.method,
-            "prior_sigma_mm": prior,
-            "huber_k": args.huber_k,
-            "scale_factors": args.scale_factors,
-            "estimate_noise": not args.declared_noise,
-            "quality_gate": not args.no_quality_gate,
-            "terms": _terms_option(args.terms),
-            "share_base_T_tracker": args.share_base_T_tracker,
-            "required_accuracy_mm": args.required_accuracy_mm,
-            **({"priors": _pairs_from_arg(args.priors)} if args.priors else {}),
-            **(
-                {"materials": _pairs_from_arg(args.materials, "--materials", str, "part=material")}
-                if args.materials
-                else {}
-            ),
-        },
-    )
+    options = _options_from_args(args)
     n_samples = sum(s.n_samples for s in sessions)
     if sys.stderr.isatty() and n_samples > 2000:
         note(f"calibrating {n_samples} samples ({options.method}) ...")
@@ -184,6 +161,35 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         note("error: the calibration is not usable: " + "; ".join(result.quality.reasons))
         return EXIT_NOT_USABLE
     return 0
+
+
+def _options_from_args(args: argparse.Namespace):
+    """The :class:`factors.options.CalibrationOptions` of ``subcal calibrate``'s arguments (errors name the
+    argument)."""
+    from factors.options import CalibrationOptions
+
+    prior = None if args.prior_sigma_mm is not None and args.prior_sigma_mm <= 0 else args.prior_sigma_mm
+    return wrap(
+        "arguments",
+        CalibrationOptions.from_dict,
+        {
+            "method": args.method,
+            "prior_sigma_mm": prior,
+            "huber_k": args.huber_k,
+            "scale_factors": args.scale_factors,
+            "estimate_noise": not args.declared_noise,
+            "quality_gate": not args.no_quality_gate,
+            "terms": _terms_option(args.terms),
+            "share_base_T_tracker": args.share_base_T_tracker,
+            "required_accuracy_mm": args.required_accuracy_mm,
+            **({"priors": _pairs_from_arg(args.priors)} if args.priors else {}),
+            **(
+                {"materials": _pairs_from_arg(args.materials, "--materials", str, "part=material")}
+                if args.materials
+                else {}
+            ),
+        },
+    )
 
 
 def _calibrate_files(paths: list[str], sessions: list, options):

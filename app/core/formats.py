@@ -205,17 +205,23 @@ def parse_csv_session(
             values = [float(row[i]) for i in index]
         except ValueError:
             raise InputError(f"samples[{k}]", f"row {k + 2} has a field that is not a number") from None
-        conditions = values[-2:] if with_conditions else None
-        values = values[:-2] if with_conditions else values
-        if euler:
-            pose: Any = values[6:]
-        else:
-            pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
-        sample = {"leg_lengths": values[:6], "pose": pose}
-        if conditions is not None:
-            sample["conditions"] = dict(zip(CONDITION_COLUMNS, conditions, strict=True))
-        samples.append(sample)
+        samples.append(_sample(values, euler, with_conditions))
     return Session.from_dict({"geometry": geometry.to_dict(), "noise": noise.to_dict(), "samples": samples})
+
+
+def _sample(values: list[float], euler: bool, with_conditions: bool) -> dict[str, Any]:
+    """A Session sample from one CSV row's values in column order (legs, pose as angles or a quaternion,
+    then the conditions when given)."""
+    conditions = values[-2:] if with_conditions else None
+    values = values[:-2] if with_conditions else values
+    if euler:
+        pose: Any = values[6:]
+    else:
+        pose = {"position": values[6:9], "quaternion": dict(zip("xyzw", values[9:], strict=True))}
+    sample = {"leg_lengths": values[:6], "pose": pose}
+    if conditions is not None:
+        sample["conditions"] = dict(zip(CONDITION_COLUMNS, conditions, strict=True))
+    return sample
 
 
 def _did_you_mean(name: str) -> str:

@@ -65,6 +65,13 @@ def parse_session_csv(
     return session
 
 
+def _csv_noise(position_mm: float | None, orientation_deg: float | None, leg_length_mm: float) -> Noise:
+    """The declared noise of a CSV upload, from its query parameters (1 sigma, mm and deg)."""
+    if position_mm is None or orientation_deg is None:
+        raise InputError("position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)")
+    return Noise(position_mm, orientation_deg, leg_length_mm)
+
+
 @router.post(
     "/actuators/{actuator_id}/sessions",
     status_code=201,
@@ -106,11 +113,7 @@ async def upload_session(
     geometry = Geometry.from_dict(actuator.geometry, "actuator.geometry")
     # parsing 100,000 samples takes a while: off the event loop
     if content_type == "text/csv":
-        if position_mm is None or orientation_deg is None:
-            raise InputError(
-                "position_mm", "CSV sessions need query parameters position_mm and orientation_deg (1 sigma)"
-            )
-        noise = Noise(position_mm, orientation_deg, leg_length_mm)
+        noise = _csv_noise(position_mm, orientation_deg, leg_length_mm)
         notes: list[str] = []
         session, warnings = await run_in_threadpool(
             parse_and_check, parse_session_csv, text, geometry, noise, columns, settings.max_samples, notes
