@@ -117,7 +117,9 @@ class BodyLimitMiddleware:
         if body["body"].strip() and not any(name == b"content-type" for name, _ in headers):
             # a client that forgot the header: its body is read as the JSON the API speaks, not refused unnamed
             scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
-        if self.max_values is not None and body["body"].count(b",") > self.max_values:
+        content_type = dict(scope.get("headers") or []).get(b"content-type", b"")
+        json_body = not content_type.startswith(b"text/csv")  # a CSV row's commas are its columns, however many
+        if self.max_values is not None and json_body and body["body"].count(b",") > self.max_values:
             # more values than the sample limit allows: refused before a Python object is built (a 60 MiB list of
             # floats cost +378 MiB to parse before its 422)
             detail = (

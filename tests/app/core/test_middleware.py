@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
@@ -112,3 +113,28 @@ def test_a_body_with_more_values_than_the_sample_limit_is_refused_before_it_is_p
     assert r.status_code == 413 and "sample limit" in r.json()["detail"], r.text  # was a 422 after parsing it
     # the body's bytes are held a few times (client, chunks, join); its ~190,000 floats parsed would add ~15 MB
     assert peak < 6 * len(body), (peak, len(body))
+
+
+def test_a_wide_csv_export_is_not_taken_for_a_body_of_too_many_values(tmp_path):
+    from app.core.middleware import values_for
+
+    p = PRESETS["paper"]
+    session = simulate_campaign(p.geometry, p.workspace, noise_for_level("mid"), n_samples=600, seed=6).session
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, api_token="unused", max_samples=600))
+    app.dependency_overrides[get_token] = lambda: "t"
+    extra = [f"channel {k}" for k in range(150)]  # a tracker export with many columns besides ours
+    rows = [",".join(["l1", "l2", "l3", "l4", "l5", "l6", "x", "y", "z", "roll", "pitch", "yaw", *extra])]
+    for legs, pose in zip(session.leg_lengths, session.poses, strict=True):
+        values = [*legs, *pose[:3], *np.rad2deg(pose[3:])]
+        rows.append(",".join(f"{v:.10f}" for v in values) + "," + ",".join("0" for _ in extra))
+    body = ("\n".join(rows) + "\n").encode()
+    assert body.count(b",") > values_for(600)  # more commas than a JSON body of 600 samples may have
+    with TestClient(app, headers={"Authorization": "Bearer t"}) as c:
+        actuator = c.post("/v1/actuators", json={"name": "wide", "geometry": "paper"}).json()["id"]
+        r = c.post(
+            f"/v1/actuators/{actuator}/sessions",
+            params={"position_mm": 0.0167, "orientation_deg": 0.00167},
+            content=body,
+            headers={"content-type": "text/csv"},
+        )
+    assert r.status_code == 201, r.text[:300]
