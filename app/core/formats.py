@@ -57,7 +57,8 @@ def parse_json(text: str, field: str = "") -> Any:
         raise InputError(field, f"invalid JSON: {exc}") from None
 
 
-_SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
+SURROGATE_ESCAPE = r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}"  # a JSON escape of a surrogate, paired or lone
+_SURROGATE_ESCAPE = re.compile(SURROGATE_ESCAPE.encode())
 
 
 def unencodable_path(value: Any) -> str | None:
@@ -98,6 +99,35 @@ def json_body_unencodable(body: bytes) -> str | None:
     except (ValueError, RecursionError):
         return None  # not JSON: the route's own parser says so
     return unencodable_path(document)
+
+
+def _text(value: str) -> str:
+    """``value`` with lone surrogates replaced by U+FFFD (pairs joined): text UTF-8 can encode."""
+    return value.encode("utf-16", "surrogatepass").decode("utf-16", "replace")
+
+
+def load_stored_json(text: str | bytes) -> Any:
+    """A stored JSON column, parsed; strings that are not valid Unicode (a lone surrogate an older version
+    stored) are repaired, so that no page or answer that shows them can fail. Uploads refuse them now."""
+    if isinstance(text, bytes | bytearray | memoryview):
+        text = bytes(text).decode("utf-8")  # psycopg hands JSON columns over as bytes
+    document = json.loads(text)
+    if not re.search(SURROGATE_ESCAPE, text):
+        return document
+    stack = [document]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            for key in list(item):
+                value = item.pop(key)
+                item[_text(key)] = _text(value) if isinstance(value, str) else value
+                stack.append(item[_text(key)])
+        elif isinstance(item, list):
+            for k, value in enumerate(item):
+                if isinstance(value, str):
+                    item[k] = _text(value)
+                stack.append(value)
+    return _text(document) if isinstance(document, str) else document
 
 
 def sanitize(value: Any) -> Any:

@@ -2,47 +2,14 @@
 
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
-from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import sessionmaker
 
+from app.core.formats import load_stored_json
+
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
-
-
-_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
-
-
-def _text(value: str) -> str:
-    """``value`` with lone surrogates replaced by U+FFFD (pairs joined): text UTF-8 can encode."""
-    return value.encode("utf-16", "surrogatepass").decode("utf-16", "replace")
-
-
-def load_stored_json(text: str | bytes) -> Any:
-    """A stored JSON column, parsed; strings that are not valid Unicode (a lone surrogate an older version
-    stored) are repaired, so that no page or answer that shows them can fail. Uploads refuse them now."""
-    if isinstance(text, bytes | bytearray | memoryview):
-        text = bytes(text).decode("utf-8")  # psycopg hands JSON columns over as bytes
-    document = json.loads(text)
-    if not _SURROGATE_ESCAPE.search(text):
-        return document
-    stack = [document]
-    while stack:
-        item = stack.pop()
-        if isinstance(item, dict):
-            for key in list(item):
-                value = item.pop(key)
-                item[_text(key)] = _text(value) if isinstance(value, str) else value
-                stack.append(item[_text(key)])
-        elif isinstance(item, list):
-            for k, value in enumerate(item):
-                if isinstance(value, str):
-                    item[k] = _text(value)
-                stack.append(value)
-    return _text(document) if isinstance(document, str) else document
 
 
 LOCK_TIMEOUT_S = 5.0  # default of SUBCAL_DB_LOCK_TIMEOUT_S
