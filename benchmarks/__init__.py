@@ -34,6 +34,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.adequacy import main
         elif args.which == "campaign":
             from benchmarks.campaign_bench import main
+        elif args.which == "heldout":
+            from benchmarks.held_out_bench import main
         else:
             from benchmarks.paper import main
         return main(args)

@@ -21,6 +21,7 @@ WHICH = (
     "production",
     "adequacy",
     "campaign",
+    "heldout",
 )
 
 

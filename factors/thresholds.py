@@ -110,6 +110,10 @@ ACCURACY_DRAWS = 200
 # The model error cross-validation estimates widens the prediction by its excess over this many standard errors
 # (a noisy estimate of zero must not inflate the claim for an adequate model).
 WIDEN_SE = 1.0
+# A held-out session does not support the predicted accuracy when its chi-square test (noise and predicted model
+# error) is significant at this level; a held-out pose is an outlier of its set at this level over the poses
+# (factors.accuracy.held_out; measured: BENCHMARKS.md "held-out evidence").
+HELD_OUT_LEVEL = 0.01
 # Below this share of kept pose components the checks do not speak for the model (model_adequate null).
 MIN_CHECKED_SHARE = 0.5
 

@@ -26,6 +26,8 @@ def validation_summary(v: Validation) -> str:
     lines = [f"{kind} on {n} poses ({basis}):"]
     for label, attribute in (("position (mm)", "position"), ("orientation (deg)", "orientation")):
         lines.append(f"  {label:<18} before {_figures(v.nominal, attribute):<28} after {_figures(v.model, attribute)}")
+    if v.evidence is not None:
+        lines.append(f"  {v.evidence.statement}")
     unreachable = v.measured_model.unreachable_samples
     if unreachable:
         lines.append(f"  {len(unreachable)} samples the model reaches no pose for: {list(unreachable)[:10]}")

@@ -231,7 +231,7 @@ def _bench(sub, fn) -> None:
     p = sub.add_parser(
         "bench",
         help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions, verdicts, adequacy, "
-        "campaign, hardening, production",
+        "campaign, hardening, production, heldout",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)

@@ -250,6 +250,7 @@ def validate(
     With conditions on the session, the model commands at them (its condition terms applied) and
     the truth, when given, reacts with ``truth_terms``. Samples the calibration used are refused
     (InputError naming ``field``) unless ``allow_in_sample``; the validation then says ``in_sample``.
+    Its ``evidence`` tests the result's predicted accuracy on these samples with the noise the calibration used.
     """
     from dataclasses import replace
 
@@ -257,7 +258,25 @@ def validate(
 
     in_sample = check_held_out(result, session, allow_in_sample, field)
     terms = result.condition_terms
-    v = validate_model(result.model, result.nominal, session, truth, result.registration, terms, truth_terms)
+    noise, noise_dof = session.noise, None
+    if result.noise is not None:
+        noise = result.noise.estimated
+        if result.noise.learned:  # the redundancy of the learned groups: how well the noise is known
+            noise_dof = sum(r for g, r in result.noise.redundancy.items() if g not in result.noise.fixed) or None
+    acc = result.accuracy
+    predicted = (None, None) if acc is None else (acc.predicted_position_mm, acc.predicted_orientation_deg)
+    v = validate_model(
+        result.model,
+        result.nominal,
+        session,
+        truth,
+        result.registration,
+        terms,
+        truth_terms,
+        noise,
+        predicted,
+        noise_dof,
+    )
     return replace(v, in_sample=in_sample)
 
 

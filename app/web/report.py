@@ -140,12 +140,24 @@ UNSEEN = (
 )
 
 
+def _held_out_warnings(result: CalibrationResult) -> list[str]:
+    """The held-out evidence's statement when it speaks against the claim (not supported, or outliers)."""
+    evidence = result.validation.evidence if result.validation is not None else None
+    if evidence is None or (evidence.supported is not False and not evidence.outlier_samples):
+        return []
+    return [evidence.statement]
+
+
 def adequacy_section(result: CalibrationResult) -> dict | None:
     """The report's adequacy block: verdict, reasons, tests, and the sources self-calibration cannot see."""
     a = result.accuracy
     if a is None:
         return None
     verdict = {True: "yes", False: "NO", None: "not checked"}[a.model_adequate]
+    reasons = list(a.reasons)
+    if _held_out_warnings(result):  # the calibration's own checks passed, the held-out data disagree: say both
+        verdict += " on the calibration's own samples; the held-out samples disagree"
+        reasons += _held_out_warnings(result)
     tests = [
         (t["name"], t["effect"], f"{t['statistic']:.1f} on {t['dof']}", _p_text(t["p_value"]), t["significant"])
         for t in a.tests
@@ -158,7 +170,7 @@ def adequacy_section(result: CalibrationResult) -> dict | None:
         selection = {"rows": selection_table(result.term_selection), "why": result.term_selection["why"]}
     return {
         "verdict": verdict,
-        "reasons": list(a.reasons),
+        "reasons": reasons,
         "tests": tests,
         "basis": a.predicted_basis,
         "unseen": UNSEEN,
@@ -318,7 +330,7 @@ def render_report(
         drift_verdict=drift_verdict,
         drift_detail=drift_detail,
         drift_rows=drift_rows,
-        warnings=result.warnings,
+        warnings=result.warnings + _held_out_warnings(result),
         parameters_csv=_data_url(_csv(["name", "value", "std"], parameters), "text/csv"),
         residuals_csv=_data_url(_csv(header, residual_rows), "text/csv"),
         figures=_figures(result, predicted),

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from factors.accuracy.held_out import HeldOutEvidence, held_out_evidence
 from factors.result.registration import Registration
 from factors.thresholds import SAME_POSE_SCALE
 from kinematics.errors import InputError
@@ -121,6 +122,8 @@ class Validation:
         measured_model, measured_nominal: FK of the measured legs against the measured poses.
         in_sample: the samples include some the calibration used (accepted only when asked for): the
             figures are then no held-out accuracy.
+        evidence: whether the held-out samples support the calibration's predicted accuracy
+            (:mod:`factors.accuracy.held_out`), or None (no noise given, or no pose reached).
     """
 
     basis: str
@@ -129,6 +132,7 @@ class Validation:
     measured_model: MeasuredErrors
     measured_nominal: MeasuredErrors
     in_sample: bool = False
+    evidence: HeldOutEvidence | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``validation`` block: the model's figures at the top level, ``nominal`` and ``measured`` beside."""
@@ -144,6 +148,7 @@ class Validation:
             "in_sample": self.in_sample,
             "nominal": nominal,
             "measured": {"model": self.measured_model.to_dict(), "nominal": self.measured_nominal.to_dict()},
+            "evidence": None if self.evidence is None else self.evidence.to_dict(),
         }
 
     @classmethod
@@ -162,6 +167,7 @@ class Validation:
             MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
             MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
             bool(doc.get("in_sample", False)),
+            None if doc.get("evidence") is None else HeldOutEvidence.from_dict(doc["evidence"], f"{where}.evidence"),
         )
 
 
@@ -229,6 +235,9 @@ def validate_model(
     registration: Registration | None = None,
     terms=None,
     truth_terms=None,
+    noise=None,
+    predicted: tuple[float | None, float | None] = (None, None),
+    noise_dof: float | None = None,
 ) -> Validation:
     """The validation block of a result: the model's figures, the nominal's beside them.
 
@@ -242,6 +251,9 @@ def validate_model(
         truth: the true machine, when known (simulation): adds the paper's metric.
         registration: maps a tracker-frame session into the base frame.
         terms, truth_terms: condition terms of the model and of the truth (None: none).
+        noise: the noise the calibration used (:class:`kinematics.session.Noise`): adds the held-out ``evidence``
+            on ``predicted``, the (mm, deg) predicted mean command error (None: the figures without a verdict);
+            ``noise_dof``: the redundancy a learned noise came from (None: known).
     """
     validation = to_base_frame(validation, registration)
     at_conditions = validation
@@ -249,6 +261,14 @@ def validate_model(
         c = terms.broadcast(validation.conditions, validation.n_samples)
         at_conditions = replace(validation, leg_lengths=terms.static_from_commands(model, validation.leg_lengths, c))
     measured_model, measured_nominal = measured_errors(model, at_conditions), measured_errors(nominal, validation)
+    evidence = None
+    if noise is not None:
+        evidence = held_out_evidence(model, at_conditions.leg_lengths, validation.poses, noise, *predicted, noise_dof)
+    v = _figures(model, nominal, validation, truth, terms, truth_terms, measured_model, measured_nominal)
+    return replace(v, evidence=evidence)
+
+
+def _figures(model, nominal, validation, truth, terms, truth_terms, measured_model, measured_nominal) -> Validation:
     if truth is not None and validation.conditions is not None:
         c, q = validation.conditions, validation.poses
         model_fig = ErrorSummary.of(*commanded_pose_errors_at(model, terms, truth, truth_terms, q, c))

@@ -117,6 +117,22 @@ class MeasuredPublic(Open):
     nominal: ErrorSummaryPublic
 
 
+class HeldOutEvidencePublic(Open):
+    """Whether the held-out samples support the predicted accuracy (factors.accuracy.held_out)."""
+
+    observed_position_mm: Number = Field(description="mean held-out position error of the model, mm")
+    expected_position_mm: Number = Field(description="its expectation if the prediction holds (with the noise), mm")
+    expected_spread_mm: Number = Field(description="1-sigma sampling spread of that mean, mm")
+    statistic: Number
+    dof: int
+    p_value: Number
+    supported: bool | None = Field(description="False: the held-out data do not support the predicted accuracy")
+    outlier_samples: list[int] = Field(description="held-out sample indices that are outliers of the held-out set")
+    supported_without_outliers: bool | None
+    level: Number
+    statement: str
+
+
 class ValidationPublic(ErrorSummaryPublic):
     """Accuracy on held-out samples: the model's figures, the nominal's beside them."""
 
@@ -124,6 +140,7 @@ class ValidationPublic(ErrorSummaryPublic):
     in_sample: bool = Field(False, description="the samples include the calibration's own: no held-out accuracy")
     nominal: ErrorSummaryPublic
     measured: MeasuredPublic
+    evidence: HeldOutEvidencePublic | None = None
 
 
 class ValidationRunPublic(ValidationPublic):

@@ -76,7 +76,12 @@ def test_first_screen_answers_before_the_figures(results):
     assert html.index("Drift</b> against the previous calibration") < first_figure
     # same machine, two campaigns
     assert re.search(r"Drift</b> against the previous calibration[^:]*: no (practical )?change", html)
-    assert "Warnings" not in html or "No warnings" in html
+    # the only warning: the simulated held-out readings carry the paper's impulses (0.5 mm on 5 % of the components),
+    # which the held-out evidence names; the calibration itself warns of nothing
+    evidence = results[1].validation.evidence
+    assert evidence.supported is False and evidence.supported_without_outliers is True
+    assert re.findall(r"<li>held-out mean position error[^<]*</li>", html) == [f"<li>{evidence.statement}</li>"] * 2
+    assert not results[1].warnings
 
 
 def test_rejected_samples_are_counted_and_listed_for_remeasuring(results):
