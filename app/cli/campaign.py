@@ -93,10 +93,37 @@ def _finish(args) -> int:
     doc, geometry = _load(args.campaign)
     session = wrap(args.campaign, campaigns.session_of, doc, geometry)
     write_json(session.to_dict(), args.session)
-    result = calibrate(session, campaigns.options_of(doc))
+    result = calibrate(session, _finish_options(doc))
     write_json(result.to_dict(), args.output)
     note(f"{session.n_samples} samples written to {args.session}; calibrated")
+    _final_verdict(result, doc["answer"])
     return 0
+
+
+def _finish_options(doc: dict):
+    from factors.options import CalibrationOptions
+
+    return CalibrationOptions(**campaigns.with_target(campaigns.options_of(doc).model_dump(mode="json"), doc))
+
+
+def _final_verdict(result, answer: dict) -> None:
+    """The finished calibration's verdict on stderr: usable, its predicted accuracy against the target, and the
+    live campaign's last word beside it (they may differ: the batch pipeline is the one to trust)."""
+    from app.cli.output import accuracy_line
+
+    if result.accuracy is not None:
+        note(accuracy_line(result.accuracy))
+    requirement = result.accuracy.requirement if result.accuracy is not None else None
+    if requirement is not None:
+        reached = {True: "target reached", False: "TARGET MISSED", None: "target unchecked"}[requirement["meets"]]
+        predicted = result.accuracy.predicted_position_mm
+        figure = "-" if predicted is None else f"{predicted:.3g}"
+        required = requirement["required_position_mm"]
+        note(f"{reached}: {figure} vs {required:g} mm (predicted by the finished calibration)")
+    if not answer.get("done"):
+        note(f"finished before the campaign was done: {answer.get('reason', '')}")
+    if not result.usable:
+        note("NOT USABLE: " + "; ".join(result.quality.reasons if result.quality else ()))
 
 
 def _run(args) -> int:
@@ -122,7 +149,9 @@ def _run(args) -> int:
     if args.output:
         write_json({"session": run.session.to_dict(), "answers": [s.summary() for s in run.steps]}, args.output)
     if args.result:
-        write_json(calibrate(run.session, campaigns.options_of(body)).to_dict(), args.result)
+        result = calibrate(run.session, _finish_options(body))
+        write_json(result.to_dict(), args.result)
+        _final_verdict(result, run.steps[-1].summary())
     write_json(run.steps[-1].summary(), "-")
     return 0
 

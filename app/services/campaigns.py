@@ -161,6 +161,16 @@ def options_of(doc: dict[str, Any]) -> CalibrationOptions:
     return CalibrationOptions(**doc["options"])
 
 
+def with_target(options: dict[str, Any], doc: dict[str, Any]) -> dict[str, Any]:
+    """The finished campaign's calibration options (JSON form): its position target as the required accuracy
+    where neither the options nor the actuator declare one, so that the Result says "meets" or "does not meet"
+    the target (finishing early included) as it does for an actuator's requirement."""
+    target = doc["plan"].get("target_position_mm")
+    if options.get("required_accuracy_mm") is None and target is not None:
+        return {**options, "required_accuracy_mm": target}
+    return options
+
+
 def _options(value: Any) -> CalibrationOptions:
     options = value if isinstance(value, CalibrationOptions) else CalibrationOptions(**(value or {}))
     if options.terms or options.scale_factors:

@@ -158,14 +158,24 @@ class CampaignStep:
                     "statistic": float(est.statistic[k]),
                     "pose": pose.tolist(),
                     "left_out": bool(est.set_aside[k]),
-                    "suggestion": f"re-measure sample {k}'s pose (first among next_poses): its reading is "
-                    f"{'beyond' if est.set_aside[k] else 'at the edge of'} what the other samples and the noise "
-                    f"allow (deletion statistic {est.statistic[k]:.1f}, chi-square with 6 degrees of freedom)"
-                    + ("; it is left out of the estimate" if est.set_aside[k] else ""),
+                    "suggestion": self._suggestion(int(k), est),
                 }
                 for k, pose in zip(self.set_aside, poses, strict=True)
             ]
         return doc
+
+    def _suggestion(self, k: int, est: LiveEstimate) -> str:
+        """What to do about suspect sample ``k``: measure it again (first among next_poses), or, once the campaign is
+        done, nothing (a done campaign asks for no pose)."""
+        where = "beyond" if est.set_aside[k] else "at the edge of"
+        why = (
+            f"its reading is {where} what the other samples and the noise allow (deletion statistic "
+            f"{est.statistic[k]:.1f}, chi-square with 6 degrees of freedom)"
+        )
+        left_out = "; it is left out of the estimate" if est.set_aside[k] else ""
+        if self.done:
+            return f"sample {k}: {why}{left_out}; the campaign is done without measuring it again"
+        return f"re-measure sample {k}'s pose (first among next_poses): {why}{left_out}"
 
 
 def commanded_poses(session: Session, indices) -> np.ndarray:

@@ -18,8 +18,10 @@ variance factor (the median of the numerators over the median of chi-square(6)):
 with 6 degrees of freedom on clean data whatever the leverage, so a new pose is judged by
 what the others predict of it, and spoiled readings do not inflate the yardstick. The
 covariance uses ``s2``, the variance factor of the kept samples. Beyond
-the product's outlier threshold (``OUTLIER_NORM_6D ** 2``, the 99.9 % quantile) a sample
-is set aside, one at a time (the worst first) until none is. The noise is learned as one
+the product's outlier threshold (``OUTLIER_NORM_6D ** 2``, the 99.9 % quantile) samples
+are set aside, all of a round's at once (judged against the robust scale, so a few spoiled
+readings do not hide each other), and taken back one at a time (the best first) when what
+the others predict of them is within the threshold. The noise is learned as one
 scale of the declared (``s2``) once the kept samples carry :data:`~factors.thresholds.MIN_REDUNDANT_OBSERVATIONS`
 redundant observations; before that the declared noise stands and nothing is judged.
 """
@@ -36,7 +38,7 @@ from factors.solve.gauss_newton import Loss, Termination, solve
 from factors.thresholds import MIN_REDUNDANT_OBSERVATIONS, NOISE_RATIO_RANGE, OUTLIER_NORM_6D
 from kinematics.session import Noise
 
-MAX_SET_ASIDE_ROUNDS = 8  # samples set aside (or taken back) one per round at most this many times per update
+MAX_SET_ASIDE_ROUNDS = 8  # rounds of setting samples aside (all beyond the threshold) or taking one back, per update
 CHI2_6_MEDIAN = 5.348120627447122  # scipy.stats.chi2.median(6)
 
 
@@ -107,7 +109,9 @@ def live_estimate(problem: CalibrationProblem, start: State | None = None) -> Li
         worst_aside = np.where(set_aside, t, np.inf)
         threshold = OUTLIER_NORM_6D**2
         if learned and worst_kept.max() > threshold:
-            set_aside[int(np.argmax(worst_kept))] = True
+            # every kept sample beyond the threshold at once (the yardstick is the robust scale): one per round left
+            # spoiled readings in the estimate and its noise when a third of the samples were spoiled
+            set_aside |= worst_kept > threshold
         elif learned and worst_aside.min() <= threshold:
             set_aside[int(np.argmin(worst_aside))] = False  # what the others predict of it is within the noise
         else:

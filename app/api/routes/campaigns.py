@@ -118,7 +118,9 @@ def finish_campaign(
         raise _finished_conflict(campaign)
     geometry = Geometry.from_dict(campaign.actuator.geometry, "actuator.geometry")
     session = campaigns.session_of(campaign.document, geometry)
-    options = _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator)
+    options = campaigns.with_target(
+        _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator), campaign.document
+    )
     campaigns.check_enough_samples(session, options)
     document = session.to_dict()
     document["metadata"] = {"campaign": campaign.id}

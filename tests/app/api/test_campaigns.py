@@ -66,6 +66,8 @@ def test_a_campaign_runs_to_its_target_and_finishes_into_the_batch_calibration(s
         assert api.campaigns(actuator)[0]["id"] == campaign["id"]
         finished = api.finish_campaign(campaign["id"])
         assert finished["status"] == "succeeded"
+        requirement = finished["result"]["accuracy"]["requirement"]  # the target is the finished calibration's
+        assert requirement["required_position_mm"] == 0.03 and requirement["meets"] is True
         stored = api.session(finished["session_id"])
         session = Session.from_dict(stored["document"])
         batch = calibrate(session, CalibrationOptions(priors=PRIORS))

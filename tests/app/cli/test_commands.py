@@ -1,6 +1,7 @@
 """The CLI through subprocess, as a user runs it (README.md, CLI)."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -310,3 +311,23 @@ def test_campaign_start_takes_the_noise_in_mm_and_deg_as_rest_does(tmp_path):
     )
     assert p.returncode == 2 and "--orientation-sigma-deg" in p.stderr
     assert "1-sigma position noise, mm" in run("campaign", "start", "--help", cwd=tmp_path).stdout
+
+
+def test_campaign_run_and_finish_print_the_final_verdict_against_the_target(campaign, tmp_path):
+    target = ("--target-position-mm", "0.015")
+    p = run("campaign", "run", "--simulate", "random", *target, "--result", "r.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert re.search(r"subcal: target reached: 0\.01\d* vs 0\.015 mm", p.stderr), p.stderr
+    requirement = json.loads((tmp_path / "r.json").read_text())["accuracy"]["requirement"]
+    assert requirement["required_position_mm"] == 0.015 and requirement["meets"] is True
+    # finished early: 20 of the 50 simulated samples against a target of 0.005 mm
+    p = run("campaign", "start", "--target-position-mm", "0.005", "-o", "c.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    samples = json.loads((campaign / "s.json").read_text())["samples"][:20]
+    (tmp_path / "first.json").write_text(json.dumps({"samples": samples}))
+    assert run("campaign", "add", "c.json", "first.json", cwd=tmp_path).returncode == 0
+    p = run("campaign", "finish", "c.json", "--session", "cs.json", "-o", "cr.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert re.search(r"TARGET MISSED: 0\.0\d+ vs 0\.005 mm", p.stderr), p.stderr
+    assert "finished before the campaign was done" in p.stderr
+    assert json.loads((tmp_path / "cr.json").read_text())["accuracy"]["requirement"]["meets"] is False

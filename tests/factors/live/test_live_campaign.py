@@ -142,3 +142,35 @@ def test_poses_computed_from_the_commands_stop_the_campaign_with_check_the_data(
         np.zeros((0, 6)),
     )
     assert step.done and step.reason.startswith("check the data")
+
+
+def test_a_third_of_the_readings_spoiled_are_all_set_aside_and_the_noise_stays_learned_right():
+    """Eleven of 33 readings moved by 30 sigma: setting aside one sample per round left three in the estimate, whose
+    noise came out 4.6x the true and stopped the campaign on "the target is below what this noise allows"."""
+    from factors.live.simulation import run_simulated_campaign
+
+    paper = PRESETS["paper"]
+    plan = CampaignPlan(target_position_mm=0.015, max_poses=120)
+    run = run_simulated_campaign(plan, paper.geometry, NOISE, impulse_probability=0.2, impulse_sigma=30.0, seed=5)
+    last = run.steps[-1]
+    assert last.done and last.reason.startswith("target reached"), last.reason
+    spoiled = np.flatnonzero(run.impulses)
+    assert spoiled.size >= 8
+    assert np.flatnonzero(last.estimate.set_aside).tolist() == spoiled.tolist()
+    assert 0.7 < last.estimate.noise.position_mm / NOISE.position_mm < 1.3
+    batch = calibrate(run.session)
+    assert 0.7 < batch.noise.estimated.position_mm / NOISE.position_mm < 1.3  # the batch agrees on the noise
+
+
+def test_a_done_answer_asks_for_no_pose():
+    from factors.live.simulation import run_simulated_campaign
+
+    paper = PRESETS["paper"]
+    plan = CampaignPlan(target_position_mm=0.015, max_poses=120)
+    run = run_simulated_campaign(plan, paper.geometry, NOISE, impulse_probability=0.2, impulse_sigma=30.0, seed=1)
+    answer = run.steps[-1].summary()
+    assert answer["done"] and answer["next_poses"] == []
+    assert answer["outliers"], "the seed must leave a suspect in the done answer for this test to say anything"
+    for outlier in answer["outliers"]:
+        assert "next_poses" not in outlier["suggestion"] and "re-measure" not in outlier["suggestion"]
+        assert "the campaign is done without measuring it again" in outlier["suggestion"]
