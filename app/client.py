@@ -42,6 +42,10 @@ OPERATIONS = {
     "actuators-create_actuator": "create_actuator",
     "actuators-list_actuators": "actuators",
     "actuators-read_actuator": "actuator",
+    "actuators-update_actuator": "update_actuator",
+    "actuators-list_changes": "changes",
+    "sessions-remove_session": "remove_session",
+    "calibrations-cancel_calibration": "cancel_calibration",
     "actuators-list_sessions": "sessions",
     "sessions-upload_session": "upload_session",  # and upload_csv
     "actuators-drift": "drift",
@@ -230,6 +234,23 @@ class Subcal:
     def history(self, actuator_id: int) -> list[dict]:
         """An actuator's calibrations, newest first."""
         return self._json("GET", f"/v1/actuators/{actuator_id}/calibrations")
+
+    def update_actuator(self, actuator_id: int, **fields) -> dict:
+        """Correct an actuator's ``name``, ``priors``, ``condition_defaults`` or ``required_accuracy_mm`` (None
+        clears); the change is kept in :meth:`changes`."""
+        return self._json("PATCH", f"/v1/actuators/{actuator_id}", json=fields)
+
+    def changes(self, actuator_id: int) -> list[dict]:
+        """The corrections made to an actuator and its records, newest first."""
+        return self._json("GET", f"/v1/actuators/{actuator_id}/changes")
+
+    def remove_session(self, session_id: int, reason: str) -> dict:
+        """Remove a session (erased if unused, else marked removed): ``{id, erased, used_by_calibrations}``."""
+        return self._json("DELETE", f"/v1/sessions/{session_id}", params={"reason": reason})
+
+    def cancel_calibration(self, calibration_id: int, reason: str) -> dict:
+        """Cancel a queued or running calibration; the job, now ``cancelled``."""
+        return self._json("POST", f"/v1/calibrations/{calibration_id}/cancel", params={"reason": reason})
 
     def report(self, calibration_id: int) -> str:
         """The HTML report."""

@@ -161,6 +161,8 @@ def _not_succeeded(job: CalibrationJob) -> str:
     if job.status in ("queued", "running"):
         return f"calibration {job.id} is {job.status}: poll GET /v1/calibrations/{job.id} until it has succeeded"
     error = job.error or {}
+    if job.status == "cancelled":
+        return f"calibration {job.id} was {error.get('detail', 'cancelled')}: calibrate the session again to use it"
     if error.get("field") == "quality":
         return (
             f"calibration {job.id} failed the quality gate: {error.get('detail', '')}. Re-measure or fix the session "

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("app.cli.commands", "cmd_compare"),
     "export": ("app.cli.commands", "cmd_export"),
     "campaign": ("app.cli.campaign", "cmd_campaign"),
+    "history": ("app.cli.history", "cmd_history"),
     "bench": ("app.cli.commands", "cmd_bench"),
     "serve": ("app.cli.commands", "cmd_serve"),
     "worker": ("app.cli.commands", "cmd_worker"),

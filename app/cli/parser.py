@@ -226,6 +226,16 @@ def _export(sub, fn) -> None:
     p.set_defaults(fn=fn)
 
 
+def _history(sub, fn) -> None:
+    """``subcal history``: an actuator's calibrations and corrections, from a server."""
+    p = sub.add_parser("history", help="an actuator's calibrations and corrections, read from a subcal server")
+    p.add_argument("actuator", help="the actuator's id or name")
+    p.add_argument("--server", required=True, help="the service's URL, e.g. http://127.0.0.1:8000")
+    p.add_argument("--token", help="the API token (default: $SUBCAL_API_TOKEN)")
+    p.add_argument("--json", action="store_true", help="print the documents instead of the table")
+    p.set_defaults(fn=fn)
+
+
 def _bench(sub, fn) -> None:
     """``subcal bench``: the benchmarks (BENCHMARKS.md)."""
     p = sub.add_parser(
@@ -265,6 +275,7 @@ SUBCOMMANDS = (
     ("compare", _compare),
     ("export", _export),
     ("campaign", lambda sub, fn: add_campaign_parser(sub, fn)),
+    ("history", _history),
     ("bench", _bench),
     ("serve", _serve),
     ("worker", _worker),

@@ -12,7 +12,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
-from app.db.models import Actuator, CalibrationJob, Campaign, MeasurementSession, utcnow
+from app.db.models import Actuator, CalibrationJob, Campaign, Change, MeasurementSession, utcnow
 
 
 class NameTaken(Exception):
@@ -67,6 +67,24 @@ def actuator_overview(db: Session) -> list[tuple[Actuator, int, CalibrationJob |
     return [(a, int(counts.get(a.id, 0)), latest.get(a.id)) for a in actuators]
 
 
+class DuplicateSession(Exception):
+    """The actuator has a stored session with the same samples: ``existing`` is its id."""
+
+    def __init__(self, existing: int | None) -> None:
+        super().__init__(existing)
+        self.existing = existing
+
+
+def samples_digest(document: dict[str, Any]) -> str:
+    """SHA-256 (hex) of a parsed session document's ``frame`` and ``samples`` (legs, poses, conditions: mm, deg),
+    canonical JSON: the same measurements give the same digest whatever the upload's format, noise or metadata."""
+    import hashlib
+    import json
+
+    content = {"frame": document.get("frame", "base"), "samples": document["samples"]}
+    return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def create_session(
     db: Session,
     actuator_id: int,
@@ -78,7 +96,16 @@ def create_session(
     commit: bool = True,
 ) -> MeasurementSession:
     """Store a parsed session with its body as uploaded and its summary (committed unless ``commit`` is False:
-    then flushed, its id known, within the caller's transaction)."""
+    then flushed, its id known, within the caller's transaction).
+
+    Raises:
+        DuplicateSession: naming the stored session of this actuator with the same samples (nothing stored; the
+            transaction rolled back). The unique index decides a race between two processes.
+    """
+    digest = samples_digest(document)
+    existing = _session_with_digest(db, actuator_id, digest)
+    if existing is not None:
+        raise DuplicateSession(existing)
     stored = MeasurementSession(
         actuator_id=actuator_id,
         content_type=content_type,
@@ -86,13 +113,27 @@ def create_session(
         document=document,
         n_samples=n_samples,
         summary=summary,
+        samples_sha256=digest,
     )
     db.add(stored)
-    if commit:
-        db.commit()
-    else:
-        db.flush()
+    try:
+        if commit:
+            db.commit()
+        else:
+            db.flush()
+    except IntegrityError:  # another process stored the same samples between the check and the insert
+        db.rollback()
+        raise DuplicateSession(_session_with_digest(db, actuator_id, digest)) from None
     return stored
+
+
+def _session_with_digest(db: Session, actuator_id: int, digest: str) -> int | None:
+    """The id of the actuator's stored session with this samples digest, or None."""
+    return db.scalar(
+        select(MeasurementSession.id).where(
+            MeasurementSession.actuator_id == actuator_id, MeasurementSession.samples_sha256 == digest
+        )
+    )
 
 
 def get_session(db: Session, session_id: int) -> MeasurementSession | None:
@@ -106,7 +147,7 @@ def list_sessions(db: Session, actuator_id: int, limit: int | None = None, offse
         db.scalars(
             select(MeasurementSession)
             .options(defer(MeasurementSession.raw), defer(MeasurementSession.document))
-            .where(MeasurementSession.actuator_id == actuator_id)
+            .where(MeasurementSession.actuator_id == actuator_id, MeasurementSession.removed_at.is_(None))
             .order_by(MeasurementSession.id.desc())
             .limit(limit)
             .offset(offset)
@@ -241,3 +282,95 @@ def save_campaign(db: Session, campaign: Campaign, version: int, **values: Any) 
         raise CampaignConflict(campaign.id)
     db.refresh(campaign)
     return campaign
+
+
+# --- corrections: every one a single transaction with its entry in the history (``changes``) ---------------------
+
+
+class Finished(Exception):
+    """The calibration finished (or was cancelled) before the cancel: ``status`` is what it is now."""
+
+    def __init__(self, status: str) -> None:
+        super().__init__(status)
+        self.status = status
+
+
+def update_actuator(db: Session, actuator: Actuator, fields: dict[str, Any]) -> Actuator:
+    """Set an actuator's ``fields`` (name, priors, condition_defaults, required_accuracy_mm), logging each change
+    ``[before, after]`` (committed); raises NameTaken for a name another actuator has."""
+    changed = {k: [getattr(actuator, k), v] for k, v in fields.items() if getattr(actuator, k) != v}
+    if not changed:
+        return actuator
+    for key, (_, value) in changed.items():
+        setattr(actuator, key, value)
+    db.add(Change(actuator_id=actuator.id, kind="actuator updated", target=f"actuator {actuator.id}", detail=changed))
+    try:
+        db.commit()
+    except IntegrityError:
+        db.rollback()
+        raise NameTaken(fields.get("name")) from None
+    return actuator
+
+
+def session_users(db: Session, stored: MeasurementSession) -> tuple[list[int], list[int]]:
+    """(calibration ids, campaign ids) that used a session (calibrated alone or with other sessions, or validated
+    on)."""
+    jobs = db.scalars(
+        select(CalibrationJob)
+        .options(defer(CalibrationJob.result))
+        .where(CalibrationJob.actuator_id == stored.actuator_id)
+    )
+    calibrations = [
+        j.id
+        for j in jobs
+        if stored.id == j.session_id
+        or stored.id in (j.session_ids or [])
+        or stored.id == (j.summary or {}).get("validation_session_id")
+    ]
+    return calibrations, list(db.scalars(select(Campaign.id).where(Campaign.session_id == stored.id)))
+
+
+def remove_session(db: Session, stored: MeasurementSession, reason: str) -> bool:
+    """Remove a session: marked removed (kept, its samples free to upload again) when a calibration or campaign
+    used it, erased otherwise; logged (committed). Returns True when it was erased."""
+    calibrations, campaigns = session_users(db, stored)
+    users = calibrations + campaigns
+    detail = {"reason": reason, "n_samples": stored.n_samples, "used_by_calibrations": calibrations}
+    db.add(Change(actuator_id=stored.actuator_id, kind="session removed", target=f"session {stored.id}", detail=detail))
+    if users:
+        stored.removed_at, stored.removed_reason, stored.samples_sha256 = utcnow(), reason, None
+    else:
+        db.delete(stored)
+    db.commit()
+    return not users
+
+
+def cancel_calibration(db: Session, job: CalibrationJob, reason: str) -> CalibrationJob:
+    """Cancel a queued or running calibration (a running one's result is then discarded by its worker: the
+    worker's finish matches only a running job), logged (committed).
+
+    Raises:
+        Finished: when the job had finished already (or was cancelled), naming its status.
+    """
+    error = {"title": "cancelled", "detail": f"cancelled by an operator: {reason}"}
+    n = db.execute(
+        update(CalibrationJob)
+        .where(CalibrationJob.id == job.id, CalibrationJob.status.in_(("queued", "running")))
+        .values(status="cancelled", error=error, finished_at=utcnow(), worker_id=None)
+    ).rowcount
+    if not n:
+        db.rollback()
+        db.refresh(job)
+        raise Finished(job.status)
+    target = f"calibration {job.id}"
+    db.add(Change(actuator_id=job.actuator_id, kind="calibration cancelled", target=target, detail={"reason": reason}))
+    db.commit()
+    db.refresh(job)
+    return job
+
+
+def list_changes(db: Session, actuator_id: int, limit: int = 1000) -> list[Change]:
+    """An actuator's corrections, newest first."""
+    return list(
+        db.scalars(select(Change).where(Change.actuator_id == actuator_id).order_by(Change.id.desc()).limit(limit))
+    )

@@ -37,6 +37,8 @@ class MeasurementSession(Base):
     """One measurement campaign: the body exactly as uploaded, and its parsed form."""
 
     __tablename__ = "sessions"
+    # the same measurements are stored once per actuator (the index decides a race between two processes)
+    __table_args__ = (Index("ux_sessions_actuator_samples", "actuator_id", "samples_sha256", unique=True),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
@@ -47,7 +49,12 @@ class MeasurementSession(Base):
     n_samples: Mapped[int] = mapped_column(Integer)
     # frame, conditions range, instrument and name, from the document at upload (app.services.summary.session_summary)
     summary: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    # SHA-256 of the parsed samples (app.db.crud.samples_digest); null for sessions stored before it existed
+    samples_sha256: Mapped[str | None] = mapped_column(String(64), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    # removed by an operator (DELETE /v1/sessions/{id}) but kept, because a calibration used it
+    removed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    removed_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
 
 
 class CalibrationJob(Base):
@@ -95,3 +102,16 @@ class Campaign(Base):
     calibration_id: Mapped[int | None] = mapped_column(ForeignKey("calibrations.id"), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Change(Base):
+    """A correction an operator made (an actuator's fields, a session removed, a job cancelled): the history."""
+
+    __tablename__ = "changes"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    kind: Mapped[str] = mapped_column(String(40))  # "actuator updated", "session removed", "calibration cancelled"
+    target: Mapped[str] = mapped_column(String(100))  # "actuator 3", "session 12", "calibration 40"
+    detail: Mapped[dict] = mapped_column(JSON)  # per field [before, after]; the reason

@@ -3,6 +3,8 @@ more on a loaded machine); tests that need other settings, a kill or a full queu
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -35,6 +37,25 @@ def live_actuator(live) -> int:
     """A paper-preset actuator on the live server."""
     with live.client() as c:
         return c.post("/v1/actuators", json={"name": "live", "geometry": "paper"}).json()["id"]
+
+
+DATABASES = ["sqlite"] + (["postgresql"] if os.environ.get("SUBCAL_TEST_DATABASE_URL") else [])
+
+
+@pytest.fixture(scope="session", params=DATABASES)
+def two_servers(request, tmp_path_factory):
+    """Two API processes on one database (one SQLite file; PostgreSQL when ``SUBCAL_TEST_DATABASE_URL`` is set),
+    no workers: for races between processes."""
+    data = tmp_path_factory.mktemp(f"two-{request.param}")
+    url = os.environ["SUBCAL_TEST_DATABASE_URL"] if request.param == "postgresql" else f"sqlite:///{data / 'one.db'}"
+    servers = [Server(data, url, SUBCAL_RUN_WORKERS="false", SUBCAL_WORKERS="1") for _ in range(2)]
+    try:
+        for server in servers:
+            server.start()
+        yield servers
+    finally:
+        for server in servers:
+            server.kill_if_stuck()
 
 
 class RecordingPool:

@@ -11,7 +11,9 @@ from app.api.schemas.documents import (
     MAX_ID,
     ActuatorCreate,
     ActuatorPublic,
+    ActuatorUpdate,
     CalibrationSummary,
+    ChangePublic,
     SessionPublic,
     geometry_document,
 )
@@ -37,14 +39,31 @@ def create_actuator(body: ActuatorCreate, db: SessionDep):
 
     geometry = Geometry.from_dict(geometry_document(body.geometry), "geometry")
     leg_limits(geometry, field="geometry.stroke_mm")  # a stroke that excludes home is refused
-    priors = body.priors.model_dump(exclude_none=True) if body.priors else None
-    defaults = body.condition_defaults.model_dump(exclude_none=True) if body.condition_defaults else None
+    fields = body.stored_fields({"priors", "condition_defaults"})
     try:
         return crud.create_actuator(
-            db, body.name, geometry.to_dict(), priors or None, defaults or None, body.required_accuracy_mm
+            db, body.name, geometry.to_dict(), fields["priors"], fields["condition_defaults"], body.required_accuracy_mm
         )
     except crud.NameTaken:
         raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
+
+
+@router.patch("/{actuator_id}", response_model=ActuatorPublic)
+def update_actuator(actuator: ActuatorDep, body: ActuatorUpdate, db: SessionDep):
+    """Correct an actuator's name, priors, condition defaults or required accuracy (absent: unchanged; ``null``:
+    cleared). Each change is kept in ``GET /v1/actuators/{id}/changes`` with its value before; calibrations made
+    before keep the options they ran with. The geometry cannot change (a changed actuator is a new actuator)."""
+    try:
+        return crud.update_actuator(db, actuator, body.stored_fields(body.model_fields_set))
+    except crud.NameTaken:
+        raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
+
+
+@router.get("/{actuator_id}/changes", response_model=list[ChangePublic])
+def list_changes(actuator: ActuatorDep, db: SessionDep):
+    """The corrections made to the actuator and its records, newest first: fields changed (before, after),
+    sessions removed, calibrations cancelled, each with its reason."""
+    return crud.list_changes(db, actuator.id)
 
 
 @router.get("", response_model=list[ActuatorPublic])

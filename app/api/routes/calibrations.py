@@ -52,6 +52,7 @@ def start_calibration(
     options: CalibrationOptions | None = Body(None),
 ) -> CalibrationAccepted:
     """Queue a calibration of the session; answers at once with the job's URL (poll it)."""
+    _not_removed(stored, "session")
     chosen = _with_actuator_priors(options, stored.actuator)
     job = enqueue(db, stored.id, stored.actuator_id, chosen, settings.queue_limit)
     return _accepted(job, response, wake)
@@ -78,6 +79,7 @@ def start_multi_session_calibration(
         record = crud.get_session(db, session_id)
         if record is None or record.actuator_id != actuator.id:
             raise InputError(f"sessions[{k}]", f"session {session_id} is not a session of actuator {actuator.id}")
+        _not_removed(record, f"sessions[{k}]")
         stored.append(record)
     total = sum(r.n_samples for r in stored)
     if total > settings.max_samples:
@@ -88,6 +90,12 @@ def start_multi_session_calibration(
     ids = body.sessions if len(body.sessions) > 1 else None
     job = enqueue(db, body.sessions[0], actuator.id, chosen, settings.queue_limit, session_ids=ids)
     return _accepted(job, response, wake)
+
+
+def _not_removed(stored, field: str) -> None:
+    """409 for a session an operator removed (its samples are no evidence any more)."""
+    if stored.removed_at is not None:
+        raise HTTPException(409, f"{field}: session {stored.id} was removed ({stored.removed_reason}): not calibrated")
 
 
 def _with_actuator_priors(options: CalibrationOptions | None, actuator) -> dict:
@@ -116,6 +124,21 @@ def _accepted(job, response: Response, wake) -> CalibrationAccepted:
 def read_calibration(job: CalibrationDep):
     """Status of a calibration and, once succeeded, its Result document (docs/formats.md)."""
     return job
+
+
+@router.post("/calibrations/{calibration_id}/cancel", response_model=CalibrationPublic)
+def cancel_calibration(
+    job: CalibrationDep,
+    db: SessionDep,
+    reason: Annotated[str, Query(min_length=1, max_length=500, description="why (kept in the history)")],
+):
+    """Cancel a queued or running calibration: its status becomes ``cancelled`` with the reason (a running one's
+    result is discarded when its worker finishes); logged in ``GET /v1/actuators/{id}/changes``. 409 when it
+    had finished already."""
+    try:
+        return crud.cancel_calibration(db, job, reason)
+    except crud.Finished as exc:
+        raise HTTPException(409, f"calibration {job.id} is {exc.status} already: nothing to cancel") from None
 
 
 @router.get(
@@ -287,7 +310,7 @@ async def validate(
         )
     args = (job.result, session, body.reregister, body.in_sample or own)
     validation, stored, summary = await interactive.run(validation_document, *args, timeout_s=60)
-    crud.store_result(db, job, stored, summary)
+    crud.store_result(db, job, stored, {**summary, "validation_session_id": body.session_id})  # a use of it
     return {**validation, "session_id": body.session_id, "reregistered": body.reregister}
 
 

@@ -10,6 +10,7 @@ from fastapi import APIRouter, HTTPException, Response
 
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep, SettingsDep, WakeDep
 from app.api.routes.calibrations import _with_actuator_priors
+from app.api.routes.sessions import duplicate_conflict
 from app.api.schemas.campaigns import CampaignCreate, CampaignFinished, CampaignPublic, MeasurementsCreate
 from app.api.schemas.documents import Id
 from app.db import crud
@@ -128,16 +129,19 @@ def finish_campaign(
         crud.claim_campaign_finish(db, campaign, campaign.version)
     except crud.CampaignConflict:
         raise _finished_conflict(_campaign(db, campaign_id)) from None
-    stored = crud.create_session(
-        db,
-        campaign.actuator_id,
-        "application/json",
-        json.dumps(document),
-        document,
-        session.n_samples,
-        session_summary(document),
-        commit=False,
-    )
+    try:
+        stored = crud.create_session(
+            db,
+            campaign.actuator_id,
+            "application/json",
+            json.dumps(document),
+            document,
+            session.n_samples,
+            session_summary(document),
+            commit=False,
+        )
+    except crud.DuplicateSession as exc:  # the campaign's samples were uploaded as a session already
+        raise duplicate_conflict(exc) from None
     job = enqueue(db, stored.id, campaign.actuator_id, options, settings.queue_limit, commit=False)
     campaign.session_id, campaign.calibration_id = stored.id, job.id
     db.commit()

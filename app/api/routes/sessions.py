@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
-from app.api.schemas.documents import SessionPublic
+from app.api.schemas.documents import SessionPublic, SessionRemoved
 from app.core.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
 from app.db import crud
 from app.services import use_cases
@@ -124,20 +124,48 @@ async def upload_session(
             parse_and_check, parse_session_json, text, geometry, settings.max_samples
         )
     document = sanitize(session.to_dict())
-    stored = await run_in_threadpool(
-        crud.create_session,
-        db,
-        actuator.id,
-        content_type or "application/json",
-        text,
-        document,
-        session.n_samples,
-        session_summary(document),
-    )
+    try:
+        stored = await run_in_threadpool(
+            crud.create_session,
+            db,
+            actuator.id,
+            content_type or "application/json",
+            text,
+            document,
+            session.n_samples,
+            session_summary(document),
+        )
+    except crud.DuplicateSession as exc:
+        raise duplicate_conflict(exc) from None
     return SessionPublic.of(stored, with_document=False, warnings=[decoded, *warnings] if decoded else warnings)
+
+
+def duplicate_conflict(exc: crud.DuplicateSession) -> HTTPException:
+    """409 naming the stored session with the same samples (the same evidence is counted once)."""
+    return HTTPException(
+        409,
+        f"these samples are stored already as session {exc.existing} (/v1/sessions/{exc.existing}) of this "
+        "actuator: the same measurements uploaded twice would count twice as evidence; calibrate that session",
+    )
 
 
 @router.get("/sessions/{session_id}", response_model=SessionPublic)
 def read_session(stored: SessionRecordDep) -> SessionPublic:
     """A stored session with its parsed document (mm, deg)."""
     return SessionPublic.of(stored, with_document=True)
+
+
+Reason = Annotated[str, Query(min_length=1, max_length=500, description="why (kept in the actuator's history)")]
+
+
+@router.delete("/sessions/{session_id}", response_model=SessionRemoved)
+def remove_session(stored: SessionRecordDep, db: SessionDep, reason: Reason) -> SessionRemoved:
+    """Remove a bad or duplicate session: erased when no calibration or campaign used it, else kept and marked
+    removed (its calibrations stay as they were; it leaves the session list, cannot be calibrated again, and its
+    samples may be uploaded again). Logged in ``GET /v1/actuators/{id}/changes`` with the reason."""
+    if stored.removed_at is not None:
+        raise HTTPException(409, f"session {stored.id} was removed already ({stored.removed_reason})")
+    session_id = stored.id
+    used, _ = crud.session_users(db, stored)
+    erased = crud.remove_session(db, stored, reason)
+    return SessionRemoved(id=session_id, erased=erased, used_by_calibrations=used)

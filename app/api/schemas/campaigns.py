@@ -120,6 +120,6 @@ class CampaignFinished(BaseModel):
     """Answer of ``POST /v1/campaigns/{id}/finish`` (202): the stored session and its calibration job."""
 
     id: int = Field(description="the calibration's id")
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     url: str
     session_id: int

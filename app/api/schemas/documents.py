@@ -107,12 +107,21 @@ class ConditionDefaults(Strict):
     )
 
 
-class ActuatorCreate(Strict):
-    """Body of ``POST /v1/actuators``."""
+def readable_name(name: str) -> str:
+    """An actuator's name, stripped; blank names and control or direction-override characters (which make text read
+    other than it is stored on pages and reports) are refused (ValueError)."""
+    if not name.strip():
+        raise ValueError("must not be blank")
+    bad = [c for c in name if unicodedata.category(c) in ("Cc", "Cf")]
+    if bad:
+        raise ValueError(f"must not hold control or formatting characters (found {', '.join(map(ascii, bad))})")
+    return name.strip()
+
+
+class ActuatorFields(Strict):
+    """What an operator may set on an actuator (and correct later with ``PATCH``): all but the geometry."""
 
     name: str = Field(min_length=1, max_length=200, examples=["QTT subreflector"])
-    geometry: GeometryIn = Field(examples=["paper"])
-
     priors: PriorSigmas | None = Field(
         None, description="tolerance priors (1 sigma) from the drawings: the default of its calibrations"
     )
@@ -126,14 +135,62 @@ class ActuatorCreate(Strict):
     @field_validator("name")
     @classmethod
     def _readable_name(cls, name: str) -> str:
-        # a name is shown on pages and reports: blank names and direction overrides (which make text read
-        # other than it is stored) are refused
-        if not name.strip():
-            raise ValueError("must not be blank")
-        bad = [c for c in name if unicodedata.category(c) in ("Cc", "Cf")]
-        if bad:
-            raise ValueError(f"must not hold control or formatting characters (found {', '.join(map(ascii, bad))})")
-        return name.strip()
+        return readable_name(name)
+
+    def stored_fields(self, given: set[str]) -> dict[str, Any]:
+        """The ``given`` fields as stored (priors and defaults without their unset members; empty ones as null)."""
+        out: dict[str, Any] = {}
+        for key in given & {"name", "priors", "condition_defaults", "required_accuracy_mm"}:
+            value = getattr(self, key)
+            out[key] = value.model_dump(exclude_none=True) or None if isinstance(value, BaseModel) else value
+        return out
+
+
+class ActuatorCreate(ActuatorFields):
+    """Body of ``POST /v1/actuators``."""
+
+    geometry: GeometryIn = Field(examples=["paper"])
+
+
+class ActuatorUpdate(ActuatorFields):
+    """Body of ``PATCH /v1/actuators/{id}``: the fields to change (absent: unchanged; ``null``: cleared, not the
+    name). The geometry cannot change: a changed actuator is a new actuator. Each change is kept in the history."""
+
+    name: str | None = Field(None, min_length=1, max_length=200)
+    geometry: Any = Field(None, description="not changeable: refused naming the reason")
+
+    @field_validator("geometry")
+    @classmethod
+    def _geometry_fixed(cls, value: Any) -> None:
+        raise ValueError(
+            "cannot change: a changed actuator is a new actuator (register it under a new name, e.g. with a "
+            "revision suffix), so that its calibrations and drift stay comparable"
+        )
+
+    @field_validator("name")
+    @classmethod
+    def _readable_name(cls, name: str | None) -> str:  # overrides the parent's: null is no name
+        if name is None:
+            raise ValueError("an actuator keeps a name: give the new one, or leave name out")
+        return readable_name(name)
+
+
+class ChangePublic(BaseModel):
+    """One correction in an actuator's history."""
+
+    id: int
+    at: UtcDatetime
+    kind: str = Field(description='"actuator updated", "session removed" or "calibration cancelled"')
+    target: str = Field(description='"actuator 3", "session 12", "calibration 40"')
+    detail: dict[str, Any] = Field(description="per changed field [before, after]; the reason")
+
+
+class SessionRemoved(BaseModel):
+    """The answer of ``DELETE /v1/sessions/{id}``."""
+
+    id: int
+    erased: bool = Field(description="true: no calibration used it, it is gone; false: kept, marked removed")
+    used_by_calibrations: list[int]
 
 
 class ActuatorPublic(BaseModel):
@@ -269,6 +326,8 @@ class SessionPublic(BaseModel):
     n_samples: int
     content_type: str
     created_at: UtcDatetime
+    removed_at: UtcDatetime | None = Field(None, description="removed by an operator (kept: a calibration used it)")
+    removed_reason: str | None = None
     document: dict[str, Any] | None = Field(None, description="the parsed Session document (GET of one session)")
     warnings: list[str] = Field(default_factory=list, description="the input checks' warnings (upload answer)")
 
@@ -281,6 +340,8 @@ class SessionPublic(BaseModel):
             n_samples=stored.n_samples,
             content_type=stored.content_type,
             created_at=stored.created_at,
+            removed_at=stored.removed_at,
+            removed_reason=stored.removed_reason,
             document=stored.document if with_document else None,
             warnings=warnings or [],
         )
@@ -305,11 +366,14 @@ class MultiCalibrationCreate(Strict):
     options: CalibrationOptions | None = Field(None, description='e.g. {"terms": ["gravity", "thermal"]}')
 
 
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
 class CalibrationAccepted(BaseModel):
     """Answer of a calibration request (202)."""
 
     id: int
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: JobStatus
     url: str
 
 
@@ -330,7 +394,7 @@ class CalibrationPublic(BaseModel):
     session_id: int
     session_ids: list[int] | None = Field(None, description="sessions calibrated together (first: session_id)")
     actuator_id: int
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: JobStatus
     result: ResultPublic | None = None
     error: JobError | None = None
     created_at: UtcDatetime
@@ -345,7 +409,7 @@ class CalibrationSummary(BaseModel):
     id: int
     session_id: int
     session_ids: list[int] | None = Field(None, description="sessions calibrated together (first: session_id)")
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: JobStatus
     created_at: UtcDatetime
     finished_at: UtcDatetime | None = None
     converged: bool | None = None

@@ -6,7 +6,6 @@ stored two sessions and two jobs (one answer a 500) on the main of 2026-12-18, i
 
 from __future__ import annotations
 
-import os
 import threading
 
 import numpy as np
@@ -18,7 +17,6 @@ from app.api.deps import get_token, wake_dispatcher
 from app.core.config import Settings
 from app.db.models import CalibrationJob, MeasurementSession
 from app.main import create_app
-from benchmarks.local_server import Server
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
 from kinematics.rotations import poses_deg_to_rad
@@ -52,23 +50,6 @@ def ready_campaign(c, actuator: int, seed: int) -> int:
     )
     assert posted.status_code == 200, posted.text
     return campaign["id"]
-
-
-DATABASES = ["sqlite"] + (["postgresql"] if os.environ.get("SUBCAL_TEST_DATABASE_URL") else [])
-
-
-@pytest.fixture(scope="module", params=DATABASES)
-def two_servers(request, tmp_path_factory):
-    data = tmp_path_factory.mktemp(f"finish-{request.param}")
-    url = os.environ["SUBCAL_TEST_DATABASE_URL"] if request.param == "postgresql" else f"sqlite:///{data / 'one.db'}"
-    servers = [Server(data, url, SUBCAL_RUN_WORKERS="false", SUBCAL_WORKERS="1") for _ in range(2)]
-    try:
-        for server in servers:
-            server.start()
-        yield servers
-    finally:
-        for server in servers:
-            server.kill_if_stuck()
 
 
 def _counts(c, actuator: int) -> tuple[int, int]:

@@ -205,8 +205,10 @@ def test_validation_on_the_calibrations_own_session_is_refused_or_stored_as_in_s
     r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": own})
     assert r.status_code == 422 and r.json()["field"] == "session_id" and "no held-out" in r.json()["detail"]
     assert client.get(f"/v1/calibrations/{job_id}").json()["result"]["validation"] is None  # nothing stored
-    # the same samples uploaded again as another session are caught by their poses
-    again = client.post(f"/v1/actuators/{a}/sessions", json=campaign.session.to_dict()).json()["id"]
+    # the same samples uploaded again are refused (409); most of them, as another session, are caught by their poses
+    doc = campaign.session.to_dict()
+    assert client.post(f"/v1/actuators/{a}/sessions", json=doc).status_code == 409
+    again = client.post(f"/v1/actuators/{a}/sessions", json={**doc, "samples": doc["samples"][:-1]}).json()["id"]
     r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": again})
     assert r.status_code == 422 and "samples the calibration" in r.json()["detail"]
     r = client.post(f"/v1/calibrations/{job_id}/validations", json={"session_id": own, "in_sample": True})

@@ -322,11 +322,22 @@ def test_python_client_runs_a_campaign_against_the_live_server(server, paper):
         assert api.session(session)["document"]["samples"]
         assert api.calibration(job["id"])["status"] == "succeeded"
         assert len(api.design(actuator, samples=10, candidates=200)["poses"]) == 10
-        again = api.upload_session(actuator, camp.validation.to_dict())["id"]
+        with pytest.raises(SubcalError) as twice:  # the same samples are evidence once
+            api.upload_session(actuator, camp.validation.to_dict())
+        assert twice.value.status == 409 and f"session {held} " in twice.value.detail
+        mid = noise_for_level("mid", 3)
+        day2 = simulate_campaign(paper.geometry, paper.workspace, mid, 40, seed=45, true_parameters=camp.true_parameters)
+        again = api.upload_session(actuator, day2.session.to_dict())["id"]
         both = api.calibrate_sessions(actuator, [session, again], wait=True, timeout=120)
         assert both["status"] == "succeeded"
         assert "verdict" in api.drift(actuator, from_id=job["id"], to_id=both["id"], threshold_mm=1.0)
         assert api.validate(job["id"], session, in_sample=True)["in_sample"] is True
+        assert api.update_actuator(actuator, required_accuracy_mm=0.05)["required_accuracy_mm"] == 0.05
+        queued = api.calibrate(again, wait=False)["id"]
+        cancelled = api.cancel_calibration(queued, "wrong options")["status"]
+        assert cancelled == "cancelled" or api.calibration(queued)["status"] in ("succeeded", "failed")  # a race
+        assert api.remove_session(held, "validated already")["erased"] is True  # its validation was replaced since
+        assert api.changes(actuator)[-1]["kind"] == "actuator updated"
         try:
             api.inverse_kinematics(job["id"], [[0, 0, 0.564, 0, 0, 0]])
         except SubcalError as exc:
