@@ -7,6 +7,7 @@ Starts a real server (uvicorn subprocess, SQLite in a temporary directory, on
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import tempfile
 import threading
@@ -123,6 +124,13 @@ def get_throughput(server: Server, paths: list[str], n_threads: int = 4, seconds
     }
 
 
+def _variant(doc: dict, n: int) -> dict:
+    """The session ``doc`` without one or two of its samples, different for each ``n`` below ``N^2``."""
+    count = len(doc["samples"])
+    drop = {n % count, (n // count - 1 + n) % count} if n >= count else {n % count}
+    return {**doc, "samples": [s for k, s in enumerate(doc["samples"]) if k not in drop]}
+
+
 def load_test(
     server: Server, actuator: int, doc: dict, clients: int = 50, seconds: float = 60.0, seed: int = 0
 ) -> dict:
@@ -140,6 +148,7 @@ def load_test(
     submitted: list[str] = []
     errors: list[str] = []
     poses = {"poses": [[0.0, 0.0, 564.124, 0.0, 0.0, 0.0], [5.0, -5.0, 570.0, 1.0, -1.0, 0.5]] * 5}
+    uploads = itertools.count()  # each upload leaves other samples out: the same samples are stored once (409)
 
     def client(k: int) -> None:
         rng = random.Random(seed * 1000 + k)
@@ -154,7 +163,7 @@ def load_test(
                     x = rng.random()
                     t0 = time.perf_counter()
                     if x < 0.08 or not own_sessions:
-                        r = c.post(f"/v1/actuators/{actuator}/sessions", json=doc)
+                        r = c.post(f"/v1/actuators/{actuator}/sessions", json=_variant(doc, next(uploads)))
                         if r.status_code == 201:
                             own_sessions.append(r.json()["id"])
                     elif x < 0.16:

@@ -57,13 +57,15 @@ def list_actuators(db: Session, limit: int = 100, offset: int = 0) -> list[Actua
 def actuator_overview(db: Session) -> list[tuple[Actuator, int, CalibrationJob | None]]:
     """Every actuator with its session count and latest calibration, in three queries."""
     actuators = list(db.scalars(select(Actuator).order_by(Actuator.id)))
+    kept = MeasurementSession.removed_at.is_(None)
     counts = dict(
-        db.execute(select(MeasurementSession.actuator_id, func.count()).group_by(MeasurementSession.actuator_id)).all()
+        db.execute(
+            select(MeasurementSession.actuator_id, func.count()).where(kept).group_by(MeasurementSession.actuator_id)
+        ).all()
     )
     latest_ids = select(func.max(CalibrationJob.id)).group_by(CalibrationJob.actuator_id)
-    latest = {
-        job.actuator_id: job for job in db.scalars(select(CalibrationJob).where(CalibrationJob.id.in_(latest_ids)))
-    }
+    jobs = select(CalibrationJob).options(defer(CalibrationJob.result)).where(CalibrationJob.id.in_(latest_ids))
+    latest = {job.actuator_id: job for job in db.scalars(jobs)}  # the summary, not the result body
     return [(a, int(counts.get(a.id, 0)), latest.get(a.id)) for a in actuators]
 
 
@@ -77,12 +79,14 @@ class DuplicateSession(Exception):
 
 def samples_digest(document: dict[str, Any]) -> str:
     """SHA-256 (hex) of a parsed session document's ``frame`` and ``samples`` (legs, poses, conditions: mm, deg),
-    canonical JSON: the same measurements give the same digest whatever the upload's format, noise or metadata."""
+    canonical JSON in any order: the same measurements give the same digest whatever the upload's format, order,
+    noise or metadata."""
     import hashlib
     import json
 
-    content = {"frame": document.get("frame", "base"), "samples": document["samples"]}
-    return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    canonical = sorted(json.dumps(sample, sort_keys=True, separators=(",", ":")) for sample in document["samples"])
+    content = json.dumps([document.get("frame", "base"), canonical], separators=(",", ":"))
+    return hashlib.sha256(content.encode()).hexdigest()
 
 
 def create_session(
@@ -156,8 +160,11 @@ def list_sessions(db: Session, actuator_id: int, limit: int | None = None, offse
 
 
 def count_rows(db: Session, model, actuator_id: int) -> int:
-    """How many sessions or calibrations (``model``) an actuator has."""
-    return int(db.scalar(select(func.count()).select_from(model).where(model.actuator_id == actuator_id)) or 0)
+    """How many sessions (not removed) or calibrations (``model``) an actuator has."""
+    query = select(func.count()).select_from(model).where(model.actuator_id == actuator_id)
+    if model is MeasurementSession:
+        query = query.where(MeasurementSession.removed_at.is_(None))
+    return int(db.scalar(query) or 0)
 
 
 def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:

@@ -13,6 +13,8 @@ import html
 from datetime import datetime
 
 WIDTH, PANEL, LEFT, RIGHT, TOP = 760, 120, 64, 40, 26
+NARROW = 380  # the phone's version: drawn at about the size it is shown, so 10-12 px text stays 10-12 px
+TITLE_LINE, CHAR_PX = 15, 7.6  # a title line's height; the width of a bold 12 px character at most (measured: 7.3)
 
 
 def _ticks(top: float) -> list[float]:
@@ -29,15 +31,50 @@ def _ticks(top: float) -> list[float]:
     return [k * step for k in range(int(top / step) + 1)]
 
 
+def title_lines(title: str, width: float, left: float = LEFT) -> list[str]:
+    """A chart title as lines that fit ``width - left`` px at 12 px: whole when it fits, else broken at ``"; "``
+    (then at spaces)."""
+    room = max(20, int((width - left) / CHAR_PX))
+    if len(title) <= room:
+        return [title]
+    lines: list[str] = []
+    for part in title.split("; "):
+        words, line = part.split(" "), ""
+        for word in words:
+            if line and len(line) + 1 + len(word) > room:
+                lines.append(line)
+                line = word
+            else:
+                line = f"{line} {word}" if line else word
+        lines.append(line)
+    return lines
+
+
+def title_svg(title: str, x: float, y_last: float, width: float) -> tuple[str, int]:
+    """(SVG text of ``title`` wrapped to ``width``, its last line at ``y_last``; the number of lines)."""
+    lines = title_lines(title, width, x)
+    first = y_last - (len(lines) - 1) * TITLE_LINE
+    spans = "".join(
+        f'<tspan x="{x}" dy="{0 if k == 0 else TITLE_LINE}">{html.escape(line)}</tspan>' for k, line in enumerate(lines)
+    )
+    return f'<text x="{x}" y="{first}" font-size="12" font-weight="600">{spans}</text>', len(lines)
+
+
 def _panel(
-    y0: float, title: str, series: list[tuple[datetime, float, str, str]], times, line: float | None = None
+    y0: float,
+    title: str,
+    series: list[tuple[datetime, float, str, str]],
+    times,
+    line: float | None = None,
+    width: float = WIDTH,
 ) -> str:
-    """One panel at height ``y0``: ``series`` of (date, value, colour, tooltip), an optional dashed line."""
+    """One panel at height ``y0`` (its title above): ``series`` of (date, value, colour, tooltip), an optional
+    dashed line, ``width`` px wide."""
     t0, t1 = min(times).timestamp(), max(times).timestamp()
     span = (t1 - t0) or 1.0
 
     def x(t: datetime) -> float:
-        return LEFT + (t.timestamp() - t0) / span * (WIDTH - LEFT - RIGHT)
+        return LEFT + (t.timestamp() - t0) / span * (width - LEFT - RIGHT)
 
     values = [v for _, v, _, _ in series] + ([line] if line else [])
     top = max(values, default=0.0) * 1.15 or 1.0
@@ -46,14 +83,14 @@ def _panel(
     def y(v: float) -> float:
         return base - v / top * PANEL
 
-    parts = [f'<text x="{LEFT}" y="{y0 - 8}" font-size="12" font-weight="600">{html.escape(title)}</text>']
+    parts = [title_svg(title, LEFT, y0 - 8, width)[0]]
     for v in _ticks(top):
-        parts.append(f'<line x1="{LEFT}" y1="{y(v):.1f}" x2="{WIDTH - RIGHT}" y2="{y(v):.1f}" stroke="#eee"/>')
+        parts.append(f'<line x1="{LEFT}" y1="{y(v):.1f}" x2="{width - RIGHT}" y2="{y(v):.1f}" stroke="#eee"/>')
         parts.append(f'<text x="{LEFT - 6}" y="{y(v) + 4:.1f}" font-size="10" text-anchor="end">{v:g}</text>')
-    parts.append(f'<line x1="{LEFT}" y1="{base}" x2="{WIDTH - RIGHT}" y2="{base}" stroke="#999"/>')
+    parts.append(f'<line x1="{LEFT}" y1="{base}" x2="{width - RIGHT}" y2="{base}" stroke="#999"/>')
     if line:
         parts.append(
-            f'<line x1="{LEFT}" y1="{y(line):.1f}" x2="{WIDTH - RIGHT}" y2="{y(line):.1f}" stroke="#a33" '
+            f'<line x1="{LEFT}" y1="{y(line):.1f}" x2="{width - RIGHT}" y2="{y(line):.1f}" stroke="#a33" '
             f'stroke-dasharray="6 4"><title>required accuracy {line:g} mm</title></line>'
         )
     if len(series) > 1:
@@ -66,15 +103,30 @@ def _panel(
     return "".join(parts)
 
 
-def _date_axis(y: float, times: list[datetime]) -> str:
+def date_format(times: list[datetime]) -> str:
+    """The axis labels' format: dates with their year once the span crosses days (years apart, a campaign over a
+    weekend), else the time of day with the day's date in full."""
     t0, t1 = min(times), max(times)
-    labels = [t0] if t0 == t1 else [t0 + (t1 - t0) * k / 4 for k in range(5)]
+    if (t1 - t0).total_seconds() > 3 * 86400:
+        return "%Y-%m-%d"
+    return "%Y-%m-%d %H:%M" if t0.date() != t1.date() else "%H:%M"
+
+
+def _date_axis(y: float, times: list[datetime], width: float = WIDTH) -> str:
+    t0, t1 = min(times), max(times)
+    narrow = width < WIDTH
+    n = 2 if narrow else 4  # intervals: a phone has room for three dates
+    labels = [t0] if t0 == t1 else [t0 + (t1 - t0) * k / n for k in range(n + 1)]
     span = (t1.timestamp() - t0.timestamp()) or 1.0
-    fmt = "%Y-%m-%d" if span > 3 * 86400 else "%m-%d %H:%M"  # campaigns days apart, or one day's
+    fmt = date_format(times)
     parts = []
-    for t in labels:
-        xx = LEFT + (t.timestamp() - t0.timestamp()) / span * (WIDTH - LEFT - RIGHT)
-        parts.append(f'<text x="{xx:.1f}" y="{y}" font-size="10" text-anchor="middle">{t:{fmt}}</text>')
+    for k, t in enumerate(labels):
+        xx = LEFT + (t.timestamp() - t0.timestamp()) / span * (width - LEFT - RIGHT)
+        anchor = "start" if narrow and k == 0 and len(labels) > 1 else "end" if narrow and k == n else "middle"
+        parts.append(f'<text x="{xx:.1f}" y="{y}" font-size="10" text-anchor="{anchor}">{t:{fmt}}</text>')
+    if fmt == "%H:%M":  # the day the times are on
+        day = f"{t0:%Y-%m-%d} UTC"
+        parts.append(f'<text x="{width - RIGHT}" y="{y + 13}" font-size="10" text-anchor="end">{day}</text>')
     return "".join(parts)
 
 
@@ -127,13 +179,19 @@ def trend_svg(points: list, dates: list[datetime], required_mm: float | None = N
         ("drift since the previous comparable calibration: mean command change (mm); red: changed", drift, None),
     ]
     shown = [p for p in panels if p[1] or p[2]]  # the held-out panel stays, with its line, before validations
-    height = TOP + len(shown) * (PANEL + 44) + 10
-    body = "".join(
-        _panel(TOP + k * (PANEL + 44), title, series, times, line)
-        + _date_axis(TOP + k * (PANEL + 44) + PANEL + 14, times)
-        for k, (title, series, line) in enumerate(shown)
-    )
+    return "".join(_trend(shown, times, width, css) for width, css in ((WIDTH, "wide"), (NARROW, "narrow")))
+
+
+def _trend(shown: list, times: list[datetime], width: float, css: str) -> str:
+    """The panels ``shown`` stacked in one SVG ``width`` px wide (the page shows the ``css`` class's at its width)."""
+    parts, y0 = [], float(TOP)
+    for title, series, line in shown:
+        y0 += (len(title_lines(title, width)) - 1) * TITLE_LINE  # room for a wrapped title
+        parts.append(_panel(y0, title, series, times, line, width) + _date_axis(y0 + PANEL + 14, times, width))
+        y0 += PANEL + 44 + (13 if date_format(times) == "%H:%M" else 0)
+    element = ' id="trend"' if css == "wide" else ""
     return (
-        f'<svg id="trend" viewBox="0 0 {WIDTH} {height}" width="100%" style="max-width:{WIDTH}px" role="img" '
-        f'aria-label="accuracy and drift per calibration, over time" font-family="system-ui, sans-serif">{body}</svg>'
+        f'<svg{element} class="{css}" viewBox="0 0 {width} {y0:.0f}" width="100%" style="max-width:{width}px" '
+        f'role="img" aria-label="accuracy and drift per calibration, over time" font-family="system-ui, sans-serif">'
+        f"{''.join(parts)}</svg>"
     )

@@ -32,6 +32,9 @@ table { border-collapse: collapse; } th, td { border: 1px solid #ccc; padding: 4
 .scroll { overflow-x: auto; } .muted { color: #666; }
 @media (max-width: 700px) { body { margin: 0.6em; } th, td { padding: 3px 5px; font-size: 13px; } }
 .succeeded { color: #176117; } .failed { color: #a33; } .queued, .running { color: #a67c00; }
+.cancelled { color: #666; }
+/* the charts come twice, wide and narrow: each screen shows the one whose text is readable at its width */
+.narrow { display: none; } @media (max-width: 700px) { .wide { display: none; } .narrow { display: block; } }
 </style>"""
 
 
@@ -123,13 +126,36 @@ def index(request: Request, db: SessionDep, token: TokenDep) -> Response:
     """Actuators with their latest calibration."""
     if not _logged_in(request, token):
         return RedirectResponse("/login", status_code=303)
-    rows = [
-        f'<tr><td><a href="/ui/actuators/{a.id}">{html.escape(a.name)}</a></td><td>{n_sessions}</td>'
-        f"<td>{_status(latest) if latest else '-'}</td></tr>"
-        for a, n_sessions, latest in crud.actuator_overview(db)
-    ]
-    table = "<table><tr><th>actuator</th><th>sessions</th><th>latest calibration</th></tr>" + "".join(rows) + "</table>"
+    overview = crud.actuator_overview(db)
+    ensure_summaries(db, [latest for _, _, latest in overview if latest is not None])
+    rows = [_index_row(a, n_sessions, latest) for a, n_sessions, latest in overview]
+    table = (
+        '<div class="scroll"><table id="actuators"><tr><th>actuator</th><th>sessions</th><th>latest calibration</th>'
+        "<th>finished (UTC)</th><th>predicted mm</th><th>requirement</th><th>drift</th></tr>"
+        + "".join(rows)
+        + "</table></div>"
+    )
     return _page("subcal: actuators", table if rows else "<p>No actuators yet.</p>")
+
+
+def _index_row(actuator, n_sessions: int, latest: CalibrationJob | None) -> str:
+    """An actuator's row of the index: its latest calibration's date, claim, requirement verdict and drift."""
+    name = f'<td><a href="/ui/actuators/{actuator.id}">{html.escape(actuator.name)}</a></td><td>{n_sessions}</td>'
+    if latest is None:
+        return f"<tr>{name}<td>-</td><td></td><td></td><td></td><td></td></tr>"
+    s = latest.summary or {}
+    finished = f"{latest.finished_at:%Y-%m-%d %H:%M}" if latest.finished_at else "-"
+    predicted = _number(s.get("predicted_position_mm"), 4)
+    required = s.get("required_position_mm")
+    verdict = "-"
+    if required is not None:
+        said = {True: "meets", False: "DOES NOT MEET", None: "cannot tell"}[s.get("meets_requirement")]
+        verdict = f"{said} {required:g} mm"
+    drift = drift_text(history([latest]).get(latest.id))
+    return (
+        f"<tr>{name}<td>{latest.id}: {_status(latest)}</td><td>{finished}</td><td>{html.escape(predicted)}</td>"
+        f"<td>{html.escape(verdict)}</td><td>{html.escape(drift)}</td></tr>"
+    )
 
 
 def _figures(job: CalibrationJob) -> str:

@@ -27,7 +27,8 @@ def test_identical_samples_uploaded_again_answer_409_naming_the_stored_session(c
     assert first.status_code == 201, first.text
     stored = first.json()["id"]
     noisier = {**doc, "noise": {**doc["noise"], "position_mm": 2 * doc["noise"]["position_mm"]}, "metadata": {"x": 1}}
-    for body in (doc, noisier):
+    reordered = {**doc, "samples": doc["samples"][::-1]}
+    for body in (doc, noisier, reordered):
         again = upload(client, a, body)
         assert again.status_code == 409, again.text
         assert f"session {stored} (/v1/sessions/{stored})" in again.json()["detail"]

@@ -72,7 +72,7 @@ def test_infinite_legs_after_unit_conversion_are_refused(live, live_actuator):
 
 
 def test_csv_and_query_strictness_and_field_paths(live, live_actuator):
-    doc = paper_session_doc()
+    doc = paper_session_doc(seed=61)  # samples of its own: the same samples are stored once per actuator
     rows = [";".join(f"{v}".replace(".", ",") for v in s["leg_lengths"] + s["pose"]) for s in doc["samples"]]
     csv_body = "\ufeffL1;L2;L3;L4;L5;L6;X;Y;Z;Roll;Pitch;Yaw\n" + "\n".join(rows)
     params = {"position_mm": 0.0167, "orientation_deg": 0.00167}

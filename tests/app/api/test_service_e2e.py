@@ -325,8 +325,8 @@ def test_python_client_runs_a_campaign_against_the_live_server(server, paper):
         with pytest.raises(SubcalError) as twice:  # the same samples are evidence once
             api.upload_session(actuator, camp.validation.to_dict())
         assert twice.value.status == 409 and f"session {held} " in twice.value.detail
-        mid = noise_for_level("mid", 3)
-        day2 = simulate_campaign(paper.geometry, paper.workspace, mid, 40, seed=45, true_parameters=camp.true_parameters)
+        mid, truth = noise_for_level("mid", 3), camp.true_parameters
+        day2 = simulate_campaign(paper.geometry, paper.workspace, mid, 40, seed=45, true_parameters=truth)
         again = api.upload_session(actuator, day2.session.to_dict())["id"]
         both = api.calibrate_sessions(actuator, [session, again], wait=True, timeout=120)
         assert both["status"] == "succeeded"

@@ -16,9 +16,10 @@ def test_sigkill_with_jobs_in_flight(tmp_path):
     session_doc = simulate_campaign(
         paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=1500, seed=5
     ).session.to_dict()
+    halves = [{**session_doc, "samples": session_doc["samples"][k::2]} for k in (0, 1)]  # two sessions, 750 each
     with srv.client() as c:
         actuator = c.post("/v1/actuators", json={"name": "crash", "geometry": "paper"}).json()["id"]
-        sessions = [c.post(f"/v1/actuators/{actuator}/sessions", json=session_doc).json()["id"] for _ in range(2)]
+        sessions = [c.post(f"/v1/actuators/{actuator}/sessions", json=half).json()["id"] for half in halves]
         jobs = [c.post(f"/v1/sessions/{sessions[k % 2]}/calibrations").json()["url"] for k in range(6)]
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and c.get(jobs[0]).json()["status"] != "running":

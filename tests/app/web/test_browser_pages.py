@@ -67,8 +67,54 @@ def server(tmp_path_factory):
             )
             sid = client.post(f"/v1/actuators/{actuator}/sessions", json=c.session.to_dict()).json()["id"]
             wait_for_job(client, client.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
+        _campaign(client, actuator)
     yield srv
     srv.stop()
+
+
+def _campaign(client, actuator: int) -> None:
+    """A live campaign with two answers: the actuator page draws its chart."""
+    from kinematics.inverse import leg_lengths
+    from kinematics.rotations import poses_deg_to_rad
+
+    noise = noise_for_level("mid")
+    body = {"noise": noise.to_dict(), "target_position_mm": 0.01, "max_poses": 60}
+    campaign = client.post(f"/v1/actuators/{actuator}/campaigns", json=body).json()
+    rng = np.random.default_rng(7)
+    for _ in range(2):
+        poses = np.array(campaign["answer"]["next_poses"], float)
+        legs = leg_lengths(PRESETS["paper"].geometry, poses_deg_to_rad(poses))
+        read = poses + rng.standard_normal(poses.shape) * np.r_[[noise.position_mm] * 3, [noise.orientation_deg] * 3]
+        samples = [{"leg_lengths": l.tolist(), "pose": p.tolist()} for l, p in zip(legs, read, strict=True)]
+        campaign = client.post(f"/v1/campaigns/{campaign['id']}/measurements", json={"samples": samples}).json()
+
+
+# Every text of every chart shown: its rendered size (the font size times the chart's scale) and whether it lies
+# inside its chart. A 760-wide chart shrunk to a phone drew 10 px text at about 5 px.
+CHART_TEXT = """
+const out = [];
+for (const svg of document.querySelectorAll('svg')) {
+  const box = svg.getBoundingClientRect();
+  if (box.width === 0) continue;  // not shown at this width
+  const scale = box.width / svg.viewBox.baseVal.width;
+  for (const t of svg.querySelectorAll('text')) {
+    const r = t.getBoundingClientRect();
+    out.push({chart: svg.getAttribute('class'), text: t.textContent.slice(0, 40),
+              px: parseFloat(t.getAttribute('font-size')) * scale,
+              inside: r.left >= box.left - 1 && r.right <= box.right + 1});
+  }
+}
+return out;
+"""
+
+
+def _charts_readable(browser, min_px: float) -> list[dict]:
+    texts = browser.execute_script(CHART_TEXT)
+    assert texts, "no chart shown"
+    small = [t for t in texts if t["px"] < min_px]
+    cut = [t for t in texts if not t["inside"]]
+    assert not small and not cut, str({"too small": small[:5], "cut off": cut[:5]})
+    return texts
 
 
 def _wait(browser, condition):
@@ -113,6 +159,8 @@ def test_login_index_report(browser, server, shots):
     sessions = browser.find_element(By.ID, "sessions").text
     assert "base" in sessions and "simulated" in sessions and "50" in sessions  # frame, name, samples
     browser.set_window_size(1280, 1400)
+    texts = _charts_readable(browser, 9.5)  # the desktop: the wide charts, titles whole and inside
+    assert {t["chart"] for t in texts} == {"wide", "campaign wide"}
     browser.save_screenshot(str(shots / "ui-actuator.png"))
     page = browser.current_url
     browser.set_window_size(390, 844)  # a phone: the page fits its width, the tables scroll inside it
@@ -121,6 +169,8 @@ def test_login_index_report(browser, server, shots):
     width = browser.execute_script("return window.innerWidth")
     assert browser.execute_script("return document.documentElement.scrollWidth") <= width + 1
     assert browser.find_element(By.ID, "trend").size["width"] <= width
+    texts = _charts_readable(browser, 9.0)  # the phone: the narrow charts, text at about its drawn size
+    assert {t["chart"] for t in texts} == {"narrow", "campaign narrow"}
     browser.save_screenshot(str(shots / "ui-actuator-phone.png"))
     browser.set_window_size(1200, 1600)
     browser.find_elements(By.LINK_TEXT, "report")[0].click()  # newest first: it has a previous calibration

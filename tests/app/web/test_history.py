@@ -109,9 +109,12 @@ def test_trend_draws_one_mark_per_calibration(db, results):
     from datetime import UTC, datetime
 
     dates = [datetime(2026, 11, 1, tzinfo=UTC), datetime(2026, 12, 1, tzinfo=UTC)]
-    svg = trend_svg([points[1], points[2]], dates, required_mm=0.05)
+    both = trend_svg([points[1], points[2]], dates, required_mm=0.05)
+    svg, narrow = both.split("</svg>")[:2]  # the desktop's and the phone's
+    assert 'class="wide"' in svg and 'class="narrow"' in narrow
     # two predicted accuracies (adequate: blue), two fit misfits, one drift (the slip: red, changed)
     assert svg.count("<circle") == 5 and svg.count('fill="#a33"') == 1 and svg.count('fill="#1f4e8c"') == 2
+    assert narrow.count("<circle") == 5
     assert "predicted command error" in svg
     assert "2026-11-01" in svg and "2026-12-01" in svg and "required accuracy 0.05 mm" in svg  # dates, the line
     assert svg.count("(mm)") >= 2  # one panel per quantity, each with its unit
@@ -135,3 +138,19 @@ def test_an_unreadable_stored_result_is_named_not_a_server_error(db, results):
     points = history(_jobs(db))
     assert points[2].accuracy_mm is None and "result unreadable" in drift_text(points[2])
     assert points[1].accuracy_mm is not None
+
+
+def test_chart_titles_fit_the_narrow_chart_and_dates_carry_their_year():
+    from datetime import UTC, datetime
+
+    from app.web.plots import CHAR_PX, LEFT, NARROW, date_format, title_lines
+
+    title = "predicted command error (mm); red: the model misses an effect; dashed: required accuracy"
+    lines = title_lines(title, NARROW)
+    assert len(lines) >= 2 and " ".join(lines) == title.replace("; ", " ")
+    assert all(LEFT + len(line) * CHAR_PX <= NARROW for line in lines)
+    assert title_lines(title, 760) == [title]  # the desktop's chart has room for it
+    day = datetime(2026, 12, 31, 22, tzinfo=UTC)
+    assert date_format([day, datetime(2027, 1, 1, 3, tzinfo=UTC)]) == "%Y-%m-%d %H:%M"  # over midnight: the year
+    assert date_format([day, datetime(2027, 3, 1, tzinfo=UTC)]) == "%Y-%m-%d"
+    assert date_format([day, datetime(2026, 12, 31, 23, tzinfo=UTC)]) == "%H:%M"  # one day: its date below the axis

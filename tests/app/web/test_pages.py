@@ -58,3 +58,27 @@ def test_the_docs_page_runs_no_inline_script(live):
     assert not re.search(r"<script>(?!\s*</script>)", page.text), "an inline script: the CSP blocks it"
     scripts = re.findall(r'<script src="([^"]+)"', page.text)
     assert all(httpx.get(live.url + src).status_code == 200 for src in scripts) and len(scripts) == 2
+
+
+def test_the_index_shows_each_actuators_latest_date_accuracy_requirement_and_drift(client):
+    from datetime import UTC, datetime
+
+    from app.db.models import CalibrationJob
+
+    a = client.post("/v1/actuators", json={"name": "indexed", "geometry": "paper", "required_accuracy_mm": 0.005})
+    session = client.post(f"/v1/actuators/{a.json()['id']}/sessions", json=paper_session_doc(seed=71)).json()["id"]
+    job = client.post(f"/v1/sessions/{session}/calibrations").json()["id"]
+    with client.app.state.sessionmaker() as db:  # as a worker would store it
+        row = db.get(CalibrationJob, job)
+        row.status, row.finished_at = "succeeded", datetime(2026, 12, 20, 8, 30, tzinfo=UTC)
+        row.result = {}
+        row.summary = {
+            "predicted_position_mm": 0.0081, "required_position_mm": 0.005, "meets_requirement": False,
+            "drift": {"position_mm": 0.012, "changed": True},
+        }  # fmt: skip
+        db.commit()
+    assert client.post("/login", data={"token": TOKEN}, follow_redirects=False).status_code in (200, 303)
+    page = client.get("/ui", headers={"Authorization": ""}).text
+    row = page[page.index("indexed") :].split("</tr>")[0]
+    assert "2026-12-20 08:30" in row and "0.0081" in row and "DOES NOT MEET 0.005 mm" in row
+    assert "changed, command moves 0.012 mm" in row
