@@ -27,3 +27,22 @@ def login(server) -> str:
     """A browser session cookie from the login form."""
     with httpx.Client(base_url=server.url) as c:
         return c.post("/login", data={"token": TOKEN}).cookies["subcal_session"]
+
+
+def race(calls) -> tuple[httpx.Response, httpx.Response]:
+    """Run two calls (each ``() -> Response``) at the same moment from two threads; (winner, loser): the answer
+    with the lower status first (201/202 before 409)."""
+    import threading
+
+    barrier, answers = threading.Barrier(len(calls)), [None] * len(calls)
+
+    def run(k: int) -> None:
+        barrier.wait()
+        answers[k] = calls[k]()
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(len(calls))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return tuple(sorted(answers, key=lambda r: r.status_code))

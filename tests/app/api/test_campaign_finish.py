@@ -6,8 +6,6 @@ stored two sessions and two jobs (one answer a 500) on the main of 2026-12-18, i
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -21,6 +19,7 @@ from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
 from kinematics.rotations import poses_deg_to_rad
 from kinematics.simulate import noise_for_level, simulate_campaign
+from tests.app.live import race
 
 NOISE = noise_for_level("mid")
 PAPER = PRESETS["paper"].geometry
@@ -65,21 +64,10 @@ def test_two_finishes_racing_on_two_processes_store_one_session_and_one_job(two_
         for attempt in range(TRIES):
             campaign = ready_campaign(ca, actuator, seed=attempt)
             before = _counts(ca, actuator)
-            barrier, answers = threading.Barrier(2), {}
-
-            def finish(name, client, campaign=campaign, barrier=barrier, answers=answers):
-                barrier.wait()
-                answers[name] = client.post(f"/v1/campaigns/{campaign}/finish")
-
-            threads = [threading.Thread(target=finish, args=(n, c)) for n, c in (("a", ca), ("b", cb))]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            codes = sorted(r.status_code for r in answers.values())
-            assert codes == [202, 409], {n: (r.status_code, r.text) for n, r in answers.items()}
-            won = next(r for r in answers.values() if r.status_code == 202).json()
-            lost = next(r for r in answers.values() if r.status_code == 409).json()
+            finish = f"/v1/campaigns/{campaign}/finish"
+            won, lost = race([lambda c=c, finish=finish: c.post(finish) for c in (ca, cb)])
+            assert (won.status_code, lost.status_code) == (202, 409), (won.text, lost.text)
+            won, lost = won.json(), lost.json()
             assert f"/v1/calibrations/{won['id']}" in lost["detail"], lost
             assert _counts(ca, actuator) == (before[0] + 1, before[1] + 1)
             read = ca.get(f"/v1/campaigns/{campaign}").json()

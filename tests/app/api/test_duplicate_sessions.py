@@ -5,9 +5,7 @@ the second upload was stored and a calibration of both counted the evidence twic
 
 from __future__ import annotations
 
-import threading
-
-from tests.app.live import paper_session_doc, upload
+from tests.app.live import paper_session_doc, race, upload
 
 
 def _sessions(c, actuator: int) -> list[dict]:
@@ -50,20 +48,8 @@ def test_two_processes_racing_with_the_same_upload_store_it_once(two_servers):
         actuator = ca.post("/v1/actuators", json={"name": f"dup-{a.port}", "geometry": "paper"}).json()["id"]
         for attempt in range(3):
             doc = paper_session_doc(seed=40 + attempt)
-            barrier, answers = threading.Barrier(2), {}
-
-            def post(name, c, doc=doc, barrier=barrier, answers=answers):
-                barrier.wait()
-                answers[name] = upload(c, actuator, doc)
-
-            threads = [threading.Thread(target=post, args=(n, c)) for n, c in (("a", ca), ("b", cb))]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            codes = sorted(r.status_code for r in answers.values())
-            assert codes == [201, 409], {n: (r.status_code, r.text) for n, r in answers.items()}
-            won = next(r for r in answers.values() if r.status_code == 201).json()["id"]
-            lost = next(r for r in answers.values() if r.status_code == 409).json()
+            won, lost = race([lambda c=c, doc=doc: upload(c, actuator, doc) for c in (ca, cb)])
+            assert (won.status_code, lost.status_code) == (201, 409), (won.text, lost.text)
+            won, lost = won.json()["id"], lost.json()
             assert f"session {won} " in lost["detail"], lost
         assert len(_sessions(ca, actuator)) == 3
