@@ -95,6 +95,7 @@ def test_campaign_walkthrough_runs_as_written(tmp_path):
     assert "succeeded" in p.stdout and '"usable": true' in p.stdout
     out = p.stdout
     assert '"status": 422' in out and '"field": "geometry"' in out  # another geometry refused at upload
+    assert '"status": 409' in out and "stored already as session" in out  # the same samples as CSV: counted once
     assert '"basis": "measured"' in out  # the held-out validation over HTTP
     assert '"leg": 3' in out and '"explains": true' in out  # the 0.2 mm slip attributed to leg 3
     assert '"field": "poses[0]"' in out and "subcal_model" in out  # IK refusal; the YAML export

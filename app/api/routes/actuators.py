@@ -7,13 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep
+from app.api.schemas.corrections import ActuatorUpdate, ChangePublic
 from app.api.schemas.documents import (
     MAX_ID,
     ActuatorCreate,
     ActuatorPublic,
-    ActuatorUpdate,
     CalibrationSummary,
-    ChangePublic,
     SessionPublic,
     geometry_document,
 )

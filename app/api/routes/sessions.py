@@ -8,7 +8,8 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
-from app.api.schemas.documents import SessionPublic, SessionRemoved
+from app.api.schemas.corrections import SessionRemoved
+from app.api.schemas.documents import SessionPublic
 from app.core.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
 from app.db import crud
 from app.services import use_cases

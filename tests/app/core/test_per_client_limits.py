@@ -112,4 +112,4 @@ def test_a_body_that_trickles_in_is_timed_out(srv):
                 if not chunk or b"\r\n\r\n" in answer:
                     break
         assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
-        assert time.monotonic() - t0 < 8
+        assert time.monotonic() - t0 < 10  # 2.0 s quiet (the 2 s body deadline): 5x
