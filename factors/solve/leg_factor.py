@@ -50,11 +50,12 @@ class BatchEvaluator:
             self.set_weights(weights)
         self._lock = threading.Lock()
         self._cache: tuple | None = None
+        self._pass: tuple[dict, int] | None = None  # (the entry of the pass under way, the next factor expected)
 
     def set_weights(self, weights: np.ndarray) -> None:
         """Per-component robust weights (N, 6) in [0, 1] for every factor; the whitening of the problem."""
         self.M = np.sqrt(weights)[:, :, None] * self.problem.W
-        self._cache = None
+        self._cache = self._pass = None
 
     # --- conversions between States and GTSAM Values ---------------------------------
     def values(self, state: State) -> gtsam.Values:
@@ -88,6 +89,21 @@ class BatchEvaluator:
         parts += [values.atPose3(k).matrix().tobytes() for k in self.problem.pose_keys]
         return b"".join(parts)
 
+    def _entry(self, n: int, values: gtsam.Values) -> dict:
+        """The evaluation factor ``n`` reads. GTSAM's passes (an error, a linearisation) call the factors in order
+        0..N-1 at one Values: the point is identified (its exact bytes) once per pass, at factor 0, and the
+        others of the pass read the same entry (building the key on every call cost 0.77 s of 1.4 s in 55,000
+        calls at 5,000 samples). A call out of that order is looked up by its own key."""
+        if n == 0:
+            entry = self._lookup(values)
+            self._pass = (entry, 1)
+            return entry
+        current = self._pass
+        if current is not None and current[1] == n:
+            self._pass = (current[0], n + 1)
+            return current[0]
+        return self._lookup(values)
+
     def _lookup(self, values: gtsam.Values) -> dict:
         key = self._key(values)
         cache = self._cache  # the last two points: LM's accepted point survives its last trial step
@@ -117,7 +133,7 @@ class BatchEvaluator:
 
     def error(self, n: int, values: gtsam.Values, H: list | None) -> np.ndarray:
         """Factor n's error (6,) at ``values``, and its Jacobians written into ``H`` when asked."""
-        entry = self._lookup(values)
+        entry = self._entry(n, values)
         if H is not None:
             legs, poses = self._blocks(entry)
             mine = legs[n]

@@ -21,9 +21,8 @@ SIX = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0), (30.0, 18.0), (60.
 
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("adequacy"), SUBCAL_WORKERS="1").start()
-    yield server
-    server.stop()
+    with Server(tmp_path_factory.mktemp("adequacy"), SUBCAL_WORKERS="1") as server:
+        yield server
 
 
 @pytest.fixture(scope="module")

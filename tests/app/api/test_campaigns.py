@@ -27,9 +27,8 @@ PRIORS = {"platform_joints_mm": 0.58, "base_joints_mm": 0.58, "length_offsets_mm
 
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("campaigns"), SUBCAL_WORKERS="1").start()
-    yield server
-    server.stop()
+    with Server(tmp_path_factory.mktemp("campaigns"), SUBCAL_WORKERS="1") as server:
+        yield server
 
 
 def measure(truth, next_poses_deg, rng, spoil: int | None = None, nominal=None) -> list[dict]:

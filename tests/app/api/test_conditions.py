@@ -17,9 +17,8 @@ PROTOCOL = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    srv = Server(tmp_path_factory.mktemp("srv-conditions")).start()
-    yield srv
-    srv.stop()
+    with Server(tmp_path_factory.mktemp("srv-conditions")) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="module")

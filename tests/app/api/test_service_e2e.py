@@ -21,9 +21,8 @@ def server(request, tmp_path_factory):
     url = os.environ["SUBCAL_TEST_DATABASE_URL"] if request.param == "postgresql" else None
     if url:
         _reset_postgres(url)
-    srv = Server(tmp_path_factory.mktemp(f"srv-{request.param}"), database_url=url).start()
-    yield srv
-    srv.stop()
+    with Server(tmp_path_factory.mktemp(f"srv-{request.param}"), database_url=url) as srv:
+        yield srv
 
 
 def _reset_postgres(url: str) -> None:

@@ -18,15 +18,14 @@ def _doc(n, seed=1):
 
 @pytest.fixture(scope="module")
 def limited(tmp_path_factory):
-    srv = Server(
+    with Server(
         tmp_path_factory.mktemp("limits"),
         SUBCAL_RUN_WORKERS="false",
         SUBCAL_QUEUE_LIMIT="2",
         SUBCAL_MAX_SAMPLES="60",
         SUBCAL_MAX_BODY_BYTES="200000",
-    ).start()
-    yield srv
-    srv.stop()
+    ) as srv:
+        yield srv
 
 
 def test_full_queue_answers_503_with_retry_after(limited):

@@ -12,21 +12,23 @@ from kinematics.simulate import noise_for_level, simulate_campaign
 
 def test_sigkill_with_jobs_in_flight(tmp_path):
     paper = PRESETS["paper"]
-    srv = Server(tmp_path, SUBCAL_WORKERS="1").start()
     session_doc = simulate_campaign(
         paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=1500, seed=5
     ).session.to_dict()
     halves = [{**session_doc, "samples": session_doc["samples"][k::2]} for k in (0, 1)]  # two sessions, 750 each
-    with srv.client() as c:
-        actuator = c.post("/v1/actuators", json={"name": "crash", "geometry": "paper"}).json()["id"]
-        sessions = [c.post(f"/v1/actuators/{actuator}/sessions", json=half).json()["id"] for half in halves]
-        jobs = [c.post(f"/v1/sessions/{sessions[k % 2]}/calibrations").json()["url"] for k in range(6)]
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and c.get(jobs[0]).json()["status"] != "running":
-            time.sleep(0.02)
-        statuses = [c.get(u).json()["status"] for u in jobs]
+    srv = Server(tmp_path, SUBCAL_WORKERS="1").start()
+    try:
+        with srv.client() as c:
+            actuator = c.post("/v1/actuators", json={"name": "crash", "geometry": "paper"}).json()["id"]
+            sessions = [c.post(f"/v1/actuators/{actuator}/sessions", json=half).json()["id"] for half in halves]
+            jobs = [c.post(f"/v1/sessions/{sessions[k % 2]}/calibrations").json()["url"] for k in range(6)]
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and c.get(jobs[0]).json()["status"] != "running":
+                time.sleep(0.02)
+            statuses = [c.get(u).json()["status"] for u in jobs]
+    finally:  # the kill is the test; whatever failed above must not leave the server running
+        srv.kill()
     assert "running" in statuses and "queued" in statuses, statuses
-    srv.kill()
 
     srv.start()
     try:

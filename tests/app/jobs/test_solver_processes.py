@@ -13,11 +13,13 @@ PAPER = PRESETS["paper"]
 
 def test_solver_processes_exit_when_the_server_is_killed(tmp_path):
     server = Server(tmp_path, SUBCAL_WORKERS="2").start()
-    children = _children(server.process.pid)
-    assert len(children) >= 2
-    server.process.send_signal(signal.SIGKILL)
-    server.process.wait()
-    server.process = None
+    try:
+        children = _children(server.process.pid)
+        assert len(children) >= 2
+    finally:  # the kill is the test; a failed assertion must not leave the server running
+        server.process.send_signal(signal.SIGKILL)
+        server.process.wait()
+        server.process = None
     deadline = time.monotonic() + 15
     alive = children
     while time.monotonic() < deadline and alive:

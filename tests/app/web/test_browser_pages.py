@@ -56,9 +56,8 @@ def browser():
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    srv = Server(tmp_path_factory.mktemp("browser")).start()
     paper = PRESETS["paper"]
-    with srv.client() as client:
+    with Server(tmp_path_factory.mktemp("browser")) as srv, srv.client() as client:  # stopped whatever fails
         actuator = client.post("/v1/actuators", json={"name": "QTT subreflector", "geometry": "paper"}).json()["id"]
         truth = np.random.default_rng(3).uniform(-1, 1, ParameterLayout().n_params)  # one actuator, two campaigns
         for seed in (3, 4):  # two calibrations: the actuator page draws a trend, the report a drift verdict
@@ -68,8 +67,7 @@ def server(tmp_path_factory):
             sid = client.post(f"/v1/actuators/{actuator}/sessions", json=c.session.to_dict()).json()["id"]
             wait_for_job(client, client.post(f"/v1/sessions/{sid}/calibrations").json()["url"])
         _campaign(client, actuator)
-    yield srv
-    srv.stop()
+        yield srv
 
 
 def _campaign(client, actuator: int) -> None:
