@@ -20,14 +20,43 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from benchmarks.baselines import scipy_huber
-from benchmarks.common import Progress, best_time, emit, machine
+from benchmarks.common import Progress, emit, machine
 from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
-SAMPLE_COUNTS = (50, 200, 1000, 2000, 5000)
+SAMPLE_COUNTS = (50, 200, 1000, 5000, 20000)
 QUICK_COUNTS = (50, 200)
+LIMIT_ITERATIONS = 5  # the compute limit: this many vectorised Gauss-Newton iterations from the nominal
+
+
+def compute_limit(session) -> float:
+    """Wall time (s) of ``LIMIT_ITERATIONS`` linearise-and-solve steps of the numpy kernel on all samples from the
+    nominal, at fixed unit weights: what any estimator of this model must at least spend."""
+    from factors.options import CalibrationOptions
+    from factors.solve.gauss_newton import Loss, solve
+    from factors.solve.pipeline import build_problem
+
+    problem = build_problem(session, CalibrationOptions())
+    ones = Loss("fixed", weights=np.ones((session.n_samples, 6)))
+    t0 = time.perf_counter()
+    solve(problem, problem.initial_state(), ones, tol=0.0, max_linearizations=LIMIT_ITERATIONS)
+    return time.perf_counter() - t0
+
+
+def _timed(fn, repeat: int) -> tuple[float, float, object]:
+    """(best wall s, CPU s of that run, the result) over ``repeat`` calls."""
+    best, cpu, out = float("inf"), 0.0, None
+    for _ in range(repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        out = fn()
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, cpu = wall, time.process_time() - c0
+    return best, cpu, out
 
 
 def end_to_end(n: int, repeat: int = 3) -> dict:
@@ -70,22 +99,33 @@ def run(counts=SAMPLE_COUNTS) -> dict:
         c = simulate_campaign(preset.geometry, preset.workspace, noise_for_level("mid", 3), n_samples=n, seed=n)
         repeat = 5 if n <= 1000 else 2
         calibrate(c.session)  # warm caches and imports
-        t_subcal, result = best_time(lambda c=c: calibrate(c.session), repeat=repeat)
-        t_scipy, _ = best_time(lambda c=c: scipy_huber(c.session), repeat=repeat)
+        t_subcal, cpu_subcal, result = _timed(lambda c=c: calibrate(c.session), repeat)
+        t_scipy, cpu_scipy, _ = _timed(lambda c=c: scipy_huber(c.session), repeat)
+        limit = min(compute_limit(c.session) for _ in range(repeat))
         rows.append(
             {
                 "samples": n,
                 "subcal_robust_s": t_subcal,
+                "subcal_cpu_s": cpu_subcal,
                 "scipy_huber_s": t_scipy,
+                "scipy_cpu_s": cpu_scipy,
+                "limit_s": limit,
                 "ratio": t_subcal / t_scipy,
+                "over_limit": t_subcal / limit,
                 "subcal_ms_per_sample": 1e3 * t_subcal / n,
                 "subcal_stages_s": result.timings_s,
+                "lm_iterations": result.stage_iterations.get("lm"),
             }
         )
         progress.step()
     progress.close()
-    e2e = end_to_end(max(counts), repeat=3 if max(counts) >= 1000 else 1)
+    e2e_n = 5000 if 5000 in counts else max(counts)  # the end-to-end target is at 5,000 samples
+    e2e = end_to_end(e2e_n, repeat=3 if e2e_n >= 1000 else 1)
     return {"machine": machine(), "rows": rows, "end_to_end": e2e}
+
+
+def _ms(seconds: float) -> str:
+    return f"{seconds * 1e3:.0f} ms" if seconds >= 0.1 else f"{seconds * 1e3:.1f} ms"
 
 
 def markdown(r: dict) -> str:
@@ -93,17 +133,25 @@ def markdown(r: dict) -> str:
     lines = [
         "## Calibration speed (`subcal bench speed`)",
         "",
-        f"Machine: {r['machine']}; BLAS single-threaded; best of 2-5 runs, same data for both.",
-        "subcal robust = Huber and Tukey IRLS, GTSAM LM, GTSAM Marginals (covariance included);",
-        'scipy = `least_squares(loss="huber")` on whitened pose residuals with the analytic Jacobian.',
+        f"Machine: {r['machine']}; BLAS single-threaded; best of 2-5 runs in one sitting, same data for all three.",
+        "subcal robust = the whole pipeline: Huber and Tukey IRLS with the learned noise, GTSAM LM, GTSAM Marginals,",
+        'the accuracy block; scipy = `least_squares(loss="huber")` on whitened pose residuals with the analytic',
+        f"Jacobian (no covariance); limit = {LIMIT_ITERATIONS} vectorised Gauss-Newton iterations from the nominal",
+        "(what any estimator of this model spends at least). Wall time, CPU time in brackets.",
         "",
-        "| samples | subcal robust | scipy Huber | subcal / scipy | subcal per sample |",
-        "|---:|---:|---:|---:|---:|",
+        "| samples | subcal robust | scipy Huber | limit | subcal / scipy | subcal / limit | share: robust / LM / "
+        "covariance / accuracy | LM iterations |",
+        "|---:|---:|---:|---:|---:|---:|---|---:|",
     ]
     for row in r["rows"]:
+        st = row["subcal_stages_s"]
+        total = sum(st.get(k, 0.0) for k in ("build", "robust_weights", "lm", "covariance", "accuracy")) or 1.0
+        share = " / ".join(f"{100 * st.get(k, 0.0) / total:.0f} %" for k in ("robust_weights", "lm", "covariance"))
+        share += f" / {100 * st.get('accuracy', 0.0) / total:.0f} %"
         lines.append(
-            f"| {row['samples']:,} | {row['subcal_robust_s'] * 1e3:.1f} ms | {row['scipy_huber_s'] * 1e3:.1f} ms "
-            f"| {row['ratio']:.2f} | {row['subcal_ms_per_sample']:.3f} ms |"
+            f"| {row['samples']:,} | {_ms(row['subcal_robust_s'])} ({_ms(row['subcal_cpu_s'])}) "
+            f"| {_ms(row['scipy_huber_s'])} ({_ms(row['scipy_cpu_s'])}) | {_ms(row['limit_s'])} "
+            f"| {row['ratio']:.2f} | {row['over_limit']:.1f} | {share} | {row['lm_iterations']} |"
         )
     e = r["end_to_end"]
     lines += [
@@ -112,7 +160,7 @@ def markdown(r: dict) -> str:
         f"{e['subcal_cli_s']:.2f} s, the scipy script {e['scipy_script_s']:.2f} s, ratio {e['ratio']:.2f}.",
         "",
         "Targets: 50 samples <= 50 ms including covariance; 5,000 samples end to end in at most half of the scipy "
-        "script's time (ratio <= 0.5); growth linear in samples (per-sample cost flat).",
+        "script's time (ratio <= 0.5); 5,000 samples within 3x the limit (issue 32).",
     ]
     return "\n".join(lines) + "\n"
 
