@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
@@ -337,19 +337,40 @@ def session_users(db: Session, stored: MeasurementSession) -> tuple[list[int], l
     return calibrations, list(db.scalars(select(Campaign.id).where(Campaign.session_id == stored.id)))
 
 
-def remove_session(db: Session, stored: MeasurementSession, reason: str) -> bool:
+class RemovedAlready(Exception):
+    """Another request removed (or erased) the session first."""
+
+
+def remove_session(db: Session, stored: MeasurementSession, reason: str) -> tuple[bool, list[int]]:
     """Remove a session: marked removed (kept, its samples free to upload again) when a calibration or campaign
-    used it, erased otherwise; logged (committed). Returns True when it was erased."""
+    used it, erased otherwise; logged (committed). Returns (whether it was erased, the calibrations that used it).
+
+    One conditional statement decides a race between two processes (the row must still be unremoved); a calibration
+    queued meanwhile by another process (PostgreSQL's foreign key refuses the erase) turns the erase into a mark.
+
+    Raises:
+        RemovedAlready: when another request removed it first (nothing written).
+    """
+    session_id, actuator_id, n_samples = stored.id, stored.actuator_id, stored.n_samples
     calibrations, campaigns = session_users(db, stored)
-    users = calibrations + campaigns
-    detail = {"reason": reason, "n_samples": stored.n_samples, "used_by_calibrations": calibrations}
-    db.add(Change(actuator_id=stored.actuator_id, kind="session removed", target=f"session {stored.id}", detail=detail))
-    if users:
-        stored.removed_at, stored.removed_reason, stored.samples_sha256 = utcnow(), reason, None
-    else:
-        db.delete(stored)
+    unremoved = (MeasurementSession.id == session_id, MeasurementSession.removed_at.is_(None))
+    mark = update(MeasurementSession).where(*unremoved)
+    mark = mark.values(removed_at=utcnow(), removed_reason=reason, samples_sha256=None)
+    erased = not (calibrations or campaigns)
+    try:
+        rows = db.execute(delete(MeasurementSession).where(*unremoved) if erased else mark).rowcount
+        db.flush()
+    except IntegrityError:  # used meanwhile: kept and marked instead
+        db.rollback()
+        erased, rows = False, db.execute(mark).rowcount
+        calibrations = session_users(db, stored)[0]
+    if not rows:
+        db.rollback()
+        raise RemovedAlready(session_id)
+    detail = {"reason": reason, "n_samples": n_samples, "used_by_calibrations": calibrations}
+    db.add(Change(actuator_id=actuator_id, kind="session removed", target=f"session {session_id}", detail=detail))
     db.commit()
-    return not users
+    return erased, calibrations
 
 
 def cancel_calibration(db: Session, job: CalibrationJob, reason: str) -> CalibrationJob:

@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
+from sqlalchemy.exc import IntegrityError
 
 from app.api.deps import (
     ActuatorDep,
@@ -54,7 +55,12 @@ def start_calibration(
     """Queue a calibration of the session; answers at once with the job's URL (poll it)."""
     _not_removed(stored, "session")
     chosen = _with_actuator_priors(options, stored.actuator)
-    job = enqueue(db, stored.id, stored.actuator_id, chosen, settings.queue_limit)
+    session_id = stored.id
+    try:
+        job = enqueue(db, session_id, stored.actuator_id, chosen, settings.queue_limit)
+    except IntegrityError:  # erased by another process since it was read (the foreign key refuses the job)
+        db.rollback()
+        raise HTTPException(409, f"session {session_id} was removed meanwhile: not calibrated") from None
     return _accepted(job, response, wake)
 
 

@@ -167,6 +167,8 @@ def remove_session(stored: SessionRecordDep, db: SessionDep, reason: Reason) -> 
     if stored.removed_at is not None:
         raise HTTPException(409, f"session {stored.id} was removed already ({stored.removed_reason})")
     session_id = stored.id
-    used, _ = crud.session_users(db, stored)
-    erased = crud.remove_session(db, stored, reason)
+    try:
+        erased, used = crud.remove_session(db, stored, reason)
+    except crud.RemovedAlready:
+        raise HTTPException(409, f"session {session_id} was removed already, by another request") from None
     return SessionRemoved(id=session_id, erased=erased, used_by_calibrations=used)

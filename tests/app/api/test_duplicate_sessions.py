@@ -53,3 +53,34 @@ def test_two_processes_racing_with_the_same_upload_store_it_once(two_servers):
             won, lost = won.json()["id"], lost.json()
             assert f"session {won} " in lost["detail"], lost
         assert len(_sessions(ca, actuator)) == 3
+
+
+def test_two_processes_removing_one_session_or_calibrating_it_meanwhile_stay_consistent(two_servers):
+    """Two DELETEs of one used session: one 200, one 409, one entry in the history. A DELETE of an unused session
+    racing with a calibration of it: either the erase wins (the calibration 409/404) or the calibration does (the
+    session kept, marked removed); never a 5xx, never a job on an erased session."""
+    a, b = two_servers
+    with a.client() as ca, b.client() as cb:
+        actuator = ca.post("/v1/actuators", json={"name": f"rm-{a.port}", "geometry": "paper"}).json()["id"]
+        used = upload(ca, actuator, paper_session_doc(seed=80)).json()["id"]
+        assert ca.post(f"/v1/sessions/{used}/calibrations").status_code == 202
+        won, lost = race([lambda c=c: c.delete(f"/v1/sessions/{used}", params={"reason": "r"}) for c in (ca, cb)])
+        assert (won.status_code, lost.status_code) == (200, 409), (won.text, lost.text)
+        changes = ca.get(f"/v1/actuators/{actuator}/changes").json()
+        assert [c["target"] for c in changes] == [f"session {used}"]
+        for attempt in range(3):
+            sid = upload(ca, actuator, paper_session_doc(seed=81 + attempt)).json()["id"]
+            answers = race(
+                [
+                    lambda: ca.delete(f"/v1/sessions/{sid}", params={"reason": "r"}),  # noqa: B023
+                    lambda: cb.post(f"/v1/sessions/{sid}/calibrations"),  # noqa: B023
+                ]
+            )
+            codes = {r.request.method: r.status_code for r in answers}
+            assert all(code < 500 for code in codes.values()), [(r.status_code, r.text) for r in answers]
+            removal = next(r for r in answers if r.request.method == "DELETE").json()
+            if codes["POST"] == 202:  # the calibration won: the session is kept, marked removed
+                assert removal["erased"] is False and ca.get(f"/v1/sessions/{sid}").json()["removed_at"]
+            else:
+                assert codes["POST"] in (404, 409) and removal["erased"] is True
+                assert ca.get(f"/v1/sessions/{sid}").status_code == 404
