@@ -11,6 +11,10 @@ the paper and large-stroke presets, 50 calibration samples, 30 held-out samples,
 * ``noise x2, declared kept``: the tracker's noise is twice the declared and the calibration keeps the
   declared (``estimate_noise`` off), so its prediction is too small: "not supported" is right.
 * ``noise x2, learned``: the same data, the noise learned (the default): the claim holds.
+* ``mismatch: KIND``: machines the model does not describe (:mod:`kinematics.simulate_mismatch`: a compliant
+  platform, a gradient or a drift per session, a tracker scale error), calibrated on one session and validated on
+  a second measured the same way; the claim holds in a trial when the realised mean command error over 60
+  held-out targets on the true machine is within 2x the predicted accuracy (the verdicts' "fit for use" factor).
 """
 
 from __future__ import annotations
@@ -36,7 +40,34 @@ SCENARIOS = {
     "5 spoiled": {"truth": False, "spoiled": SPOILED},
     "noise x2, declared kept": {"truth": False, "factor": 2.0, "estimate_noise": False},
     "noise x2, learned": {"truth": True, "factor": 2.0},
+    **{f"mismatch: {kind}": {"kind": kind} for kind in ("statics", "session_gradient", "drift", "tracker_scale")},
 }
+CLAIM_FACTOR = 2.0  # a mismatch trial's claim holds when the realised error is within this factor of the prediction
+
+
+def _mismatch_case(preset: str, kind: str, seed: int) -> dict:
+    """A machine the model does not describe: calibrated on one session, validated on a second."""
+    from app.services.use_cases import validate
+    from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
+
+    p = PRESETS[preset]
+    day = (45.0, 10.0)
+    c = simulate_mismatch_campaign(
+        p.geometry, p.workspace, MID, draw_truth(p.geometry, kind, seed), (day, day), n_samples=50,
+        held_out_conditions=(day,), seed=seed, impulse_probability=0.0,
+    )  # fmt: skip
+    result = calibrate(c.sessions[0])
+    e = validate(result, c.sessions[1]).evidence
+    realised = float(held_out_errors(c, result.model, None)[0].mean())
+    predicted = result.accuracy.predicted_position_mm
+    return {
+        "supported": e.supported,
+        "without_outliers": e.supported_without_outliers,
+        "named_spoiled": 0,
+        "named_clean": len(e.outlier_samples),
+        "ratio": e.observed_position_mm / e.expected_position_mm,
+        "truth": predicted is not None and realised <= CLAIM_FACTOR * predicted,
+    }
 
 
 def _case(task: tuple) -> tuple:
@@ -44,6 +75,8 @@ def _case(task: tuple) -> tuple:
 
     preset, name, seed = task
     spec, p = SCENARIOS[name], PRESETS[preset]
+    if "kind" in spec:
+        return task, _mismatch_case(preset, spec["kind"], seed)
     factor = spec.get("factor", 1.0)
     true_noise = Noise(MID.position_mm * factor, MID.orientation_deg * factor)
     c = simulate_campaign(p.geometry, p.workspace, true_noise, 50, 30, seed=seed, impulse_probability=0.0)
@@ -66,6 +99,7 @@ def _case(task: tuple) -> tuple:
         "named_spoiled": len(named & set(spoiled.tolist())),
         "named_clean": len(named - set(spoiled.tolist())),
         "ratio": e.observed_position_mm / e.expected_position_mm,
+        "truth": spec["truth"],
     }
 
 
@@ -94,9 +128,10 @@ def markdown(r: dict) -> str:
     ]
     for preset, cells in r["cells"].items():
         for name, outs in cells.items():
-            truth = SCENARIOS[name]["truth"]
+            agree = sum(o["truth"] for o in outs)
+            truth = "agree" if agree == len(outs) else "disagree" if agree == 0 else f"agree in {agree}/{len(outs)}"
             said_not = sum(o["supported"] is False for o in outs)
-            wrong = sum((o["supported"] is False) == truth for o in outs)
+            wrong = sum((o["supported"] is False) == o["truth"] for o in outs)
             spoiled = sum(o["named_spoiled"] for o in outs)
             clean = sum(o["named_clean"] for o in outs)
             n_spoiled = SCENARIOS[name].get("spoiled", 0) * len(outs)
@@ -104,7 +139,7 @@ def markdown(r: dict) -> str:
             others_text = f"{sum(others)}/{len(others)}" if others else "-"
             ratio = float(np.median([o["ratio"] for o in outs]))
             lines.append(
-                f"| {preset} | {name} | {'agree' if truth else 'disagree'} | {said_not}/{len(outs)} | {wrong}/{len(outs)} "
+                f"| {preset} | {name} | {truth} | {said_not}/{len(outs)} | {wrong}/{len(outs)} "
                 f"| {spoiled}/{n_spoiled} / {clean} | {others_text} | {ratio:.2f} |"
             )
     return "\n".join(lines)
