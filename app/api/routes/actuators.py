@@ -21,7 +21,7 @@ from app.api.schemas.operations import (
     DesignPublic,
     DriftPublic,
 )
-from app.db import crud
+from app.db import corrections, crud
 from app.services import use_cases
 from app.services.summary import ensure_summaries
 from factors.result.document import CalibrationResult
@@ -53,7 +53,7 @@ def update_actuator(actuator: ActuatorDep, body: ActuatorUpdate, db: SessionDep)
     cleared). Each change is kept in ``GET /v1/actuators/{id}/changes`` with its value before; calibrations made
     before keep the options they ran with. The geometry cannot change (a changed actuator is a new actuator)."""
     try:
-        return crud.update_actuator(db, actuator, body.stored_fields(body.model_fields_set))
+        return corrections.update_actuator(db, actuator, body.stored_fields(body.model_fields_set))
     except crud.NameTaken:
         raise HTTPException(409, f"an actuator named {body.name!r} exists already") from None
 
@@ -62,7 +62,7 @@ def update_actuator(actuator: ActuatorDep, body: ActuatorUpdate, db: SessionDep)
 def list_changes(actuator: ActuatorDep, db: SessionDep):
     """The corrections made to the actuator and its records, newest first: fields changed (before, after),
     sessions removed, calibrations cancelled, each with its reason."""
-    return crud.list_changes(db, actuator.id)
+    return corrections.list_changes(db, actuator.id)
 
 
 @router.get("", response_model=list[ActuatorPublic])

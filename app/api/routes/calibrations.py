@@ -34,7 +34,7 @@ from app.api.schemas.operations import (
 )
 from app.api.schemas.results import ValidationRunPublic
 from app.core.formats import pose_from_text
-from app.db import crud
+from app.db import corrections, crud
 from app.jobs.queue import enqueue
 from app.services import use_cases
 from factors.options import CalibrationOptions
@@ -142,8 +142,8 @@ def cancel_calibration(
     result is discarded when its worker finishes); logged in ``GET /v1/actuators/{id}/changes``. 409 when it
     had finished already."""
     try:
-        return crud.cancel_calibration(db, job, reason)
-    except crud.Finished as exc:
+        return corrections.cancel_calibration(db, job, reason)
+    except corrections.Finished as exc:
         raise HTTPException(409, f"calibration {job.id} is {exc.status} already: nothing to cancel") from None
 
 

@@ -11,7 +11,7 @@ from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
 from app.api.schemas.corrections import SessionRemoved
 from app.api.schemas.documents import SessionPublic
 from app.core.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
-from app.db import crud
+from app.db import corrections, crud
 from app.services import use_cases
 from app.services.summary import session_summary
 from kinematics.errors import InputError
@@ -168,7 +168,7 @@ def remove_session(stored: SessionRecordDep, db: SessionDep, reason: Reason) -> 
         raise HTTPException(409, f"session {stored.id} was removed already ({stored.removed_reason})")
     session_id = stored.id
     try:
-        erased, used = crud.remove_session(db, stored, reason)
-    except crud.RemovedAlready:
+        erased, used = corrections.remove_session(db, stored, reason)
+    except corrections.RemovedAlready:
         raise HTTPException(409, f"session {session_id} was removed already, by another request") from None
     return SessionRemoved(id=session_id, erased=erased, used_by_calibrations=used)
