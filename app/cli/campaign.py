@@ -148,11 +148,12 @@ def _run(args) -> int:
     )
     if args.output:
         write_json({"session": run.session.to_dict(), "answers": [s.summary() for s in run.steps]}, args.output)
+    last = run.steps[-1].summary()
     if args.result:
         result = calibrate(run.session, _finish_options(body))
         write_json(result.to_dict(), args.result)
-        _final_verdict(result, run.steps[-1].summary())
-    write_json(run.steps[-1].summary(), "-")
+        _final_verdict(result, last)
+    write_json(last, "-")
     return 0
 
 

@@ -36,7 +36,7 @@ def _chart(campaign_id: int, points: list, target: float | None, width: float, c
     def y(v: float) -> float:
         return height - BOTTOM - v / top * (height - top_y - BOTTOM)
 
-    parts = [title_svg(title, LEFT, top_y - 10, width)[0]]
+    parts = [title_svg(title, LEFT, top_y - 10, width)]
     for v in _ticks(top):
         parts.append(f'<line x1="{LEFT}" y1="{y(v):.1f}" x2="{width - RIGHT}" y2="{y(v):.1f}" stroke="#eee"/>')
         parts.append(f'<text x="{LEFT - 6}" y="{y(v) + 4:.1f}" font-size="10" text-anchor="end">{v:g}</text>')

@@ -50,14 +50,14 @@ def title_lines(title: str, width: float, left: float = LEFT) -> list[str]:
     return lines
 
 
-def title_svg(title: str, x: float, y_last: float, width: float) -> tuple[str, int]:
-    """(SVG text of ``title`` wrapped to ``width``, its last line at ``y_last``; the number of lines)."""
+def title_svg(title: str, x: float, y_last: float, width: float) -> str:
+    """SVG text of ``title`` wrapped to ``width`` (:func:`title_lines`), its last line at ``y_last``."""
     lines = title_lines(title, width, x)
     first = y_last - (len(lines) - 1) * TITLE_LINE
     spans = "".join(
         f'<tspan x="{x}" dy="{0 if k == 0 else TITLE_LINE}">{html.escape(line)}</tspan>' for k, line in enumerate(lines)
     )
-    return f'<text x="{x}" y="{first}" font-size="12" font-weight="600">{spans}</text>', len(lines)
+    return f'<text x="{x}" y="{first}" font-size="12" font-weight="600">{spans}</text>'
 
 
 def _panel(
@@ -83,7 +83,7 @@ def _panel(
     def y(v: float) -> float:
         return base - v / top * PANEL
 
-    parts = [title_svg(title, LEFT, y0 - 8, width)[0]]
+    parts = [title_svg(title, LEFT, y0 - 8, width)]
     for v in _ticks(top):
         parts.append(f'<line x1="{LEFT}" y1="{y(v):.1f}" x2="{width - RIGHT}" y2="{y(v):.1f}" stroke="#eee"/>')
         parts.append(f'<text x="{LEFT - 6}" y="{y(v) + 4:.1f}" font-size="10" text-anchor="end">{v:g}</text>')
