@@ -21,6 +21,8 @@ from typing import Any
 
 import httpx
 
+from app.client_collimations import CollimationCalls
+
 
 class SubcalError(Exception):
     """An error answer of the API (an RFC 9457 problem document)."""
@@ -66,10 +68,15 @@ OPERATIONS = {
     "campaigns-read_campaign": "campaign",
     "campaigns-post_measurements": "add_measurements",
     "campaigns-finish_campaign": "finish_campaign",
+    "collimations-upload_collimation": "fit_collimation",
+    "collimations-read_collimation": "collimation",
+    "collimations-list_collimations": "collimations",
+    "collimations-collimation_report": "collimation_report",
+    "collimations-command_table": "command_table",
 }
 
 
-class Subcal:
+class Subcal(CollimationCalls):
     """The API's calls as methods (see the module docstring)."""
 
     def __init__(

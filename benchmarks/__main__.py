@@ -22,6 +22,7 @@ WHICH = (
     "adequacy",
     "campaign",
     "heldout",
+    "collimation",
 )
 
 

@@ -41,8 +41,9 @@ class Server:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         return httpx.Client(base_url=self.url, headers=headers, timeout=60)
 
-    def start(self, timeout: float = 240.0) -> Server:
-        """Start the server and wait until ``/health`` answers; a server that does not come up is killed
+    def start(self, timeout: float = 240.0, solvers: bool = True) -> Server:
+        """Start the server and wait until ``/health`` answers (with ``solvers``, until it also says its solver
+        processes are ready: a started server calibrates at once); a server that does not come up is killed
         (never left running to load the machine) and the error names its log."""
         env = {
             **os.environ,
@@ -63,19 +64,20 @@ class Server:
             stderr=subprocess.STDOUT,
         )
         try:
-            self._wait_healthy(timeout)
+            self._wait_healthy(timeout, solvers)
         except BaseException:
             self.kill()
             raise
         return self
 
-    def _wait_healthy(self, timeout: float) -> None:
+    def _wait_healthy(self, timeout: float, solvers: bool = True) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
                 raise RuntimeError(f"server exited with {self.process.returncode}; see {self.log.name}")
             try:
-                if httpx.get(self.url + "/health", timeout=1).status_code == 200:
+                answer = httpx.get(self.url + "/health", timeout=1)
+                if answer.status_code == 200 and not (solvers and answer.json().get("solvers") == "starting"):
                     return
             except httpx.HTTPError:
                 pass

@@ -7,7 +7,8 @@ after are measured by the same probe) and measures:
    token; each answer's status and seconds, and ``/health``'s latency meanwhile;
 2. idle connections: one client opens 1,000 TCP connections and sends nothing (the server's global cap set
    to 400); then the status of an authenticated request and of ``/health`` on new connections, and how many
-   of the idle ones the server still holds open.
+   of the idle ones the server still holds open;
+3. what grows with what was stored (item 8): :mod:`benchmarks.big_documents`.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from pathlib import Path
 
 import httpx
 
+from benchmarks.big_documents import markdown as big_markdown
+from benchmarks.big_documents import run_probes as big_probes
 from benchmarks.common import emit, machine
 from benchmarks.local_server import Server
 
@@ -98,6 +101,7 @@ def run(tree: str | None) -> dict:
     for name, probe, extra in (
         ("hostile_cookie", hostile_cookie, {}),
         ("idle_flood", idle_flood, {"SUBCAL_MAX_CONNECTIONS": str(CAP)}),
+        ("big_documents", big_probes, {}),
     ):
         with tempfile.TemporaryDirectory() as tmp:
             server = Server(Path(tmp), cwd=tree, SUBCAL_WORKERS="1", **env, **extra)
@@ -122,6 +126,7 @@ def markdown(r: dict) -> str:
             f"/health {h['health']}, slowest {h['health_seconds_max']} s",
             f"- {IDLE} idle connections (cap {CAP}): authenticated {f['authenticated']}, /health {f['health']}, "
             f"{f['idle_kept_open']} idle kept open",
+            *big_markdown(r["big_documents"]),
         ]
     )
 

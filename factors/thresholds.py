@@ -172,3 +172,19 @@ REGISTRATION_TOL = 1e-10  # step tolerance of re-registration (six pose unknowns
 # position and 1e-9 rad in angle: re-uploads of the same measurements are caught, new ones never coincide.
 # Written as the scale of the rounding (per mm, per rad).
 SAME_POSE_SCALE = (1e6, 1e6, 1e6, 1e9, 1e9, 1e9)
+
+# --- collimation models (factors.collimation) ----------------------------------------------------------------------
+# A row whose squared standardised residuals, summed over its axes, pass the chi-square quantile of this survival
+# (df = the axes) is a bad wavefront solution: one in a thousand clean rows is set aside (measured by bench
+# collimation); a bad solution spoils several axes at once, so the row goes whole.
+COLLIMATION_OUTLIER_SURVIVAL = 1e-3
+# |correlation| of temperature and time over the kept rows beyond which the temperature coefficient cannot be told
+# from a drift in time (the answer says so and widens the prediction by the two readings' disagreement).
+CONFOUNDING_R = 0.8
+# An axis's adequacy tests (lag-1 autocorrelation, cross-validation chi-square) fail below this p-value, shared by
+# the tests and axes (Bonferroni).
+COLLIMATION_ADEQUACY_P = 0.01
+COLLIMATION_FOLDS = 5  # contiguous blocks in time order: a drift is not hidden by interleaving
+COLLIMATION_MIN_EXTRA_ROWS = 3  # rows beyond the number of terms an axis fit needs
+COLLIMATION_MIN_ELEVATION_SPAN_DEG = 5.0  # below it sin(el), cos(el) and 1 are not told apart
+COLLIMATION_MIN_TEMPERATURE_SPAN_C = 0.5  # below it the T term is not estimated (auto) or refused (asked for)

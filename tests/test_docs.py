@@ -116,3 +116,20 @@ def test_the_live_campaign_block_runs_as_written(tmp_path):
     first = p.stdout.splitlines()[0].split(" ", 1)
     assert first[0] == "9" and first[1].startswith("learning the noise")  # the first design, measured
     assert '"reason": "target reached' in p.stdout and "samples, predicted" in p.stderr
+
+
+def test_the_collimation_walkthrough_runs_as_written(tmp_path):
+    """docs/collimation.md: wavefront data in, a collimation model, a command table out."""
+    script = "\n".join(_blocks(ROOT / "docs" / "collimation.md", "sh"))
+    assert script.startswith("set -euo pipefail") and script.count("subcal ") >= 6
+    p = subprocess.run(["bash", "-c", script], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    predicted = json.loads(p.stdout.split("\n}\n", 1)[0] + "\n}")
+    assert set(predicted) == {"x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg"} and predicted["z_mm"]["sigma"] < 0.02
+    header = p.stdout.split("\n}\n", 1)[1].splitlines()[0]
+    assert header.startswith("elevation_deg,temperature_c,x_mm") and header.endswith("sigma_l6")
+    table = (tmp_path / "table.csv").read_text().splitlines()
+    assert len(table) == 1 + 6 * 4  # 15:90:15 x 0:15:5
+    legs = json.loads((tmp_path / "legs.json").read_text())
+    assert max(legs[f"l{i}"]["max_error_mm"] for i in range(1, 7)) < 1e-3
+    assert "set aside as bad solutions" in p.stderr and (tmp_path / "collimation.html").stat().st_size > 10_000

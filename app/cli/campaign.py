@@ -1,7 +1,8 @@
 """``subcal campaign``: a live campaign over files (docs/live-campaign.md).
 
-The campaign file is the service's campaign document with the nominal ``geometry``
-beside it: ``start`` writes it, ``add`` reads measured samples and rewrites it, ``next``
+The campaign file is the service's campaign document with the nominal ``geometry`` and the
+``samples`` measured so far (as posted, mm and deg) beside it: ``start`` writes it, ``add``
+reads measured samples and rewrites it, ``next``
 prints the poses to measure, ``finish`` writes the Session and its calibration Result,
 and ``run --simulate TRUTH`` closes the loop with the simulator.
 """
@@ -52,7 +53,7 @@ def _started(args) -> dict:
         doc = campaigns.start(geometry, {k: v for k, v in body.items() if v is not None})
     except InputError as exc:
         raise DocumentError(f"--{exc.field.replace('_', '-')}", "", exc.message) from None
-    return {**doc, "geometry": geometry.to_dict()}
+    return {**doc, "geometry": geometry.to_dict(), "samples": []}
 
 
 def _start(args) -> int:
@@ -63,18 +64,23 @@ def _start(args) -> int:
     return 0
 
 
-def _load(path: str) -> tuple[dict, Geometry]:
+def _load(path: str) -> tuple[dict, Geometry, campaigns.Measured]:
+    """The campaign file, its geometry and its samples parsed."""
     doc = read_json(path)
     if not isinstance(doc, dict) or "plan" not in doc or "geometry" not in doc:
         raise DocumentError(path, "", "not a campaign file (written by subcal campaign start)")
-    return doc, wrap(path, Geometry.from_dict, doc["geometry"], "geometry")
+    geometry = wrap(path, Geometry.from_dict, doc["geometry"], "geometry")
+    samples = doc.get("samples") or []
+    doc.setdefault("n_samples", len(samples))  # a file written before the count was kept
+    return doc, geometry, wrap(path, campaigns.measured_of, doc, geometry, [samples] if samples else [])
 
 
 def _add(args) -> int:
-    doc, geometry = _load(args.campaign)
+    doc, geometry, measured = _load(args.campaign)
     samples = read_json(args.samples)
     samples = samples.get("samples") if isinstance(samples, dict) else samples
-    doc = wrap(args.samples, campaigns.add, doc, geometry, samples)
+    doc, _ = wrap(args.samples, campaigns.add, doc, geometry, measured, samples)
+    doc["samples"] = [*doc.get("samples", []), *samples]
     write_json(doc, args.campaign)
     write_json(doc["answer"], "-")
     _progress(doc["answer"])
@@ -82,7 +88,7 @@ def _add(args) -> int:
 
 
 def _next(args) -> int:
-    doc, _ = _load(args.campaign)
+    doc, _, _ = _load(args.campaign)
     write_json({"poses": doc["answer"]["next_poses"]}, args.output)
     return 0
 
@@ -90,8 +96,8 @@ def _next(args) -> int:
 def _finish(args) -> int:
     from factors.solve.pipeline import calibrate
 
-    doc, geometry = _load(args.campaign)
-    session = wrap(args.campaign, campaigns.session_of, doc, geometry)
+    doc, geometry, measured = _load(args.campaign)
+    session = wrap(args.campaign, campaigns.session_of, doc, geometry, measured)
     write_json(session.to_dict(), args.session)
     result = calibrate(session, _finish_options(doc))
     write_json(result.to_dict(), args.output)

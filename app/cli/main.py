@@ -27,6 +27,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("app.cli.commands", "cmd_compare"),
     "export": ("app.cli.commands", "cmd_export"),
     "campaign": ("app.cli.campaign", "cmd_campaign"),
+    "collimation": ("app.cli.collimation", "cmd_collimation"),
+    "table": ("app.cli.collimation", "cmd_table"),
     "history": ("app.cli.history", "cmd_history"),
     "bench": ("app.cli.commands", "cmd_bench"),
     "serve": ("app.cli.commands", "cmd_serve"),

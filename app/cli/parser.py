@@ -241,7 +241,7 @@ def _bench(sub, fn) -> None:
     p = sub.add_parser(
         "bench",
         help="benchmarks: kinematics, speed, paper, service, memory, design, realrig, conditions, verdicts, adequacy, "
-        "campaign, hardening, production, heldout",
+        "campaign, hardening, production, heldout, collimation",
         add_help=False,
     )
     p.add_argument("bench_args", nargs=argparse.REMAINDER)
@@ -275,6 +275,8 @@ SUBCOMMANDS = (
     ("compare", _compare),
     ("export", _export),
     ("campaign", lambda sub, fn: add_campaign_parser(sub, fn)),
+    ("collimation", lambda sub, fn: add_collimation_parser(sub, fn)),
+    ("table", lambda sub, fn: add_table_parser(sub, fn)),
     ("history", _history),
     ("bench", _bench),
     ("serve", _serve),
@@ -328,4 +330,43 @@ def add_campaign_parser(sub, fn) -> None:
     finish.add_argument("campaign")
     finish.add_argument("--session", required=True, help="the Session file to write")
     finish.add_argument("-o", "--output", default="-", help="the Result")
+    p.set_defaults(fn=fn)
+
+
+def add_collimation_parser(sub, fn) -> None:
+    """``subcal collimation fit|predict|simulate`` (docs/collimation.md)."""
+    p = sub.add_parser("collimation", help="the pose that collimates the beam at elevation and temperature")
+    actions = p.add_subparsers(dest="action", required=True)
+    fit = actions.add_parser("fit", help="fit a collimation model to wavefront-sensor data (CSV or JSON)")
+    fit.add_argument("data", help="rows of elevation_deg, temperature_c, [time], x_mm ... rz_deg (CSV or JSON)")
+    fit.add_argument("-o", "--output", default="-", help="the model document")
+    fit.add_argument("--terms", default="1,sin_el,cos_el,T", help="basis terms, comma-separated, or auto")
+    fit.add_argument("--columns", help='CSV: our names to the file\'s headers, e.g. "z_mm=Focus,elevation_deg=EL"')
+    fit.add_argument("--temperature-columns", help="CSV: several temperature columns, averaged (comma-separated)")
+    fit.add_argument("--report", help="also write an HTML report (residuals, outliers, the fit's curves)")
+    predict = actions.add_parser("predict", help="the collimated pose at an elevation and temperature, with 1-sigma")
+    predict.add_argument("model")
+    predict.add_argument("--elevation-deg", type=float, required=True)
+    predict.add_argument("--temperature-c", type=float, required=True)
+    predict.add_argument("--time", help="seconds or ISO 8601 (a model with a drift term; default: its data's end)")
+    predict.add_argument("--json", action="store_true", help='{"x_mm": {"value": ..., "sigma": ...}, ...}')
+    simulate = actions.add_parser("simulate", help="seeded collimation data with a known truth (CSV)")
+    simulate.add_argument("-o", "--output", default="-")
+    simulate.add_argument("--rows", type=int, default=120)
+    simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument("--bad-share", type=float, default=0.02, help="share of bad wavefront solutions")
+    simulate.add_argument("--confounded", action="store_true", help="temperature tracking time, and a drift")
+    p.set_defaults(fn=fn)
+
+
+def add_table_parser(sub, fn) -> None:
+    """``subcal table``: the command table of a calibrated actuator and a collimation model."""
+    p = sub.add_parser("table", help="leg lengths over elevations x temperatures (calibration + collimation)")
+    p.add_argument("--model", required=True, help="the calibration Result (with or without condition terms)")
+    p.add_argument("--collimation", required=True, help="the collimation model (subcal collimation fit)")
+    p.add_argument("--elevations", required=True, help="start:stop:step or a,b,c (deg)")
+    p.add_argument("--temperatures", required=True, help="start:stop:step or a,b,c (C)")
+    p.add_argument("--time", help="seconds or ISO 8601, for a collimation model with a drift term")
+    p.add_argument("-o", "--output", default="-", help="the table: .csv or .json by extension (stdout: CSV)")
+    p.add_argument("--polynomial", help="also write the polynomial form per leg (JSON)")
     p.set_defaults(fn=fn)

@@ -106,6 +106,16 @@ def _text(value: str) -> str:
     return value.encode("utf-16", "surrogatepass").decode("utf-16", "replace")
 
 
+class JSONText(str):
+    """A document serialised already (in a pool or solver process): a JSON column stores it as it is
+    (:func:`dump_stored_json`), so that the API process never runs one long json call that holds the GIL."""
+
+
+def dump_stored_json(value: Any) -> str:
+    """A JSON column's text: :class:`JSONText` as it is, anything else through :func:`json.dumps`."""
+    return str.__str__(value) if isinstance(value, JSONText) else json.dumps(value)
+
+
 def load_stored_json(text: str | bytes) -> Any:
     """A stored JSON column, parsed; strings that are not valid Unicode (a lone surrogate an older version
     stored) are repaired, so that no page or answer that shows them can fail. Uploads refuse them now."""
@@ -145,11 +155,12 @@ def sanitize(value: Any) -> Any:
     return value
 
 
-def parse_column_map(text: str | None, field: str = "columns") -> dict[str, str]:
-    """``"l1=Leg 1,x=X [mm],..."`` -> {"l1": "Leg 1", "x": "X [mm]"}: our column names to the file's."""
+def parse_column_map(text: str | None, field: str = "columns", names=None) -> dict[str, str]:
+    """``"l1=Leg 1,x=X [mm],..."`` -> {"l1": "Leg 1", "x": "X [mm]"}: our column names (``names``, default a
+    session's) to the file's."""
     if not text:
         return {}
-    known = set(CSV_COLUMNS) | set(QUATERNION_COLUMNS) | set(CONDITION_COLUMNS)
+    known = set(names) if names is not None else set(CSV_COLUMNS) | set(QUATERNION_COLUMNS) | set(CONDITION_COLUMNS)
     mapping = {}
     for part in text.split(","):
         ours, sep, theirs = part.partition("=")

@@ -96,7 +96,10 @@ class BodyLimitMiddleware:
         length = dict(scope.get("headers") or []).get(b"content-length")
         if length is not None and (not length.isdigit() or len(length) > 18 or int(length) > limit):
             return await self._reject(send, limit)
-        chunks, seen, more = [], 0, True
+        headers = scope.get("headers") or []
+        content_type = dict(headers).get(b"content-type", b"")
+        json_body = not content_type.startswith(b"text/csv")  # a CSV row's commas are its columns, however many
+        chunks, seen, commas, more = [], 0, 0, True
         deadline = time.monotonic() + self.body_timeout_s
         while more:
             try:
@@ -110,22 +113,18 @@ class BodyLimitMiddleware:
             seen += len(chunk)
             if seen > limit:
                 return await self._reject(send, limit)
+            commas += chunk.count(b",") if json_body else 0
+            if self.max_values is not None and commas > self.max_values:
+                # more values than the sample limit allows: refused as soon as the count is passed, before the rest
+                # is read or a Python object built (a 60 MiB list of floats cost +378 MiB to parse before its 422)
+                detail = f"the body holds more values than {self.max_values:,} (the sample limit's worth): send fewer"
+                return await _send_problem(send, 413, "Payload too large", detail, [(b"connection", b"close")])
             chunks.append(chunk)
             more = message.get("more_body", False)
         body = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
-        headers = scope.get("headers") or []
         if body["body"].strip() and not any(name == b"content-type" for name, _ in headers):
             # a client that forgot the header: its body is read as the JSON the API speaks, not refused unnamed
             scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
-        content_type = dict(scope.get("headers") or []).get(b"content-type", b"")
-        json_body = not content_type.startswith(b"text/csv")  # a CSV row's commas are its columns, however many
-        if self.max_values is not None and json_body and body["body"].count(b",") > self.max_values:
-            # more values than the sample limit allows: refused before a Python object is built (a 60 MiB list of
-            # floats cost +378 MiB to parse before its 422)
-            detail = (
-                f"the body holds more values than {self.max_values:,} (the sample limit's worth): send fewer samples"
-            )
-            return await _send_problem(send, 413, "Payload too large", detail, [(b"connection", b"close")])
         if (field := json_body_unencodable(body["body"])) is not None:
             # a lone surrogate stored would break every page and answer that shows it: refused at the door
             detail = f"{field}: not valid Unicode text (a lone surrogate escape such as \\ud800); send UTF-8 text"

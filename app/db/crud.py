@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import Text, cast, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer
 
-from app.db.models import Actuator, CalibrationJob, Campaign, MeasurementSession, utcnow
+from app.db.models import Actuator, CalibrationJob, Campaign, CampaignBatch, MeasurementSession, utcnow
 
 
 class NameTaken(Exception):
@@ -94,19 +94,21 @@ def create_session(
     actuator_id: int,
     content_type: str,
     raw: str,
-    document: dict[str, Any],
+    document: dict[str, Any] | str,
     n_samples: int,
     summary: dict[str, Any] | None = None,
     commit: bool = True,
+    digest: str | None = None,
 ) -> MeasurementSession:
     """Store a parsed session with its body as uploaded and its summary (committed unless ``commit`` is False:
-    then flushed, its id known, within the caller's transaction).
+    then flushed, its id known, within the caller's transaction). ``document`` is the parsed Session document,
+    or its text (:class:`app.core.formats.JSONText`, stored as it is) with its :func:`samples_digest` given.
 
     Raises:
         DuplicateSession: naming the stored session of this actuator with the same samples (nothing stored; the
             transaction rolled back). The unique index decides a race between two processes.
     """
-    digest = samples_digest(document)
+    digest = digest or samples_digest(document)
     existing = _session_with_digest(db, actuator_id, digest)
     if existing is not None:
         raise DuplicateSession(existing)
@@ -141,8 +143,22 @@ def _session_with_digest(db: Session, actuator_id: int, digest: str) -> int | No
 
 
 def get_session(db: Session, session_id: int) -> MeasurementSession | None:
-    """The stored session with this id, or None."""
-    return db.get(MeasurementSession, session_id)
+    """The stored session with this id, or None; its body and document are not read (:func:`session_text`)."""
+    return db.get(
+        MeasurementSession, session_id, options=[defer(MeasurementSession.raw), defer(MeasurementSession.document)]
+    )
+
+
+def session_text(db: Session, session_id: int) -> str | None:
+    """The stored session's parsed document as JSON text, never parsed here (a solver or pool process parses it,
+    or an answer carries it as it is): one long JSON call would hold the API process's GIL."""
+    return db.scalar(select(cast(MeasurementSession.document, Text)).where(MeasurementSession.id == session_id))
+
+
+def session_metadata(db: Session, session_id: int) -> dict[str, Any]:
+    """The stored session document's ``metadata`` (the database extracts it; the document is not read here)."""
+    value = db.scalar(select(MeasurementSession.document["metadata"]).where(MeasurementSession.id == session_id))
+    return value if isinstance(value, dict) else {}
 
 
 def list_sessions(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[MeasurementSession]:
@@ -167,9 +183,14 @@ def count_rows(db: Session, model, actuator_id: int) -> int:
     return int(db.scalar(query) or 0)
 
 
-def get_calibration(db: Session, calibration_id: int) -> CalibrationJob | None:
-    """The calibration job with this id, or None."""
-    return db.get(CalibrationJob, calibration_id)
+def get_calibration(db: Session, calibration_id: int, with_result: bool = True) -> CalibrationJob | None:
+    """The calibration job with this id, or None; ``with_result`` False: its Result not read (:func:`result_text`)."""
+    return db.get(CalibrationJob, calibration_id, options=[] if with_result else [defer(CalibrationJob.result)])
+
+
+def result_text(db: Session, calibration_id: int) -> str | None:
+    """The calibration's stored Result as JSON text (None before it has one), never parsed here."""
+    return db.scalar(select(cast(CalibrationJob.result, Text)).where(CalibrationJob.id == calibration_id))
 
 
 def list_calibrations(db: Session, actuator_id: int, limit: int | None = None, offset: int = 0) -> list[CalibrationJob]:
@@ -276,16 +297,41 @@ def claim_campaign_finish(db: Session, campaign: Campaign, version: int) -> None
         raise CampaignConflict(campaign.id)
 
 
-def save_campaign(db: Session, campaign: Campaign, version: int, **values: Any) -> Campaign:
-    """Store ``values`` on the campaign if it is still at ``version`` (committed); raises CampaignConflict when
+def campaign_parts(db: Session, campaign_id: int) -> list[bytes | list]:
+    """The campaign's stored batches in order, each its parsed rows (bytes) or, for a batch stored before rows
+    were parsed, its samples as posted (app.services.campaigns.measured_of reads both). Never the document."""
+    rows = db.execute(
+        select(CampaignBatch.id, CampaignBatch.arrays)
+        .where(CampaignBatch.campaign_id == campaign_id)
+        .order_by(CampaignBatch.seq)
+    ).all()
+    return [
+        arrays if arrays is not None else db.scalar(select(CampaignBatch.samples).where(CampaignBatch.id == i))
+        for i, arrays in rows
+    ]
+
+
+def save_campaign(
+    db: Session, campaign: Campaign, version: int, batch: tuple[list, bytes] | None = None, **values: Any
+) -> Campaign:
+    """Store ``values`` on the campaign and the posted ``batch`` (samples as posted, parsed rows) if the campaign
+    is still at ``version``, in one transaction (committed); raises CampaignConflict, storing nothing, when
     another request stored first (the caller re-reads and computes again)."""
     done = db.execute(
         update(Campaign)
         .where(Campaign.id == campaign.id, Campaign.version == version)
         .values(version=version + 1, updated_at=utcnow(), **values)
     )
-    db.commit()
     if done.rowcount != 1:
+        db.rollback()
         raise CampaignConflict(campaign.id)
+    if batch is not None:
+        samples, arrays = batch
+        db.add(
+            CampaignBatch(
+                campaign_id=campaign.id, seq=version + 1, n_samples=len(samples), samples=samples, arrays=arrays
+            )
+        )
+    db.commit()
     db.refresh(campaign)
     return campaign

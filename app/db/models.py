@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import UTC, datetime
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 
@@ -84,10 +84,11 @@ class CalibrationJob(Base):
 
 
 class Campaign(Base):
-    """A live campaign (docs/live-campaign.md): its plan, the samples measured so far, the last answer.
+    """A live campaign (docs/live-campaign.md): its plan, how many samples were measured, the last answer.
 
-    ``version`` grows with every stored measurement: a write that finds another version lost a race and is retried,
-    so that concurrent posts to one campaign are serialised.
+    The samples live in :class:`CampaignBatch` rows, one per post, so that a post writes what it adds and never
+    the samples stored before it. ``version`` grows with every stored measurement: a write that finds another
+    version lost a race and is retried, so that concurrent posts to one campaign are serialised.
     """
 
     __tablename__ = "campaigns"
@@ -102,6 +103,38 @@ class Campaign(Base):
     calibration_id: Mapped[int | None] = mapped_column(ForeignKey("calibrations.id"), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class CampaignBatch(Base):
+    """The samples of one post to a campaign: as posted (JSON, mm and deg) and parsed (``arrays``: float64 rows of
+    ``[6 legs mm, x y z mm, roll pitch yaw rad, elevation deg, temperature C]``, NaN where no conditions; null for
+    batches moved from documents stored before this table, parsed again when read)."""
+
+    __tablename__ = "campaign_batches"
+    __table_args__ = (Index("ux_campaign_batches_seq", "campaign_id", "seq", unique=True),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id"), index=True)
+    seq: Mapped[int] = mapped_column(Integer)  # the campaign's version this post made
+    n_samples: Mapped[int] = mapped_column(Integer)
+    samples: Mapped[list] = mapped_column(JSON)
+    arrays: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+
+
+class Collimation(Base):
+    """A collimation model fitted to wavefront-sensor data (docs/collimation.md): the body as uploaded, the parsed
+    rows, the model, and its key figures (``summary``: rows, outliers, axes and terms, adequacy) for lists."""
+
+    __tablename__ = "collimations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    actuator_id: Mapped[int] = mapped_column(ForeignKey("actuators.id"), index=True)
+    content_type: Mapped[str] = mapped_column(String(100))
+    raw: Mapped[str] = mapped_column(Text)
+    data: Mapped[dict] = mapped_column(JSON)
+    model: Mapped[dict] = mapped_column(JSON)
+    summary: Mapped[dict] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
 class Change(Base):

@@ -7,7 +7,7 @@ from pathlib import Path
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import sessionmaker
 
-from app.core.formats import load_stored_json
+from app.core.formats import dump_stored_json, load_stored_json
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 
@@ -29,6 +29,7 @@ def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
             pool_pre_ping=True,
             pool_timeout=lock_timeout_s,
             json_deserializer=load_stored_json,
+            json_serializer=dump_stored_json,
         )
         busy_ms = int(lock_timeout_s * 1000)
 
@@ -50,6 +51,7 @@ def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
         pool_timeout=lock_timeout_s,
         connect_args={"options": f"-c lock_timeout={int(lock_timeout_s * 1000)}"},
         json_deserializer=load_stored_json,
+        json_serializer=dump_stored_json,
     )
 
 

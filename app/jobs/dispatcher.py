@@ -9,6 +9,7 @@ restarted to stop a runaway solve), and stores each outcome.
 
 from __future__ import annotations
 
+import json
 import logging
 import multiprocessing
 import os
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 from sqlalchemy.orm import sessionmaker
 
 from app.core.config import Settings
-from app.db.models import MeasurementSession
+from app.db import crud
 from app.jobs import queue
 from app.jobs.runner import init_worker, solve, warm_up
 
@@ -50,6 +51,7 @@ class Dispatcher:
         self._pool: ProcessPoolExecutor | None = None
         self._thread: threading.Thread | None = None
         self._on_finished = on_finished  # callback(status, seconds)
+        self.ready = threading.Event()  # the solver processes are up (imports paid): /health says so
 
     def _new_pool(self) -> ProcessPoolExecutor:
         pool = ProcessPoolExecutor(
@@ -62,11 +64,26 @@ class Dispatcher:
         return pool
 
     def start(self) -> None:
-        """Start the pool and the dispatcher thread."""
-        self._pool = self._new_pool()
-        self._thread = threading.Thread(target=self._loop, name="subcal-dispatcher", daemon=True)
+        """Start the dispatcher thread; it starts the pool first (the solver processes import the estimator, seconds
+        on a loaded machine), so that the service answers ``/health`` at once and says when the solvers are
+        ready. Queued jobs wait for the pool meanwhile."""
+        self._thread = threading.Thread(target=self._run, name="subcal-dispatcher", daemon=True)
         self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            pool = self._new_pool()
+        except Exception:  # a pool that cannot start: the service keeps answering, /health says "starting"
+            log.exception("the solver processes did not start")
+            return
+        if self._stop.is_set():  # stopped while the processes imported
+            self._pool = pool
+            self._kill_pool()
+            return
+        self._pool = pool
+        self.ready.set()
         log.info("dispatcher %s ready with %d solver processes", self.worker_id, self.settings.workers)
+        self._loop()
 
     def stop(self) -> None:
         """Stop claiming; running jobs are abandoned to the lease (re-run elsewhere or on restart)."""
@@ -76,6 +93,7 @@ class Dispatcher:
             self._thread.join(timeout=10)
         if self._pool:
             self._kill_pool()
+        self.ready.clear()
 
     def _kill_pool(self) -> None:
         pool, self._pool = self._pool, None
@@ -119,10 +137,10 @@ class Dispatcher:
             job = queue.claim_next(self.factory, self.worker_id)
             if job is None:
                 return
-            with self.factory() as db:
+            with self.factory() as db:  # the documents as text: the solver process parses them, not this one
                 ids = job.session_ids or [job.session_id]
-                stored = [db.get(MeasurementSession, i) for i in ids]
-                documents = [s.document for s in stored] if all(stored) else None
+                texts = [crud.session_text(db, i) for i in ids]
+                documents = texts if all(t is not None for t in texts) else None
             document = None if documents is None else (documents[0] if len(documents) == 1 else documents)
             if document is None:
                 queue.finish(
@@ -214,7 +232,8 @@ class Dispatcher:
         try:
             with self.factory() as db:
                 job = db.get(CalibrationJob, job_id)
-                return summary_with_drift(db, job, summary, lambda: CalibrationResult.from_dict(outcome["result"]))
+                result = outcome["result"]
+                return summary_with_drift(db, job, summary, lambda: CalibrationResult.from_dict(json.loads(result)))
         except Exception as exc:  # never lose a result, nor its key figures, for its drift
             log.warning("job %s: no drift (%s: %s)", job_id, type(exc).__name__, exc)
             return {**summary, "drift": {"note": f"drift not computed: {type(exc).__name__}"}}

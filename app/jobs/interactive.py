@@ -74,10 +74,10 @@ def design_document(geometry: dict[str, Any], noise: dict[str, Any] | None, requ
 
 
 def validation_document(
-    result: dict[str, Any], session: dict[str, Any], reregister: bool, allow_in_sample: bool
+    result: dict[str, Any], session: str, reregister: bool, allow_in_sample: bool
 ) -> tuple[dict, dict, dict]:
-    """(the validation block, the stored result with it, its summary) of a Result on a stored session, in a
-    pool process."""
+    """(the validation block, the stored result with it, its summary) of a Result on a stored session (its
+    document's JSON text), in a pool process."""
     from app.core.formats import sanitize
     from app.services.summary import result_summary
     from app.services.use_cases import reregistered, validate
@@ -85,22 +85,23 @@ def validation_document(
     from kinematics.session import Session
 
     typed = CalibrationResult.from_dict(result, "result")
-    held_out = Session.from_dict(session)
+    held_out = Session.from_dict(json.loads(session))
     used = reregistered(typed, held_out) if reregister else typed
     v = validate(used, held_out, allow_in_sample=allow_in_sample, field="session_id")
     validated = typed.with_validation(v)
     return sanitize(v.to_dict()), sanitize(validated.to_dict()), sanitize(result_summary(validated))
 
 
-def registration_document(result: dict[str, Any], session: dict[str, Any], estimate_target: bool) -> dict:
-    """The re-registration of a stored tracker-frame session (solved once) and its validation, in a pool process."""
+def registration_document(result: dict[str, Any], session: str, estimate_target: bool) -> dict:
+    """The re-registration of a stored tracker-frame session (its document's JSON text; solved once) and its
+    validation, in a pool process."""
     from app.core.formats import sanitize
     from app.services.use_cases import reregister, reregistered, validate
     from factors.result.document import CalibrationResult
     from kinematics.session import Session
 
     typed = CalibrationResult.from_dict(result, "result")
-    held_out = Session.from_dict(session)
+    held_out = Session.from_dict(json.loads(session))
     fit = reregister(typed, held_out, estimate_target)
     validation = validate(reregistered(typed, held_out, fit), held_out, allow_in_sample=True)
     return sanitize({**fit.to_dict(), "validation": validation.to_dict()})
@@ -123,6 +124,20 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
     }
     fn = use_cases.inverse_kinematics if kind == "ik" else use_cases.forward_kinematics
     return fn(Geometry.from_dict(model, "result.model"), np.array(rows, dtype=float), **kwargs)
+
+
+IN_PROCESS_BYTES = 1 << 20  # documents up to 1 MiB (~3,500 samples) are parsed and serialised on a request thread
+
+
+async def by_size(pool: Any, size_bytes: int, fn, *args: Any, timeout_s: float = 120.0) -> Any:
+    """``fn(*args)`` in ``pool`` when its documents are larger than :data:`IN_PROCESS_BYTES`, else on a request
+    thread (where the pool's round trip would cost more than the work). One C ``json.loads`` or ``json.dumps`` of
+    a 100,000-sample document (26 MB) holds the GIL for 0.7-0.9 s, and with it every request of the process."""
+    if size_bytes > IN_PROCESS_BYTES:
+        return await pool.run(fn, *args, timeout_s=timeout_s)
+    from starlette.concurrency import run_in_threadpool
+
+    return await run_in_threadpool(fn, *args)
 
 
 QUICK_RESERVE = 1  # pool processes heavy work leaves to quick work

@@ -41,16 +41,18 @@ def warm_up() -> bool:
     return True
 
 
-def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str, Any]) -> dict[str, Any]:
-    """Calibrate a stored Session document (or several, together).
+def solve(session_doc: str | dict | list[str | dict], options: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate a stored Session document (or several, together), each as its JSON text (parsed here, never in
+    the API process: one long JSON call there holds its GIL) or parsed.
 
     Returns:
-        ``{"ok": True, "result": <Result document>, "summary": <its app.services.summary>, "seconds": float}`` (plus
-        ``not_usable``, the
-        quality gate's reasons, when the result is not usable) or
+        ``{"ok": True, "result": <Result document as JSONText>, "summary": <its app.services.summary>, "seconds":
+        float}`` (plus ``not_usable``, the quality gate's reasons, when the result is not usable) or
         ``{"ok": False, "error": {"title", "detail", "field"}}`` for bad input.
     """
-    from app.core.formats import sanitize
+    import json
+
+    from app.core.formats import JSONText, sanitize
     from app.services.use_cases import calibrate
     from factors.options import CalibrationOptions
     from kinematics.errors import InputError
@@ -58,16 +60,18 @@ def solve(session_doc: dict[str, Any] | list[dict[str, Any]], options: dict[str,
 
     t0 = time.perf_counter()
     try:
-        if isinstance(session_doc, list):
-            session = [Session.from_dict(doc) for doc in session_doc]
-        else:
-            session = Session.from_dict(session_doc)
+
+        def parsed(doc: str | dict) -> Session:
+            return Session.from_dict(json.loads(doc) if isinstance(doc, str) else doc)
+
+        session = [parsed(d) for d in session_doc] if isinstance(session_doc, list) else parsed(session_doc)
         result = calibrate(session, CalibrationOptions.from_dict(options))
     except InputError as exc:
         return {"ok": False, "error": {"title": "Calibration input rejected", "detail": str(exc), "field": exc.field}}
     from app.services.summary import result_summary
 
-    out = {"ok": True, "result": sanitize(result.to_dict()), "seconds": time.perf_counter() - t0}
+    text = JSONText(json.dumps(sanitize(result.to_dict())))  # stored as it is (~600 bytes a sample)
+    out = {"ok": True, "result": text, "seconds": time.perf_counter() - t0}
     out["summary"] = sanitize(result_summary(result))  # here, where the typed result is at hand
     if not result.usable:  # kept with the job, which fails with the gate's reasons
         out["not_usable"] = {

@@ -2,15 +2,19 @@
 
 A campaign is one JSON document: its ``plan`` (targets, ``max_poses``, ``batch``), ``frame``,
 declared ``noise``, optional ``conditions``, calibration ``options``, the first design
-(``planned``), every ``sample`` measured so far (as in a Session), the last solution
-(``state``, to start the next update from), the ``history`` of the predicted accuracy and
-the last ``answer``. Each function takes the document and returns a new one; nothing
-here touches storage, so a restart loses nothing that was stored.
+(``planned``), ``n_samples`` measured so far, the last solution (``state``, to start the next
+update from), the ``history`` of the predicted accuracy and the last ``answer``. The samples
+themselves are kept beside it, one :class:`Batch` per post (the service: a row each; the CLI's
+file: a ``samples`` list), and reach an update already parsed (:class:`Measured`), so that a
+post parses and stores what it adds, never the samples before it. Each function takes the
+document and returns a new one; nothing here touches storage, so a restart loses nothing
+that was stored.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import gtsam
 import numpy as np
@@ -27,8 +31,81 @@ from kinematics.limits import check_stroke
 from kinematics.rotations import poses_deg_to_rad
 from kinematics.session import Noise, Session
 
+if TYPE_CHECKING:
+    from app.services.stored_sessions import PreparedSession
+
 PLAN_FIELDS = ("target_position_mm", "target_orientation_deg", "max_poses", "batch")
 CREATE_FIELDS = (*PLAN_FIELDS, "frame", "noise", "conditions", "options")
+SAMPLE_JSON_BYTES = 280  # a sample in a Session document's JSON text
+ROW = 14  # a parsed sample: 6 legs (mm), x y z (mm), roll pitch yaw (rad), elevation (deg), temperature (C)
+MISSING_CONDITIONS = (
+    "missing: give conditions for every sample, or once for the session ({elevation_deg, temperature_c})"
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Measured:
+    """A campaign's samples, parsed and checked.
+
+    Attributes:
+        legs: (N, 6) leg lengths, mm.
+        poses: (N, 6) poses, mm and rad.
+        conditions: (N, 2) ``[elevation_deg, temperature_c]``, or None when the campaign's samples carry none.
+    """
+
+    legs: np.ndarray
+    poses: np.ndarray
+    conditions: np.ndarray | None
+
+    @property
+    def n(self) -> int:
+        """Number of samples N."""
+        return int(self.legs.shape[0])
+
+    @classmethod
+    def of(cls, session: Session) -> Measured:
+        """The parsed samples of a Session."""
+        return cls(legs=session.leg_lengths, poses=session.poses, conditions=session.conditions)
+
+    def to_bytes(self) -> bytes:
+        """(N, 14) little-endian float64 rows (legs, pose, conditions NaN when none): what a batch row stores."""
+        conditions = np.full((self.n, 2), np.nan) if self.conditions is None else self.conditions
+        return np.hstack([self.legs, self.poses, conditions]).astype("<f8").tobytes()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> Measured:
+        """The inverse of :meth:`to_bytes`."""
+        rows = np.frombuffer(data, "<f8").reshape(-1, ROW)
+        conditions = None if np.isnan(rows[:, 12:]).all() else rows[:, 12:].copy()
+        return cls(legs=rows[:, :6].copy(), poses=rows[:, 6:12].copy(), conditions=conditions)
+
+
+def measured_of(doc: dict[str, Any], geometry: Geometry, parts: list[bytes | list]) -> Measured:
+    """The campaign's samples from its stored batches in order: each a :meth:`Measured.to_bytes` string, or the
+    samples as posted (a list, mm and deg: batches stored before they were parsed), parsed here.
+
+    Raises:
+        InputError: naming ``samples[k]`` when batches disagree on whether samples carry conditions.
+    """
+    out = Measured(legs=np.empty((0, 6)), poses=np.empty((0, 6)), conditions=None)
+    for part in parts:
+        out = _joined(
+            out, Measured.from_bytes(part) if isinstance(part, bytes) else Measured.of(_session(doc, geometry, part))
+        )
+    return out
+
+
+def _joined(before: Measured, posted: Measured) -> Measured:
+    if before.n and (before.conditions is None) != (posted.conditions is None):
+        k = 0 if before.conditions is None else before.n  # the first sample without conditions, as one list says
+        raise InputError(f"samples[{k}].conditions", MISSING_CONDITIONS)
+    conditions = (
+        None
+        if posted.conditions is None
+        else np.vstack([*(() if before.conditions is None else (before.conditions,)), posted.conditions])
+    )
+    legs, poses = np.vstack([before.legs, posted.legs]), np.vstack([before.poses, posted.poses])
+    return Measured(legs=legs, poses=poses, conditions=conditions)
 
 
 def start(geometry: Geometry, body: dict[str, Any], options: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -61,7 +138,7 @@ def start(geometry: Geometry, body: dict[str, Any], options: dict[str, Any] | No
         "frame": frame,
         "noise": noise.to_dict(),
         "options": chosen.model_dump(mode="json"),
-        "samples": [],
+        "n_samples": 0,
         "state": None,
         "history": [],
     }
@@ -73,8 +150,15 @@ def start(geometry: Geometry, body: dict[str, Any], options: dict[str, Any] | No
     return _answered(doc, step)
 
 
-def add(doc: dict[str, Any], geometry: Geometry, samples: Any) -> dict[str, Any]:
-    """The document after ``samples`` (a list of ``{"leg_lengths", "pose"}``, mm and deg) and the new answer.
+def add(doc: dict[str, Any], geometry: Geometry, measured: Measured, samples: Any) -> tuple[dict[str, Any], Measured]:
+    """The document after ``samples`` (a list of ``{"leg_lengths", "pose"}``, mm and deg) with the new answer,
+    and the posted samples parsed (what the caller stores beside the samples as posted).
+
+    Args:
+        doc: the campaign document.
+        geometry: the actuator's nominal geometry.
+        measured: the samples measured before (:func:`measured_of`).
+        samples: the posted samples.
 
     Raises:
         InputError: naming ``samples[k]`` and the field, before anything changes: malformed values, legs outside
@@ -86,12 +170,12 @@ def add(doc: dict[str, Any], geometry: Geometry, samples: Any) -> dict[str, Any]
     check_stroke(geometry, posted.leg_lengths, "samples", measured=True)
     if doc["frame"] == "base":
         check_workspace(geometry, posted.poses, "samples")
-    n_before, limit = len(doc["samples"]), doc["plan"]["max_poses"]
+    n_before, limit = measured.n, doc["plan"]["max_poses"]
     if n_before + len(samples) > limit:
         raise InputError("samples", f"{n_before} measured and {len(samples)} posted exceed max_poses = {limit}")
-    # a new document: the lists that change are new, the rest (the stored samples among them) shared, not copied
-    new = {**doc, "samples": [*doc["samples"], *posted.to_dict()["samples"]], "history": list(doc["history"])}
-    session = _session(new, geometry, new["samples"])
+    joined = _joined(measured, Measured.of(posted))
+    new = {**doc, "n_samples": joined.n, "history": list(doc["history"])}  # the lists that change are new
+    session = _session_from(doc, geometry, joined)
     plan = CampaignPlan(**new["plan"])
     planned = poses_deg_to_rad(np.array(doc["planned"], float).reshape(-1, 6))
     try:
@@ -114,7 +198,7 @@ def add(doc: dict[str, Any], geometry: Geometry, samples: Any) -> dict[str, Any]
     if step.estimate is not None:
         new["state"] = _state_doc(step.estimate.state)
     new["asked"] = [*doc.get("asked", []), *step.set_aside]
-    return _answered(new, step)
+    return _answered(new, step), Measured.of(posted)
 
 
 def start_document(geometry: dict, body: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
@@ -122,20 +206,47 @@ def start_document(geometry: dict, body: dict[str, Any], options: dict[str, Any]
     return start(Geometry.from_dict(geometry, "actuator.geometry"), body, options)
 
 
-def add_document(doc: dict[str, Any], geometry: dict, samples: Any) -> dict[str, Any]:
-    """:func:`add` on a stored actuator's geometry document (what the service's worker pool runs)."""
-    return add(doc, Geometry.from_dict(geometry, "actuator.geometry"), samples)
+def add_document(
+    doc: dict[str, Any], geometry: dict, parts: list[bytes | list], samples: Any
+) -> tuple[dict[str, Any], bytes]:
+    """:func:`add` on a stored actuator's geometry document and the stored batches (:func:`measured_of`); the
+    posted samples parsed as :meth:`Measured.to_bytes` (what the service's worker pool runs)."""
+    geometry = Geometry.from_dict(geometry, "actuator.geometry")
+    new, posted = add(doc, geometry, measured_of(doc, geometry, parts), samples)
+    return new, posted.to_bytes()
 
 
-def session_of(doc: dict[str, Any], geometry: Geometry) -> Session:
+def session_of(doc: dict[str, Any], geometry: Geometry, measured: Measured) -> Session:
     """The campaign's samples as a Session (what ``finish`` stores and calibrates).
 
     Raises:
         InputError: when nothing was measured.
     """
-    if not doc["samples"]:
+    if not measured.n:
         raise InputError("samples", "nothing measured yet: post measurements before finishing")
-    return _session(doc, geometry, doc["samples"])
+    return _session_from(doc, geometry, measured)
+
+
+def finished_session(
+    doc: dict[str, Any], geometry: dict, parts: list[bytes | list], options: dict[str, Any], campaign_id: int
+) -> PreparedSession:
+    """The finished campaign's Session (its samples, ``metadata.campaign``) made ready to store, from the stored
+    batches (:func:`measured_of`) and the actuator's geometry document (a pool process runs it when it is big).
+
+    Raises:
+        InputError: nothing measured, or fewer samples than a calibration with ``options`` needs.
+    """
+    from app.services.stored_sessions import prepared
+
+    nominal = Geometry.from_dict(geometry, "actuator.geometry")
+    session = session_of(doc, nominal, measured_of(doc, nominal, parts))
+    check_enough_samples(session, options)
+    return prepared(replace(session, metadata={"campaign": campaign_id}))
+
+
+def document_bytes(doc: dict[str, Any]) -> int:
+    """About the size of the campaign's samples as a Session document's JSON text (bytes)."""
+    return SAMPLE_JSON_BYTES * doc["n_samples"]
 
 
 def check_enough_samples(session: Session, options: CalibrationOptions | dict[str, Any]) -> None:
@@ -187,6 +298,12 @@ def _session(doc: dict[str, Any], geometry: Geometry, samples: list) -> Session:
     if doc.get("conditions") is not None:
         body["conditions"] = doc["conditions"]
     return Session.from_dict(body, default_geometry=geometry)
+
+
+def _session_from(doc: dict[str, Any], geometry: Geometry, measured: Measured) -> Session:
+    """The Session of parsed samples (what :func:`_session` of all samples as posted gives, without parsing)."""
+    noise = Noise.from_dict(doc["noise"])
+    return Session(geometry, noise, measured.legs, measured.poses, {}, doc["frame"], measured.conditions)
 
 
 def _answered(doc: dict[str, Any], step: CampaignStep) -> dict[str, Any]:

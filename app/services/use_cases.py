@@ -214,8 +214,9 @@ def check_session(session: Session) -> list[str]:
     return check_input(build_problem(session, CalibrationOptions()))
 
 
-def check_sessions(documents: list[dict], options: CalibrationOptions) -> list[str]:
-    """Whether stored Session documents can be calibrated together with ``options``, without solving.
+def check_sessions(documents: list[dict | str], options: CalibrationOptions) -> list[str]:
+    """Whether stored Session documents (or their JSON texts) can be calibrated together with ``options``,
+    without solving.
 
     Frames and geometries must agree and the requested condition terms must be identifiable
     from the sessions' conditions; returns the warnings (e.g. nearly collinear conditions).
@@ -223,10 +224,12 @@ def check_sessions(documents: list[dict], options: CalibrationOptions) -> list[s
     Raises:
         InputError: naming ``sessions[k]`` or ``options.terms``.
     """
+    import json
+
     from factors.terms.fit import check_terms
     from kinematics.campaign import combine_sessions
 
-    sessions = [Session.from_dict(doc) for doc in documents]
+    sessions = [Session.from_dict(json.loads(doc) if isinstance(doc, str) else doc) for doc in documents]
     return check_terms(combine_sessions(sessions), options.requested_terms)  # "auto" tries what is identifiable
 
 

@@ -70,7 +70,7 @@ def campaigns_section(campaigns: list) -> str:
         answer = c.document["answer"]
         predicted = answer["predicted_position_mm"]
         rows.append(
-            f"<tr><td>{c.id}</td><td>{html.escape(c.status)}</td><td>{len(c.document['samples'])}</td>"
+            f"<tr><td>{c.id}</td><td>{html.escape(c.status)}</td><td>{c.document['n_samples']}</td>"
             f"<td>{'' if predicted is None else f'{predicted:.4g}'}</td>"
             f"<td>{c.document['plan']['target_position_mm'] or ''}</td><td>{html.escape(answer['reason'])}</td>"
             f"<td>{c.calibration_id or ''}</td></tr>"

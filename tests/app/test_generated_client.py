@@ -55,9 +55,12 @@ def generated(tmp_path_factory):
         timeout=300,
     )
     assert run.returncode == 0, run.stdout + run.stderr
-    # the one thing the generator may skip: the CSV body of the session upload (JSON is generated)
+    # what the generator may skip: the uploads that take a JSON or a CSV body (sessions, collimation data)
     skipped = [line for line in (run.stdout + run.stderr).splitlines() if line.startswith("WARNING parsing")]
-    assert skipped == ["WARNING parsing POST /v1/actuators/{actuator_id}/sessions within sessions."], run.stdout
+    assert skipped == [
+        "WARNING parsing POST /v1/actuators/{actuator_id}/sessions within sessions.",
+        "WARNING parsing POST /v1/actuators/{actuator_id}/collimations within collimations.",
+    ], run.stdout
     sys.path.insert(0, str(tmp))
     try:
         yield srv, importlib.import_module("subcal_gen")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Annotated, Literal
 
+import anyio
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
 from sqlalchemy.exc import IntegrityError
@@ -21,6 +23,7 @@ from app.api.deps import (
 from app.api.schemas.documents import (
     CalibrationAccepted,
     CalibrationPublic,
+    Id,
     MultiCalibrationCreate,
 )
 from app.api.schemas.operations import (
@@ -33,8 +36,10 @@ from app.api.schemas.operations import (
     ValidationCreate,
 )
 from app.api.schemas.results import ValidationRunPublic
+from app.api.stored_text import with_stored_text
 from app.core.formats import pose_from_text
 from app.db import corrections, crud
+from app.jobs.interactive import by_size
 from app.jobs.queue import enqueue
 from app.services import use_cases
 from factors.options import CalibrationOptions
@@ -72,6 +77,7 @@ def start_multi_session_calibration(
     db: SessionDep,
     settings: SettingsDep,
     wake: WakeDep,
+    interactive: InteractiveDep,
 ) -> CalibrationAccepted:
     """Queue one calibration of several sessions of the actuator (days, elevations, temperatures).
 
@@ -91,7 +97,9 @@ def start_multi_session_calibration(
     if total > settings.max_samples:
         raise InputError("sessions", f"{total} samples together exceed the limit of {settings.max_samples}")
     options = body.options or CalibrationOptions()
-    use_cases.check_sessions([r.document for r in stored], options)  # refused now, not as a failed job
+    texts = [crud.session_text(db, r.id) for r in stored]
+    check = partial(by_size, interactive, sum(map(len, texts)), use_cases.check_sessions, texts, options)
+    anyio.from_thread.run(check)  # refused now, not as a failed job; a big check in a pool process
     chosen = _with_actuator_priors(body.options, actuator)
     ids = body.sessions if len(body.sessions) > 1 else None
     job = enqueue(db, body.sessions[0], actuator.id, chosen, settings.queue_limit, session_ids=ids)
@@ -127,9 +135,16 @@ def _accepted(job, response: Response, wake) -> CalibrationAccepted:
 
 
 @router.get("/calibrations/{calibration_id}", response_model=CalibrationPublic, response_model_exclude_unset=True)
-def read_calibration(job: CalibrationDep):
-    """Status of a calibration and, once succeeded, its Result document (docs/formats.md)."""
-    return job
+def read_calibration(calibration_id: Id, db: SessionDep) -> Response:
+    """Status of a calibration and, once succeeded, its Result document (docs/formats.md), sent as the text
+    stored (~600 bytes a sample: never parsed and serialised again here)."""
+    job = crud.get_calibration(db, calibration_id, with_result=False)
+    if job is None:
+        raise HTTPException(404, f"calibration {calibration_id} not found")
+    head = CalibrationPublic.model_validate(
+        {f: getattr(job, f) for f in CalibrationPublic.model_fields if f != "result"}
+    )
+    return with_stored_text(head, "result", crud.result_text(db, job.id))
 
 
 @router.post("/calibrations/{calibration_id}/cancel", response_model=CalibrationPublic)
@@ -168,7 +183,7 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
         if job.session_ids
         else f"session {job.session_id}",
         "date": f"{job.finished_at or job.created_at:%Y-%m-%d %H:%M} UTC",
-        "metadata": (stored.document or {}).get("metadata", {}) if stored else {},
+        "metadata": crud.session_metadata(db, stored.id) if stored else {},
         "session_ids": job.session_ids,
     }
     html = await interactive.report(job.result, previous.result if previous else None, context)
@@ -285,12 +300,13 @@ def model(
     return Response(text, media_type=media_type, headers={"X-Subcal-Condition-Terms": header} if header else None)
 
 
-def _held_out(db, calibration, session_id: int) -> dict:
-    """The stored Session document of a session of the calibration's actuator, or 404."""
+def _held_out(db, calibration, session_id: int) -> str:
+    """The stored Session document (as text: the pool process parses it) of a session of the calibration's
+    actuator, or 404."""
     stored = crud.get_session(db, session_id)
     if stored is None or stored.actuator_id != calibration.job.actuator_id:
         raise HTTPException(404, f"session {session_id} is not a session of this calibration's actuator")
-    return stored.document
+    return crud.session_text(db, session_id)
 
 
 @router.post("/calibrations/{calibration_id}/validations", response_model=ValidationRunPublic)

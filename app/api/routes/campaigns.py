@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-import json
 from collections import defaultdict
+from functools import partial
 
+import anyio
 from fastapi import APIRouter, HTTPException, Response
+from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import ActuatorDep, InteractiveDep, SessionDep, SettingsDep, WakeDep
 from app.api.routes.calibrations import _with_actuator_priors
@@ -14,10 +16,9 @@ from app.api.routes.sessions import duplicate_conflict
 from app.api.schemas.campaigns import CampaignCreate, CampaignFinished, CampaignPublic, MeasurementsCreate
 from app.api.schemas.documents import Id
 from app.db import crud
+from app.jobs.interactive import by_size
 from app.jobs.queue import enqueue
 from app.services import campaigns
-from app.services.summary import session_summary
-from kinematics.geometry import Geometry
 
 router = APIRouter(tags=["campaigns"])
 
@@ -72,25 +73,35 @@ async def post_measurements(
     samples = [s.model_dump(exclude_none=True, mode="json") for s in body.samples]
     async with _locks[campaign_id]:
         for _ in range(MAX_RETRIES):
-            campaign = _campaign(db, campaign_id)
+            # the database on a worker thread (a locked SQLite file waits there, not on the event loop); the stored
+            # samples arrive parsed (bytes), never as the document they used to be re-read in
+            campaign, parts = await run_in_threadpool(_campaign_and_parts, db, campaign_id)
             if campaign.status == "finished":
                 raise _finished_conflict(campaign)
-            doc = await interactive.run(
+            doc, posted = await interactive.run(
                 campaigns.add_document,
                 campaign.document,
                 campaign.actuator.geometry,
+                parts,
                 samples,
                 timeout_s=TIMEOUT_S,
                 lane="quick",
             )
             status = "done" if doc["answer"]["done"] else "measuring"
             try:
-                return CampaignPublic.of(
-                    crud.save_campaign(db, campaign, campaign.version, document=doc, status=status)
+                saved = await run_in_threadpool(
+                    crud.save_campaign, db, campaign, campaign.version, (samples, posted), document=doc, status=status
                 )
             except crud.CampaignConflict:
                 continue  # another process stored first: compute again on its samples
+            return CampaignPublic.of(saved)
     raise HTTPException(409, f"campaign {campaign_id} is being written by other requests: post again")
+
+
+def _campaign_and_parts(db, campaign_id: int):
+    campaign = _campaign(db, campaign_id)
+    campaign.actuator  # loaded here, on the worker thread  # noqa: B018
+    return campaign, crud.campaign_parts(db, campaign_id)
 
 
 def _finished_conflict(campaign) -> HTTPException:
@@ -104,7 +115,12 @@ def _finished_conflict(campaign) -> HTTPException:
 
 @router.post("/campaigns/{campaign_id}/finish", status_code=202, response_model=CampaignFinished)
 def finish_campaign(
-    campaign_id: Id, db: SessionDep, settings: SettingsDep, wake: WakeDep, response: Response
+    campaign_id: Id,
+    db: SessionDep,
+    settings: SettingsDep,
+    wake: WakeDep,
+    response: Response,
+    interactive: InteractiveDep,
 ) -> CampaignFinished:
     """Store the measurements as a session and queue its calibration (the batch pipeline, exactly as
     ``POST /v1/sessions/{id}/calibrations`` with the campaign's options).
@@ -117,14 +133,12 @@ def finish_campaign(
     campaign = _campaign(db, campaign_id)
     if campaign.status == "finished":
         raise _finished_conflict(campaign)
-    geometry = Geometry.from_dict(campaign.actuator.geometry, "actuator.geometry")
-    session = campaigns.session_of(campaign.document, geometry)
     options = campaigns.with_target(
         _with_actuator_priors(campaigns.options_of(campaign.document), campaign.actuator), campaign.document
     )
-    campaigns.check_enough_samples(session, options)
-    document = session.to_dict()
-    document["metadata"] = {"campaign": campaign.id}
+    args = (campaign.document, campaign.actuator.geometry, crud.campaign_parts(db, campaign_id), options, campaign.id)
+    size = campaigns.document_bytes(campaign.document)
+    prepared = anyio.from_thread.run(partial(by_size, interactive, size, campaigns.finished_session, *args))
     try:
         crud.claim_campaign_finish(db, campaign, campaign.version)
     except crud.CampaignConflict:
@@ -134,11 +148,12 @@ def finish_campaign(
             db,
             campaign.actuator_id,
             "application/json",
-            json.dumps(document),
-            document,
-            session.n_samples,
-            session_summary(document),
+            str(prepared.text),
+            prepared.text,
+            prepared.n_samples,
+            prepared.summary,
             commit=False,
+            digest=prepared.digest,
         )
     except crud.DuplicateSession as exc:  # the campaign's samples were uploaded as a session already
         raise duplicate_conflict(exc) from None

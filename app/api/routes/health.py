@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Request, Response
 from sqlalchemy import text
 
 from app.api.deps import SessionDep
-from app.api.schemas.documents import Health
+from app.api.schemas.health import Health
 from app.core.metrics import Metrics
 from app.jobs.queue import queue_length
 from kinematics import __version__
@@ -17,14 +17,18 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=Health)
-def health(db: SessionDep) -> Health:
-    """Liveness and database connectivity (no authentication)."""
+def health(request: Request, db: SessionDep) -> Health:
+    """Liveness, database connectivity and whether the solver processes are ready (no authentication). Answers
+    as soon as the service listens: the solver processes start in the background (``solvers: starting``)."""
     try:
         db.execute(text("SELECT 1"))
         database = "ok"
     except Exception:
         database = "unavailable"
-    return Health(status="ok" if database == "ok" else "degraded", version=__version__, database=database)
+    dispatcher = getattr(request.app.state, "dispatcher", None)
+    solvers = "none" if dispatcher is None else "ready" if dispatcher.ready.is_set() else "starting"
+    status = "ok" if database == "ok" else "degraded"
+    return Health(status=status, version=__version__, database=database, solvers=solvers)
 
 
 def get_metrics(request: Request) -> Metrics:

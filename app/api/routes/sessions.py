@@ -4,21 +4,22 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import APIRouter, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import ActuatorDep, SessionDep, SessionRecordDep, SettingsDep
+from app.api.deps import ActuatorDep, InteractiveDep, SessionDep, SessionRecordDep, SettingsDep
 from app.api.schemas.corrections import SessionRemoved
 from app.api.schemas.documents import SessionPublic
-from app.core.formats import decode_text, parse_column_map, parse_csv_session, parse_json, sanitize
+from app.api.stored_text import with_stored_text
+from app.core.formats import decode_text
 from app.db import corrections, crud
-from app.services import use_cases
-from app.services.summary import session_summary
+from app.jobs.interactive import by_size
+from app.services.stored_sessions import prepare_upload
 from kinematics.errors import InputError
-from kinematics.geometry import Geometry, same_geometry
-from kinematics.session import Noise, Session
+from kinematics.session import Noise
 
 router = APIRouter(tags=["sessions"])
+UPLOAD_TIMEOUT_S = 300.0  # 100,000 samples parse, check and serialise in ~10 s on this 2-core machine
 
 SESSION_BODY = {
     "requestBody": {
@@ -33,37 +34,6 @@ SESSION_BODY = {
         },
     }
 }
-
-
-def parse_session_json(text: str, default_geometry: Geometry, max_samples: int) -> Session:
-    """A Session from a JSON body, validated by the one Session validator the CLI uses too
-    (:meth:`kinematics.session.Session.from_dict`: the field, the sample index, the unit, "did you mean");
-    :class:`SessionCreate` stays the OpenAPI schema of the body."""
-    return Session.from_dict(parse_json(text), default_geometry=default_geometry, max_samples=max_samples)
-
-
-def parse_and_check(parse, *args) -> tuple[Session, list[str]]:
-    """Parse a body and run the calibration's input checks on it (refused before anything is stored)."""
-    session = parse(*args)
-    geometry = args[1]  # the actuator's
-    if not same_geometry(session.geometry, geometry):
-        raise InputError(
-            "geometry",
-            "differs from the actuator's nominal geometry: a changed actuator is a new actuator (register it "
-            "under a new name, e.g. with a revision suffix), so that its calibrations and drift stay comparable; "
-            "or leave geometry out to use the actuator's",
-        )
-    return session, use_cases.check_session(session)
-
-
-def parse_session_csv(
-    text: str, geometry: Geometry, noise: Noise, columns: str | None, max_samples: int, notes: list[str]
-) -> Session:
-    """A Session from a CSV body (noise from the query parameters); ``notes`` gets what was ignored."""
-    session = parse_csv_session(text, geometry, noise, parse_column_map(columns, "columns"), notes=notes)
-    if session.n_samples > max_samples:
-        raise InputError("samples", f"{session.n_samples} samples exceed the limit of {max_samples}")
-    return session
 
 
 def _csv_noise(position_mm: float | None, orientation_deg: float | None, leg_length_mm: float) -> Noise:
@@ -84,6 +54,7 @@ async def upload_session(
     request: Request,
     db: SessionDep,
     settings: SettingsDep,
+    interactive: InteractiveDep,
     position_mm: Annotated[float | None, Query(gt=0, le=1e4, description="CSV: 1-sigma position noise, mm")] = None,
     orientation_deg: Annotated[float | None, Query(gt=0, le=90, description="CSV: 1-sigma angle noise, deg")] = None,
     leg_length_mm: Annotated[float, Query(ge=0, le=1e4, description="CSV: 1-sigma leg noise, mm")] = 0.0,
@@ -111,20 +82,11 @@ async def upload_session(
     text, decoded = decode_text(body)  # UTF-8 (a BOM is accepted), else Windows-1252 and a warning
     if not text.strip():
         raise InputError("body", "is empty: expected a Session JSON object or CSV")
-    geometry = Geometry.from_dict(actuator.geometry, "actuator.geometry")
-    # parsing 100,000 samples takes a while: off the event loop
+    csv = None
     if content_type == "text/csv":
-        noise = _csv_noise(position_mm, orientation_deg, leg_length_mm)
-        notes: list[str] = []
-        session, warnings = await run_in_threadpool(
-            parse_and_check, parse_session_csv, text, geometry, noise, columns, settings.max_samples, notes
-        )
-        warnings = [*notes, *warnings]
-    else:
-        session, warnings = await run_in_threadpool(
-            parse_and_check, parse_session_json, text, geometry, settings.max_samples
-        )
-    document = sanitize(session.to_dict())
+        csv = {"noise": _csv_noise(position_mm, orientation_deg, leg_length_mm).to_dict(), "columns": columns}
+    args = (text, actuator.geometry, settings.max_samples, csv)
+    prepared = await by_size(interactive, len(text), prepare_upload, *args, timeout_s=UPLOAD_TIMEOUT_S)
     try:
         stored = await run_in_threadpool(
             crud.create_session,
@@ -132,13 +94,15 @@ async def upload_session(
             actuator.id,
             content_type or "application/json",
             text,
-            document,
-            session.n_samples,
-            session_summary(document),
+            prepared.text,
+            prepared.n_samples,
+            prepared.summary,
+            digest=prepared.digest,
         )
     except crud.DuplicateSession as exc:
         raise duplicate_conflict(exc) from None
-    return SessionPublic.of(stored, with_document=False, warnings=[decoded, *warnings] if decoded else warnings)
+    warnings = [decoded, *prepared.warnings] if decoded else prepared.warnings
+    return SessionPublic.of(stored, with_document=False, warnings=warnings)
 
 
 def duplicate_conflict(exc: crud.DuplicateSession) -> HTTPException:
@@ -151,9 +115,11 @@ def duplicate_conflict(exc: crud.DuplicateSession) -> HTTPException:
 
 
 @router.get("/sessions/{session_id}", response_model=SessionPublic)
-def read_session(stored: SessionRecordDep) -> SessionPublic:
-    """A stored session with its parsed document (mm, deg)."""
-    return SessionPublic.of(stored, with_document=True)
+def read_session(stored: SessionRecordDep, db: SessionDep) -> Response:
+    """A stored session with its parsed document (mm, deg). The document is sent as the text stored, never
+    parsed and serialised again here (that would hold the process's GIL for most of a second at 100,000
+    samples); a document an older version stored with a lone surrogate is repaired first."""
+    return with_stored_text(SessionPublic.of(stored, with_document=False), "document", crud.session_text(db, stored.id))
 
 
 Reason = Annotated[str, Query(min_length=1, max_length=500, description="why (kept in the actuator's history)")]

@@ -18,9 +18,11 @@ from app.core.security import (
     token_matches,
 )
 from app.db import crud
+from app.db.collimations import list_collimations
 from app.db.models import CalibrationJob, MeasurementSession
 from app.services.summary import ensure_summaries
 from app.web.campaigns import campaigns_section
+from app.web.collimations import collimations_section
 from app.web.history import drift_text, history
 from app.web.plots import trend_svg
 
@@ -215,6 +217,7 @@ def actuator_page(actuator_id: int, request: Request, db: SessionDep, token: Tok
         + (trend or '<p class="muted">The trend plots appear with two calibrations.</p>')
         + _calibrations_table(jobs, points)
         + campaigns_section(crud.list_campaigns(db, actuator_id, limit=PAGE_ROWS))
+        + collimations_section(list_collimations(db, actuator_id, limit=PAGE_ROWS))
         + "<h2>Sessions</h2>"
         + _sessions_table(db, crud.list_sessions(db, actuator_id, limit=PAGE_ROWS, offset=offset))
         + _pager(actuator_id, page, max(n_jobs, n_sessions))

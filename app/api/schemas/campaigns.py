@@ -103,7 +103,7 @@ class CampaignPublic(BaseModel):
             status=campaign.status,
             **doc["plan"],
             frame=doc["frame"],
-            n_samples=len(doc["samples"]),
+            n_samples=doc["n_samples"],
             next_poses=doc["answer"]["next_poses"],
             done=doc["answer"]["done"],
             reason=doc["answer"]["reason"],

@@ -388,11 +388,3 @@ class PresetPublic(BaseModel):
     description: str
     geometry: GeometryPublic
     workspace: dict[str, list[float]]
-
-
-class Health(BaseModel):
-    """Liveness and database status."""
-
-    status: Literal["ok", "degraded"]
-    version: str
-    database: str

@@ -337,6 +337,12 @@ def test_python_client_runs_a_campaign_against_the_live_server(server, paper):
         assert cancelled == "cancelled" or api.calibration(queued)["status"] in ("succeeded", "failed")  # a race
         assert api.remove_session(held, "validated already")["erased"] is True  # its validation was replaced since
         assert api.changes(actuator)[-1]["kind"] == "actuator updated"
+        from factors.collimation.simulate import simulate_collimation
+
+        colli = api.fit_collimation(actuator, simulate_collimation(60, seed=46).data.to_dict())["id"]
+        assert api.collimation(colli)["model"]["axes"] and api.collimations(actuator)[0]["id"] == colli
+        assert "<html" in api.collimation_report(colli).lower()
+        assert len(api.command_table(actuator, job["id"], colli, "20:80:30", "5")["rows"]) == 3
         try:
             api.inverse_kinematics(job["id"], [[0, 0, 0.564, 0, 0, 0]])
         except SubcalError as exc:

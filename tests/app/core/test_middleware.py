@@ -115,6 +115,33 @@ def test_a_body_with_more_values_than_the_sample_limit_is_refused_before_it_is_p
     assert peak < 6 * len(body), (peak, len(body))
 
 
+def test_a_streamed_body_of_too_many_values_is_refused_before_the_rest_is_read():
+    """The comma count is kept chunk by chunk: the 413 comes once the bound is passed, the rest never read."""
+    import asyncio
+
+    from app.core.middleware import BodyLimitMiddleware
+
+    chunk = b"1.5," * 16_384  # 64 KiB, 16,384 values
+    n_chunks, bound = 1000, 100_000  # a 64 MiB body; the bound passed in the seventh chunk
+    received, sent = [], []
+
+    async def receive():
+        received.append(1)
+        return {"type": "http.request", "body": chunk, "more_body": len(received) < n_chunks}
+
+    async def send(message):
+        sent.append(message)
+
+    async def app(scope, receive, send):
+        raise AssertionError("the app must not see the body")
+
+    middleware = BodyLimitMiddleware(app, max_bytes=100 * 1024 * 1024, max_values=bound)
+    scope = {"type": "http", "path": "/v1/actuators/1/sessions", "headers": [(b"content-type", b"application/json")]}
+    asyncio.run(middleware(scope, receive, send))
+    assert sent[0]["status"] == 413
+    assert len(received) == bound // 16_384 + 1, len(received)  # was all 1,000 chunks (64 MiB held) before the 413
+
+
 def test_a_wide_csv_export_is_not_taken_for_a_body_of_too_many_values(tmp_path):
     from app.core.middleware import values_for
 
