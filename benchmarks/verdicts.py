@@ -113,12 +113,18 @@ def tracker_view(session: Session, seed: int, moved: bool = False) -> Session:
     return replace(session, poses=matrix_pose(invert(X) @ pose_matrix(session.poses) @ Y), frame="tracker")
 
 
-def drift_pair(preset: str, seed: int, frame_a: str, frame_b: str, slip_mm: float, leg: int = 1):
-    """Two calibrations of one machine (the second after a ``slip_mm`` slip of ``leg``), in the given frames."""
+def drift_pair(preset: str, seed: int, frame_a: str, frame_b: str, slip_mm: float, leg: int = 1, bump_mm: float = 0.0):
+    """Two calibrations of one machine (the second after a ``slip_mm`` slip of ``leg``; with ``bump_mm`` the second
+    session's tracker bumped along x by that much halfway through, the machine unchanged), in the given frames."""
     out = []
     for k, frame in enumerate((frame_a, frame_b)):
         slip = (leg, slip_mm) if k == 1 and slip_mm else None
-        out.append(calibrate(simulated_session(preset, 2 * seed + k, machine_seed=seed, slip=slip, frame=frame)))
+        session = simulated_session(preset, 2 * seed + k, machine_seed=seed, slip=slip, frame=frame)
+        if k == 1 and bump_mm:
+            poses = session.poses.copy()
+            poses[poses.shape[0] // 2 :, 0] += bump_mm
+            session = replace(session, poses=poses)
+        out.append(calibrate(session))
     return tuple(out)
 
 
@@ -186,10 +192,11 @@ CONVERGED_SCENARIOS = {
 
 def _drift_case(preset: str, seed: int, spec: dict) -> dict:
     leg = 1 + seed % 6
-    a, b = drift_pair(preset, seed, spec["frames"][0], spec["frames"][1], spec.get("slip", 0.0), leg)
+    frames, slip = spec["frames"], spec.get("slip", 0.0)
+    a, b = drift_pair(preset, seed, frames[0], frames[1], slip, leg, spec.get("bump", 0.0))
     d = compare(a, b)
     named = d.attribution["leg"] == leg and d.attribution["explains"]
-    return {"said": d.changed, "truth": spec.get("slip", 0.0) > 0, "named": bool(named), "p": d.p_value}
+    return {"said": d.changed, "truth": slip > 0, "named": bool(named), "p": d.p_value, "cannot_tell": d.cannot_tell}
 
 
 DRIFT_SCENARIOS = {
@@ -200,6 +207,7 @@ DRIFT_SCENARIOS = {
     "slip 0.1 mm, base -> base": {"frames": ("base", "base"), "slip": 0.1},
     "slip 0.2 mm, base -> base": {"frames": ("base", "base"), "slip": 0.2},
     "slip 0.1 mm, base -> tracker": {"frames": ("base", "tracker"), "slip": 0.1},
+    "unchanged, tracker bumped 0.1 mm in B": {"frames": ("base", "base"), "bump": 0.1},
 }
 
 

@@ -52,15 +52,16 @@ def _usable_rows(cells: dict) -> list[str]:
     return rows
 
 
-def _binary_rows(cells: dict, extra: str | None = None) -> list[str]:
-    head = "| preset | scenario | truth | said | wrong |" + (f" {extra} |" if extra else "")
-    rows = [head, "|---|---|---|---|---|" + ("---|" if extra else "")]
+def _binary_rows(cells: dict, extras: tuple[tuple[str, str], ...] = ()) -> list[str]:
+    """Rows of a yes/no verdict against its truth; ``extras``: (column title, key of a per-trial flag) shares."""
+    head = "| preset | scenario | truth | said | wrong |" + "".join(f" {title} |" for title, _ in extras)
+    rows = [head, "|---|---|---|---|---|" + "---|" * len(extras)]
     for preset, scenarios in cells.items():
         for name, outs in scenarios.items():
             truth = outs[0]["truth"]
             said = [o["said"] for o in outs]
             wrong = [o["said"] != o["truth"] for o in outs]
-            more = f" {_share([o['named'] for o in outs])} |" if extra else ""
+            more = "".join(f" {_share([o.get(key, False) for o in outs])} |" for _, key in extras)
             rows.append(f"| {preset} | {name} | {truth} | {_share(said)} | {_share(wrong)} |{more}")
     return rows
 
@@ -82,9 +83,9 @@ def markdown(r: dict) -> str:
         "",
         *_binary_rows(cells["converged"]),
         "",
-        "### changed (drift), and the slipped leg named",
+        "### changed (drift), the slipped leg named, and cannot tell (a model fails its adequacy checks)",
         "",
-        *_binary_rows(cells["changed"], extra="leg named"),
+        *_binary_rows(cells["changed"], extras=(("leg named", "named"), ("cannot tell", "cannot_tell"))),
         "",
         "### outlier (per sample, 5-sigma impulses on 5 % of the components)",
         "",

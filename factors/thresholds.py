@@ -188,3 +188,8 @@ COLLIMATION_FOLDS = 5  # contiguous blocks in time order: a drift is not hidden 
 COLLIMATION_MIN_EXTRA_ROWS = 3  # rows beyond the number of terms an axis fit needs
 COLLIMATION_MIN_ELEVATION_SPAN_DEG = 5.0  # below it sin(el), cos(el) and 1 are not told apart
 COLLIMATION_MIN_TEMPERATURE_SPAN_C = 0.5  # below it the T term is not estimated (auto) or refused (asked for)
+
+# --- what the machine adds (factors.accuracy.repeatability) ---------------------------------------------------------
+# The learned pose noise exceeds the declared when its variance ratio passes chi2(r) / r at this survival (r: the
+# group's redundancy): below it the difference is the estimate's own sampling error.
+EXCESS_LEVEL = 0.01

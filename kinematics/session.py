@@ -14,95 +14,9 @@ import numpy as np
 from kinematics.conditions import conditions_to_dict, parse_conditions
 from kinematics.errors import InputError, unknown_fields
 from kinematics.geometry import N_LEGS, Geometry
+from kinematics.noise import Noise, number
 from kinematics.plausible import check_physical, checked_metadata
 from kinematics.rotations import matrix_to_rpy, poses_rad_to_deg, quaternion_to_matrix
-
-# Declared noise below a nanometre (a micro-degree) is a typo or a unit mistake; learned ones may be lower.
-MIN_SIGMA = 1e-6  # mm or deg
-
-
-@dataclass(frozen=True)
-class Noise:
-    """1-sigma measurement noise.
-
-    Attributes:
-        position_mm: per position component of the measured pose, mm.
-        orientation_deg: per Euler angle of the measured pose, deg.
-        leg_length_mm: per leg-length reading (encoder), mm; 0 = exact commands.
-    """
-
-    position_mm: float
-    orientation_deg: float
-    leg_length_mm: float = 0.0
-
-    def __post_init__(self) -> None:
-        # beyond these bounds no instrument measures a subreflector: a unit mistake or a typo
-        for name, unit, high in (("position_mm", "mm", 1e3), ("orientation_deg", "deg", 90.0)):
-            value = getattr(self, name)
-            if not np.isfinite(value) or not MIN_SIGMA <= value <= high:
-                raise InputError(
-                    f"noise.{name}", f"must be a 1-sigma value in [{MIN_SIGMA:g}, {high:g}] {unit}, got {value}"
-                )
-        if not np.isfinite(self.leg_length_mm) or not (
-            self.leg_length_mm == 0 or MIN_SIGMA <= self.leg_length_mm <= 1e3
-        ):
-            raise InputError(
-                "noise.leg_length_mm",
-                f"must be 0 or a 1-sigma value in [{MIN_SIGMA:g}, 1000] mm, got {self.leg_length_mm}",
-            )
-
-    @classmethod
-    def estimate(cls, position_mm: float, orientation_deg: float, leg_length_mm: float = 0.0) -> Noise:
-        """A noise learned from the data: positive finite sigmas, without the declared-input ranges (a learned
-        sigma may be a hundredth of a declared one at ``MIN_SIGMA``)."""
-        values = (float(position_mm), float(orientation_deg), float(leg_length_mm))
-        if not (all(np.isfinite(values)) and values[0] > 0 and values[1] > 0 and values[2] >= 0):
-            raise ValueError(f"learned noise must be positive and finite, got {values}")
-        out = object.__new__(cls)
-        for name, value in zip(("position_mm", "orientation_deg", "leg_length_mm"), values, strict=True):
-            object.__setattr__(out, name, value)
-        return out
-
-    @property
-    def pose_sigmas(self) -> np.ndarray:
-        """(6,) pose sigmas [mm, mm, mm, rad, rad, rad]."""
-        return np.array([self.position_mm] * 3 + [np.deg2rad(self.orientation_deg)] * 3)
-
-    def to_dict(self) -> dict[str, float]:
-        """JSON form (mm, deg)."""
-        return {
-            "position_mm": self.position_mm,
-            "orientation_deg": self.orientation_deg,
-            "leg_length_mm": self.leg_length_mm,
-        }
-
-    @classmethod
-    def from_dict(cls, doc: Any) -> Noise:
-        """Parse the ``noise`` block; unknown fields are rejected."""
-        if not isinstance(doc, dict):
-            raise InputError("noise", "expected an object {position_mm, orientation_deg, leg_length_mm}")
-        allowed = {"position_mm", "orientation_deg", "leg_length_mm"}
-        extra = set(doc) - allowed
-        if extra:
-            raise InputError("noise", unknown_fields(extra, allowed))
-        values = {}
-        for key in allowed:
-            if key not in doc:
-                if key == "leg_length_mm":
-                    continue
-                unit = "mm" if key.endswith("_mm") else "deg"
-                raise InputError(f"noise.{key}", f"required 1-sigma value in {unit} is missing")
-            values[key] = _number(doc[key], f"noise.{key}")
-        return cls(**values)
-
-
-def _number(value: Any, field_name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(field_name, f"expected a number, got {type(value).__name__}")
-    try:
-        return float(value)
-    except OverflowError:
-        raise InputError(field_name, "the number is too large") from None
 
 
 def _vector(value: Any, n: int, field_name: str, unit: str) -> np.ndarray:
@@ -111,7 +25,7 @@ def _vector(value: Any, n: int, field_name: str, unit: str) -> np.ndarray:
         raise InputError(field_name, f"expected {n} numbers in {unit}, got {got}")
     out = np.empty(n)
     for k, v in enumerate(value):
-        out[k] = _number(v, f"{field_name}[{k}]")
+        out[k] = number(v, f"{field_name}[{k}]")
     if not np.all(np.isfinite(out)):
         raise InputError(field_name, f"values must be finite ({unit}); found NaN or inf")
     return out
@@ -140,7 +54,7 @@ def parse_pose(value: Any, field_name: str) -> np.ndarray:
         quat = value["quaternion"]
         if not isinstance(quat, dict) or set(quat) != {"x", "y", "z", "w"}:
             raise InputError(f"{field_name}.quaternion", "expected an object with keys x, y, z, w")
-        xyzw = np.array([_number(quat[k], f"{field_name}.quaternion.{k}") for k in "xyzw"])
+        xyzw = np.array([number(quat[k], f"{field_name}.quaternion.{k}") for k in "xyzw"])
         norm = np.linalg.norm(xyzw)
         if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise InputError(f"{field_name}.quaternion", f"must be a unit quaternion, norm is {norm:.6g}")
@@ -377,7 +291,7 @@ def _unseen(doc: dict, key: str) -> float:
     unit, high = UNSEEN_FIELDS[key]
     if doc.get(key) is None:
         return 0.0
-    value = _number(doc[key], key)
+    value = number(doc[key], key)
     if not np.isfinite(value) or not 0.0 <= value <= high:
         raise InputError(key, f"must be a 1-sigma value in [0, {high:g}] {unit}, got {doc[key]!r}")
     return value

@@ -248,7 +248,7 @@ def previous_succeeded(db: Session, job: CalibrationJob) -> CalibrationJob | Non
 
     Another session: a re-run of the same measurements with other options is not a drift baseline.
     """
-    return db.scalar(_earlier_of_other_sessions(job).limit(1))
+    return db.scalar(_earlier_of_other_sessions(job).options(defer(CalibrationJob.result)).limit(1))
 
 
 def store_result(db: Session, job: CalibrationJob, result: dict[str, Any], summary: dict[str, Any]) -> CalibrationJob:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.orm import sessionmaker
 
 from app.core.formats import dump_stored_json, load_stored_json
@@ -13,6 +13,8 @@ MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 
 
 LOCK_TIMEOUT_S = 5.0  # default of SUBCAL_DB_LOCK_TIMEOUT_S
+MIGRATION_LOCK_KEY = 0x5C0BCA1  # PostgreSQL advisory lock of schema migrations ("subcal")
+MIGRATION_WAIT_S = 300.0  # a process waits this long for another's migration (a data migration takes a while)
 
 
 def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
@@ -109,12 +111,18 @@ def make_sessionmaker(engine: Engine) -> sessionmaker:
 
 
 def upgrade_schema(engine: Engine) -> None:
-    """Bring the schema to the newest Alembic revision."""
+    """Bring the schema to the newest Alembic revision, one process at a time: an API and a worker started
+    together on an empty PostgreSQL database both found no ``alembic_version`` and both created it (the second
+    failed its start-up). On PostgreSQL a transaction-scoped advisory lock serialises them; the second then finds
+    the schema at head."""
     from alembic import command
     from alembic.config import Config
 
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS))
     with engine.begin() as connection:
+        if engine.dialect.name == "postgresql":
+            connection.execute(text(f"SET LOCAL lock_timeout = '{int(MIGRATION_WAIT_S * 1000)}ms'"))
+            connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
         config.attributes["connection"] = connection
         command.upgrade(config, "head")

@@ -47,16 +47,14 @@ class InteractiveBusy(Exception):
         self.retry_after_s = retry_after_s
 
 
-def render_report_document(
-    result: dict[str, Any], previous: dict[str, Any] | None, context: dict[str, Any] | None = None
-) -> str:
-    """HTML report of a stored Result document (and the previous one), in a pool process."""
+def render_report_document(result: str, previous: str | None, context: dict[str, Any] | None = None) -> str:
+    """HTML report of a stored Result document (and the previous one), each its JSON text, in a pool process."""
     from app.services.use_cases import report_html
     from factors.result.document import CalibrationResult
 
     return report_html(
-        CalibrationResult.from_dict(result, "result"),
-        None if previous is None else CalibrationResult.from_dict(previous, "previous"),
+        CalibrationResult.from_dict(json.loads(result), "result"),
+        None if previous is None else CalibrationResult.from_dict(json.loads(previous), "previous"),
         context,
     )
 
@@ -201,14 +199,16 @@ class InteractivePool:
             self._release(lane)
 
     async def report(
-        self,
-        result: dict[str, Any],
-        previous: dict[str, Any] | None,
-        context: dict[str, Any] | None = None,
-        timeout_s: float = 120.0,
+        self, result: str, previous: str | None, context: dict[str, Any] | None = None, timeout_s: float = 120.0
     ) -> str:
-        """The rendered report of a Result document, from the cache when its inputs are unchanged."""
-        key = hashlib.sha256(json.dumps([result, previous, context], sort_keys=True, default=str).encode()).hexdigest()
+        """The rendered report of a stored Result (its JSON text; the previous one's too), from the cache when its
+        inputs are unchanged. The key hashes the texts as stored (hashlib works without the GIL): no JSON call
+        on a Result of ~600 bytes a sample here."""
+        digest = hashlib.sha256()
+        for part in (result, previous or "", json.dumps(context, sort_keys=True, default=str)):
+            digest.update(part.encode())
+            digest.update(b"\0")
+        key = digest.hexdigest()
         if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]

@@ -96,6 +96,7 @@ def drift_entry(previous_id: int, previous: CalibrationResult, result: Calibrati
         "from_id": previous_id,
         "position_mm": d.command_change["position_mm"]["mean"],
         "changed": d.changed,
+        "cannot_tell": d.cannot_tell,
         "verdict": d.verdict,
     }
 

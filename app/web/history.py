@@ -53,7 +53,8 @@ def history(jobs: list[CalibrationJob]) -> dict[int, HistoryPoint]:
             validated,
             drift.get("position_mm"),
             drift.get("changed"),
-            drift.get("note", ""),
+            drift.get("note", "")
+            or ("cannot tell (a model does not describe its data)" if drift.get("cannot_tell") else ""),
             s.get("predicted_position_mm"),
             s.get("model_adequate"),
         )

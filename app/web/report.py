@@ -117,6 +117,14 @@ def _accuracy(result: CalibrationResult, predicted: tuple | None) -> list[tuple[
     if a is not None:
         rows.append(("predicted command error: what you will get, mean (mm / deg)", "-", _pair(a, "predicted")))
         rows.append(("... from the covariance alone (mm / deg)", "-", _pair(a, "covariance")))
+        if a.repeatability is not None:  # the machine's share (trusted spec) or what it would be
+            r = a.repeatability
+            label = (
+                "... of which the machine's repeatability"
+                if r["trusted"]
+                else "... the machine's, were the excess not the instrument's"
+            )
+            rows.append((f"{label} (mm / deg)", "-", f"{_fmt(r['position_mm'])} / {_fmt(r['orientation_deg'])}"))
         rows.append(
             ("... cross-validated: refits without each fold, on less data (mm / deg)", "-", _pair(a, "cross_validated"))
         )

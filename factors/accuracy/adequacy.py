@@ -28,6 +28,7 @@ import numpy as np
 
 from factors.accuracy.block import Accuracy
 from factors.accuracy.cross_validation import CrossValidation, cross_validate
+from factors.accuracy.repeatability import repeatability
 from factors.accuracy.structure_tests import StructureTest, structure_tests
 from factors.drift.commands import CommandSpace
 from factors.problem.core import CalibrationProblem, State
@@ -127,6 +128,18 @@ def model_error(
     return pos, ori
 
 
+def _basis(model_error: bool, unseen: bool, machine: dict | None) -> str:
+    """What the prediction is made of, in words."""
+    trusted = machine is not None and machine["trusted"]
+    return (
+        "the covariance"
+        + (" widened by the model error the checks reveal" if model_error else "")
+        + (" and the declared sources the data cannot reveal" if unseen else "")
+        + (" and the machine's repeatability (repeatability_mm)" if trusted else "")
+        + ("" if machine is None or trusted else "; the learned noise's excess was taken as the instrument's")
+    )
+
+
 def assess_accuracy(
     result: CalibrationResult, problem: CalibrationProblem, state: State, weights: np.ndarray
 ) -> Accuracy:
@@ -150,6 +163,8 @@ def assess_accuracy(
     predicted = covariance_prediction(result, space)
     unseen = unseen_sources(result, problem)
     m_pos, m_ori = model_error(cv, tests, space, result.n_params)
+    machine = repeatability(result)
+    added = machine if machine is not None and machine["trusted"] else None
     figures = [None, None, None, None]
     if predicted is not None:
         for k, (values, extra) in enumerate(
@@ -158,11 +173,9 @@ def assess_accuracy(
             mean, rms = float(values.mean()), float(np.sqrt(np.mean(values**2)))
             figures[k] = mean
             figures[2 + k] = mean * float(np.sqrt(1.0 + extra / rms**2)) if rms > 0 else mean
-    basis = (
-        "the covariance"
-        + (" widened by the model error the checks reveal" if m_pos > 0 or m_ori > 0 else "")
-        + (" and the declared sources the data cannot reveal" if unseen else "")
-    )
+            if added:  # independent of the calibration's error at every pose: the mean figures add in quadrature
+                figures[2 + k] = float(np.hypot(figures[2 + k], added[("position_mm", "orientation_deg")[k]]))
+    basis = _basis(m_pos > 0 or m_ori > 0, bool(unseen), machine)
     frame = "; modulo a rigid re-framing (tracker-frame data)" if result.registration is not None else ""
     conditions = ", conditions over the calibrated range" if result.conditions is not None else ""
     return Accuracy(
@@ -179,4 +192,6 @@ def assess_accuracy(
         reasons=tuple(reasons),
         tests=tuple(t.to_dict() for t in tests),
         unseen=unseen,
+        repeatability_mm=None if added is None else added["position_mm"],
+        repeatability=machine,
     )

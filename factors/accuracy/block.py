@@ -37,6 +37,9 @@ class Accuracy:
         reasons: one sentence each: why not adequate, what could not be checked.
         tests: every structure test with its p-value (:mod:`factors.accuracy.structure_tests`).
         unseen: sources declared by the session that the data cannot reveal, and their share (mm).
+        repeatability_mm: the machine's share of the prediction (mean position error every command carries), when
+            the declared noise is the instrument's trusted spec and the data scatter more; else None.
+        repeatability: what the learned noise's excess means (:mod:`factors.accuracy.repeatability`), or None.
         requirement: the use's required mean command position error and whether the prediction meets it
             (``{"required_position_mm", "meets", "statement"}``; ``meets`` None when nothing was predicted), or None
             when no requirement was declared. A separate answer from ``usable``: a usable model may not meet it.
@@ -56,6 +59,8 @@ class Accuracy:
     tests: tuple[dict[str, Any], ...] = ()
     unseen: dict[str, float] = field(default_factory=dict)
     requirement: dict[str, Any] | None = None
+    repeatability_mm: float | None = None
+    repeatability: dict[str, Any] | None = None
 
     @classmethod
     def unchecked(cls, reason: str) -> Accuracy:
@@ -104,6 +109,8 @@ class Accuracy:
             "tests": [dict(t) for t in self.tests],
             "unseen": dict(self.unseen),
             "requirement": self.requirement,
+            "repeatability_mm": _number(self.repeatability_mm),
+            "repeatability": self.repeatability,
         }
 
     @classmethod
@@ -132,6 +139,8 @@ class Accuracy:
                 tests=tuple(dict(t) for t in doc.get("tests") or ()),
                 unseen={str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
                 requirement=doc.get("requirement"),  # absent in documents of earlier versions
+                repeatability_mm=_number(doc.get("repeatability_mm")),
+                repeatability=doc.get("repeatability"),
             )
         except (TypeError, ValueError, AttributeError):
             raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}") from None

@@ -224,15 +224,33 @@ class CommandSpace:
         pos, ang = self.predicted_errors(covariance, n_draws)
         return float(pos.mean()), float(ang.mean())
 
-    def threshold(self, result_a, result_b, threshold_mm: float | None, threshold_deg: float | None) -> dict:
-        """The practical thresholds: given, or the larger of the two calibrations' predicted command errors."""
-        predicted = [self.predicted_error(r.covariance) for r in (result_a, result_b)]
+    def threshold(
+        self, result_a, result_b, threshold_mm: float | None, threshold_deg: float | None, widen=(1.0, 1.0)
+    ) -> dict:
+        """The practical thresholds: given, or the larger of the two calibrations' predicted command errors over
+        these poses, each covariance widened by ``widen`` (the accuracy block's predicted over covariance figure)."""
+        predicted = [
+            self.predicted_error(k**2 * r.covariance) for r, k in zip((result_a, result_b), widen, strict=True)
+        ]
         default_mm, default_deg = max(p[0] for p in predicted), max(p[1] for p in predicted)
         given = threshold_mm is not None or threshold_deg is not None
+        if given:
+            basis = "given"
+        elif max(widen) > 1.0:
+            factors = ", ".join(f"{w:.2f}x" for w in widen)
+            basis = (
+                "the larger predicted command error of the two calibrations: their accuracy blocks' figure (the "
+                f"covariance widened {factors} by the model error their checks revealed)"
+            )
+        else:
+            basis = (
+                "the larger predicted command error of the two calibrations (their accuracy blocks' figure: the "
+                "covariance's, no model error revealed)"
+            )
         return {
             "position_mm": default_mm if threshold_mm is None else float(threshold_mm),
             "orientation_deg": default_deg if threshold_deg is None else float(threshold_deg),
-            "basis": "given" if given else "the larger predicted command error of the two calibrations",
+            "basis": basis,
             "predicted_a": {"position_mm": predicted[0][0], "orientation_deg": predicted[0][1]},
             "predicted_b": {"position_mm": predicted[1][0], "orientation_deg": predicted[1][1]},
         }

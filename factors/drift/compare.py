@@ -25,9 +25,15 @@ combinations).
 
 A change is *practical* when the mean commanded-pose change over the workspace
 exceeds a threshold, by default the larger of the two calibrations' predicted
-command errors (mean over the same poses, from their covariances). ``changed``
-requires both: a significant and a practical change; the answer says which
-applies. Per leg, the likelihood ratio of "only this leg's length offset (and
+command errors: what their accuracy blocks predict (the covariance widened by the
+model error their checks revealed), carried into the comparison by scaling each
+covariance by its ratio of predicted to covariance figure, so that the test and the
+threshold both see the revealed model error. ``changed`` requires both a
+significant and a practical change, and two calibrations whose models describe
+their data: when either accuracy block says it does not, the answer is "cannot
+tell" with the reasons, never "changed" (a bumped tracker or an unmodelled effect
+makes two calibrations of an unchanged machine differ). The answer says which
+figure it used. Per leg, the likelihood ratio of "only this leg's length offset (and
 scale) changed" names a slipped encoder (``attribution``).
 """
 
@@ -98,6 +104,12 @@ class Drift:
     directions: tuple[dict, ...] = ()
     command_change: dict = field(default_factory=dict)
     threshold: dict = field(default_factory=dict)
+    inadequate: tuple[str, ...] = ()
+
+    @property
+    def cannot_tell(self) -> bool:
+        """Either calibration's model fails its adequacy checks: a difference cannot be told from model error."""
+        return bool(self.inadequate)
 
     @property
     def same_convention(self) -> bool:
@@ -127,8 +139,9 @@ class Drift:
 
     @property
     def changed(self) -> bool:
-        """A significant change that is also above the practical threshold."""
-        return self.significant_change and self.above_threshold
+        """A significant change above the practical threshold, between two calibrations whose models describe their
+        data."""
+        return self.significant_change and self.above_threshold and not self.cannot_tell
 
     @property
     def verdict(self) -> str:
@@ -137,6 +150,11 @@ class Drift:
         move = f"{c['position_mm']['mean']:.3g} mm / {c['orientation_deg']['mean']:.3g} deg"
         limit = f"{t['position_mm']:.3g} mm / {t['orientation_deg']:.3g} deg ({t['basis']})"
         significance = f"p = {self.p_value:.2g}"
+        if self.cannot_tell:
+            return (
+                f"cannot tell: {'; '.join(self.inadequate)}; the commands moved by {move} on average ({significance}), "
+                "which that model error may explain: calibrate again with the effect modelled or removed"
+            )
         if self.changed:
             return f"changed: the commands moved by {move} on average, significant ({significance}) and above {limit}"
         if self.significant_change:
@@ -169,6 +187,8 @@ class Drift:
         """The drift document."""
         return {
             "changed": self.changed,
+            "cannot_tell": self.cannot_tell,
+            "cannot_tell_reasons": list(self.inadequate),
             "verdict": self.verdict,
             "significant_change": self.significant_change,
             "above_threshold": self.above_threshold,
@@ -268,7 +288,8 @@ def compare(
     # a tracker-frame calibration's frames are a convention its data hardly see: compare modulo re-framing
     space = CommandSpace.of(result_a, result_b, DRIFT_POSES, gauge="tracker" in frames)
     d = result_b.theta - result_a.theta
-    S = result_a.covariance + result_b.covariance
+    widen = (model_error_factor(result_a), model_error_factor(result_b))
+    S = widen[0] ** 2 * result_a.covariance + widen[1] ** 2 * result_b.covariance
     test = space.test(d, S)
     legs = space.leg_attribution(test, result_a.layout, result_a.names)
     change = space.command_change(test, S, DRIFT_DRAWS)
@@ -285,8 +306,31 @@ def compare(
         legs=legs,
         directions=_directions(d, S, result_a.names),
         command_change=change,
-        threshold=space.threshold(result_a, result_b, threshold_mm, threshold_deg),
+        threshold=space.threshold(result_a, result_b, threshold_mm, threshold_deg, widen),
+        inadequate=_inadequate(result_a, result_b),
     )
+
+
+def model_error_factor(result: CalibrationResult) -> float:
+    """How much the accuracy block's predicted command error exceeds the covariance's (>= 1; 1 without a block):
+    the factor by which the revealed model error widens the calibration's covariance in a comparison. The machine's
+    repeatability (a trusted instrument spec) is left out: the learned noise, and with it the covariance, already
+    carries that scatter, and it is no uncertainty of the parameters."""
+    a = result.accuracy
+    if a is None or not a.predicted_position_mm or not a.covariance_position_mm:
+        return 1.0
+    predicted_sq = a.predicted_position_mm**2 - (a.repeatability_mm or 0.0) ** 2
+    return max(1.0, float(np.sqrt(max(predicted_sq, 0.0)) / a.covariance_position_mm))
+
+
+def _inadequate(result_a: CalibrationResult, result_b: CalibrationResult) -> tuple[str, ...]:
+    """One sentence per calibration whose accuracy block says its model does not describe its data."""
+    out = []
+    for which, r in (("A", result_a), ("B", result_b)):
+        if r.accuracy is not None and r.accuracy.model_adequate is False:
+            why = "; ".join(r.accuracy.reasons[:2]) or "its adequacy checks failed"
+            out.append(f"calibration {which}'s model does not describe its data ({why})")
+    return tuple(out)
 
 
 def _noise_dof(result: CalibrationResult) -> float:

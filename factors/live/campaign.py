@@ -269,8 +269,12 @@ def campaign_step(
         if est.noise_learned
         else "the covariance at the declared noise (too few redundant observations to learn it)"
     )
+    machine = est.machine_share(view.model)  # with a trusted instrument spec: the excess is the machine's
+    if machine is not None:
+        position, orientation = float(np.hypot(position, machine[0])), float(np.hypot(orientation, machine[1]))
+        basis += f", and the machine's repeatability {machine[0]:.2g} mm (scatter beyond the trusted instrument spec)"
     set_aside = _suspects(est, asked, new_from)
-    done, reason, needed = _verdict(plan, n, est, space, (position, orientation))
+    done, reason, needed = _verdict(plan, n, est, space, (position, orientation), machine)
     if done:
         return CampaignStep(n, est, position, orientation, basis, np.zeros((0, 6)), True, reason, needed, set_aside)
     remeasure = commanded_poses(session, set_aside[: plan.batch])
@@ -291,8 +295,9 @@ def _suspects(est: LiveEstimate, asked: Sequence[int], new_from: int) -> tuple[i
     return tuple(int(k) for k in np.flatnonzero(suspect))
 
 
-def _verdict(plan: CampaignPlan, n: int, est: LiveEstimate, space, predicted) -> tuple[bool, str, int | None]:
-    """(done, reason, poses needed) of the module docstring."""
+def _early_stop(plan: CampaignPlan, n: int, est: LiveEstimate, machine) -> tuple[bool, str, int | None] | None:
+    """The verdict before the target is judged: the noise still being learned, residuals far below the declared
+    noise, or a machine repeatability above the target; None when the target is to be judged."""
     targets = plan.targets()
     if est.redundancy < LIVE_NOISE_REDUNDANCY:
         if n >= plan.max_poses:
@@ -311,8 +316,31 @@ def _verdict(plan: CampaignPlan, n: int, est: LiveEstimate, space, predicted) ->
             ),
             None,
         )
+    if machine is not None and any(t is not None and m >= t for m, t in zip(machine, targets, strict=True)):
+        return (
+            True,
+            (
+                f"{NOISE_FLOOR}: the machine's repeatability ({machine[0]:.2g} mm, {machine[1]:.2g} deg mean: "
+                "scatter beyond the trusted instrument spec, in every command) is above the target whatever the "
+                "number of poses; model the leg error (backlash, pitch) or relax the target"
+            ),
+            None,
+        )
+    return None
+
+
+def _verdict(
+    plan: CampaignPlan, n: int, est: LiveEstimate, space, predicted, machine: tuple[float, float] | None = None
+) -> tuple[bool, str, int | None]:
+    """(done, reason, poses needed) of the module docstring; ``machine``: repeatability (mm, deg) or None."""
+    early = _early_stop(plan, n, est, machine)
+    if early is not None:
+        return early
+    targets = plan.targets()
     upper = float(np.sqrt(est.redundancy / chdtri(est.redundancy, LIVE_NOISE_CONFIDENCE)))
     quantile = predicted_quantile(space, est.covariance, LIVE_TARGET_PROBABILITY)
+    if machine is not None:
+        quantile = tuple(float(np.hypot(q, m)) for q, m in zip(quantile, machine, strict=True))
     if all(
         t is None or (upper * p <= t and upper * q <= LIVE_TARGET_SLACK * t)
         for p, q, t in zip(predicted, quantile, targets, strict=True)

@@ -78,6 +78,24 @@ class LiveEstimate:
         problem = self.problem
         return np.linalg.inv(self.data_information + problem.prior_information)[: problem.n_params, : problem.n_params]
 
+    def machine_share(self, model) -> tuple[float, float] | None:
+        """(mean position mm, angle deg) the machine adds to every command when the declared noise is the
+        instrument's trusted spec and the learned noise exceeds it (:mod:`factors.accuracy.repeatability`; ``model``
+        the current estimate's geometry), else None. Base-frame campaigns only: a tracker-frame campaign's
+        poses are the tracker's, and its finished calibration says what the machine adds."""
+        from factors.accuracy.repeatability import machine_share, significant_excess
+
+        session = self.problem.session
+        if not session.noise.instrument_trusted or not self.noise_learned or self.problem.frame != "base":
+            return None
+        if not significant_excess(self.variance_factor, self.redundancy):
+            return None
+        sigmas = session.noise.pose_sigmas
+        v_pos, v_ori = ((self.variance_factor - 1.0) * sigmas[k] ** 2 for k in (0, 3))
+        poses = session.poses[~self.set_aside]
+        _, position, orientation = machine_share(model, session.geometry, poses, v_pos, v_ori)
+        return position, orientation
+
     @property
     def noise(self) -> Noise:
         """The learned 1-sigma noise (the declared, scaled by ``sqrt(s2)``)."""

@@ -52,14 +52,17 @@ def spoil(poses: np.ndarray, noise: Noise, rng: np.random.Generator, probability
     return measured + hit[:, None] * sigmas * direction * sigma, hit
 
 
-def commanded(nominal: Geometry, truth: Geometry, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """((N, 6) leg commands (mm), (N, 6) poses the truth reaches with them (mm, rad)) for suggested ``poses``.
+def commanded(
+    nominal: Geometry, truth: Geometry, poses: np.ndarray, leg_error: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 6) leg commands (mm), (N, 6) poses the truth reaches with them (mm, rad)) for suggested ``poses``;
+    ``leg_error`` (N, 6) mm: what the machine's legs add to each command (backlash-like), or None.
 
     Raises:
         ValueError: when the true machine reaches no pose for a command (a truth far from the nominal).
     """
     legs = leg_lengths(nominal, poses)
-    reached = forward_kinematics(truth, legs, initial=poses)
+    reached = forward_kinematics(truth, legs if leg_error is None else legs + leg_error, initial=poses)
     if not reached.converged.all():
         raise ValueError("truth: the simulated machine reaches no pose for some commands")
     return legs, reached.poses
@@ -78,6 +81,7 @@ def run_simulated_campaign(
     truth: Geometry | None = None,
     seed: int = 0,
     on_step: Callable[[CampaignStep], None] | None = None,
+    leg_error_mm: float = 0.0,
 ) -> SimulatedRun:
     """Run a campaign to its end against a simulated machine (module docstring).
 
@@ -91,6 +95,8 @@ def run_simulated_campaign(
         truth: the true machine (default: the nominal with parameters drawn from the seed).
         seed: fixes the truth, the noise and the impulses.
         on_step: called with each answer (progress).
+        leg_error_mm: 1-sigma of a leg error the machine adds to every command, independently from command to
+            command (backlash-like: the poses reached scatter beyond the instrument's noise), mm.
     """
     options = options or CalibrationOptions()
     rng = np.random.default_rng(seed)
@@ -103,7 +109,8 @@ def run_simulated_campaign(
     legs, measured, hits = np.zeros((0, 6)), np.zeros((0, 6)), np.zeros(0, bool)
     session = Session(nominal, declared, legs, measured)
     while not step.done and len(step.next_poses):
-        command, reached = commanded(nominal, truth, step.next_poses)
+        error = rng.normal(0, leg_error_mm, step.next_poses.shape) if leg_error_mm else None
+        command, reached = commanded(nominal, truth, step.next_poses, error)
         m, hit = spoil(reached, noise, rng, impulse_probability, impulse_sigma)
         legs, measured, hits = np.concatenate([legs, command]), np.concatenate([measured, m]), np.r_[hits, hit]
         session = Session(nominal, declared, legs, measured, {"simulated": True, "seed": seed})

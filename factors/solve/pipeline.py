@@ -157,6 +157,8 @@ def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
                 else f"the adequacy checks found an effect the model lacks: {found}"
             )
     warnings += [r for r in accuracy.reasons if r.startswith("not cross-validated") and "redundancy" in r]
+    if accuracy.repeatability is not None:  # the machine's share (trusted spec), or what it would be
+        warnings.append(accuracy.repeatability["statement"])
     accuracy = accuracy.against(required)
     if accuracy.requirement is not None and accuracy.requirement["meets"] is not True:
         warnings.append(f"the calibration {accuracy.requirement['statement']}")

@@ -40,33 +40,32 @@ def generated(tmp_path_factory):
     """(server, generated package) from the server's own /openapi.json."""
     tmp = tmp_path_factory.mktemp("generated")
     (tmp / "data").mkdir()
-    srv = Server(tmp / "data").start()
-    with srv.client() as client:
-        (tmp / "openapi.json").write_text(client.get("/openapi.json").text)
-    env = {**os.environ, "PATH": f"{GENERATOR.parent}{os.pathsep}{os.environ.get('PATH', '')}"}
-    run = subprocess.run(
-        [
-            *(str(GENERATOR), "generate", "--meta", "none"),
-            *("--path", str(tmp / "openapi.json"), "--output-path", str(tmp / "subcal_gen")),
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stdout + run.stderr
-    # what the generator may skip: the uploads that take a JSON or a CSV body (sessions, collimation data)
-    skipped = [line for line in (run.stdout + run.stderr).splitlines() if line.startswith("WARNING parsing")]
-    assert skipped == [
-        "WARNING parsing POST /v1/actuators/{actuator_id}/sessions within sessions.",
-        "WARNING parsing POST /v1/actuators/{actuator_id}/collimations within collimations.",
-    ], run.stdout
-    sys.path.insert(0, str(tmp))
-    try:
-        yield srv, importlib.import_module("subcal_gen")
-    finally:
-        sys.path.remove(str(tmp))
-        srv.stop()
+    with Server(tmp / "data") as srv:  # stopped whatever fails below (a failed assertion left it running)
+        with srv.client() as client:
+            (tmp / "openapi.json").write_text(client.get("/openapi.json").text)
+        env = {**os.environ, "PATH": f"{GENERATOR.parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+        run = subprocess.run(
+            [
+                *(str(GENERATOR), "generate", "--meta", "none"),
+                *("--path", str(tmp / "openapi.json"), "--output-path", str(tmp / "subcal_gen")),
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        assert run.returncode == 0, run.stdout + run.stderr
+        # what the generator may skip: the uploads that take a JSON or a CSV body (sessions, collimation data)
+        skipped = [line for line in (run.stdout + run.stderr).splitlines() if line.startswith("WARNING parsing")]
+        assert skipped == [
+            "WARNING parsing POST /v1/actuators/{actuator_id}/sessions within sessions.",
+            "WARNING parsing POST /v1/actuators/{actuator_id}/collimations within collimations.",
+        ], run.stdout
+        sys.path.insert(0, str(tmp))
+        try:
+            yield srv, importlib.import_module("subcal_gen")
+        finally:
+            sys.path.remove(str(tmp))
 
 
 def test_generated_client_runs_a_campaign(generated):

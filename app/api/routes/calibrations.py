@@ -9,6 +9,7 @@ import anyio
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import HTMLResponse
 from sqlalchemy.exc import IntegrityError
+from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import (
     ActuatorDep,
@@ -167,15 +168,26 @@ def cancel_calibration(
     response_class=HTMLResponse,
     responses={200: {"content": {"text/html": {}}}},
 )
-async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: InteractiveDep) -> HTMLResponse:
+async def calibration_report(calibration_id: Id, db: SessionDep, interactive: InteractiveDep) -> HTMLResponse:
     """The self-contained HTML report of a calibration with a result (rendered off the request threads, cached).
 
     A calibration the quality gate failed keeps its result: its report says "not usable" first.
     """
-    if not job.result:
+    result, previous, context = await run_in_threadpool(_report_inputs, db, calibration_id)
+    return HTMLResponse(await interactive.report(result, previous, context))
+
+
+def _report_inputs(db, calibration_id: int) -> tuple[str, str | None, dict]:
+    """(the Result's text, the previous comparable one's or None, the report's context), read as stored."""
+    job = crud.get_calibration(db, calibration_id, with_result=False)
+    if job is None:
+        raise HTTPException(404, f"calibration {calibration_id} not found")
+    result = crud.result_text(db, job.id)
+    if result is None or result == "null":
         raise HTTPException(409, f"calibration {job.id} is {job.status}: no report yet")
     drift = (job.summary or {}).get("drift") or {}
-    previous = crud.get_calibration(db, drift["from_id"]) if "from_id" in drift else crud.previous_succeeded(db, job)
+    previous_id = drift["from_id"] if "from_id" in drift else getattr(crud.previous_succeeded(db, job), "id", None)
+    previous = None if previous_id is None else crud.result_text(db, previous_id)
     stored = crud.get_session(db, job.session_id)
     context = {
         "actuator": stored.actuator.name if stored and stored.actuator else None,
@@ -186,8 +198,7 @@ async def calibration_report(job: CalibrationDep, db: SessionDep, interactive: I
         "metadata": crud.session_metadata(db, stored.id) if stored else {},
         "session_ids": job.session_ids,
     }
-    html = await interactive.report(job.result, previous.result if previous else None, context)
-    return HTMLResponse(html)
+    return result, None if previous in (None, "null") else previous, context
 
 
 def _rows(values: list[list[float]], field: str, max_rows: int) -> list[list[float]]:

@@ -170,6 +170,9 @@ class NoiseDoc(Strict):
     position_mm: float = Field(examples=[0.0167], description="per position component, mm")
     orientation_deg: float = Field(examples=[0.00167], description="per Euler angle, deg")
     leg_length_mm: float = Field(0.0, description="per leg reading, mm")
+    instrument_trusted: bool = Field(
+        False, description="the pose noise is the instrument's own spec: scatter beyond it is the machine's"
+    )
 
 
 class Quaternion(Strict):

@@ -129,8 +129,12 @@ class DriftPublic(BaseModel):
 
     from_calibration: int
     to_calibration: int
-    changed: bool = Field(description="a significant command change that is also above the practical threshold")
-    verdict: str = Field(description="one sentence: changed or not, and why")
+    changed: bool = Field(
+        description="a significant command change above the practical threshold, both models describing their data"
+    )
+    cannot_tell: bool = Field(False, description="a calibration's model does not describe its data: no verdict")
+    cannot_tell_reasons: list[str] = Field(default_factory=list, description="which calibration, and why")
+    verdict: str = Field(description="one sentence: changed, no change or cannot tell, and why")
     significant_change: bool = Field(description="the joint test rejects 'the commands did not change' at 1 %")
     above_threshold: bool = Field(description="the mean commanded-pose change exceeds the practical threshold")
     practical_threshold: dict[str, Any] = Field(description="position_mm, orientation_deg and their basis")

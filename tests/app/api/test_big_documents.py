@@ -34,6 +34,11 @@ class GuardedPool:
         finally:
             self.inside = False
 
+    async def report(self, result, previous, context=None, timeout_s=120.0):
+        from app.jobs.interactive import render_report_document
+
+        return await self.run(render_report_document, result, previous, context)
+
 
 @pytest.fixture
 def guarded(tmp_path, monkeypatch):
@@ -123,7 +128,8 @@ class InlinePool:
 def test_the_dispatcher_hands_stored_text_to_the_solver_and_the_result_is_stored_and_read_as_text(guarded):
     """The session's document goes to the solver process as the text stored and its Result comes back as text:
     the dispatcher thread of the API process parses and writes neither (it did both, a 60 MB result at 100k),
-    and ``GET /v1/calibrations/{id}`` sends the stored text (it parsed, validated and serialised it again)."""
+    and ``GET /v1/calibrations/{id}`` sends the stored text (it parsed, validated and serialised it again), and
+    the report's cache key hashes the stored text (it serialised the whole Result on the event loop)."""
     from app.jobs.dispatcher import Dispatcher
 
     c, guard, sizes = guarded
@@ -138,7 +144,9 @@ def test_the_dispatcher_hands_stored_text_to_the_solver_and_the_result_is_stored
     in_dispatcher = list(sizes)
     sizes.clear()
     read = c.get(f"/v1/calibrations/{job}")
+    report = c.get(f"/v1/calibrations/{job}/report")
     in_read = list(sizes)
+    assert report.status_code == 200 and "<html" in report.text.lower()
     assert isinstance(dispatcher._pool.handed[0], str)  # the stored text, parsed in the solver process
     calibration = read.json()
     assert calibration["status"] == "succeeded" and len(calibration["result"]["samples"]) == 60

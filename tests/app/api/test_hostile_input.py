@@ -122,7 +122,8 @@ def test_implausible_geometries_are_refused_quoting_the_value(client, geometry, 
 
 def test_a_pose_of_1e308_and_the_smallest_noise_are_answered_not_crashed(client):
     from factors.solve.pipeline import calibrate
-    from kinematics.session import MIN_SIGMA, Noise, Session
+    from kinematics.noise import MIN_SIGMA
+    from kinematics.session import Noise, Session
 
     a = client.post("/v1/actuators", json={"name": "odd-pose", "geometry": "paper"}).json()["id"]
     c = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=30, seed=2)

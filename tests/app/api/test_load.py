@@ -17,9 +17,9 @@ SECONDS = float(os.environ.get("SUBCAL_LOAD_SECONDS", "20"))  # bench service ru
 
 
 def test_mixed_load_loses_nothing(tmp_path):
-    srv = Server(tmp_path, SUBCAL_LOG_LEVEL="WARNING").start()
     paper = PRESETS["paper"]
     doc = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), seed=8).session.to_dict()
+    srv = Server(tmp_path, SUBCAL_LOG_LEVEL="WARNING").start()
     try:
         with srv.client() as c:
             actuator = c.post("/v1/actuators", json={"name": "load", "geometry": "paper"}).json()["id"]

@@ -7,6 +7,8 @@ uvicorn process; these check the route logic itself, fast, with
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -97,8 +99,8 @@ def test_succeeded_calibration_serves_result_schema_ik_and_report(client, campai
     # report rendering runs in the interactive pool; stand in for it here
     seen = {}
 
-    async def fake_report(result_doc, previous, context):
-        seen["parameters"] = len(result_doc["parameters"])
+    async def fake_report(result_text, previous, context):
+        seen["parameters"] = len(json.loads(result_text)["parameters"])  # the stored text: parsed in the pool
         seen["actuator"] = context["actuator"]
         return "<html>report</html>"
 

@@ -24,22 +24,23 @@ def test_several_workers_share_the_postgresql_queue(tmp_path):
 
     url = os.environ["SUBCAL_TEST_DATABASE_URL"]
     _reset_postgres(url)
+    import time
+
     api = Server(tmp_path, database_url=url, SUBCAL_RUN_WORKERS="false").start()
     env = {**os.environ, "SUBCAL_DATABASE_URL": url, "SUBCAL_DATA_DIR": str(tmp_path), "SUBCAL_WORKERS": "1"}
     logs = [tmp_path / f"worker{k}.log" for k in range(2)]
-    workers = [
-        subprocess.Popen(
-            [sys.executable, "-m", "app", "worker"], env=env, stdout=subprocess.DEVNULL, stderr=log.open("w")
-        )
-        for log in logs
-    ]
-    import time
-
-    deadline = time.monotonic() + 60
-    while not all("ready" in log.read_text() for log in logs):
-        assert time.monotonic() < deadline, "workers did not start"
-        time.sleep(0.2)
-    try:
+    workers = []
+    try:  # the server and the workers are stopped whatever fails from here (a failed start included)
+        for log in logs:
+            workers.append(
+                subprocess.Popen(
+                    [sys.executable, "-m", "app", "worker"], env=env, stdout=subprocess.DEVNULL, stderr=log.open("w")
+                )
+            )
+        deadline = time.monotonic() + 60
+        while not all("ready" in log.read_text() for log in logs):
+            assert time.monotonic() < deadline, "workers did not start"
+            time.sleep(0.2)
         with api.client() as c:
             actuator = _actuator(c, "shared-queue")
             paper = PRESETS["paper"]

@@ -173,3 +173,14 @@ def test_a_report_shows_the_adequacy_checks_and_an_automatic_term_choice():
     assert "Does the model describe the data?</b> yes" in html
     assert 'id="term-selection"' in html and "gravity+thermal" in html and "chosen" in html
     assert "What self-calibration cannot see" in html and "0.028 mm" in html
+
+
+def test_the_report_shows_the_machines_repeatability_part_of_the_prediction(paper):
+    """app/web/report.py: with the instrument's spec trusted, scatter beyond it is the machine's and the accuracy
+    table says how much of the prediction it is."""
+    from tests.factors.accuracy.test_repeatability import _session
+
+    result = calibrate(_session(paper, 5, trusted=True))
+    html = render_report(result)
+    assert "of which the machine&#39;s repeatability" in html or "of which the machine's repeatability" in html
+    assert "repeatability_mm" in html  # the prediction's basis names it

@@ -73,3 +73,39 @@ def test_a_slipped_leg_3_encoder_is_attributed_to_leg_3(paper):
     assert d["command_change"]["position_mm"]["mean"] > 3 * d["command_change"]["position_mm"]["noise_mean"]
     same = compare(_result(paper, theta, 330), _result(paper, theta, 331)).to_dict()
     assert not same["attribution"]["explains"] or not same["changed"]
+
+
+def _with_accuracy(result, **changes):
+    from dataclasses import replace
+
+    return replace(result, accuracy=replace(result.accuracy, **changes))
+
+
+def test_an_inadequate_calibration_gives_cannot_tell_never_changed(paper):
+    """factors/drift/compare.py: a slipped encoder between two calibrations is "changed" only when both models
+    describe their data; with either inadequate the answer is "cannot tell", naming why."""
+    theta = np.random.default_rng(1).uniform(-1, 1, 42)
+    moved = theta.copy()
+    moved[3] += 0.2
+    a, b = _result(paper, theta, 300), _result(paper, moved, 301)
+    assert compare(a, b).changed
+    reason = "held-out data disagree with the prediction (p = 1e-6): an effect the model does not describe"
+    bad = _with_accuracy(b, model_adequate=False, reasons=(reason,))
+    r = compare(a, bad).to_dict()
+    assert r["cannot_tell"] and not r["changed"] and r["significant_change"]
+    assert r["verdict"].startswith("cannot tell: calibration B's model does not describe its data (held-out data")
+    assert compare(bad, a).to_dict()["cannot_tell_reasons"][0].startswith("calibration A's model")
+
+
+def test_the_practical_threshold_is_the_accuracy_blocks_figure_with_its_model_error(paper):
+    """A calibration whose checks revealed model error (predicted 2x the covariance figure) widens both the
+    comparison's covariance and its threshold, and the answer says so."""
+    theta = np.random.default_rng(3).uniform(-1, 1, 42)
+    a, b = _result(paper, theta, 320), _result(paper, theta, 321)
+    plain = compare(a, b)
+    cov = b.accuracy.covariance_position_mm
+    widened = compare(a, _with_accuracy(b, predicted_position_mm=2 * cov))
+    assert widened.threshold["position_mm"] > 1.5 * plain.threshold["position_mm"]
+    assert "widened 1.00x, 2.00x by the model error" in widened.threshold["basis"]
+    assert widened.mahalanobis_squared < plain.mahalanobis_squared  # the difference's covariance carries it too
+    assert "no model error revealed" in plain.threshold["basis"] or "widened" in plain.threshold["basis"]

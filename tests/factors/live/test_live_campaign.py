@@ -174,3 +174,22 @@ def test_a_done_answer_asks_for_no_pose():
     for outlier in answer["outliers"]:
         assert "next_poses" not in outlier["suggestion"] and "re-measure" not in outlier["suggestion"]
         assert "the campaign is done without measuring it again" in outlier["suggestion"]
+
+
+def test_a_trusted_instrument_spec_makes_the_machines_scatter_part_of_the_stop_rule():
+    """factors/live/campaign.py: legs that add 0.02 mm (1 sigma) to every command make the poses reached scatter
+    ~0.037 mm in command error whatever the calibration; declared as the instrument's noise the campaign calls a
+    0.03 mm target reached, with the instrument's spec trusted it says the machine's repeatability is above it."""
+    from factors.live.campaign import CampaignPlan
+    from factors.live.simulation import run_simulated_campaign
+    from kinematics.geometry import PRESETS
+    from kinematics.session import Noise
+    from kinematics.simulate import noise_for_level
+
+    mid, paper = noise_for_level("mid"), PRESETS["paper"]
+    plan = CampaignPlan(target_position_mm=0.03, max_poses=150, batch=6)
+    for trusted, expected in ((False, "target reached"), (True, "the machine's repeatability")):
+        declared = Noise(mid.position_mm, mid.orientation_deg, instrument_trusted=trusted)
+        for seed in range(3):
+            run = run_simulated_campaign(plan, paper.geometry, declared, seed=seed, leg_error_mm=0.02)
+            assert expected in run.steps[-1].reason, (trusted, seed, run.steps[-1].reason)
