@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from kinematics.errors import InputError, unknown_fields
+from kinematics.noise import number
 
 AXES = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")
 AXIS_UNITS = {"x_mm": "mm", "y_mm": "mm", "z_mm": "mm", "rx_deg": "deg", "ry_deg": "deg", "rz_deg": "deg"}
@@ -140,11 +141,14 @@ def _row(row: Any, k: int, axes: tuple[str, ...], timed: bool, columns: dict[str
 
 
 def _number(value: Any, where: str, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(where, f"expected a number ({unit}), got {value!r}")
-    if not math.isfinite(value):
+    """A finite JSON number (:func:`kinematics.noise.number`), refused naming ``where`` and the unit."""
+    try:
+        out = number(value, where)
+    except InputError:
+        raise InputError(where, f"expected a number ({unit}), got {value!r}") from None
+    if not math.isfinite(out):
         raise InputError(where, f"expected a finite number ({unit}), got {value!r}")
-    return float(value)
+    return out
 
 
 def parse_time(value: Any, where: str) -> float:

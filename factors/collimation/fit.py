@@ -30,6 +30,7 @@ from factors.collimation.model import (
     CollimationModel,
     basis,
 )
+from factors.solve.robust import huber_weights, tukey_weights
 from factors.thresholds import (
     COLLIMATION_ADEQUACY_P,
     COLLIMATION_FOLDS,
@@ -39,10 +40,8 @@ from factors.thresholds import (
     COLLIMATION_OUTLIER_SURVIVAL,
     CONFOUNDING_R,
     DIVISION_FLOOR,
-    HUBER_K,
     MAD_TO_SIGMA,
     ROUNDING,
-    TUKEY_C,
 )
 from kinematics.errors import InputError
 
@@ -162,15 +161,6 @@ def _irls(X: np.ndarray, y: np.ndarray, weight_of, scale: float | None) -> tuple
     return beta, s
 
 
-def _huber(u: np.ndarray) -> np.ndarray:
-    a = np.abs(u)
-    return np.where(a <= HUBER_K, 1.0, HUBER_K / np.maximum(a, DIVISION_FLOOR))
-
-
-def _tukey(u: np.ndarray) -> np.ndarray:
-    return np.where(np.abs(u) < TUKEY_C, (1 - (u / TUKEY_C) ** 2) ** 2, 0.0)
-
-
 def _kept_rows(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, float]:
     """Rows kept (N,) bool and the row statistic's threshold: robust start, then least squares on the kept rows
     until the kept set stands."""
@@ -178,8 +168,8 @@ def _kept_rows(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, float]:
     threshold = float(chdtri(n_axes, COLLIMATION_OUTLIER_SURVIVAL))
     U = np.empty_like(Y)
     for j in range(n_axes):
-        beta, s = _irls(X, Y[:, j], _huber, None)
-        beta, _ = _irls(X, Y[:, j], _tukey, s)
+        beta, s = _irls(X, Y[:, j], huber_weights, None)
+        beta, _ = _irls(X, Y[:, j], tukey_weights, s)
         r = Y[:, j] - X @ beta
         U[:, j] = r / max(MAD_TO_SIGMA * float(np.median(np.abs(r))), DIVISION_FLOOR)
     kept = (U**2).sum(axis=1) <= threshold
