@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from sqlalchemy import Engine, create_engine, event, text
@@ -38,10 +39,10 @@ def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_connection, _record):
             cursor = dbapi_connection.cursor()
-            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute(f"PRAGMA busy_timeout={busy_ms}")
+            _set_wal(cursor, lock_timeout_s)
             cursor.execute("PRAGMA synchronous=NORMAL")
             cursor.execute("PRAGMA foreign_keys=ON")
-            cursor.execute(f"PRAGMA busy_timeout={busy_ms}")
             cursor.close()
 
         return engine
@@ -55,6 +56,23 @@ def make_engine(url: str, lock_timeout_s: float = LOCK_TIMEOUT_S) -> Engine:
         json_deserializer=load_stored_json,
         json_serializer=dump_stored_json,
     )
+
+
+def _set_wal(cursor, timeout_s: float) -> None:
+    """``PRAGMA journal_mode=WAL``, tried again while another process holds the new file's lock: switching the
+    journal takes an exclusive lock and answers "database is locked" at once, without the busy handler (two
+    servers starting together on one new file: 1 start in 5 failed so)."""
+    import sqlite3
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def storage_fault(exc: BaseException) -> tuple[int, str] | None:
@@ -114,7 +132,8 @@ def upgrade_schema(engine: Engine) -> None:
     """Bring the schema to the newest Alembic revision, one process at a time: an API and a worker started
     together on an empty PostgreSQL database both found no ``alembic_version`` and both created it (the second
     failed its start-up). On PostgreSQL a transaction-scoped advisory lock serialises them; the second then finds
-    the schema at head."""
+    the schema at head. On SQLite the transaction takes the write lock first (``BEGIN IMMEDIATE``): the second
+    process waits for it (the busy timeout) instead of failing on a table the first just created."""
     from alembic import command
     from alembic.config import Config
 
@@ -124,5 +143,7 @@ def upgrade_schema(engine: Engine) -> None:
         if engine.dialect.name == "postgresql":
             connection.execute(text(f"SET LOCAL lock_timeout = '{int(MIGRATION_WAIT_S * 1000)}ms'"))
             connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
+        elif engine.dialect.name == "sqlite":
+            connection.exec_driver_sql("BEGIN IMMEDIATE")
         config.attributes["connection"] = connection
         command.upgrade(config, "head")
