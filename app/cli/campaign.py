@@ -115,10 +115,12 @@ def _finish_options(doc: dict):
 def _final_verdict(result, answer: dict) -> None:
     """The finished calibration's verdict on stderr: usable, its predicted accuracy against the target, and the
     live campaign's last word beside it (they may differ: the batch pipeline is the one to trust)."""
+    from dataclasses import replace
+
     from app.cli.output import accuracy_line
 
-    if result.accuracy is not None:
-        note(accuracy_line(result.accuracy))
+    if result.accuracy is not None:  # the target's verdict follows on its own line: not twice
+        note(accuracy_line(replace(result.accuracy, requirement=None)))
     requirement = result.accuracy.requirement if result.accuracy is not None else None
     if requirement is not None:
         reached = {True: "target reached", False: "TARGET MISSED", None: "target unchecked"}[requirement["meets"]]

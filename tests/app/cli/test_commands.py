@@ -318,6 +318,7 @@ def test_campaign_run_and_finish_print_the_final_verdict_against_the_target(camp
     p = run("campaign", "run", "--simulate", "random", *target, "--result", "r.json", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert re.search(r"subcal: target reached: 0\.01\d* vs 0\.015 mm", p.stderr), p.stderr
+    assert "the required 0.015 mm" not in p.stderr  # said once, by the line above (the accuracy line said it too)
     requirement = json.loads((tmp_path / "r.json").read_text())["accuracy"]["requirement"]
     assert requirement["required_position_mm"] == 0.015 and requirement["meets"] is True
     # finished early: 20 of the 50 simulated samples against a target of 0.005 mm
