@@ -87,24 +87,29 @@ def measured_of(doc: dict[str, Any], geometry: Geometry, parts: list[bytes | lis
     Raises:
         InputError: naming ``samples[k]`` when batches disagree on whether samples carry conditions.
     """
-    out = Measured(legs=np.empty((0, 6)), poses=np.empty((0, 6)), conditions=None)
-    for part in parts:
-        out = _joined(
-            out, Measured.from_bytes(part) if isinstance(part, bytes) else Measured.of(_session(doc, geometry, part))
-        )
-    return out
-
-
-def _joined(before: Measured, posted: Measured) -> Measured:
-    if before.n and (before.conditions is None) != (posted.conditions is None):
-        k = 0 if before.conditions is None else before.n  # the first sample without conditions, as one list says
-        raise InputError(f"samples[{k}].conditions", MISSING_CONDITIONS)
-    conditions = (
-        None
-        if posted.conditions is None
-        else np.vstack([*(() if before.conditions is None else (before.conditions,)), posted.conditions])
+    return _joined(
+        [Measured.from_bytes(p) if isinstance(p, bytes) else Measured.of(_session(doc, geometry, p)) for p in parts]
     )
-    legs, poses = np.vstack([before.legs, posted.legs]), np.vstack([before.poses, posted.poses])
+
+
+def _joined(parts: list[Measured]) -> Measured:
+    """The parts' samples in order, concatenated once (a post per few samples makes thousands of parts).
+
+    Raises:
+        InputError: naming the first sample without conditions, as one list of every sample would, when some parts
+            carry conditions and others do not.
+    """
+    parts = [p for p in parts if p.n]
+    offset = 0
+    for part in parts:
+        if (part.conditions is None) != (parts[0].conditions is None):
+            k = 0 if parts[0].conditions is None else offset
+            raise InputError(f"samples[{k}].conditions", MISSING_CONDITIONS)
+        offset += part.n
+    if not parts:
+        return Measured(legs=np.empty((0, 6)), poses=np.empty((0, 6)), conditions=None)
+    conditions = None if parts[0].conditions is None else np.vstack([p.conditions for p in parts])
+    legs, poses = np.vstack([p.legs for p in parts]), np.vstack([p.poses for p in parts])
     return Measured(legs=legs, poses=poses, conditions=conditions)
 
 
@@ -173,7 +178,7 @@ def add(doc: dict[str, Any], geometry: Geometry, measured: Measured, samples: An
     n_before, limit = measured.n, doc["plan"]["max_poses"]
     if n_before + len(samples) > limit:
         raise InputError("samples", f"{n_before} measured and {len(samples)} posted exceed max_poses = {limit}")
-    joined = _joined(measured, Measured.of(posted))
+    joined = _joined([measured, Measured.of(posted)])
     new = {**doc, "n_samples": joined.n, "history": list(doc["history"])}  # the lists that change are new
     session = _session_from(doc, geometry, joined)
     plan = CampaignPlan(**new["plan"])
