@@ -28,7 +28,7 @@ from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
-SAMPLE_COUNTS = (50, 200, 1000, 5000, 20000)
+SAMPLE_COUNTS = (50, 200, 1000, 5000, 20000, 100_000)
 QUICK_COUNTS = (50, 200)
 LIMIT_ITERATIONS = 5  # the compute limit: this many vectorised Gauss-Newton iterations from the nominal
 
@@ -57,6 +57,39 @@ def _timed(fn, repeat: int) -> tuple[float, float, object]:
         if wall < best:
             best, cpu = wall, time.process_time() - c0
     return best, cpu, out
+
+
+def peak_mib(fn) -> float:
+    """Peak traced allocation (MiB) of one untimed call of ``fn`` above what was allocated before (numpy buffers
+    included: numpy reports them to tracemalloc; GTSAM's C++ side holds a handful of 42-D vectors)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return (peak - base) / 2**20
+
+
+def gtsam_call_us(session) -> tuple[float, float]:
+    """(us per factor call of a GTSAM linearisation, of an error evaluation) of the pipeline's graph at its start,
+    best of three passes at an evaluated point: what a factor costs beside the vectorised evaluation it reads
+    (a linearisation's share of the chunked Jacobian product included)."""
+    from factors.options import CalibrationOptions
+    from factors.solve.leg_factor import BatchEvaluator, build_graph
+    from factors.solve.pipeline import build_problem
+
+    problem = build_problem(session, CalibrationOptions())
+    start = problem.initial_state()
+    evaluator = BatchEvaluator(
+        problem, problem.preconditioner(start, np.ones((session.n_samples, 6))), origin=start.theta
+    )
+    graph, values = build_graph(evaluator), evaluator.values(start)
+    graph.linearize(values)  # the evaluation and the blocks at this point, once
+    linearize = min(_timed(lambda: graph.linearize(values), 1)[0] for _ in range(3))
+    error = min(_timed(lambda: graph.error(values), 1)[0] for _ in range(3))
+    return 1e6 * linearize / session.n_samples, 1e6 * error / session.n_samples
 
 
 def end_to_end(n: int, repeat: int = 3) -> dict:
@@ -97,11 +130,12 @@ def run(counts=SAMPLE_COUNTS) -> dict:
     progress = Progress(len(counts), "bench speed")
     for n in counts:
         c = simulate_campaign(preset.geometry, preset.workspace, noise_for_level("mid", 3), n_samples=n, seed=n)
-        repeat = 5 if n <= 1000 else 2
+        repeat = 5 if n <= 1000 else 2 if n <= 20000 else 1
         calibrate(c.session)  # warm caches and imports
         t_subcal, cpu_subcal, result = _timed(lambda c=c: calibrate(c.session), repeat)
         t_scipy, cpu_scipy, _ = _timed(lambda c=c: scipy_huber(c.session), repeat)
-        limit = min(compute_limit(c.session) for _ in range(repeat))
+        limit = min(compute_limit(c.session) for _ in range(max(repeat, 2)))
+        linearize_us, error_us = gtsam_call_us(c.session)
         rows.append(
             {
                 "samples": n,
@@ -115,6 +149,10 @@ def run(counts=SAMPLE_COUNTS) -> dict:
                 "subcal_ms_per_sample": 1e3 * t_subcal / n,
                 "subcal_stages_s": result.timings_s,
                 "lm_iterations": result.stage_iterations.get("lm"),
+                "gtsam_linearize_us": linearize_us,
+                "gtsam_error_us": error_us,
+                "subcal_peak_mib": peak_mib(lambda c=c: calibrate(c.session)),
+                "scipy_peak_mib": peak_mib(lambda c=c: scipy_huber(c.session)),
             }
         )
         progress.step()
@@ -133,25 +171,30 @@ def markdown(r: dict) -> str:
     lines = [
         "## Calibration speed (`subcal bench speed`)",
         "",
-        f"Machine: {r['machine']}; BLAS single-threaded; best of 2-5 runs in one sitting, same data for all three.",
-        "subcal robust = the whole pipeline: Huber and Tukey IRLS with the learned noise, GTSAM LM, GTSAM Marginals,",
-        'the accuracy block; scipy = `least_squares(loss="huber")` on whitened pose residuals with the analytic',
-        f"Jacobian (no covariance); limit = {LIMIT_ITERATIONS} vectorised Gauss-Newton iterations from the nominal",
-        "(what any estimator of this model spends at least). Wall time, CPU time in brackets.",
+        f"Machine: {r['machine']}; BLAS single-threaded; best of 1-5 runs in one sitting, same data for all three.",
+        "subcal robust = the whole pipeline: Huber and Tukey IRLS (numpy kernel), GTSAM LM for every solve of the",
+        "kept set (the learned noise's rounds and the last), the covariance from its final linearisation, the",
+        "accuracy block; scipy =",
+        '`least_squares(loss="huber")` on whitened pose residuals with the analytic Jacobian (no covariance); limit =',
+        f"{LIMIT_ITERATIONS} vectorised Gauss-Newton iterations from the nominal (what any estimator of this model",
+        "spends at least). Wall time, CPU time in brackets; peak = the largest traced allocation of one call (numpy",
+        "buffers included); GTSAM call = us per factor call of a linearisation / of an error evaluation.",
         "",
-        "| samples | subcal robust | scipy Huber | limit | subcal / scipy | subcal / limit | share: robust / LM / "
-        "covariance / accuracy | LM iterations |",
-        "|---:|---:|---:|---:|---:|---:|---|---:|",
+        "| samples | subcal robust | scipy Huber | limit | subcal / scipy | subcal / limit | share: build / robust / "
+        "LM / covariance / accuracy | LM iterations | GTSAM call | peak subcal / scipy |",
+        "|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
+    stages = ("build", "robust_weights", "lm", "covariance", "accuracy")
     for row in r["rows"]:
         st = row["subcal_stages_s"]
-        total = sum(st.get(k, 0.0) for k in ("build", "robust_weights", "lm", "covariance", "accuracy")) or 1.0
-        share = " / ".join(f"{100 * st.get(k, 0.0) / total:.0f} %" for k in ("robust_weights", "lm", "covariance"))
-        share += f" / {100 * st.get('accuracy', 0.0) / total:.0f} %"
+        total = sum(st.get(k, 0.0) for k in stages) or 1.0
+        share = " / ".join(f"{100 * st.get(k, 0.0) / total:.0f} %" for k in stages)
         lines.append(
             f"| {row['samples']:,} | {_ms(row['subcal_robust_s'])} ({_ms(row['subcal_cpu_s'])}) "
             f"| {_ms(row['scipy_huber_s'])} ({_ms(row['scipy_cpu_s'])}) | {_ms(row['limit_s'])} "
-            f"| {row['ratio']:.2f} | {row['over_limit']:.1f} | {share} | {row['lm_iterations']} |"
+            f"| {row['ratio']:.2f} | {row['over_limit']:.1f} | {share} | {row['lm_iterations']} "
+            f"| {row['gtsam_linearize_us']:.1f} / {row['gtsam_error_us']:.1f} us "
+            f"| {row['subcal_peak_mib']:.0f} / {row['scipy_peak_mib']:.0f} MiB |"
         )
     e = r["end_to_end"]
     lines += [
@@ -160,7 +203,8 @@ def markdown(r: dict) -> str:
         f"{e['subcal_cli_s']:.2f} s, the scipy script {e['scipy_script_s']:.2f} s, ratio {e['ratio']:.2f}.",
         "",
         "Targets: 50 samples <= 50 ms including covariance; 5,000 samples end to end in at most half of the scipy "
-        "script's time (ratio <= 0.5); 5,000 samples within 3x the limit (issue 32).",
+        "script's time (ratio <= 0.5); 5,000 and 100,000 samples within 3x the limit, 100,000 under 1 GiB; a GTSAM "
+        "factor call under 10 us (issue 32).",
     ]
     return "\n".join(lines) + "\n"
 

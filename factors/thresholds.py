@@ -27,6 +27,8 @@ OUTLIER_NORM_6D = 4.738960274662083
 MAX_RESELECTIONS = 5
 # Tukey, kept set and variance-component rounds while learning the noise.
 MAX_NOISE_ROUNDS = 8
+NOISE_ROUND_ITERATIONS = 1  # LM iterations of a solve between two noise rounds: one Gauss-Newton step from the
+# previous solution leaves ~1e-3 sigma; the variance-component step needs far less than its 0.1 % settling
 
 # --- the Gauss-Newton / IRLS kernel (factors.solve.gauss_newton) ------------------------------------------------------
 # A step below this (mm, rad, dimensionless) ends a solve as converged.
@@ -152,6 +154,7 @@ HELD_SHARE = 1e-6
 # Share of a (unit-norm) candidate direction the model's unknowns must leave unabsorbed for a structure test to
 # use it (below it the test has no power).
 MIN_UNABSORBED = 1e-3
+PITCH_LEADS_MM = (2.0, 4.0, 5.0, 10.0)  # the lead screws' leads the pitch test tries (one test, Bonferroni within)
 
 # --- numerical tolerances of the kernels (factors.solve, factors.problem, factors.result) -------------------------
 MAX_HALVINGS = 4  # a Gauss-Newton step that raises the cost is halved at most this often

@@ -28,6 +28,7 @@ import numpy as np
 
 from factors.accuracy.block import Accuracy
 from factors.accuracy.cross_validation import CrossValidation, cross_validate
+from factors.accuracy.leg_space_tests import leg_space_tests
 from factors.accuracy.repeatability import repeatability
 from factors.accuracy.structure_tests import StructureTest, structure_tests
 from factors.drift.commands import CommandSpace
@@ -146,7 +147,7 @@ def assess_accuracy(
     """The accuracy block of a solved calibration (module docstring); the estimate is not changed."""
     lin = Linearized.at(problem, state, weights, result.variance_factor)
     cv, cv_reason = cross_validate(lin)
-    tests = flag(structure_tests(lin) + ([_cv_test(cv)] if cv is not None else []))
+    tests = flag(structure_tests(lin) + leg_space_tests(lin) + ([_cv_test(cv)] if cv is not None else []))
     reasons = [
         f"{t.effect} ({t.name}: p = {t.p_value:.2g} against a family level of {t.level:.2g})"
         for t in tests

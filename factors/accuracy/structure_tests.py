@@ -40,7 +40,7 @@ import numpy as np
 from scipy.special import chdtrc
 
 from factors.problem.linearized import Linearized
-from factors.thresholds import MIN_UNABSORBED
+from factors.thresholds import LSTSQ_RCOND, MIN_UNABSORBED
 from kinematics.campaign import session_slices
 from kinematics.geometry import workspace_for
 from kinematics.parameters import N_LEGS
@@ -52,7 +52,8 @@ EFFECTS = {
     "leg_load": "leg lengths that follow the legs' axial load (gravity acting through the platform's statics: "
     "leg compliance under the payload)",
     "height_gravity": "a gravity effect that depends on the platform's height (a pose-dependent sag)",
-    "sample_order_trend": "a trend of the residuals in sample order (the instrument drifting during a session)",
+    "sample_order_trend": "a trend of the residuals in sample order (the instrument drifting during a session, or "
+    "the legs warming: a common growth of the legs reads much like a pose drift)",
     "autocorrelation": "residuals correlated from one sample to the next (drift or a slow change during a "
     "session, or poses measured along a path with a pose-dependent effect)",
     "rms_trend_position": "position residuals whose size changes with elevation or temperature (a condition "
@@ -99,17 +100,35 @@ class StructureTest:
         return {k: getattr(self, k) for k in keys}
 
 
-def score_test(lin: Linearized, name: str, X: np.ndarray) -> StructureTest | None:
+def efficient_information(lin: Linearized, X: np.ndarray) -> np.ndarray:
+    """(q, q) ``X^T W X - X^T W A H^-1 A^T W X`` of whitened columns ``X`` (N, 6, q), ``W`` the component
+    weights: what the model's own unknowns leave of the columns' information."""
+    Xw = (np.sqrt(lin.w)[:, :, None] * X).reshape(-1, X.shape[2])
+    XA = (lin.w[:, :, None] * X).reshape(-1, X.shape[2]).T @ lin.A.reshape(-1, lin.A.shape[2])
+    return Xw.T @ Xw - XA @ np.linalg.solve(lin.H, XA.T)
+
+
+def conditional_columns(lin: Linearized, X: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """(N, 6, q) columns ``X - Z B`` whose score test is that of ``X`` (N, 6, q) with the nuisance effect ``Z``
+    (N, 6, r) estimated: ``B = I_ZZ^+ I_ZX`` in the efficient information (:func:`efficient_information`), so
+    that what ``Z`` explains (and the model with it) does not count for ``X``."""
+    q = X.shape[2]
+    info = efficient_information(lin, np.concatenate([X, Z], axis=2))
+    B = np.linalg.lstsq(info[q:, q:], info[q:, :q], rcond=LSTSQ_RCOND)[0]
+    return X - Z @ B
+
+
+def score_test(lin: Linearized, name: str, X: np.ndarray, effect: str | None = None) -> StructureTest | None:
     """The score test of the candidate effect with whitened columns ``X`` (N, 6, q); None when the model's own
-    unknowns absorb it entirely (no redundancy for it)."""
+    unknowns absorb it entirely (no redundancy for it). ``effect``: its sentence (default ``EFFECTS[name]``)."""
     sw = np.sqrt(lin.w)
     Xw = (sw[:, :, None] * X).reshape(-1, X.shape[2])
-    Aw = (sw[:, :, None] * lin.A).reshape(-1, lin.A.shape[2])
     ew = (sw * lin.e).reshape(-1)
     scale = np.sqrt(np.einsum("ij,ij->j", Xw, Xw))
     scale[scale == 0] = 1.0
     Xw = Xw / scale
-    XA = Xw.T @ Aw
+    # (sqrt(w) X)^T (sqrt(w) A) as (w X)^T A: no weighted copy of A (N, 6, n_u), ~0.2 GB at 100,000 samples
+    XA = ((lin.w[:, :, None] * X).reshape(-1, X.shape[2]) / scale).T @ lin.A.reshape(-1, lin.A.shape[2])
     HinvAX = np.linalg.solve(lin.H, XA.T)
     info = Xw.T @ Xw - XA @ HinvAX
     evals, evecs = np.linalg.eigh(0.5 * (info + info.T))
@@ -127,7 +146,7 @@ def score_test(lin: Linearized, name: str, X: np.ndarray) -> StructureTest | Non
     shrink = max(0.0, 1.0 - dof / statistic) if statistic > 0 else 0.0  # the share beyond noise
     return StructureTest(
         name,
-        EFFECTS[name],
+        EFFECTS[name] if effect is None else effect,
         statistic,
         dof,
         float(chdtrc(dof, statistic)),
@@ -139,7 +158,7 @@ def score_test(lin: Linearized, name: str, X: np.ndarray) -> StructureTest | Non
     )
 
 
-def _leg_columns(lin: Linearized, d: np.ndarray) -> np.ndarray:
+def leg_columns(lin: Linearized, d: np.ndarray) -> np.ndarray:
     """Whitened columns (N, 6, q) of leg-length effects ``d`` (N, 6, q) mm."""
     return np.einsum("nij,njq->niq", lin.problem.W, d)
 
@@ -249,7 +268,7 @@ def structure_tests(lin: Linearized) -> list[StructureTest]:
     """Every test these data can answer (module docstring), unflagged (the caller sets the family level)."""
     tests = []
     for name, d in candidate_effects(lin).items():
-        test = score_test(lin, name, _leg_columns(lin, d))
+        test = score_test(lin, name, leg_columns(lin, d))
         if test is not None:
             tests.append(test)
     auto = autocorrelation_test(lin)

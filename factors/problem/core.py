@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 
 from factors.problem.normal_equations import normal_equations
-from factors.thresholds import GAUGE_SIGMA_MM, MIN_REDUNDANCY, WEIGHT_FLOOR
+from factors.thresholds import GAUGE_SIGMA_MM, MIN_REDUNDANCY, RANK_TOL, WEIGHT_FLOOR
 from kinematics.conditions import condition_features
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -322,25 +322,36 @@ class CalibrationProblem:
         P = self.prior_information
         return H + P, g + P @ (state.prior_vector() - self.prior_offset), ev
 
-    def preconditioners(self, state: State) -> np.ndarray:
-        """(6, k, k) ``T_i = H_ii^-1/2`` of each leg's block of the information (data and priors) at ``state``.
+    def preconditioner(self, state: State, weights: np.ndarray) -> np.ndarray:
+        """(n_params, m) ``T = N (N^T H N)^-1/2``: ``N`` (n_params, m) an orthonormal basis of the directions the
+        gauge and tie rows leave free (:meth:`gauge_matrix`; all of them when there are none), ``H`` the
+        parameters' information (data at ``state`` with component ``weights`` (N, 6), and priors).
 
-        GTSAM's variables are ``phi_i = T_i^-1 theta_i``: block-Jacobi preconditioning, which
-        leaves the estimate unchanged and brings the condition number GTSAM's Cholesky sees
-        from ~1e8 (all joints of the paper's geometry at z = 0) down to ~20.
+        GTSAM's variable is ``phi`` with ``theta = theta_0 + T phi``: the gauge and the ties hold exactly
+        (the kernel holds them by stiff rows at ``gauge_sigma``, whose information, ~1e24 for the thermal
+        ties, would leave LM's Cholesky no digits for the rest), and in ``phi`` the parameters'
+        information is the identity, so that one damping treats every direction alike (the paper's
+        geometry, all joints at z = 0, has a condition number of ~1e8 in theta). Directions the
+        information does not constrain keep a finite scale (eigenvalues floored at ``WEIGHT_FLOOR`` of
+        the largest).
         """
         ev = self.evaluate(state, want_jacobian=True)
-        H, _ = normal_equations(self.W, ev.G, None, self.whiten(ev.r))
-        H += self.parameter_prior_information
-        k = self.layout.per_leg
-        T = np.empty((N_LEGS, k, k))
-        for i in range(N_LEGS):
-            block = slice(k * i, k * (i + 1))
-            w, V = np.linalg.eigh(H[block, block])
-            # a leg the data do not constrain at all keeps a finite scale
-            w = np.maximum(w, max(w[-1], 1.0) * WEIGHT_FLOOR)
-            T[i] = (V / np.sqrt(w)) @ V.T
-        return T
+        sw = np.sqrt(weights)
+        H, _ = normal_equations(sw[:, :, None] * self.W, ev.G, None, sw * self.whiten(ev.r))
+        N = self.free_directions()
+        w, V = np.linalg.eigh(N.T @ (H + self.parameter_prior_information) @ N)
+        w = np.maximum(w, max(w[-1], 1.0) * WEIGHT_FLOOR)
+        return N @ ((V / np.sqrt(w)) @ V.T)
+
+    def free_directions(self) -> np.ndarray:
+        """(n_params, n_params - n_gauge) orthonormal basis of the null space of the gauge and tie rows."""
+        C = self.gauge_matrix()
+        if C is None:
+            return np.eye(self.n_params)
+        C = C / np.linalg.norm(C, axis=1, keepdims=True)  # the rows' units (1e-9 /K ...) do not decide the rank
+        _, s, Vt = np.linalg.svd(C)
+        rank = int(np.sum(s > s[0] * RANK_TOL))
+        return Vt[rank:].T
 
 
 def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:

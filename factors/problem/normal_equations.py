@@ -73,12 +73,11 @@ def apply_jacobian(W: np.ndarray, G: np.ndarray, P: np.ndarray | None, delta: np
 
 
 def dense_jacobian(M: np.ndarray, G: np.ndarray, P: np.ndarray | None) -> np.ndarray:
-    """(N, 6, 6k + p) Jacobian ``A_n`` itself (for tests and small problems)."""
+    """(N, 6, 6k + p) Jacobian ``A_n = M_n [blockdiag(G_n), P_n]`` itself: leg i's residual depends on its own k
+    columns, so ``(M_n blockdiag(G_n))[r, i k + a] = M[n, r, i] G[n, i, a]``, one product without the (N, 6, 6, k)
+    block-diagonal array."""
     n, _, k = G.shape
-    J = np.zeros((n, N_LEGS, N_LEGS, k))
-    idx = np.arange(N_LEGS)
-    J[:, idx, idx, :] = G
-    A = M @ J.reshape(n, N_LEGS, N_LEGS * k)
+    A = (M[:, :, :, None] * G[:, None, :, :]).reshape(n, N_LEGS, N_LEGS * k)
     if P is not None:
         A = np.concatenate([A, M @ P], axis=2)
     return A

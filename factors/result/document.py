@@ -62,7 +62,7 @@ class CalibrationResult:
         poses: (N, 6) the measured poses in the base frame (mm, rad; tracker frame: mapped at the solution).
         conditions: reference, data range and tests of the condition terms, or None (docs/conditions.md).
         sessions: per combined session ``{index, n_samples, conditions?, base_T_tracker?}``, or None (one).
-        terminations: how each iterating stage stopped (``huber_irls``, ``tukey_irls``, ``gauss_newton``,
+        terminations: how each iterating stage stopped (``huber_irls``, ``tukey_irls``,
             ``noise_rounds``, ``lm``; :class:`factors.solve.gauss_newton.Termination`); ``converged`` is ``lm``'s.
         accuracy: the accuracy claim and the adequacy checks behind it (:mod:`factors.accuracy.adequacy`), or None.
         term_selection: with ``terms: "auto"``, every candidate term set, the chosen one and why
@@ -85,7 +85,7 @@ class CalibrationResult:
     options: CalibrationOptions
     timings_s: dict[str, float] = field(default_factory=dict)
     validation: Validation | None = None
-    covariance_method: str = "gtsam.Marginals"
+    covariance_method: str = "inverse of the information of GTSAM's final linearisation (Cholesky)"
     stage_iterations: dict[str, int] = field(default_factory=dict)
     registration: Registration | None = None
     layout: ParameterLayout = field(default_factory=ParameterLayout)

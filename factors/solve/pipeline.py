@@ -6,9 +6,11 @@ builder made from the session (:mod:`factors.problem.base_frame` or
 :mod:`factors.problem.tracker_frame`):
 
 1. input checks (:mod:`factors.solve.checks`);
-2. robust weights (:mod:`factors.solve.robust`): which pose components to keep;
-3. GTSAM Levenberg-Marquardt on the kept set (:mod:`factors.solve.lm`);
-4. covariance (:mod:`factors.solve.covariance`) and identifiability (:mod:`factors.solve.identifiability`);
+2. robust weights (:mod:`factors.solve.robust`): which pose components to keep, and the noise;
+3. GTSAM Levenberg-Marquardt on the kept set (:mod:`factors.solve.lm`): every solve after the IRLS
+   (between the learned noise's rounds, and the final one);
+4. covariance from LM's final linearisation (:mod:`factors.solve.covariance`) and identifiability
+   (:mod:`factors.solve.identifiability`);
 5. the typed result (:mod:`factors.result.document`).
 
 Methods (``CalibrationOptions.method``): ``"robust"`` (default; per-component
@@ -39,10 +41,10 @@ from factors.problem.tracker_frame import GAUGE_DESCRIPTION, TrackerFrameProblem
 from factors.result.document import CalibrationResult
 from factors.result.registration import Registration
 from factors.solve.checks import check_identifiable_without_priors, check_input
-from factors.solve.covariance import MARGINALS, joint_covariance
+from factors.solve.covariance import CHOLESKY, joint_covariance
 from factors.solve.identifiability import describe_direction, problem_identifiability
-from factors.solve.leg_factor import BatchEvaluator, build_graph
-from factors.solve.lm import LMOutcome, solve_lm, verdict_weights
+from factors.solve.leg_factor import BatchEvaluator
+from factors.solve.lm import LMOutcome, LMPolish, verdict_weights
 from factors.solve.quality import Evidence, assess
 from factors.solve.robust import robust_weights
 from factors.terms.fit import ConditionsFit, check_terms, reference_conditions, term_tests
@@ -193,17 +195,21 @@ def _calibrate(
     warnings = check_input(problem) + term_warnings
     check_identifiable_without_priors(problem)
     clock.lap("build")
-    robust = robust_weights(problem, problem.initial_state(), options)
+    polish = LMPolish(problem, options, _noise_model(options))
+    robust = robust_weights(problem, problem.initial_state(), options, polish)
     warnings += robust.noise.warnings() + robust.warnings()
-    clock.lap("robust_weights")
-    graph, evaluator, lm = _solve(problem, robust, options)
+    warnings += [f"an LM solve between two noise rounds did not converge: {m}" for m in polish.unconverged]
+    clock.lap("robust_weights", minus=polish.seconds)  # LM's solves between the noise rounds count as LM's
+    lm = polish.solve(robust.state, robust.weights)
+    evaluator = polish.evaluator
     if not lm.converged:
         warnings.append(f"the LM stage did not converge: {lm.termination.message}")
-    clock.lap("lm")
+    clock.lap("lm", plus=clock.moved)
     e, weights = problem.whitened(lm.state), verdict_weights(problem, lm.state, lm.weights, options)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
-    covariance, covariance_method = _covariance(graph, lm, evaluator, warnings)
+    covariance, covariance_method = _covariance(lm, evaluator, warnings)
+    evaluator.release()
     clock.lap("covariance")
     variance_factor, dof = _variance_factor(problem, e, weights)
     evidence = Evidence(
@@ -221,7 +227,7 @@ def _calibrate(
         leg_residuals_mm=problem.evaluate(lm.state, want_jacobian=False).r,
         whitened_residuals=e,
         converged=lm.converged,
-        iterations=lm.iterations,
+        iterations=polish.iterations,
         final_error=lm.final_error,
         variance_factor=variance_factor,
         identifiability=ident,
@@ -229,7 +235,7 @@ def _calibrate(
         options=options,
         timings_s=clock.total(),
         covariance_method=covariance_method,
-        stage_iterations={**robust.iterations, "lm": lm.iterations},
+        stage_iterations={**robust.iterations, "lm": polish.iterations},
         registration=_registration(problem, lm, covariance),
         noise=robust.noise,
         quality=quality,
@@ -281,24 +287,18 @@ def _sessions(problem: CalibrationProblem, state) -> list[dict] | None:
     return out
 
 
-def _covariance(graph, lm: LMOutcome, evaluator: BatchEvaluator, warnings: list[str]) -> tuple[np.ndarray, str]:
-    """Stage 4: the joint covariance (a warning appended when it is unavailable or came from the fallback)."""
-    covariance, method = joint_covariance(graph, lm.values, evaluator)
+def _covariance(lm: LMOutcome, evaluator: BatchEvaluator, warnings: list[str]) -> tuple[np.ndarray, str]:
+    """Stage 4: the joint covariance from LM's final linearisation (a warning appended when it is unavailable or
+    came from the eigendecomposition)."""
+    covariance, method = joint_covariance(lm.linear, evaluator)
     if not np.all(np.isfinite(covariance)):
         warnings.append("covariance unavailable: the information matrix is singular (stored as null)")
-    elif method != MARGINALS and not method.startswith(MARGINALS):
+    elif not method.startswith(CHOLESKY):
         warnings.append(
-            f"covariance by the fallback ({method}): gtsam.Marginals found the linearised system indeterminate; "
+            f"covariance by the fallback ({method}): the Cholesky factorisation of the information failed; "
             "check the identifiability block for the weakest combinations"
         )
     return covariance, method
-
-
-def _solve(problem: CalibrationProblem, robust, options: CalibrationOptions):
-    """Stage 3: the factor graph of the problem, and GTSAM LM on it from the robust stage's estimate."""
-    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
-    graph = build_graph(evaluator, _noise_model(options))
-    return graph, evaluator, solve_lm(graph, evaluator, robust.state, robust.weights, options)
 
 
 class _Stopwatch:
@@ -307,11 +307,13 @@ class _Stopwatch:
     def __init__(self) -> None:
         self.start = self.last = time.perf_counter()
         self.laps: dict[str, float] = {}
+        self.moved = 0.0
 
-    def lap(self, name: str) -> None:
+    def lap(self, name: str, minus: float = 0.0, plus: float = 0.0) -> None:
+        """Close stage ``name``; ``minus`` seconds of it are another stage's (added to the next lap by ``plus``)."""
         now = time.perf_counter()
-        self.laps[name] = now - self.last
-        self.last = now
+        self.laps[name] = now - self.last - minus + plus
+        self.moved, self.last = minus, now
 
     def total(self) -> dict[str, float]:
         return {**self.laps, "total": time.perf_counter() - self.start}

@@ -13,6 +13,7 @@ c = 4.0 1.02x, c = 3.5 0.97x; at mid noise all three are within 1 %.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -30,7 +31,6 @@ from factors.thresholds import (
     MAX_NOISE_ROUNDS,
     MAX_RESELECTIONS,
     OUTLIER_NORM_6D,
-    ROUNDING,
     TUKEY_C,
 )
 
@@ -68,9 +68,11 @@ class RobustOutcome:
     """What the robust stage decided.
 
     Attributes:
-        state: the estimate on the kept components (Gauss-Newton polished).
+        state: the estimate the final solve starts from: the Tukey solution (declared noise) or the kept set's
+            least-squares solution at the last noise scales but one (learned noise).
         weights: (N, 6) component weights: 1 kept, 0 rejected (ones for non-robust methods).
-        iterations: linear solves per sub-stage (``huber_irls``, ``tukey_irls``, ``gauss_newton``).
+        iterations: linear solves per sub-stage (``huber_irls``, ``tukey_irls``; ``gauss_newton`` when the
+            kernel polishes between the noise rounds instead of LM).
         noise: declared and estimated noise (what the later stages use is the problem's noise).
         terminations: how each sub-stage stopped (:class:`factors.solve.gauss_newton.Termination`); ``noise_rounds``
             says whether the learned scales settled.
@@ -108,34 +110,49 @@ class _Stages:
 
     def __init__(self, problem: CalibrationProblem, options: CalibrationOptions):
         self.problem, self.options = problem, options
-        self.iterations: dict[str, int] = {"huber_irls": 0, "tukey_irls": 0, "gauss_newton": 0}
+        self.iterations: dict[str, int] = {"huber_irls": 0, "tukey_irls": 0}
         self.terminations: dict[str, Termination] = {}
 
     def run(self, stage: str, state: State, loss: Loss, **kwargs: Any):
         out = solve(self.problem, state, loss, max_reweightings=self.options.irls_max_iterations, **kwargs)
-        self.iterations[stage] += out.termination.solves
+        self.iterations[stage] = self.iterations.get(stage, 0) + out.termination.solves
         self.terminations[stage] = out.termination
         return out
 
-    def settle(self, state: State, tol: float = ROUNDING):
-        """The kept set at ``state``, polished by Gauss-Newton and decided again until it settles."""
+    def kept(self, state: State) -> np.ndarray:
+        """(N, 6) the kept set at ``state``: components within ``tukey_c`` at the problem's current noise."""
+        return kept_components(self.problem.whitened(state), self.options.tukey_c)
+
+    def settle_pair(self, state: State, weights: np.ndarray) -> tuple[State, np.ndarray]:
+        """The kept set at ``state``, polished by the kernel's Gauss-Newton and decided again until it settles
+        (``weights`` is decided again at ``state`` first); (state, weights)."""
         c = self.options.tukey_c
-        return self.run("gauss_newton", state, Loss("fixed"), kept_set_c=c, tol=tol, max_linearizations=8)
+        out = self.run("gauss_newton", state, Loss("fixed"), kept_set_c=c, tol=HUBER_TOL, max_linearizations=8)
+        return out.state, out.weights
 
 
-def robust_weights(problem: CalibrationProblem, state: State, options: CalibrationOptions) -> RobustOutcome:
+Polish = Callable[[State, np.ndarray], tuple[State, np.ndarray]]
+
+
+def robust_weights(
+    problem: CalibrationProblem, state: State, options: CalibrationOptions, polish: Polish | None = None
+) -> RobustOutcome:
     """Stage 2 of :func:`factors.solve.pipeline.calibrate`: which pose components to keep (and the noise).
 
     ``robust``: Huber IRLS (``k = 1.345``) from the start, then Tukey IRLS
     (``c = tukey_c``) from the Huber solution; components beyond ``c`` are
-    rejected, the rest kept at weight 1, and a Gauss-Newton polish on the kept
-    set (the kept set decided again until it settles, at most ``MAX_RESELECTIONS``
-    times) puts the estimate where GTSAM's LM starts. With ``estimate_noise`` the
-    noise scales are learned on the way (:mod:`factors.solve.noise`): a MAD start after
-    Huber, Tukey and the kept set at that scale, then variance-component steps,
-    each followed by the kept set decided again, until the scales settle within 0.1 %.
-    Other methods keep every component and the declared noise. Every sub-stage is
-    :func:`factors.solve.gauss_newton.solve`; how each stopped is in ``terminations``.
+    rejected, the rest kept at weight 1. With the declared noise that is all:
+    GTSAM's LM then solves the kept set from the Tukey solution
+    (:mod:`factors.solve.lm`, which decides it again until it settles). With
+    ``estimate_noise`` the noise scales are learned (:mod:`factors.solve.noise`):
+    a MAD start after Huber, Tukey at that scale, then, alternately, the kept
+    set's least-squares solution (``polish``: decided again at its solution until
+    it settles) and a variance-component step, until the scales settle within
+    0.1 %; the state returned is the solution at the last scales but one.
+    ``polish(state, weights) -> (state, weights)`` is the pipeline's LM
+    (:class:`factors.solve.lm.LMPolish`); without it the numpy kernel's Gauss-Newton.
+    Other methods keep every component and the declared noise. The IRLS sub-stages
+    are :func:`factors.solve.gauss_newton.solve`; how each stopped is in ``terminations``.
     """
     declared = problem.noise
     ones = np.ones((problem.n_samples, 6))
@@ -152,26 +169,26 @@ def robust_weights(problem: CalibrationProblem, state: State, options: Calibrati
     if learn:
         problem.set_noise(noise.mad_start(problem, state, declared), state)
     state = stages.run("tukey_irls", state, Loss("tukey", options.tukey_c)).state
-    settled = stages.settle(state)
-    state, weights = settled.state, settled.weights
-    if not learn:
+    if not learn:  # LM polishes the kept set of the Tukey solution (and decides it again at its own)
         estimate = NoiseEstimate(declared, declared, learned=False)
-        return RobustOutcome(state, weights, stages.iterations, estimate, stages.terminations)
+        return RobustOutcome(state, stages.kept(state), stages.iterations, estimate, stages.terminations)
+    polish = polish or stages.settle_pair
+    state, weights = polish(state, stages.kept(state))
     redundancy: dict[str, float] = {}
     rounds, scales_settled = 0, False
     while rounds < MAX_NOISE_ROUNDS and not scales_settled:
         rounds += 1
         scales_settled, redundancy = noise.update(problem, state, weights, declared)
+        if scales_settled:  # the settled scales' solution is the final solve's
+            break
         # the kept set decided again at the new scales, at the least-squares solution of the kept set
-        settled = stages.settle(state, tol=HUBER_TOL)
-        state, weights = settled.state, settled.weights
+        state, weights = polish(state, stages.kept(state))
     stages.terminations["noise_rounds"] = _noise_termination(scales_settled, rounds)
     fixed = noise.fixed_groups(declared, redundancy)
     if fixed:  # too little redundancy to learn these: back to the declared sigmas
         problem.set_noise(noise.restore(problem.noise, declared, fixed), state)
-    settled = stages.settle(state)
     estimate = NoiseEstimate(declared, problem.noise, True, redundancy, fixed, rounds)
-    return RobustOutcome(settled.state, settled.weights, stages.iterations, estimate, stages.terminations)
+    return RobustOutcome(state, stages.kept(state), stages.iterations, estimate, stages.terminations)
 
 
 def _noise_termination(settled: bool, rounds: int) -> Termination:

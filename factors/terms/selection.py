@@ -101,12 +101,7 @@ def choose_terms(
     if eligible and not unscored:
         best = min(eligible, key=lambda r: r["score"])
         chosen = results[tuple(best["terms"])]
-        others = ", ".join(f"{'+'.join(r['terms']) or 'static'} {r['score']:.3g}" for r in eligible if r is not best)
-        why = (
-            f"{'+'.join(best['terms']) or 'static'} predicts held-out sessions best (score {best['score']:.3g} in "
-            f"declared-noise units per sample{'; ' + others if others else ''}) and the likelihood-ratio test "
-            "supports each of its terms"
-        )
+        why = _why(best, eligible, rows)
     else:
         largest = max(results, key=len)
         chosen = calibrate(session, options.model_copy(update={"terms": list(largest), "drop_unsupported_terms": True}))
@@ -119,6 +114,22 @@ def choose_terms(
     timings = {**chosen.timings_s, "term_selection": time.perf_counter() - start}
     warnings = [*chosen.warnings, f"condition terms chosen automatically: {why}"]
     return replace(chosen, term_selection=selection, timings_s=timings, warnings=warnings)
+
+
+def _why(best: dict[str, Any], eligible: list[dict[str, Any]], rows: list[dict[str, Any]]) -> str:
+    """Why the eligible candidate ``best`` was chosen, in words: what it beat, and the test of its terms (the
+    static model has none to test)."""
+    name = "+".join(best["terms"]) or "static"
+    score = f"score {best['score']:.3g} in declared-noise units per sample"
+    others = ", ".join(f"{'+'.join(r['terms']) or 'static'} {r['score']:.3g}" for r in eligible if r is not best)
+    if others:
+        why = f"{name} predicts held-out sessions best ({score}; {others})"
+    else:
+        reasons = sorted({r["reason"] for r in rows if r is not best and r["reason"]})
+        why = f"{name} is the only candidate eligible ({score}; the others: {'; '.join(reasons) or 'not eligible'})"
+    if best["terms"]:
+        return why + " and the likelihood-ratio test supports each of its terms"
+    return why + "; the static model has no condition terms to test"
 
 
 def selection_table(selection: dict[str, Any]) -> list[tuple[str, str, str, str]]:

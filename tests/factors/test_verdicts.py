@@ -120,18 +120,27 @@ def test_lm_giving_up_at_maximum_damping_is_judged_by_where_it_stopped():
     stop = lm._stop_reason(GaveUp(), params, options)
     assert stop == COULD_NOT_DECREASE
     from factors.problem.core import State
+    from factors.solve.covariance import final_linearization
+    from factors.solve.leg_factor import BatchEvaluator, build_graph
 
-    away = lm._termination(problem, problem.initial_state(), weights, options, stop, True, 1.0, 3, 0)
+    evaluator = BatchEvaluator(problem, problem.preconditioner(problem.initial_state(), weights))
+    graph = build_graph(evaluator)
+
+    def verdict(state, stop):
+        linear = final_linearization(graph, evaluator.values(state), evaluator.keys)
+        return lm._termination(state, options, linear, stop, True, 1.0, 3, 0)
+
+    away = verdict(problem.initial_state(), stop)
     assert away.status == COULD_NOT_DECREASE and not away.converged and "could not decrease" in away.message
-    at = lm._termination(problem, State(done.theta), weights, options, stop, True, 1.0, 3, 0)
+    at = verdict(State(done.theta), stop)
     assert at.converged and "could not decrease the error at its maximum damping" in at.message
-    stalled = lm._termination(problem, problem.initial_state(), weights, options, CONVERGED, True, 1.0, 3, 0)
+    stalled = verdict(problem.initial_state(), CONVERGED)
     assert stalled.status == STALLED
 
 
 def test_a_converged_result_says_how_each_stage_stopped():
     r = calibrate(simulated_session("paper", 7))
-    assert r.converged and set(r.terminations) == {"huber_irls", "tukey_irls", "gauss_newton", "noise_rounds", "lm"}
+    assert r.converged and set(r.terminations) == {"huber_irls", "tukey_irls", "noise_rounds", "lm"}
     assert all(t.converged for t in r.terminations.values())
     assert r.to_dict()["termination"]["lm"]["status"] == 1
 

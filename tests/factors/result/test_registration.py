@@ -63,18 +63,19 @@ def test_tracker_factor_jacobians_match_numerical_derivatives(rng):
     from gtsam.utils.numerical_derivative import numericalDerivative11
 
     from factors.problem.core import State
-    from factors.solve.leg_factor import LEG_KEYS, BatchEvaluator, leg_length_factor
+    from factors.solve.leg_factor import PARAMETERS_KEY, BatchEvaluator, leg_length_factor
 
     tracker, *_ = _tracker_campaign(4)
     problem = TrackerFrameProblem(tracker, ParameterLayout(), None)
-    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
+    ones = np.ones((tracker.n_samples, 6))
+    evaluator = BatchEvaluator(problem, problem.preconditioner(problem.initial_state(), ones))
     evaluator.set_weights(rng.uniform(0.2, 1.0, (tracker.n_samples, 6)))  # weights must flow into both
     factor = leg_length_factor(evaluator, 0, gtsam.noiseModel.Unit.Create(6))
     X = gtsam.Pose3(pose_matrix(_random_pose(rng, 2000, 3.0)[None])[0])
     Y = gtsam.Pose3(pose_matrix(_random_pose(rng, 100, 0.5)[None])[0])
     values = evaluator.values(State(rng.uniform(-1, 1, 42), (X, Y)))
     A, _ = factor.linearize(values).jacobian()
-    for j, key in enumerate([*LEG_KEYS, KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET]):
+    for j, key in enumerate([PARAMETERS_KEY, KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET]):
 
         def error(x, key=key):
             v = gtsam.Values(values)
@@ -84,7 +85,8 @@ def test_tracker_factor_jacobians_match_numerical_derivatives(rng):
         pose = key in (KEY_BASE_T_TRACKER, KEY_PLATFORM_T_TARGET)
         x0 = values.atPose3(key) if pose else values.atVector(key)
         numeric = numericalDerivative11(error, x0, delta=1e-6)
-        cols = slice(7 * j, 7 * j + 7) if j < 6 else slice(42 + 6 * (j - 6), 48 + 6 * (j - 6))
+        m = evaluator.T.shape[1]  # the parameters less the frame's gauge directions
+        cols = slice(0, m) if j == 0 else slice(m + 6 * (j - 1), m + 6 * j)
         np.testing.assert_allclose(A[:, cols], numeric, atol=2e-4 * np.abs(numeric).max() + 1e-6)
 
 

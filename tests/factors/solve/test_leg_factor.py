@@ -1,21 +1,20 @@
 import gtsam
 import numpy as np
-from gtsam.utils.numerical_derivative import (
-    numericalDerivative61,
-    numericalDerivative62,
-    numericalDerivative63,
-    numericalDerivative64,
-    numericalDerivative65,
-    numericalDerivative66,
-)
+from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from factors.options import CalibrationOptions
 from factors.problem.base_frame import BaseFrameProblem
 from factors.problem.core import State, prior_sigmas_for
 from factors.problem.normal_equations import dense_jacobian
-from factors.solve.leg_factor import LEG_KEYS, BatchEvaluator, build_graph
+from factors.solve.leg_factor import PARAMETERS_KEY, BatchEvaluator, build_graph
 from kinematics.parameters import ParameterLayout
 from kinematics.simulate import noise_for_level, simulate_campaign
+
+
+def evaluator_of(problem) -> BatchEvaluator:
+    """The pipeline's evaluator: preconditioned by the information at the start, unit weights."""
+    start = problem.initial_state()
+    return BatchEvaluator(problem, problem.preconditioner(start, np.ones((problem.n_samples, 6))))
 
 
 class Graph:
@@ -27,7 +26,7 @@ class Graph:
         self.problem = BaseFrameProblem(session, layout, prior_sigmas_for(layout, options))
         self.session = session
         self.n_params = layout.n_params
-        self.evaluator = BatchEvaluator(self.problem, self.problem.preconditioners(self.problem.initial_state()))
+        self.evaluator = evaluator_of(self.problem)
         self.T = self.evaluator.T
         self.graph = build_graph(self.evaluator)
 
@@ -46,34 +45,25 @@ class Graph:
         return self.problem.whiten(ev.r), dense_jacobian(self.problem.W, ev.G, None)
 
 
-DERIVATIVES = (
-    numericalDerivative61,
-    numericalDerivative62,
-    numericalDerivative63,
-    numericalDerivative64,
-    numericalDerivative65,
-    numericalDerivative66,
-)
+def numerical_jacobian(factor, values, delta=1e-3):
+    """GTSAM's central differences of the factor's error in the preconditioned parameters phi (about posterior
+    sigmas: a step of 1e-3 has truncation error ~1e-9; rounding, ~1e-11 / delta, wins below 1e-4)."""
 
-
-def assert_factor_matches_numerical_derivative(problem, theta, sample, delta=1e-6, atol=1e-5, rtol=1e-7):
-    """The GTSAM factor of ``sample`` against GTSAM's central differences in the preconditioned variables."""
-    evaluator = BatchEvaluator(problem, problem.preconditioners(problem.initial_state()))
-    factor = build_graph(evaluator).at(sample)
-    values = evaluator.values(State(theta))
-
-    def error(*phis):
+    def error(phi):
         v = gtsam.Values()
-        for key, phi in zip(LEG_KEYS, phis, strict=True):
-            v.insert(key, phi)
+        v.insert(PARAMETERS_KEY, phi)
         return factor.unwhitenedError(v)
 
+    return numericalDerivative11(error, values.atVector(PARAMETERS_KEY), delta=delta)
+
+
+def assert_factor_matches_numerical_derivative(problem, theta, sample, delta=1e-3, atol=1e-6, rtol=1e-7):
+    """The GTSAM factor of ``sample`` against GTSAM's central differences in the preconditioned variables."""
+    evaluator = evaluator_of(problem)
+    factor = build_graph(evaluator).at(sample)
+    values = evaluator.values(State(theta))
     A, _ = factor.linearize(values).jacobian()
-    phi = [values.atVector(key) for key in LEG_KEYS]
-    k = problem.layout.per_leg
-    for i in range(6):
-        numeric = DERIVATIVES[i](error, *phi, delta=delta)
-        np.testing.assert_allclose(A[:, k * i : k * (i + 1)], numeric, atol=atol, rtol=rtol)
+    np.testing.assert_allclose(A, numerical_jacobian(factor, values, delta), atol=atol, rtol=rtol)
 
 
 def _graph(paper, leg_sigma=0.0):
@@ -83,7 +73,9 @@ def _graph(paper, leg_sigma=0.0):
         from dataclasses import replace
 
         session = replace(session, noise=replace(session.noise, leg_length_mm=leg_sigma))
-    return Graph(session, prior_sigma_mm=None)
+    # with priors the preconditioner is well scaled in every direction (without them 8 samples leave directions
+    # only its floor scales, and central differences in phi of 1e-6 then move theta by ~1 mm)
+    return Graph(session, prior_sigma_mm=10.0)
 
 
 def test_factor_jacobians_match_gtsam_numerical_derivative(paper, rng):
@@ -93,22 +85,11 @@ def test_factor_jacobians_match_gtsam_numerical_derivative(paper, rng):
     values = cal.values_from_theta(theta.reshape(-1))
     for n in range(3):
         factor = cal.graph.at(n)
-
-        def error(*blocks, factor=factor):
-            # perturb the GTSAM variables themselves (preconditioned phi)
-            perturbed = gtsam.Values()
-            for key, block in zip(LEG_KEYS, blocks, strict=True):
-                perturbed.insert(key, block)
-            return factor.unwhitenedError(perturbed)
-
         linear = factor.linearize(values)
         A, b = linear.jacobian()
         np.testing.assert_allclose(-b, factor.unwhitenedError(values), atol=1e-12)
-        for i in range(6):
-            phi = [values.atVector(k) for k in LEG_KEYS]
-            numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
-            # central differences on ~600 mm legs: ~1e-7 rounding, values O(1e2)
-            np.testing.assert_allclose(A[:, 7 * i : 7 * i + 7], numeric, atol=1e-5, rtol=1e-7)
+        # measured 1.5e-8 at delta 1e-3 (entries up to ~0.4)
+        np.testing.assert_allclose(A, numerical_jacobian(factor, values), atol=1e-6, rtol=1e-7)
 
 
 def test_vectorised_linearisation_matches_factors(paper, rng):
@@ -117,15 +98,21 @@ def test_vectorised_linearisation_matches_factors(paper, rng):
     e, J = cal.linearize(theta)
     values = cal.values_from_theta(theta)
     np.testing.assert_allclose(cal.theta_from_values(values), theta, atol=1e-12)
-    T = np.zeros((42, 42))
-    for i in range(6):
-        T[7 * i : 7 * i + 7, 7 * i : 7 * i + 7] = cal.T[i]
     for n in range(cal.session.n_samples):
         factor = cal.graph.at(n)
         np.testing.assert_allclose(factor.unwhitenedError(values), e[n], atol=1e-12)
         A, _ = factor.linearize(values).jacobian()
         # factor Jacobians are with respect to phi = T^-1 theta
-        np.testing.assert_allclose(A, J[n] @ T, atol=1e-10)
+        np.testing.assert_allclose(A, J[n] @ cal.T, atol=1e-10)
+
+
+def test_preconditioned_parameters_have_unit_information(paper):
+    # LM's damping sees every direction alike: in phi the parameters' information is the identity
+    cal = Graph(simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), 40, seed=5).session)
+    start = cal.problem.initial_state()
+    H = cal.problem.information(start, np.ones((40, 6)))[0]
+    np.testing.assert_allclose(cal.T.T @ H @ cal.T, np.eye(42), atol=1e-8)
+    assert np.linalg.cond(H) > 1e6  # what the preconditioning removes
 
 
 def test_whitening_turns_leg_covariance_into_identity(paper):
@@ -140,41 +127,28 @@ def test_whitening_turns_leg_covariance_into_identity(paper):
     np.testing.assert_allclose(W @ C @ np.swapaxes(W, 1, 2), np.broadcast_to(np.eye(6), C.shape), atol=1e-10)
 
 
-def test_graph_has_six_variables_whatever_the_sample_count(paper):
+def test_graph_has_one_variable_whatever_the_sample_count(paper):
     cal = _graph(paper)
     keys = set()
     for n in range(cal.graph.size()):
         keys.update(cal.graph.at(n).keys())
-    assert keys == set(LEG_KEYS)
+    assert keys == {PARAMETERS_KEY}
     assert isinstance(cal.graph.at(0), gtsam.CustomFactor)
 
 
 def test_factor_jacobians_with_scale_errors(paper, rng):
     c = simulate_campaign(paper.geometry, paper.workspace, noise_for_level("mid"), n_samples=8, seed=4)
-    cal = Graph(c.session, prior_sigma_mm=None, scale_factors=True)
-    assert cal.n_params == 48 and cal.T.shape == (6, 8, 8)
+    cal = Graph(c.session, prior_sigma_mm=10.0, scale_factors=True)
+    assert cal.n_params == 48 and cal.T.shape == (48, 48)
     theta = np.c_[rng.uniform(-1, 1, (6, 7)), rng.uniform(-1e-3, 1e-3, 6)].reshape(-1)
     values = cal.values_from_theta(theta)
     e, J = cal.linearize(theta)
-    T = np.zeros((48, 48))
-    for i in range(6):
-        T[8 * i : 8 * i + 8, 8 * i : 8 * i + 8] = cal.T[i]
     for n in range(3):
         factor = cal.graph.at(n)
         A, _ = factor.linearize(values).jacobian()
         np.testing.assert_allclose(factor.unwhitenedError(values), e[n], atol=1e-12)
-        np.testing.assert_allclose(A, J[n] @ T, atol=1e-9)
-
-        def error(*blocks, factor=factor):
-            perturbed = gtsam.Values()
-            for key, block in zip(LEG_KEYS, blocks, strict=True):
-                perturbed.insert(key, block)
-            return factor.unwhitenedError(perturbed)
-
-        phi = [values.atVector(k) for k in LEG_KEYS]
-        for i in range(6):
-            numeric = DERIVATIVES[i](error, *phi, delta=1e-6)
-            np.testing.assert_allclose(A[:, 8 * i : 8 * i + 8], numeric, atol=1e-5, rtol=1e-6)
+        np.testing.assert_allclose(A, J[n] @ cal.T, atol=1e-9)
+        np.testing.assert_allclose(A, numerical_jacobian(factor, values), atol=1e-6, rtol=1e-6)
 
 
 def _reference_residual(geometry, legs_mm, pose, theta_blocks):
@@ -205,10 +179,7 @@ def test_factor_matches_an_independent_per_sample_reference(paper, rng):
         raw = np.linalg.solve(M[n], cal.graph.at(n).unwhitenedError(values))
         np.testing.assert_allclose(raw, _reference_residual(paper.geometry, legs, pose, theta), atol=1e-9)
         A, _ = cal.graph.at(n).linearize(values).jacobian()
-        T = np.zeros((42, 42))
-        for i in range(6):
-            T[7 * i : 7 * i + 7, 7 * i : 7 * i + 7] = cal.T[i]
-        analytic = np.linalg.solve(M[n], A @ np.linalg.inv(T))  # d raw / d theta
+        analytic = np.linalg.solve(M[n], A @ np.linalg.inv(cal.T))  # d raw / d theta
 
         def reference(x, legs=legs, pose=pose):
             return _reference_residual(paper.geometry, legs, pose, x.reshape(6, 7))

@@ -47,6 +47,7 @@ def test_a_machine_with_both_terms_gets_both_and_the_table_says_why():
 def test_a_machine_without_terms_stays_static():
     r = calibrate(sessions(1, terms=()), AUTO)
     assert r.term_selection["chosen"] == [] and r.conditions is None
+    assert "supports each of its terms" not in r.term_selection["why"]
     unsupported = [row for row in r.term_selection["candidates"] if row["terms"] and not row["eligible"]]
     assert unsupported and all("does not support" in row["reason"] for row in unsupported)
 
@@ -65,6 +66,9 @@ def test_without_conditions_only_the_static_model_is_a_candidate():
         not terms for terms in CANDIDATES
     ]
     assert "need conditions" in rows[1]["reason"]
+    why = r.term_selection["why"]  # no term test to speak of, and no other candidate beaten
+    assert "static is the only candidate eligible" in why and "need conditions" in why
+    assert "supports each of its terms" not in why and "no condition terms to test" in why
 
 
 def test_auto_is_the_only_word_accepted():

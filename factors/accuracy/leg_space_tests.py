@@ -1,0 +1,147 @@
+"""Leg-space structure tests: machine errors of the actuators that look like noise (docs/estimator.md, "Adequacy").
+
+Score tests (:func:`factors.accuracy.structure_tests.score_test`) of leg-length effects of the
+actuators themselves, as functions of each leg's commanded length ``l`` (mm) and of the order
+the poses were commanded in, in the accuracy block's one test family:
+
+- ``backlash``: per leg, ``b_i`` times the sign of the commanded change since the previous
+  pose of the session (a lead screw's play: the length depends on the side it was approached
+  from; the first pose of a session and unchanged legs count 0), tested given a per-leg linear
+  and quadratic function of the length (the sign follows the length: a long leg was more likely
+  reached from a shorter one, so a pose-dependent leg error would otherwise read as backlash);
+- ``screw_pitch``: per leg, sine and cosine of ``2 pi l / lead`` (a lead screw's periodic
+  error) for each lead of :data:`PITCH_LEADS_MM`; one test for the grid, its p-value the
+  smallest lead's times the number of leads (Bonferroni within), the lead named;
+- ``stroke_nonlinearity``: per leg, the centred square of ``l`` over the leg's commanded
+  range (an encoder or screw nonlinearity over the stroke);
+- ``encoder_scale``: per leg, ``l`` centred (an encoder scale error; not tested when the model has
+  its scale factors, which absorb it: p ~ 1 on 400 ppm, a test that only costs the family a slot);
+- ``legs_warming``: common to all legs, ``L_i = l_i + offset_i`` times the sample order within
+  each session (the legs warming during a session: a length change in proportion to each leg's
+  length), tested given the pose drifting (``sample_order_trend``'s columns), which it is told
+  apart from.
+
+The leg with the largest estimated effect is named in the test's sentence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from factors.accuracy.structure_tests import (
+    StructureTest,
+    candidate_effects,
+    conditional_columns,
+    leg_columns,
+    score_test,
+)
+from factors.problem.linearized import Linearized
+from factors.thresholds import PITCH_LEADS_MM
+from kinematics.campaign import session_slices
+from kinematics.parameters import N_LEGS
+
+LEG_EFFECTS = {
+    "backlash": "leg lengths that depend on the side each leg was approached from (backlash of the actuators)",
+    "screw_pitch": "a periodic leg-length error with the leg's length (a lead screw's pitch error)",
+    "stroke_nonlinearity": "a leg-length error curving over each leg's stroke (an encoder or screw nonlinearity)",
+    "encoder_scale": "a leg-length error in proportion to each leg's length (an encoder scale error)",
+    "legs_warming": "leg lengths growing in proportion to their length through each session (the legs warming)",
+}
+
+
+def _per_leg(values: np.ndarray) -> np.ndarray:
+    """(N, 6, 6 * q) leg-space columns: leg i's effect ``values[:, i, :]`` (N, 6, q) on leg i alone."""
+    n, _, q = values.shape
+    d = np.zeros((n, N_LEGS, N_LEGS * q))
+    for i in range(N_LEGS):
+        d[:, i, q * i : q * (i + 1)] = values[:, i, :]
+    return d
+
+
+def approach_signs(lin: Linearized) -> np.ndarray:
+    """(N, 6) sign of each leg's commanded change since the previous pose of its session (0 at a session's start)."""
+    legs = lin.problem.session.leg_lengths
+    signs = np.zeros_like(legs)
+    for rows in session_slices(lin.problem.session):
+        signs[rows[1:]] = np.sign(np.diff(legs[rows], axis=0))
+    return signs
+
+
+def _stroke_position(lin: Linearized) -> np.ndarray:
+    """(N, 6) each leg's commanded length mapped to about -1..1 over its commanded range."""
+    legs = lin.problem.session.leg_lengths
+    low, high = legs.min(axis=0), legs.max(axis=0)
+    return (legs - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), 1.0)
+
+
+def leg_space_effects(lin: Linearized) -> dict[str, np.ndarray]:
+    """Leg-space columns (N, 6, q) mm of the effects other than the pitch (module docstring)."""
+    problem = lin.problem
+    u = _stroke_position(lin)
+    square = u**2 - np.mean(u**2, axis=0)
+    out = {
+        "backlash": _per_leg(approach_signs(lin)[:, :, None]),
+        "stroke_nonlinearity": _per_leg(square[:, :, None]),
+    }
+    if not problem.layout.scale_factors:  # the model's ds absorb it but for what their prior holds back
+        out["encoder_scale"] = _per_leg(u[:, :, None])
+    slices = session_slices(problem.session)
+    warming = np.zeros((problem.n_samples, N_LEGS, len(slices)))
+    lengths = problem.session.leg_lengths + problem.nominal.length_offsets
+    for s, rows in enumerate(slices):
+        if rows.size > 2:
+            t = np.linspace(-0.5, 0.5, rows.size)
+            warming[rows, :, s] = t[:, None] * lengths[rows] / 1e3  # mm per m of leg over the session
+    out["legs_warming"] = warming
+    return out
+
+
+def pitch_columns(lin: Linearized, lead_mm: float) -> np.ndarray:
+    """(N, 6, 12) leg-space columns of a pitch error of lead ``lead_mm``: per leg, sin and cos of ``2 pi l/lead``."""
+    phase = 2 * np.pi * lin.problem.session.leg_lengths / lead_mm
+    return _per_leg(np.stack([np.sin(phase), np.cos(phase)], axis=2))
+
+
+def _largest_leg(test: StructureTest, per_leg: int) -> str:
+    """``; largest on leg k: x mm`` from the test's coefficients (``per_leg`` of them per leg, amplitudes)."""
+    if test.coefficients is None or test.coefficients.size != N_LEGS * per_leg:
+        return ""
+    amplitude = np.sqrt(np.sum(test.coefficients.reshape(N_LEGS, per_leg) ** 2, axis=1))
+    leg = int(np.argmax(amplitude))
+    return f"; largest on leg {leg + 1}: {amplitude[leg]:.2g} mm"
+
+
+def leg_space_tests(lin: Linearized) -> list[StructureTest]:
+    """The leg-space tests these data can answer (module docstring), unflagged (the caller sets the family level)."""
+    columns = leg_columns
+    effects = leg_space_effects(lin)
+    # backlash given each leg's smooth function of its length: the sign of the change since the previous pose
+    # follows the length itself (a long leg was more likely reached from a shorter one), so any pose-dependent
+    # leg error (statics) would read as backlash; legs warming given the pose drifting (sample_order_trend)
+    nuisance = {
+        "backlash": np.concatenate([_per_leg(_stroke_position(lin)[:, :, None] ** p) for p in (1, 2)], axis=2),
+        "legs_warming": candidate_effects(lin)["sample_order_trend"],
+    }
+    out = []
+    for name, d in effects.items():
+        X = columns(lin, d)
+        if name in nuisance:
+            X = conditional_columns(lin, X, columns(lin, nuisance[name]))
+        test = score_test(lin, name, X, effect=LEG_EFFECTS[name])
+        if test is not None:
+            per_leg = 1 if name != "legs_warming" else 0
+            out.append(replace(test, effect=test.effect + (_largest_leg(test, per_leg) if per_leg else "")))
+    pitch = []
+    for lead in PITCH_LEADS_MM:
+        test = score_test(lin, "screw_pitch", columns(lin, pitch_columns(lin, lead)), effect=LEG_EFFECTS["screw_pitch"])
+        if test is not None:
+            pitch.append((lead, test))
+    if pitch:
+        lead, best = min(pitch, key=lambda item: item[1].p_value)
+        grid = ", ".join(f"{p:g}" for p in PITCH_LEADS_MM)
+        effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm (tried: {grid} mm)"
+        p_value = min(1.0, best.p_value * len(pitch))
+        out.append(replace(best, effect=effect + _largest_leg(best, 2), p_value=p_value))
+    return out

@@ -1,0 +1,94 @@
+"""Leg-space structure tests (factors.accuracy.leg_space_tests): actuator errors that look like noise are named, with
+the leg, on seeded machines that have them (kinematics.simulate_leg_errors), and stay quiet on control data."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from factors.accuracy.leg_space_tests import pitch_columns
+from factors.accuracy.structure_tests import leg_columns, score_test
+from factors.options import CalibrationOptions
+from factors.problem.linearized import Linearized
+from factors.solve import pipeline
+from factors.thresholds import PITCH_LEADS_MM
+from kinematics.geometry import PRESETS
+from kinematics.simulate import noise_for_level, simulate_campaign
+from kinematics.simulate_leg_errors import with_leg_error
+
+PAPER = PRESETS["paper"]
+LEG_TESTS = {"backlash", "screw_pitch", "stroke_nonlinearity", "encoder_scale", "legs_warming"}
+
+
+def _session(seed: int, n: int = 50):
+    return simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=n, seed=seed).session
+
+
+def _significant(result) -> dict[str, dict]:
+    return {t["name"]: t for t in result.accuracy.tests if t["significant"]}
+
+
+def test_control_data_rarely_fire_a_leg_space_test():
+    # five tests in a family of about eight at level 0.01: about 0.6 % of control trials expected to fire one
+    fired = sum(bool(LEG_TESTS & set(_significant(pipeline.calibrate(_session(seed))))) for seed in range(40))
+    assert fired <= 2, fired
+
+
+@pytest.mark.parametrize(
+    ("kind", "size", "kwargs", "name", "leg"),
+    [
+        ("backlash", 0.03, {}, "backlash", None),
+        ("pitch", 0.03, {"lead_mm": 5.0}, "screw_pitch", None),
+        ("stroke", 0.15, {}, "stroke_nonlinearity", None),
+        ("scale", 4e-4, {"leg": 2}, "encoder_scale", 3),
+        # warming legs grow nearly alike: in this geometry almost a platform drift along z, flagged as a trend
+        ("warming", 6.0, {}, "sample_order_trend", None),
+    ],
+)
+def test_an_actuator_error_is_named_by_its_test(kind, size, kwargs, name, leg):
+    for seed in range(3):
+        result = pipeline.calibrate(with_leg_error(_session(seed), kind, size, seed=seed, **kwargs))
+        fired = _significant(result)
+        assert name in fired, (seed, [(t["name"], t["p_value"]) for t in result.accuracy.tests])
+        assert result.accuracy.model_adequate is False
+        assert any(fired[name]["effect"] in reason for reason in result.accuracy.reasons)
+        if leg is not None:  # the one leg with the error is the one named
+            assert f"largest on leg {leg}:" in fired[name]["effect"]
+    if kind == "pitch":
+        assert "at a lead of 5 mm" in fired[name]["effect"]
+
+
+def test_the_pitch_test_counts_its_grid_of_leads():
+    session = with_leg_error(_session(4), "pitch", 0.02, lead_mm=4.0, seed=4)
+    options = CalibrationOptions()
+    result, (problem, state, weights) = pipeline._calibrate(session, options, (), [])
+    lin = Linearized.at(problem, state, weights, result.variance_factor)
+    per_lead = [score_test(lin, "screw_pitch", leg_columns(lin, pitch_columns(lin, lead)), effect="") for lead in
+                PITCH_LEADS_MM]  # fmt: skip
+    reported = next(t for t in pipeline.with_accuracy(result, (problem, state, weights)).accuracy.tests
+                    if t["name"] == "screw_pitch")  # fmt: skip
+    smallest = min(t.p_value for t in per_lead)
+    assert reported["p_value"] == pytest.approx(min(1.0, smallest * len(PITCH_LEADS_MM)), rel=1e-12)
+    assert per_lead[PITCH_LEADS_MM.index(4.0)].p_value == smallest
+
+
+def test_the_scale_test_is_not_run_when_the_model_has_scale_factors():
+    result = pipeline.calibrate(_session(5), CalibrationOptions(scale_factors=True))
+    names = {t["name"] for t in result.accuracy.tests}
+    assert "encoder_scale" not in names and {"backlash", "screw_pitch", "stroke_nonlinearity"} <= names
+
+
+@pytest.mark.parametrize("axis", [0, 2])
+def test_a_drifting_instrument_is_not_called_warming_legs(axis):
+    # the tracker drifting 0.05 mm along x (or z) through the session moves the pose, not each leg by its length
+    drifting = 0
+    for seed in range(4):
+        session = _session(seed)
+        poses = session.poses.copy()
+        poses[:, axis] += np.linspace(0.0, 0.05, session.n_samples)
+        fired = _significant(pipeline.calibrate(replace(session, poses=poses)))
+        assert "legs_warming" not in fired
+        drifting += "sample_order_trend" in fired
+    assert drifting >= 3
