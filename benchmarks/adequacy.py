@@ -8,8 +8,12 @@ conditions), 30 poses each, mid noise with the paper's impulses, calibrated with
 ``--terms gravity,thermal``; held out 2 x 60 targets at (30, 12) and (60, 18).
 Drift: one session of 50 poses at (45, 10) without terms, the tracker drifting
 by 0.07, 0.05 or 0.03 mm from the first sample to the last, held out at the same
-condition, beside the same machine without drift (white noise). Tracker scale:
-50 ppm, undeclared and declared (``tracker_scale_ppm``). Per trial: the held-out
+condition, beside the same machine without drift (white noise). Actuator errors
+(:mod:`kinematics.simulate_leg_errors`, on that control machine and session):
+backlash 0.03 mm, pitch 0.03 mm at a 5 mm lead, a 0.15 mm quadratic over the
+stroke, 400 ppm on leg 3; the held-out targets commanded in their order on the
+machine with the error. Tracker scale: 50 ppm, undeclared and declared
+(``tracker_scale_ppm``). Per trial: the held-out
 mean command position error on the true machine, ``predicted_position_mm`` /
 that, ``model_adequate`` and the tests that fired.
 
@@ -31,7 +35,10 @@ from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
 from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS
+from kinematics.inverse import leg_lengths_at
+from kinematics.metrics import pose_errors
 from kinematics.simulate import noise_for_level
+from kinematics.simulate_leg_errors import leg_error, with_leg_error
 from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
 
 FOUR = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
@@ -48,6 +55,17 @@ KIND_TESTS = {
     "plates": set(),
     "tracker_scale": set(),
     "control": set(),
+    "backlash": {"backlash"},
+    "pitch": {"screw_pitch"},
+    "stroke": {"stroke_nonlinearity"},
+    "scale": {"encoder_scale"},
+}
+# actuator errors (kinematics.simulate_leg_errors) on the control machine, one session: (size, options)
+LEG_ERRORS = {
+    "backlash": (0.03, {}),
+    "pitch": (0.03, {"lead_mm": 5.0}),
+    "stroke": (0.15, {}),
+    "scale": (4e-4, {"leg": 2}),
 }
 TRUTHS = ("control", "statics", "height_gravity", "session_gradient", "plates", "tracker_scale")
 SCALE_PPM = 50.0
@@ -59,7 +77,7 @@ def trial(
     """One seeded trial (module docstring); ``size`` of the effect (default per kind)."""
     p = PRESETS[preset]
     size = SCALE_PPM * 1e-6 if kind == "tracker_scale" else size
-    truth = draw_truth(p.geometry, kind, seed, size)
+    truth = draw_truth(p.geometry, "control" if kind in LEG_ERRORS else kind, seed, size)
     single = len(conditions) == 1
     c = simulate_mismatch_campaign(
         p.geometry,
@@ -72,8 +90,13 @@ def trial(
         seed=seed,
     )
     sessions = [replace(s, tracker_scale_ppm=declared_ppm) for s in c.sessions]
+    if kind in LEG_ERRORS:
+        sessions = [with_leg_error(sessions[0], kind, LEG_ERRORS[kind][0], seed=seed, **LEG_ERRORS[kind][1])]
     r = calibrate(sessions[0] if single else sessions, CalibrationOptions() if single else TERMS)
-    actual = float(held_out_errors(c, r.model, r.condition_terms)[0].mean())
+    if kind in LEG_ERRORS:
+        actual = _leg_error_actual(c, r, kind, seed)
+    else:
+        actual = float(held_out_errors(c, r.model, r.condition_terms)[0].mean())
     a = r.accuracy
     fired = [t["name"] for t in a.tests if t["significant"]]
     ratio = a.predicted_position_mm / actual
@@ -90,6 +113,18 @@ def trial(
         "seconds": r.timings_s["total"],
         "accuracy_seconds": r.timings_s["accuracy"],
     }
+
+
+def _leg_error_actual(c, r, kind: str, seed: int) -> float:
+    """Mean held-out command position error (mm) of ``r`` on the true machine with the actuator error ``kind``:
+    the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
+    condition, targets = c.held_out_conditions[0], c.held_out_poses[0]
+    at = np.tile(condition, (targets.shape[0], 1))
+    commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
+    size, kwargs = LEG_ERRORS[kind]
+    e = leg_error(commands, kind, size, r.nominal, seed=seed, **kwargs)
+    reached = c.truth.reached(commands + e, at, targets, len(c.sessions))
+    return float(pose_errors(reached, targets)[0].mean())
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -125,6 +160,9 @@ def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, 
     for size in (0.07, 0.05, 0.03):
         out.append((f"1 session, 50 samples, {size:g} mm", "drift", DRIFT_CONDITION, "paper", 0.0, size, 2 * trials))
     out.append(("1 session, 50 samples", "control", DRIFT_CONDITION, "paper", 0.0, None, 2 * trials))
+    for kind, (size, kwargs) in LEG_ERRORS.items():
+        what = f"{size:g} mm" if kind != "scale" else f"{size * 1e6:g} ppm on leg {kwargs['leg'] + 1}"
+        out.append((f"1 session, 50 samples, {what}", kind, DRIFT_CONDITION, "paper", 0.0, None, 2 * trials))
     out.append(("6 sessions, large-stroke", "control", SIX, "large-stroke", 0.0, None, trials))
     out.append(("6 sessions, large-stroke", "statics", SIX, "large-stroke", 0.0, None, trials))
     return out
