@@ -32,9 +32,9 @@ import numpy as np
 
 from factors.accuracy.structure_tests import (
     StructureTest,
-    candidate_effects,
     conditional_columns,
     leg_columns,
+    sample_order_trend,
     score_test,
 )
 from factors.problem.linearized import Linearized
@@ -115,27 +115,26 @@ def _largest_leg(test: StructureTest, per_leg: int) -> str:
 
 def leg_space_tests(lin: Linearized) -> list[StructureTest]:
     """The leg-space tests these data can answer (module docstring), unflagged (the caller sets the family level)."""
-    columns = leg_columns
-    effects = leg_space_effects(lin)
     # backlash given each leg's smooth function of its length: the sign of the change since the previous pose
     # follows the length itself (a long leg was more likely reached from a shorter one), so any pose-dependent
     # leg error (statics) would read as backlash; legs warming given the pose drifting (sample_order_trend)
     nuisance = {
         "backlash": np.concatenate([_per_leg(_stroke_position(lin)[:, :, None] ** p) for p in (1, 2)], axis=2),
-        "legs_warming": candidate_effects(lin)["sample_order_trend"],
+        "legs_warming": sample_order_trend(lin),
     }
     out = []
-    for name, d in effects.items():
-        X = columns(lin, d)
+    for name, d in leg_space_effects(lin).items():
+        X = leg_columns(lin, d)
         if name in nuisance:
-            X = conditional_columns(lin, X, columns(lin, nuisance[name]))
+            X = conditional_columns(lin, X, leg_columns(lin, nuisance[name]))
         test = score_test(lin, name, X, effect=LEG_EFFECTS[name])
         if test is not None:
             per_leg = 1 if name != "legs_warming" else 0
             out.append(replace(test, effect=test.effect + (_largest_leg(test, per_leg) if per_leg else "")))
     pitch = []
     for lead in PITCH_LEADS_MM:
-        test = score_test(lin, "screw_pitch", columns(lin, pitch_columns(lin, lead)), effect=LEG_EFFECTS["screw_pitch"])
+        X = leg_columns(lin, pitch_columns(lin, lead))
+        test = score_test(lin, "screw_pitch", X, effect=LEG_EFFECTS["screw_pitch"])
         if test is not None:
             pitch.append((lead, test))
     if pitch:

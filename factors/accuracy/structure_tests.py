@@ -189,14 +189,20 @@ def candidate_effects(lin: Linearized) -> dict[str, np.ndarray]:
         for i in range(N_LEGS):
             d[:, i, 2 * i : 2 * i + 2] = height[:, None] * curves
         out["height_gravity"] = d
-    trend = np.zeros((n, N_LEGS, 6 * len(slices)))
-    J = problem.measurement_J  # a pose offset delta moves the model's legs by J delta
+    out["sample_order_trend"] = sample_order_trend(lin)
+    return out
+
+
+def sample_order_trend(lin: Linearized) -> np.ndarray:
+    """(N, 6, 6 per session) leg-space columns (mm) of a pose offset growing linearly through each session."""
+    slices = session_slices(lin.problem.session)
+    trend = np.zeros((lin.problem.n_samples, N_LEGS, 6 * len(slices)))
+    J = lin.problem.measurement_J  # a pose offset delta moves the model's legs by J delta
     for s, rows in enumerate(slices):
         if rows.size > 2:
             t = np.linspace(-0.5, 0.5, rows.size)
             trend[rows, :, 6 * s : 6 * s + 6] = t[:, None, None] * J[rows]
-    out["sample_order_trend"] = trend
-    return out
+    return trend
 
 
 def lag1_portmanteau(series: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, int]:

@@ -29,10 +29,8 @@ from factors.problem.normal_equations import apply_jacobian, normal_equations
 from factors.thresholds import (
     COST_INCREASE_TOL,
     DIVISION_FLOOR,
-    LSTSQ_RCOND,
     MAX_HALVINGS,
     MAX_RESELECTIONS,
-    OPTIMALITY_SIGMA,
     STEP_TOL,
 )
 
@@ -300,21 +298,3 @@ def _stop(state, loss: Loss, problem, status: int, solves: int, linearizations: 
     weights = loss.weight(problem.whitened(state))
     message = TERMINATION_MESSAGES[status] + detail
     return KernelResult(state, weights, Termination(status, message, solves, linearizations))
-
-
-def optimality(problem: CalibrationProblem, state: State, weights: np.ndarray) -> float:
-    """The Gauss-Newton step left at ``state``, in posterior standard deviations: ``sqrt(g^T H^+ g)``.
-
-    Zero at the exact optimum of the weighted least-squares cost (priors and gauge included);
-    the LM stage calls the estimate converged when it is below ``OPTIMALITY_SIGMA``.
-    """
-    H, g, _ = problem.information(state, weights)
-    step = np.linalg.lstsq(H, g, rcond=LSTSQ_RCOND)[0]
-    value = float(np.sqrt(max(float(g @ step), 0.0)))
-    return value if np.isfinite(value) else float("inf")
-
-
-def is_optimal(problem: CalibrationProblem, state: State, weights: np.ndarray) -> tuple[bool, float]:
-    """(whether ``state`` is within ``OPTIMALITY_SIGMA`` of the optimum, the distance in sigmas)."""
-    distance = optimality(problem, state, weights)
-    return distance <= OPTIMALITY_SIGMA, distance

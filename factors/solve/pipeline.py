@@ -195,16 +195,8 @@ def _calibrate(
     warnings = check_input(problem) + term_warnings
     check_identifiable_without_priors(problem)
     clock.lap("build")
-    polish = LMPolish(problem, options, _noise_model(options))
-    robust = robust_weights(problem, problem.initial_state(), options, polish)
-    warnings += robust.noise.warnings() + robust.warnings()
-    warnings += [f"an LM solve between two noise rounds did not converge: {m}" for m in polish.unconverged]
-    clock.lap("robust_weights", minus=polish.seconds)  # LM's solves between the noise rounds count as LM's
-    lm = polish.solve(robust.state, robust.weights)
+    robust, polish, lm = _robust_and_lm(problem, options, clock, warnings)
     evaluator = polish.evaluator
-    if not lm.converged:
-        warnings.append(f"the LM stage did not converge: {lm.termination.message}")
-    clock.lap("lm", plus=clock.moved)
     e, weights = problem.whitened(lm.state), verdict_weights(problem, lm.state, lm.weights, options)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
@@ -245,6 +237,23 @@ def _calibrate(
         terminations={**robust.terminations, "lm": lm.termination},
     )
     return result, (problem, lm.state, weights)
+
+
+def _robust_and_lm(problem: CalibrationProblem, options: CalibrationOptions, clock: _Stopwatch, warnings: list[str]):
+    """Stages 2 and 3: the robust weights (LM solving between the noise rounds) and the final LM solve; their
+    warnings appended. (robust outcome, the LMPolish with its graph, the final LMOutcome)."""
+    polish = LMPolish(problem, options, _noise_model(options))
+    robust = robust_weights(problem, problem.initial_state(), options, polish)
+    warnings += robust.noise.warnings() + robust.warnings()
+    warnings += [f"an LM solve between two noise rounds did not converge: {m}" for m in polish.unconverged]
+    clock.lap("robust_weights")
+    rounds_seconds = polish.seconds
+    lm = polish.solve(robust.state, robust.weights)
+    if not lm.converged:
+        warnings.append(f"the LM stage did not converge: {lm.termination.message}")
+    clock.lap("lm")
+    clock.shift(rounds_seconds, "robust_weights", "lm")  # LM's solves between the noise rounds count as LM's
+    return robust, polish, lm
 
 
 def _conditions(problem: CalibrationProblem, state, weights, options) -> tuple[ConditionsFit | None, list[str]]:
@@ -307,13 +316,16 @@ class _Stopwatch:
     def __init__(self) -> None:
         self.start = self.last = time.perf_counter()
         self.laps: dict[str, float] = {}
-        self.moved = 0.0
 
-    def lap(self, name: str, minus: float = 0.0, plus: float = 0.0) -> None:
-        """Close stage ``name``; ``minus`` seconds of it are another stage's (added to the next lap by ``plus``)."""
+    def lap(self, name: str) -> None:
         now = time.perf_counter()
-        self.laps[name] = now - self.last - minus + plus
-        self.moved, self.last = minus, now
+        self.laps[name] = now - self.last
+        self.last = now
+
+    def shift(self, seconds: float, source: str, target: str) -> None:
+        """Count ``seconds`` of stage ``source`` as stage ``target``'s."""
+        self.laps[source] -= seconds
+        self.laps[target] += seconds
 
     def total(self) -> dict[str, float]:
         return {**self.laps, "total": time.perf_counter() - self.start}
