@@ -128,9 +128,8 @@ def leg_space_tests(lin: Linearized) -> list[StructureTest]:
         if name in nuisance:
             X = conditional_columns(lin, X, leg_columns(lin, nuisance[name]))
         test = score_test(lin, name, X, effect=LEG_EFFECTS[name])
-        if test is not None:
-            per_leg = 1 if name != "legs_warming" else 0
-            out.append(replace(test, effect=test.effect + (_largest_leg(test, per_leg) if per_leg else "")))
+        if test is not None:  # legs warming is one column common to all legs: no leg to name
+            out.append(test if name == "legs_warming" else replace(test, effect=test.effect + _largest_leg(test, 1)))
     pitch = []
     for lead in PITCH_LEADS_MM:
         X = leg_columns(lin, pitch_columns(lin, lead))

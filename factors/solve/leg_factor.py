@@ -5,7 +5,7 @@ coordinates (and, for tracker-frame data, the registration poses). There are no
 pose variables per sample, so the graph keeps one to a few variables whatever the
 sample count: GTSAM's Python custom factors copy the Values on every call, and
 each Jacobian block handed back costs a conversion (six 7-D leg variables cost
-15 us a call at 5,000 samples, one 42-D variable 7 us).
+15 us a linearisation call at 5,000 samples, one 42-D variable ~4 us with its block Fortran-ordered).
 
 The GTSAM variable is ``phi`` with ``theta = theta_0 + T phi``: ``theta_0`` the robust
 stage's estimate, ``T`` (n_params, m) the inverse square root of the parameters'
