@@ -36,6 +36,8 @@ def run_bench(args: argparse.Namespace) -> int:
             from benchmarks.campaign_bench import main
         elif args.which == "heldout":
             from benchmarks.held_out_bench import main
+        elif args.which == "actuators":
+            from benchmarks.actuator_bench import main
         elif args.which == "collimation":
             from benchmarks.collimation_bench import main
         else:

@@ -23,6 +23,7 @@ WHICH = (
     "campaign",
     "heldout",
     "collimation",
+    "actuators",
 )
 
 

@@ -38,7 +38,7 @@ from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths_at
 from kinematics.metrics import pose_errors
 from kinematics.simulate import noise_for_level
-from kinematics.simulate_leg_errors import leg_error, with_leg_error
+from kinematics.simulate_leg_errors import ActuatorError, with_leg_error
 from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
 
 FOUR = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
@@ -122,7 +122,7 @@ def _leg_error_actual(c, r, kind: str, seed: int) -> float:
     at = np.tile(condition, (targets.shape[0], 1))
     commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
     size, kwargs = LEG_ERRORS[kind]
-    e = leg_error(commands, kind, size, r.nominal, seed=seed, **kwargs)
+    e = ActuatorError(kind=kind, size=size, seed=seed, **kwargs).error(commands, r.nominal)
     reached = c.truth.reached(commands + e, at, targets, len(c.sessions))
     return float(pose_errors(reached, targets)[0].mean())
 

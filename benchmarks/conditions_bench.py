@@ -122,6 +122,7 @@ def trial(seed: int) -> dict:
         "seconds": seconds,
         "scipy_seconds": sp_seconds,
         "supported": [t.supported for t in with_terms.conditions.tests],
+        "auto_cost": physics.auto_cost(c.sessions)[0],
     }
 
 
@@ -222,6 +223,7 @@ def run(trials: int) -> dict:
         "seconds_median": float(np.median([r["seconds"] for r in rows])),
         "seconds_max": float(np.max([r["seconds"] for r in rows])),
         "scipy_seconds_median": float(np.median([r["scipy_seconds"] for r in rows])),
+        "auto_cost": physics.cost_summary([r["auto_cost"] for r in rows]),
         "null_supported_share": np.mean([n["supported"] for n in nulls], axis=0).tolist(),
         "null_cost": mean("cost", nulls),
         "null_cost_kept": mean("cost_kept", nulls),
@@ -269,6 +271,10 @@ def markdown(r: dict) -> str:
 - time for 4 x 30 samples with both terms, covariance and tests included: median {r["seconds_median"]:.3f} s,
   max {r["seconds_max"]:.3f} s (target <= 0.2 s); the scipy fit of the same model in the same run, median
   {r["scipy_seconds_median"]:.3f} s (no covariance, no tests).
+- `--terms auto` on the same data (the four sessions cannot cross-validate the sets with both terms: chosen by
+  the likelihood-ratio tests from the largest set): CPU time against the plain calibration it ends with, median
+  {r["auto_cost"]["median"]:.1f}x, largest {r["auto_cost"]["max"]:.1f}x (target <= {physics.AUTO_COST_TARGET:g}x);
+  the same choice as cold-started candidates in {100 * r["auto_cost"]["same_choice"]:.0f} % of trials.
 
 Tracker frame ({r["tracker_trials"]} trials, the same protocol seen by a tracker 1.5 m away): mean command
 position error of held-out targets given in the tracker frame at the held-out conditions, on the true machine

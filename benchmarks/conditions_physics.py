@@ -18,11 +18,14 @@ Both presets (the large-stroke geometry is not the paper's).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from benchmarks.adequacy import SIX
 from factors.options import CalibrationOptions
 from factors.solve.pipeline import calibrate
+from factors.terms.selection import choose_terms
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level
 from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
@@ -36,6 +39,7 @@ DECLARED = CalibrationOptions(
     terms=["gravity", "thermal-plates"], materials={"legs": "steel", "base": "aluminium", "platform": "aluminium"}
 )
 AUTO = CalibrationOptions(terms="auto")
+AUTO_COST_TARGET = 5.0  # --terms auto at most this many plain calibrations (issue 32)
 ROWS = (
     ("statics", "paper", 0.1),
     ("statics", "paper", 0.2),
@@ -72,6 +76,35 @@ def _expansion(r, truth) -> dict:
     return out
 
 
+def auto_cost(sessions) -> tuple[dict, object]:
+    """``--terms auto`` against the plain calibration its result is (the chosen terms; when the candidates could
+    not be compared, the largest set with unsupported terms dropped), CPU seconds one after the other in this
+    process, and whether cold-started candidates (every one from the nominal) choose the same; and the result."""
+    start = time.process_time()
+    auto = calibrate(sessions, AUTO)
+    seconds = time.process_time() - start
+    rows = [r for r in auto.term_selection["candidates"] if r["identifiable"]]
+    scored = all(r["cross_validated"] for r in rows)
+    terms = auto.term_selection["chosen"] if scored else max((r["terms"] for r in rows), key=len)
+    start = time.process_time()
+    calibrate(sessions, CalibrationOptions(terms=terms, drop_unsupported_terms=not scored))
+    plain = time.process_time() - start
+    cold = choose_terms(sessions, AUTO, calibrate, warm=False)
+    return {"ratio": seconds / plain, "same_choice": cold.layout.terms == auto.layout.terms}, auto
+
+
+def cost_summary(costs: list[dict]) -> dict:
+    """Median and largest auto / plain ratio, the share within 5x and the share choosing as cold candidates."""
+    ratios = [c["ratio"] for c in costs]
+    return {
+        "median": float(np.median(ratios)),
+        "max": float(np.max(ratios)),
+        "within_5x": _share(costs, lambda c: c["ratio"] <= AUTO_COST_TARGET),
+        "same_choice": _share(costs, lambda c: c["same_choice"]),
+        "trials": len(costs),
+    }
+
+
 def trial(kind: str, preset: str, size: float | None, seed: int) -> dict:
     """One seeded trial of a row (module docstring)."""
     p = PRESETS[preset]
@@ -85,8 +118,9 @@ def trial(kind: str, preset: str, size: float | None, seed: int) -> dict:
         fits["statics"] = STATICS
     if kind == "plates":
         fits |= {"plates": PLATES, "declared": DECLARED}
+    out["cost"], auto = auto_cost(c.sessions)
     for name, options in fits.items():
-        r = calibrate(c.sessions, options)
+        r = auto if name == "auto" else calibrate(c.sessions, options)
         held, calibrated, rms = _errors(c, r)
         predicted = _predicted_rms(c, r)
         row = {"held_out_mm": held, "calibrated_mm": calibrated, "predicted_over_actual": predicted / rms}
@@ -120,6 +154,7 @@ def summarise(kind: str, preset: str, size: float | None, rows: list[dict]) -> d
     out["today_held_out_mm"] = mean("today", "held_out_mm")
     out["auto_held_out_mm"] = mean("auto", "held_out_mm")
     out["auto_terms"] = sorted({"+".join(r["auto"]["terms"]) for r in rows})
+    out["auto_cost"] = cost_summary([r["cost"] for r in rows])
     if kind == "statics":
         out |= {
             "statics_held_out_mm": mean("statics", "held_out_mm"),
@@ -228,5 +263,20 @@ and its held-out error against today's fixed terms:
         text += (
             f"| {r['preset']} | {100 * r['false_selection_share']:.0f} % | {r['auto_over_today']:.2f} | "
             f"{', '.join(r['auto_terms'])} |\n"
+        )
+    text += f"""
+What `--terms auto` costs: CPU time against the plain calibration its result is (the chosen terms), one after the
+other in one process, per trial; and whether candidates started cold (each from the nominal, as before the warm
+start) choose the same set (target: at most {AUTO_COST_TARGET:g}x, the same choice):
+
+| truth | preset | auto / plain: median | largest | within {AUTO_COST_TARGET:g}x | same choice as cold candidates |
+|---|---|---|---|---|---|
+"""
+    for r in rows:
+        c = r["auto_cost"]
+        truth = r["kind"] + (f" {r['size']:g} mm" if r["size"] is not None else "")
+        text += (
+            f"| {truth} | {r['preset']} | {c['median']:.1f}x | {c['max']:.1f}x | {100 * c['within_5x']:.0f} % | "
+            f"{100 * c['same_choice']:.0f} % |\n"
         )
     return text

@@ -131,13 +131,13 @@ def candidate_poses(
     kept: list[np.ndarray] = []
     for _ in range(MAX_CANDIDATE_BATCHES):
         batch = latin_hypercube_poses(workspace, geometry.home_pose, n, scale, rng)
-        kept.append(batch[_inside_limits(geometry, batch, low, high)])
+        kept.append(batch[inside_limits(geometry, batch, low, high)])
         if sum(len(k) for k in kept) >= n:
             break
     return np.concatenate(kept)[:n]
 
 
-def _inside_limits(geometry: Geometry, poses: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+def inside_limits(geometry: Geometry, poses: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """(M,) bool: inside the declared workspace, every leg inside [low, high] mm, legs not degenerate."""
     ok = np.ones(len(poses), bool)
     if geometry.workspace is not None:
@@ -209,6 +209,7 @@ def design_poses(
     time_budget_s: float | None = None,
     layout=None,
     conditions: np.ndarray | None = None,
+    leg_terms: tuple[str, ...] = (),
 ) -> Design:
     """Choose ``n_samples`` poses by greedy selection and exchange (see the module docstring).
 
@@ -227,26 +228,25 @@ def design_poses(
         time_budget_s: stop exchanging after this much time (the greedy design stands).
         layout, conditions: a ParameterLayout with condition terms and the (C, 2) conditions (deg, C) each pose
             is measured at: the full model's information (:mod:`kinematics.condition_design`; d-optimal only).
+        leg_terms: order-free leg-space terms (``pitch``, ``stroke``, ``scale``) to design for with the
+            parameters (:func:`kinematics.leg_space_design.term_blocks`): ``stroke`` spreads each leg over its
+            stroke (d-optimal only; not with ``conditions``).
 
     Raises:
         ValueError: naming the argument (unknown criterion, too few candidates, ...).
     """
-    _check_design_arguments(criterion, n_samples, scale, conditions)
+    _check_design_arguments(criterion, n_samples, scale, conditions, leg_terms)
     candidates = candidate_poses(geometry, workspace, n_candidates, scale, stroke_mm, seed)
     if len(candidates) < n_samples:
         raise ValueError(
             f"n_candidates: only {len(candidates)} of {MAX_CANDIDATE_BATCHES * n_candidates} candidate poses lie "
             f"inside the declared workspace and stroke, {n_samples} needed: check the stroke, or use a smaller scale"
         )
-    A = information_blocks(geometry, candidates, noise)
-    P = np.eye(N_PARAMS) / prior_sigma_mm**2
     Q, Q_pos = validation_weight(geometry, workspace, noise)
     Qc = None if criterion == "d-optimal" else Q
-    A_c, P_c = A, P  # the criterion's information: the full model's with condition terms
-    if conditions is not None:
-        candidates = candidates[:CONDITION_DESIGN_CANDIDATES]  # each carries C blocks: a bounded cost
-        A, A_c = A[: len(candidates)], condition_blocks(geometry, candidates, noise, layout, conditions)
-        P_c = design_prior(layout, prior_sigma_mm)
+    P = np.eye(N_PARAMS) / prior_sigma_mm**2
+    model = (layout, conditions, leg_terms)
+    candidates, A, A_c, P_c = _criterion_information(geometry, candidates, noise, prior_sigma_mm, model)
     chosen, Finv = _greedy(A_c, P_c, Qc, n_samples)
     chosen, exchanges = _exchange(A_c, Finv, Qc, chosen, exchange_passes, time_budget_s)
     sigmas = None if conditions is None else _sigmas(geometry, workspace, noise, A_c[chosen], P_c, (layout, conditions))
@@ -254,6 +254,25 @@ def design_poses(
     if not (np.isfinite(log_det) and np.isfinite(rms)):
         raise ValueError("scale: the candidate poses give a singular information matrix; use a smaller scale")
     return Design(candidates[chosen], criterion, log_det, rms, len(candidates), exchanges, sigmas)
+
+
+def _criterion_information(geometry, candidates, noise, prior_sigma_mm: float, model):
+    """(candidates, their parameter blocks A, the criterion's blocks and prior): the parameters' information, or
+    the full model's with condition terms (``model``: layout, conditions, leg_terms), or with the leg-space
+    terms' coefficients."""
+    layout, conditions, leg_terms = model
+    A = information_blocks(geometry, candidates, noise)
+    A_c, P_c = A, np.eye(N_PARAMS) / prior_sigma_mm**2
+    if conditions is not None:
+        candidates = candidates[:CONDITION_DESIGN_CANDIDATES]  # each carries C blocks: a bounded cost
+        A, A_c = A[: len(candidates)], condition_blocks(geometry, candidates, noise, layout, conditions)
+        P_c = design_prior(layout, prior_sigma_mm)
+    if leg_terms:
+        from kinematics.leg_space_design import TERM_PRIOR_MM, term_blocks
+
+        A_c = np.concatenate([A_c, term_blocks(geometry, candidates, noise, leg_terms)], axis=2)
+        P_c = np.diag(np.r_[np.diag(P_c), np.full(A_c.shape[2] - P_c.shape[0], TERM_PRIOR_MM**-2)])
+    return candidates, A, A_c, P_c
 
 
 def _sigmas(geometry, workspace, noise, chosen_blocks: np.ndarray, P: np.ndarray, model) -> dict:
@@ -265,10 +284,20 @@ def _sigmas(geometry, workspace, noise, chosen_blocks: np.ndarray, P: np.ndarray
     return {**term_sigmas(chosen_blocks, P, layout), "latin_hypercube": term_sigmas(lhs_blocks, P, layout)}
 
 
-def _check_design_arguments(criterion: str, n_samples: int, scale: float, conditions) -> None:
+def _check_design_arguments(criterion: str, n_samples: int, scale: float, conditions, leg_terms=()) -> None:
     """ValueError naming the argument of :func:`design_poses` that makes the design impossible."""
+    from kinematics.leg_space_design import ORDER_FREE_TERMS
+
     if criterion not in CRITERIA:
         raise ValueError(f"criterion: unknown {criterion!r}; known {list(CRITERIA)}")
+    unknown = [t for t in leg_terms if t not in ORDER_FREE_TERMS]
+    if unknown:
+        hint = " (backlash depends on the order poses are measured in: approach them from both sides)"
+        raise ValueError(
+            f"leg_terms: {unknown[0]!r} is not one of {', '.join(ORDER_FREE_TERMS)}" + hint * (unknown[0] == "backlash")
+        )
+    if leg_terms and (conditions is not None or criterion != "d-optimal"):
+        raise ValueError("leg_terms: a design for leg-space terms is d-optimal, without condition terms")
     if conditions is not None and criterion != "d-optimal":
         raise ValueError("criterion: with condition terms the design is d-optimal over the full model")
     if n_samples < -(-N_PARAMS // 6):

@@ -8,54 +8,158 @@ the legs the control software commanded, ``l - e(l)``: the machine at command
 ``c`` has the physical length ``c + e``. Each kind's ``e`` (mm):
 
 * ``backlash``: ``size`` times the sign of each leg's commanded change since the previous
-  sample (0 for the first sample and unchanged legs);
+  sample (0 for the first sample and unchanged legs); a play in the leg's nut (:func:`play_reached`, what the
+  mismatch simulator and simulated campaigns use) is this with ``-size``, but for moves smaller than the play;
 * ``pitch``: ``size sin(2 pi l / lead_mm + phase_i)``, a random phase per leg;
-* ``stroke``: ``size u^2``, ``u`` the leg's length over its commanded range mapped to -1..1;
+* ``stroke``: ``size u^2``, ``u`` the leg's length over its stroke mapped to -1..1 (the declared stroke when
+  given, else the commands' range);
 * ``scale``: ``size`` (relative, e.g. 4e-4 for 400 ppm) times ``l`` on one leg (``leg``, 0-based);
 * ``warming``: the legs' steel (nominal ``alpha`` 1/K) warming by ``size`` K from the first sample
   to the last, ``alpha size t L_i`` with ``t`` 0..1 and ``L_i = l_i + length_offsets_i``.
+
+One error of a kind and size is an :class:`ActuatorError`; a truth file's ``actuator_errors``
+(``subcal campaign run --simulate``, docs/live-campaign.md) are read by :func:`parse_actuator_errors`.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-from kinematics.geometry import Geometry
+from kinematics.errors import InputError, unknown_fields
+from kinematics.geometry import N_LEGS, Geometry
 from kinematics.materials import MATERIALS
 from kinematics.session import Session
 
 LEG_ERROR_KINDS = ("backlash", "pitch", "stroke", "scale", "warming")
 
 
-def leg_error(
-    legs: np.ndarray, kind: str, size: float, geometry: Geometry, lead_mm: float = 5.0, leg: int = 0, seed: int = 0
-) -> np.ndarray:
-    """(N, 6) the error ``e`` (mm) of true legs ``legs`` (N, 6) mm commanded in order (module docstring)."""
-    legs = np.asarray(legs, dtype=float)
-    if kind == "backlash":
-        signs = np.zeros_like(legs)
-        signs[1:] = np.sign(np.diff(legs, axis=0))
-        return size * signs
-    if kind == "pitch":
-        phase = np.random.default_rng(seed).uniform(0, 2 * np.pi, legs.shape[1])
-        return size * np.sin(2 * np.pi * legs / lead_mm + phase)
-    if kind == "stroke":
-        low, high = legs.min(axis=0), legs.max(axis=0)
-        u = (legs - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), 1e-9)
-        return size * u**2
-    if kind == "scale":
-        e = np.zeros_like(legs)
-        e[:, leg] = size * legs[:, leg]
-        return e
-    if kind == "warming":
-        t = np.linspace(0.0, 1.0, legs.shape[0])[:, None]
-        return MATERIALS["steel"][0] * size * t * (legs + geometry.length_offsets)
-    raise ValueError(f"unknown leg error {kind!r}: expected one of {', '.join(LEG_ERROR_KINDS)}")
+def play_reached(commands: np.ndarray, play: float) -> np.ndarray:
+    """(N, 6) mm the lengths of legs with a play of ``+-play`` mm in their nuts, driven by ``commands`` (N, 6) mm in
+    order: a leg moves only when pushed, ``p_n = clip(p_{n-1}, c_n - play, c_n + play)``, the first at its
+    command (so after a move a leg lags its command by ``play``)."""
+    p = np.array(commands, dtype=float)
+    for n in range(1, p.shape[0]):
+        p[n] = np.clip(p[n - 1], commands[n] - play, commands[n] + play)
+    return p
+
+
+def play_commands(lengths: np.ndarray, play: float) -> np.ndarray:
+    """(N, 6) mm the commands that drive legs with play (:func:`play_reached`) to ``lengths`` (N, 6) mm in order:
+    each leg overshot by ``play`` in the direction it moves (the inverse of :func:`play_reached`)."""
+    lengths = np.asarray(lengths, dtype=float)
+    commands = lengths.copy()
+    commands[1:] += play * np.sign(np.diff(lengths, axis=0))
+    return commands
 
 
 def with_leg_error(session: Session, kind: str, size: float, **kwargs) -> Session:
-    """``session`` reporting the commands of a machine with the actuator error ``kind`` (module docstring)."""
-    e = leg_error(session.leg_lengths, kind, size, session.geometry, **kwargs)
+    """``session`` reporting the commands of a machine with the actuator error ``kind`` (module docstring;
+    ``kwargs``: the other fields of :class:`ActuatorError`)."""
+    e = ActuatorError(kind=kind, size=size, **kwargs).error(session.leg_lengths, session.geometry)
     return replace(session, leg_lengths=session.leg_lengths - e)
+
+
+# the unit of each kind's size, as documents give it
+SIZE_UNITS = {"backlash": "mm", "pitch": "mm", "stroke": "mm", "scale": "relative, 4e-4 = 400 ppm", "warming": "K"}
+ACTUATOR_ERROR_FIELDS = ("kind", "size", "lead_mm", "leg")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActuatorError:
+    """One actuator error of a simulated machine (module docstring).
+
+    Attributes:
+        kind: one of :data:`LEG_ERROR_KINDS`; size: its size (:data:`SIZE_UNITS`).
+        lead_mm: the screw's lead (``pitch``, mm); leg: the leg (``scale``, 0-based); seed: the pitch's phases.
+    """
+
+    kind: str
+    size: float
+    lead_mm: float = 5.0
+    leg: int = 0
+    seed: int = 0
+
+    def physical(self, commands: np.ndarray, geometry: Geometry) -> np.ndarray:
+        """(N, 6) mm the legs' lengths for ``commands`` (N, 6) mm sent in this order (``backlash``: a play of
+        ``+-size``, :func:`play_reached`; the others ``c + e(c)``, the stroke error over the declared stroke)."""
+        if self.kind == "backlash":
+            return play_reached(commands, self.size)
+        return commands + self.error(commands, geometry, geometry.stroke_mm)
+
+    def error(self, legs: np.ndarray, geometry: Geometry, stroke: np.ndarray | None = None) -> np.ndarray:
+        """(N, 6) the error ``e`` (mm) of legs ``legs`` (N, 6) mm commanded in order (module docstring; ``backlash``
+        as the sign of each leg's change); ``stroke`` (6, 2) mm [min, max] per leg for the ``stroke`` kind
+        (default: the legs' own range)."""
+        legs, size = np.asarray(legs, dtype=float), self.size
+        if self.kind == "backlash":
+            signs = np.zeros_like(legs)
+            signs[1:] = np.sign(np.diff(legs, axis=0))
+            return size * signs
+        if self.kind == "pitch":
+            phase = np.random.default_rng(self.seed).uniform(0, 2 * np.pi, legs.shape[1])
+            return size * np.sin(2 * np.pi * legs / self.lead_mm + phase)
+        if self.kind == "stroke":
+            low, high = (legs.min(axis=0), legs.max(axis=0)) if stroke is None else (stroke[:, 0], stroke[:, 1])
+            u = (legs - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), 1e-9)
+            return size * u**2
+        if self.kind == "scale":
+            e = np.zeros_like(legs)
+            e[:, self.leg] = size * legs[:, self.leg]
+            return e
+        if self.kind == "warming":
+            t = np.linspace(0.0, 1.0, legs.shape[0])[:, None]
+            return MATERIALS["steel"][0] * size * t * (legs + geometry.length_offsets)
+        raise ValueError(f"unknown leg error {self.kind!r}: expected one of {', '.join(LEG_ERROR_KINDS)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The document form (``leg`` 1-based)."""
+        return {"kind": self.kind, "size": self.size, "lead_mm": self.lead_mm, "leg": self.leg + 1}
+
+
+def actuated(errors: tuple[ActuatorError, ...], commands: np.ndarray, geometry: Geometry) -> np.ndarray:
+    """(N, 6) mm the legs' lengths for ``commands`` (N, 6) mm sent in order, each error applied in turn."""
+    out = np.asarray(commands, dtype=float)
+    for error in errors:
+        out = error.physical(out, geometry)
+    return out
+
+
+def parse_actuator_errors(value: Any, field: str = "actuator_errors", seed: int = 0) -> tuple[ActuatorError, ...]:
+    """A truth file's ``actuator_errors``: ``[{"kind": ..., "size": ..., "lead_mm": ..., "leg": 1-6}, ...]``.
+
+    Raises:
+        InputError: naming the entry's field, with the unit and the accepted values.
+    """
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise InputError(field, 'expected a list of {"kind", "size"} objects')
+    out = []
+    for k, doc in enumerate(value):
+        where = f"{field}[{k}]"
+        if not isinstance(doc, dict):
+            raise InputError(where, 'expected {"kind": ..., "size": ...}')
+        extra = set(doc) - set(ACTUATOR_ERROR_FIELDS)
+        if extra:
+            raise InputError(where, unknown_fields(extra, ACTUATOR_ERROR_FIELDS))
+        kind = doc.get("kind")
+        if kind not in LEG_ERROR_KINDS:
+            raise InputError(f"{where}.kind", f"expected one of {', '.join(LEG_ERROR_KINDS)}, got {kind!r}")
+        size = _number(doc.get("size"), f"{where}.size", SIZE_UNITS[kind])
+        lead = _number(doc.get("lead_mm", 5.0), f"{where}.lead_mm", "mm")
+        if lead <= 0:
+            raise InputError(f"{where}.lead_mm", f"the screw's lead must be positive (mm), got {lead:g}")
+        leg = doc.get("leg", 1)
+        if isinstance(leg, bool) or not isinstance(leg, int) or not 1 <= leg <= N_LEGS:
+            raise InputError(f"{where}.leg", f"expected a leg number 1-{N_LEGS}, got {leg!r}")
+        out.append(ActuatorError(kind=kind, size=size, lead_mm=lead, leg=leg - 1, seed=seed))
+    return tuple(out)
+
+
+def _number(value: Any, where: str, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise InputError(where, f"expected a finite number ({unit}), got {value!r}")
+    return float(value)

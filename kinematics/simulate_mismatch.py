@@ -20,7 +20,14 @@ lacks, computed from its physics and independently of the estimator's code:
 * ``drift``: the tracker drifts linearly during each session, by ``size`` mm (and
   ``size`` mdeg per mm in orientation) from the first sample to the last, in a
   random direction per session (a measurement effect: the machine is exact);
-* ``tracker_scale``: measured positions scaled by ``1 + size`` about the base origin.
+* ``tracker_scale``: measured positions scaled by ``1 + size`` about the base origin;
+* ``tracker_bump``: the tracker knocked mid-session: from the middle sample on, the measured positions
+  move by ``size`` mm in a random direction per session (a measurement effect);
+* the actuator errors of :mod:`kinematics.simulate_leg_errors`, of the commands in the order they are sent
+  (per session; each held-out target set is one): ``backlash``, a play of ``+-size`` mm in each leg's nut
+  (:func:`kinematics.simulate_leg_errors.play_reached`: after a move a leg lags its command by ``size``);
+  ``pitch``, ``stroke``, ``scale``, ``warming``: at command ``c`` a leg's physical length is ``c + e(c)``
+  (the stroke error's range is the declared stroke when there is one, else the commands' own).
 
 Leg-length changes ``d`` (N, 6) mm add to the physical length a command gives:
 the command of pose q is the model-form command less ``d / s_i``.
@@ -41,9 +48,22 @@ from kinematics.metrics import pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import IMPULSE_PROBABILITY, add_measurement_noise, reachable_poses
 from kinematics.simulate_conditions import HELD_OUT_CONDITIONS, draw_terms, poses_within_stroke
+from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands
 from kinematics.statics import load_basis
 
-KINDS = ("control", "statics", "height_gravity", "session_gradient", "plates", "drift", "tracker_scale")
+ACTUATOR_KINDS = LEG_ERROR_KINDS
+KINDS = (
+    "control",
+    "statics",
+    "height_gravity",
+    "session_gradient",
+    "plates",
+    "drift",
+    "tracker_scale",
+    "tracker_bump",
+    *ACTUATOR_KINDS,
+)
+ACTUATOR_ROUNDS = 6  # fixed-point rounds of c = c0 - e(c): contraction 2 pi size / lead (~0.04) per round
 # the default size of each effect (its unit in the module docstring)
 DEFAULT_SIZES = {
     "control": 0.0,
@@ -53,6 +73,12 @@ DEFAULT_SIZES = {
     "plates": 2.3e-5,
     "drift": 0.07,
     "tracker_scale": 5e-5,
+    "tracker_bump": 0.1,
+    "backlash": 0.03,
+    "pitch": 0.03,
+    "stroke": 0.15,
+    "scale": 4e-4,
+    "warming": 3.0,
 }
 STATICS_COM_OFFSET_MM = 300.0
 
@@ -112,14 +138,31 @@ class MismatchTruth:
             out += np.linspace(0.0, 1.0, poses.shape[0])[:, None] * direction
         if self.kind == "tracker_scale":
             out[:, :3] *= 1.0 + self.size
+        if self.kind == "tracker_bump":
+            direction = self._session_rng(session).normal(size=3)
+            out[poses.shape[0] // 2 :, :3] += self.size * direction / np.linalg.norm(direction)
         return out
+
+    def actuator_errors(self, commands: np.ndarray) -> np.ndarray:
+        """(N, 6) mm what the actuators add to commands (N, 6) mm sent in this order (zero but for the actuator
+        kinds; module docstring)."""
+        if self.kind not in ACTUATOR_KINDS:
+            return np.zeros_like(commands)
+        error = ActuatorError(kind=self.kind, size=self.size, seed=self.seed)
+        return error.physical(commands, self.geometry) - commands
 
     def commands(self, poses: np.ndarray, conditions: np.ndarray, session: int) -> np.ndarray:
         """(N, 6) mm the commands that put the true machine at poses (N, 6) at conditions (N, 2)."""
         static = leg_lengths(self.geometry, poses) - self.leg_changes(poses, conditions, session) / (
             self.geometry.length_scales
         )
-        return self.terms.commands_from_static(self.geometry, static, conditions)
+        ideal = self.terms.commands_from_static(self.geometry, static, conditions)
+        if self.kind == "backlash":
+            return play_commands(ideal, self.size)
+        commands = ideal
+        for _ in range(ACTUATOR_ROUNDS if self.kind in ACTUATOR_KINDS else 0):
+            commands = ideal - self.actuator_errors(commands)
+        return commands
 
     def reached(self, commands: np.ndarray, conditions: np.ndarray, initial: np.ndarray, session: int) -> np.ndarray:
         """(N, 6) poses (mm, rad) the true machine reaches for commands (N, 6) at conditions (N, 2).
@@ -127,7 +170,8 @@ class MismatchTruth:
         The effect depends on the pose: a fixed point from ``initial`` (the changes are micrometres, so three
         rounds settle it to well below a nanometre).
         """
-        static = self.terms.static_from_commands(self.geometry, commands, conditions)
+        physical = commands + self.actuator_errors(commands)
+        static = self.terms.static_from_commands(self.geometry, physical, conditions)
         q = initial
         for _ in range(4):
             d = self.leg_changes(q, conditions, session) / self.geometry.length_scales
@@ -207,6 +251,8 @@ def simulate_mismatch_campaign(
         poses, legs = poses_within_stroke(
             nominal, workspace, truth.geometry, n_samples, 1.0, rng, lambda batch, c=c, k=k: truth.commands(batch, c, k)
         )
+        if truth.kind in ACTUATOR_KINDS:  # the commands as the session sends them, in order (backlash, warming)
+            legs = truth.commands(poses, c, k)
         measured, _ = add_measurement_noise(truth.measured(poses, k), noise, rng, impulse_probability)
         metadata = {"simulated": True, "truth": truth.kind, "seed": seed, "session": k}
         sessions.append(Session(nominal, noise, legs, measured, metadata, conditions=c))

@@ -109,13 +109,17 @@ def test_campaign_walkthrough_runs_as_written(tmp_path):
     assert "Conditions: elevation and temperature" in (tmp_path / "report-conditions.html").read_text()
 
 
-def test_the_live_campaign_block_runs_as_written(tmp_path):
-    (block,) = _blocks(ROOT / "docs" / "live-campaign.md", "bash")
+def test_the_live_campaign_blocks_run_as_written(tmp_path):
+    block, actuators = _blocks(ROOT / "docs" / "live-campaign.md", "bash")
     p = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-2000:]
     first = p.stdout.splitlines()[0].split(" ", 1)
     assert first[0] == "9" and first[1].startswith("learning the noise")  # the first design, measured
     assert '"reason": "target reached' in p.stdout and "samples, predicted" in p.stderr
+    # a simulated machine with a play in its legs' nuts: the campaign names what the model lacks
+    p = subprocess.run(["bash", "-c", actuators], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.startswith("the target needs a term the model lacks") and "backlash" in p.stdout
 
 
 def test_the_collimation_walkthrough_runs_as_written(tmp_path):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from app.cli.files import DocumentError, load_model, note, read_json, wrap, write_json
+from app.cli.files import DocumentError, load_model, load_simulated_machine, note, read_json, wrap, write_json
 from app.cli.simulate import noise_for_level_checked
 from app.services import campaigns
 from kinematics.errors import InputError
@@ -140,7 +140,7 @@ def _run(args) -> int:
     from factors.solve.pipeline import calibrate
 
     geometry = _geometry(args)
-    truth = None if args.simulate == "random" else load_model(args.simulate)
+    truth, actuators = load_simulated_machine(args.simulate)
     body = _started(args)
     plan = CampaignPlan(**body["plan"])
     noise = noise_for_level_checked(args.noise_level, args.sigma_reading)
@@ -153,6 +153,7 @@ def _run(args) -> int:
         impulse_probability=args.impulses,
         seed=args.seed,
         on_step=lambda s: _progress(s.summary()),
+        actuators=actuators,
     )
     if args.output:
         write_json({"session": run.session.to_dict(), "answers": [s.summary() for s in run.steps]}, args.output)

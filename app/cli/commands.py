@@ -55,37 +55,27 @@ def _conditions_from_args(args: argparse.Namespace):
     return wrap("arguments", parse_conditions, doc, "conditions")
 
 
-def cmd_ik(args: argparse.Namespace) -> int:
+def _kinematics(args: argparse.Namespace, path: str, field: str, use_case) -> dict:
+    """Run ``use_case`` (IK or FK) on the rows ``field`` of the file ``path`` with the model and conditions of
+    ``args``, and write its answer."""
     model, terms = load_model_and_terms(args.model)
-    poses = wrap(args.poses, rows_from_doc, read_json(args.poses), "poses")
-    doc = wrap(
-        args.poses,
-        use_cases.inverse_kinematics,
-        model,
-        poses,
-        allow_outside_limits=args.allow_outside_limits,
-        terms=terms,
-        conditions=_conditions_from_args(args),
-    )
+    rows = wrap(path, rows_from_doc, read_json(path), field)
+    conditions = _conditions_from_args(args)
+    doc = wrap(path, use_case, model, rows, allow_outside_limits=args.allow_outside_limits, terms=terms,
+               conditions=conditions)  # fmt: skip
     write_json(doc, args.output)
+    return doc
+
+
+def cmd_ik(args: argparse.Namespace) -> int:
+    doc = _kinematics(args, args.poses, "poses", use_cases.inverse_kinematics)
     if "conditions" in doc:
         note(doc["conditions"]["note"])
     return 0
 
 
 def cmd_fk(args: argparse.Namespace) -> int:
-    model, terms = load_model_and_terms(args.model)
-    lengths = wrap(args.leg_lengths, rows_from_doc, read_json(args.leg_lengths), "leg_lengths")
-    doc = wrap(
-        args.leg_lengths,
-        use_cases.forward_kinematics,
-        model,
-        lengths,
-        allow_outside_limits=args.allow_outside_limits,
-        terms=terms,
-        conditions=_conditions_from_args(args),
-    )
-    write_json(doc, args.output)
+    doc = _kinematics(args, args.leg_lengths, "leg_lengths", use_cases.forward_kinematics)
     bad = [k for k, ok in enumerate(doc["converged"]) if not ok]
     if bad:
         raise DocumentError(

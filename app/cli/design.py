@@ -35,6 +35,8 @@ def cmd_design(args: argparse.Namespace) -> int:
             stroke_mm=stroke,
             seed=args.seed,
             plan=plan,
+            approach=args.approach,
+            leg_terms=tuple(t for t in args.leg_terms.split(",") if t),
         )
     except InputError as exc:  # name the option the user typed
         option = {"stroke_mm": "--stroke-min-mm/--stroke-max-mm"}.get(exc.field, f"--{exc.field.replace('_', '-')}")
@@ -46,6 +48,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     if doc.get("term_sigmas"):
         where += " for the full model: " + _term_sigmas_line(doc["term_sigmas"])
     note(f"designed {len(doc['poses'])} poses ({args.criterion}){where}" + _written(args.output))
+    note("leg-space terms, were they estimated: " + _term_sigmas_line(doc["leg_term_sigmas"], doc["leg_term_units"]))
     return 0
 
 
@@ -67,11 +70,12 @@ def _condition_plan(args: argparse.Namespace) -> dict:
         raise DocumentError(option.get(exc.field, f"--{exc.field}"), "", exc.message) from None
 
 
-def _term_sigmas_line(sigmas: dict) -> str:
+def _term_sigmas_line(sigmas: dict, units: dict | None = None) -> str:
     """``gravity-statics 1-sigma 0.012 (a Latin hypercube: 0.020), ...`` of a design's term sigmas."""
-    lhs = sigmas["latin_hypercube"]
+    lhs, units = sigmas["latin_hypercube"], units or {}
     return ", ".join(
-        f"{term} 1-sigma {value:.3g} (a Latin hypercube: {lhs[term]:.3g})"
+        f"{term} 1-sigma {value:.3g}{' ' + units[term] if units.get(term, '1') != '1' else ''} "
+        f"(a Latin hypercube: {lhs[term]:.3g})"
         for term, value in sigmas.items()
         if term != "latin_hypercube"
     )

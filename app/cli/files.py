@@ -113,6 +113,21 @@ def load_model_and_terms(spec: str):
     return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates")
 
 
+def load_simulated_machine(spec: str):
+    """(Geometry or None, actuator errors) of ``campaign run --simulate``: ``random`` (None: drawn from the seed),
+    a preset, a Geometry or Result file, or a truth file whose ``actuator_errors`` name the actuators' errors
+    (docs/live-campaign.md, "Simulated machines"; without a ``geometry`` the machine is drawn from the seed)."""
+    from kinematics.simulate_leg_errors import parse_actuator_errors
+
+    if spec == "random" or (spec in PRESETS and not Path(spec).exists()):
+        return (None if spec == "random" else PRESETS[spec].geometry), ()
+    doc = read_json(spec)
+    errors = wrap(spec, parse_actuator_errors, doc.get("actuator_errors") if isinstance(doc, dict) else None)
+    if isinstance(doc, dict) and errors and not {"geometry", "model"} & set(doc):
+        return None, errors
+    return _model_of(spec, doc), errors
+
+
 def load_truth(path: str | None):
     """(Geometry, condition terms or None) of a ``--truth`` file; (None, None) without one."""
     from kinematics.conditions import ConditionTerms

@@ -29,28 +29,28 @@ def _presets(sub, fn) -> None:
     p.set_defaults(fn=fn)
 
 
-def _ik(sub, fn) -> None:
-    """``subcal ik``: inverse kinematics: poses (mm, deg) -> leg lengths (mm)."""
-    p = sub.add_parser("ik", help="inverse kinematics: poses (mm, deg) -> leg lengths (mm)")
+def _kinematics_command(sub, fn, name: str, help_text: str, data: tuple[str, str]) -> None:
+    """``subcal ik`` / ``subcal fk``: the model, the data (``(flag, its document)``), the limits and conditions."""
+    p = sub.add_parser(name, help=help_text)
     p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
-    p.add_argument("--poses", required=True, help='{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
+    p.add_argument(data[0], required=True, help=data[1])
     p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
     p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
     p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=fn)
+
+
+def _ik(sub, fn) -> None:
+    """``subcal ik``: inverse kinematics: poses (mm, deg) -> leg lengths (mm)."""
+    data = ("--poses", '{"poses": [[x, y, z, roll, pitch, yaw], ...]}')
+    _kinematics_command(sub, fn, "ik", "inverse kinematics: poses (mm, deg) -> leg lengths (mm)", data)
 
 
 def _fk(sub, fn) -> None:
     """``subcal fk``: forward kinematics: leg lengths (mm) -> poses (mm, deg)."""
-    p = sub.add_parser("fk", help="forward kinematics: leg lengths (mm) -> poses (mm, deg)")
-    p.add_argument("--model", required=True, help="Geometry or Result file, or a preset name")
-    p.add_argument("--leg-lengths", required=True, help='{"leg_lengths": [[l1, ..., l6], ...]}')
-    p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
-    p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
-    p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
-    p.add_argument("-o", "--output", default="-")
-    p.set_defaults(fn=fn)
+    data = ("--leg-lengths", '{"leg_lengths": [[l1, ..., l6], ...]}')
+    _kinematics_command(sub, fn, "fk", "forward kinematics: leg lengths (mm) -> poses (mm, deg)", data)
 
 
 def _simulate(sub, fn) -> None:
@@ -192,6 +192,13 @@ def _design(sub, fn) -> None:
         help="also recommend the (elevation, temperature) conditions to measure at for --terms",
     )
     p.add_argument("--terms", default="gravity,thermal", help="with --conditions: the condition terms to estimate")
+    p.add_argument(
+        "--approach",
+        choices=("as-designed", "both-sides"),
+        default="as-designed",
+        help="both-sides: measure each pose from below and from above (1 mm moves in z), so backlash is seen",
+    )
+    p.add_argument("--leg-terms", default="", help="design for these leg-space terms too: pitch,stroke,scale")
     p.add_argument("--elevation-range", default="20:88", help="with --conditions: min:max elevation, deg")
     p.add_argument("--temperature-range", default="5:20", help="with --conditions: min:max temperature, C")
     p.add_argument("-o", "--output", default="-")
@@ -314,7 +321,8 @@ def add_campaign_parser(sub, fn) -> None:
         "--simulate",
         required=True,
         metavar="TRUTH",
-        help="the true machine: a Geometry, Result or truth file, or 'random' (seeded parameters, +-1 mm)",
+        help="the true machine: a Geometry, Result or truth file (with actuator_errors: backlash, pitch, ...), "
+        "or 'random' (seeded parameters, +-1 mm)",
     )
     run.add_argument("--true-noise-factor", type=float, default=1.0, help="true noise / declared")
     run.add_argument("--impulses", type=float, default=0.0, help="probability per pose of a 5-sigma reading")

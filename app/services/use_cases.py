@@ -156,22 +156,31 @@ def design(
     seed: int = 0,
     time_budget_s: float | None = None,
     plan: dict[str, Any] | None = None,
+    approach: str = "as-designed",
+    leg_terms: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """A designed pose set (the document ``subcal ik --poses`` reads); see :func:`kinematics.design.design_poses`.
 
     With a condition ``plan`` (:func:`kinematics.condition_plan.condition_plan`) whose terms depend on the pose
     (``gravity-statics``, ``thermal-plates``) the poses are chosen for the full model measured at the plan's
-    calibration conditions, and the document says how well each term is then determined.
+    calibration conditions, and the document says how well each term is then determined. ``approach``:
+    ``"both-sides"`` measures each designed pose from below and from above
+    (:func:`kinematics.leg_space_design.both_sides`); the document gives each leg-space term's predicted sigma
+    for the poses in the order listed, beside a Latin hypercube's of as many samples; ``leg_terms`` (``pitch``,
+    ``stroke``, ``scale``) are designed for with the parameters (``stroke`` spreads the legs over their stroke).
 
     Raises:
         InputError: naming the argument that makes the design impossible.
     """
     from kinematics.design import design_poses
+    from kinematics.leg_space_design import stroke_with_room, with_room
 
+    if approach == "both-sides":  # room for the moves about each pose, inside the stroke and the workspace
+        stroke_mm = stroke_with_room(geometry, stroke_mm)
     try:
         d = design_poses(
             geometry,
-            workspace,
+            with_room(workspace) if approach == "both-sides" else workspace,
             noise,
             samples,
             scale=scale,
@@ -180,6 +189,7 @@ def design(
             stroke_mm=stroke_mm,
             seed=seed,
             time_budget_s=time_budget_s,
+            leg_terms=tuple(leg_terms),
             **_plan_design(plan),
         )
     except InputError:
@@ -187,7 +197,34 @@ def design(
     except ValueError as exc:  # the design names its own arguments; the front ends name theirs
         field, _, message = str(exc).partition(": ")
         raise InputError({"n_samples": "samples", "n_candidates": "candidates"}.get(field, field), message) from None
-    return design_document(d)
+    return {**design_document(d), **_leg_space_plan(geometry, workspace, noise, d.poses, approach)}
+
+
+def _leg_space_plan(geometry: Geometry, workspace: Workspace, noise: Noise, poses, approach: str) -> dict[str, Any]:
+    """The design's measuring sequence (``approach``) and each leg-space term's predicted sigma with it and with a
+    Latin hypercube of as many samples (:mod:`kinematics.leg_space_design`)."""
+    from kinematics.design import candidate_poses, inside_limits
+    from kinematics.leg_space_design import APPROACH_OFFSET_MM, TERM_UNITS, both_sides, leg_term_sigmas
+    from kinematics.limits import leg_limits
+    from kinematics.rotations import poses_rad_to_deg
+
+    if approach not in APPROACHES:
+        raise InputError("approach", f"expected one of {', '.join(APPROACHES)}, got {approach!r}")
+    sequence = both_sides(geometry, poses) if approach == "both-sides" else poses
+    outside = np.flatnonzero(~inside_limits(geometry, sequence, *leg_limits(geometry, None)))
+    if outside.size:
+        raise InputError(
+            "approach",
+            f"poses[{outside[0]}] leaves the declared stroke or workspace when each pose is approached from both "
+            f"sides ({APPROACH_OFFSET_MM:g} mm moves in z): use a smaller scale",
+        )
+    lhs = candidate_poses(geometry, workspace, len(sequence), 1.0, None, 1)
+    sigmas = {**leg_term_sigmas(geometry, sequence, noise), "latin_hypercube": leg_term_sigmas(geometry, lhs, noise)}
+    return {"poses": poses_rad_to_deg(sequence).tolist(), "approach": approach, "leg_term_sigmas": sigmas,
+            "leg_term_units": TERM_UNITS}  # fmt: skip
+
+
+APPROACHES = ("as-designed", "both-sides")
 
 
 def _plan_design(plan: dict[str, Any] | None) -> dict[str, Any]:

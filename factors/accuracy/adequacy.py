@@ -32,8 +32,8 @@ from factors.accuracy.leg_space_tests import leg_space_tests
 from factors.accuracy.repeatability import repeatability
 from factors.accuracy.structure_tests import StructureTest, structure_tests
 from factors.drift.commands import CommandSpace
-from factors.problem.core import CalibrationProblem, State
-from factors.problem.linearized import Linearized
+from factors.problem.core import CalibrationProblem
+from factors.problem.linearized import CalibrationFit
 from factors.result.document import CalibrationResult
 from factors.thresholds import ACCURACY_DRAWS, ACCURACY_POSES, ADEQUACY_LEVEL, MIN_CHECKED_SHARE, WIDEN_SE
 from kinematics.simulate import workspace_poses
@@ -94,7 +94,7 @@ def flag(tests: list[StructureTest]) -> list[StructureTest]:
 
 
 def _cv_test(cv: CrossValidation) -> StructureTest:
-    return StructureTest("cross_validation", CV_EFFECT, cv.chi2, cv.dof, cv.p_value)
+    return StructureTest(name="cross_validation", effect=CV_EFFECT, statistic=cv.chi2, dof=cv.dof, p_value=cv.p_value)
 
 
 def model_error(
@@ -141,11 +141,9 @@ def _basis(model_error: bool, unseen: bool, machine: dict | None) -> str:
     )
 
 
-def assess_accuracy(
-    result: CalibrationResult, problem: CalibrationProblem, state: State, weights: np.ndarray
-) -> Accuracy:
+def assess_accuracy(result: CalibrationResult, fit: CalibrationFit) -> Accuracy:
     """The accuracy block of a solved calibration (module docstring); the estimate is not changed."""
-    lin = Linearized.at(problem, state, weights, result.variance_factor)
+    problem, lin = fit.problem, fit.linearize(result.variance_factor)
     cv, cv_reason = cross_validate(lin)
     tests = flag(structure_tests(lin) + leg_space_tests(lin) + ([_cv_test(cv)] if cv is not None else []))
     reasons = [

@@ -184,11 +184,33 @@ def fold_refit(lin: Linearized, rows: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, -np.linalg.solve(Hf, (lin.g - g_F)[free]), Hf
 
 
-def _fold(lin: Linearized, rows: np.ndarray) -> _FoldSums:
-    """The sums of one fold (module docstring)."""
+def held_out_misfit(lin: Linearized) -> tuple[np.ndarray | None, str | None]:
+    """((2,) the raw mean squared pose misfit of the held-out clean samples, [mm^2, rad^2]: what
+    :func:`cross_validate` reports as ``observed_*_ms``, without its statistics; or None, the reason)."""
+    _, fold_rows, reason = folds(lin)
+    if reason is not None:
+        return None, reason
+    total, n = np.zeros(2), 0
+    for rows in fold_rows:
+        *_, e = _predicted(lin, rows)
+        clean = lin.clean[rows]
+        d = np.einsum("nij,nj->ni", lin.K[rows][clean], e[clean])  # pose misfit, mm and rad
+        total += [np.sum(d[:, :3] ** 2), np.sum(d[:, 3:] ** 2)]
+        n += int(clean.sum())
+    return (total / n, None) if n >= 2 else (None, "no clean held-out samples")
+
+
+def _predicted(lin: Linearized, rows: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+    """The refit without fold ``rows`` (:func:`fold_refit`: (free, refit information)), the fold's Jacobian over
+    the free unknowns (n, 6, f) and its predicted whitened residuals (n, 6)."""
     free, delta, Hf = fold_refit(lin, rows)
     A = lin.A[rows][:, :, free]  # (n, 6, f)
-    e = lin.e[rows] + A @ delta
+    return (free, Hf), A, lin.e[rows] + A @ delta
+
+
+def _fold(lin: Linearized, rows: np.ndarray) -> _FoldSums:
+    """The sums of one fold (module docstring)."""
+    (_, Hf), A, e = _predicted(lin, rows)
     kept = lin.kept[rows]
     Ak, ek = A[kept], e[kept]  # kept components, (m, f) and (m,)
     b = Ak.T @ ek

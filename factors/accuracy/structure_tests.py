@@ -63,7 +63,7 @@ EFFECTS = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StructureTest:
     """One test's outcome.
 
@@ -145,11 +145,11 @@ def score_test(lin: Linearized, name: str, X: np.ndarray, effect: str | None = N
     pose = lin.pose_space(part.reshape(-1, N_LEGS), np.arange(lin.e.shape[0]))
     shrink = max(0.0, 1.0 - dof / statistic) if statistic > 0 else 0.0  # the share beyond noise
     return StructureTest(
-        name,
-        EFFECTS[name] if effect is None else effect,
-        statistic,
-        dof,
-        float(chdtrc(dof, statistic)),
+        name=name,
+        effect=EFFECTS[name] if effect is None else effect,
+        statistic=statistic,
+        dof=dof,
+        p_value=float(chdtrc(dof, statistic)),
         explained_position_ms=shrink * float(np.mean(np.sum(pose[:, :3] ** 2, axis=1))),
         explained_orientation_ms=shrink * float(np.mean(np.sum(pose[:, 3:] ** 2, axis=1))),
         parameter_bias=-np.sqrt(shrink) * (HinvAX @ beta),
@@ -234,7 +234,13 @@ def autocorrelation_test(lin: Linearized) -> StructureTest | None:
     statistic, dof = lag1_portmanteau(series)
     if dof == 0:
         return None
-    return StructureTest("autocorrelation", EFFECTS["autocorrelation"], statistic, dof, float(chdtrc(dof, statistic)))
+    return StructureTest(
+        name="autocorrelation",
+        effect=EFFECTS["autocorrelation"],
+        statistic=statistic,
+        dof=dof,
+        p_value=float(chdtrc(dof, statistic)),
+    )
 
 
 def koenker_lm(y: np.ndarray, Z: np.ndarray) -> float | None:
@@ -266,7 +272,15 @@ def rms_trend_tests(lin: Linearized) -> list[StructureTest]:
         statistic = koenker_lm(y, Z)
         if statistic is None:
             continue
-        out.append(StructureTest(name, EFFECTS[name], statistic, len(varying), float(chdtrc(len(varying), statistic))))
+        out.append(
+            StructureTest(
+                name=name,
+                effect=EFFECTS[name],
+                statistic=statistic,
+                dof=len(varying),
+                p_value=float(chdtrc(len(varying), statistic)),
+            )
+        )
     return out
 
 

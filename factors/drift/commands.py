@@ -39,7 +39,7 @@ from kinematics.simulate import workspace_poses
 from kinematics.transforms import skew
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CommandTest:
     """The joint test's pieces.
 
@@ -147,7 +147,7 @@ class CommandSpace:
         basis = self._gauge_basis(T)
         w = _without(basis, T @ d)
         dof = w.size - (0 if basis is None else basis.shape[1])
-        return CommandTest(w, float(w @ w), int(dof), d, T, basis)
+        return CommandTest(w=w, chi2=float(w @ w), dof=int(dof), d=d, T=T, basis=basis)
 
     def leg_attribution(self, test: CommandTest, layout: ParameterLayout, names) -> tuple[dict, ...]:
         """Per leg: how well a change of its length offset (and scale) alone explains the test (likelihood ratio)."""

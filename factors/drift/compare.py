@@ -74,7 +74,7 @@ def frame_convention(result: CalibrationResult) -> str:
     return "tracker" if result.registration is not None else "base"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Drift:
     """The drift between two calibrations (mm, deg).
 

@@ -67,6 +67,7 @@ from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Noise, Session
 
 REACHED, MAX_POSES, NOISE_FLOOR = "target reached", "max_poses reached", "the target is below what this noise allows"
+MODEL_LACKS = "the target needs a term the model lacks"
 UNMEASURED, FIRST = "check the data", "measuring the first design"
 
 
@@ -264,17 +265,16 @@ def campaign_step(
     view = ModelView(session.geometry, problem.layout, est.state.theta)
     space = workspace_space(view, gauge=problem.frame == "tracker")
     position, orientation = predicted_accuracy(space, est.covariance)
-    basis = (
-        f"the covariance at the noise learned from {est.redundancy:.0f} redundant observations"
-        if est.noise_learned
-        else "the covariance at the declared noise (too few redundant observations to learn it)"
-    )
+    learned = f"the noise learned from {est.redundancy:.0f} redundant observations"
+    basis = f"the covariance at {learned if est.noise_learned else 'the declared noise (too few to learn it)'}"
     machine = est.machine_share(view.model)  # with a trusted instrument spec: the excess is the machine's
     if machine is not None:
         position, orientation = float(np.hypot(position, machine[0])), float(np.hypot(orientation, machine[1]))
         basis += f", and the machine's repeatability {machine[0]:.2g} mm (scatter beyond the trusted instrument spec)"
     set_aside = _suspects(est, asked, new_from)
     done, reason, needed = _verdict(plan, n, est, space, (position, orientation), machine)
+    if done and reason.startswith(REACHED) and (lacking := est.lacking()):  # more poses cannot make up for these
+        reason = f"{MODEL_LACKS} ({'; '.join(lacking)}): the covariance's prediction is within it, this effect is not"
     if done:
         return CampaignStep(n, est, position, orientation, basis, np.zeros((0, 6)), True, reason, needed, set_aside)
     remeasure = commanded_poses(session, set_aside[: plan.batch])

@@ -96,6 +96,18 @@ class LiveEstimate:
         _, position, orientation = machine_share(model, session.geometry, poses, v_pos, v_ori)
         return position, orientation
 
+    def lacking(self) -> list[str]:
+        """The effects the model lacks that the adequacy checks find at this estimate (the structure and leg-space
+        tests of :mod:`factors.accuracy.adequacy`, one Bonferroni family; no cross-validation), in words."""
+        from factors.accuracy.adequacy import flag
+        from factors.accuracy.leg_space_tests import leg_space_tests
+        from factors.accuracy.structure_tests import structure_tests
+        from factors.problem.linearized import Linearized
+
+        weights = np.repeat((~self.set_aside)[:, None], 6, axis=1).astype(float)
+        lin = Linearized.at(self.problem, self.state, weights, self.variance_factor)
+        return [t.effect for t in flag(structure_tests(lin) + leg_space_tests(lin)) if t.significant]
+
     @property
     def noise(self) -> Noise:
         """The learned 1-sigma noise (the declared, scaled by ``sqrt(s2)``)."""

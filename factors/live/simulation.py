@@ -23,6 +23,7 @@ from kinematics.forward import forward_kinematics
 from kinematics.geometry import N_PARAMS, Geometry
 from kinematics.inverse import leg_lengths
 from kinematics.session import Noise, Session
+from kinematics.simulate_leg_errors import ActuatorError, actuated
 
 
 @dataclass(frozen=True)
@@ -53,16 +54,26 @@ def spoil(poses: np.ndarray, noise: Noise, rng: np.random.Generator, probability
 
 
 def commanded(
-    nominal: Geometry, truth: Geometry, poses: np.ndarray, leg_error: np.ndarray | None = None
+    nominal: Geometry,
+    truth: Geometry,
+    poses: np.ndarray,
+    leg_error: np.ndarray | None = None,
+    actuators: tuple[ActuatorError, ...] = (),
+    sent: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """((N, 6) leg commands (mm), (N, 6) poses the truth reaches with them (mm, rad)) for suggested ``poses``;
-    ``leg_error`` (N, 6) mm: what the machine's legs add to each command (backlash-like), or None.
+    ``leg_error`` (N, 6) mm: what the machine's legs add to each command, independently (or None);
+    ``actuators``: the truth's actuator errors, of the commands in the order sent (``sent``: (M, 6) mm before).
 
     Raises:
         ValueError: when the true machine reaches no pose for a command (a truth far from the nominal).
     """
     legs = leg_lengths(nominal, poses)
-    reached = forward_kinematics(truth, legs if leg_error is None else legs + leg_error, initial=poses)
+    physical = legs
+    if actuators:
+        history = legs if sent is None else np.concatenate([sent, legs])
+        physical = actuated(actuators, history, truth)[history.shape[0] - legs.shape[0] :]
+    reached = forward_kinematics(truth, physical if leg_error is None else physical + leg_error, initial=poses)
     if not reached.converged.all():
         raise ValueError("truth: the simulated machine reaches no pose for some commands")
     return legs, reached.poses
@@ -82,6 +93,7 @@ def run_simulated_campaign(
     seed: int = 0,
     on_step: Callable[[CampaignStep], None] | None = None,
     leg_error_mm: float = 0.0,
+    actuators: tuple[ActuatorError, ...] = (),
 ) -> SimulatedRun:
     """Run a campaign to its end against a simulated machine (module docstring).
 
@@ -96,7 +108,9 @@ def run_simulated_campaign(
         seed: fixes the truth, the noise and the impulses.
         on_step: called with each answer (progress).
         leg_error_mm: 1-sigma of a leg error the machine adds to every command, independently from command to
-            command (backlash-like: the poses reached scatter beyond the instrument's noise), mm.
+            command (the poses reached scatter beyond the instrument's noise), mm.
+        actuators: the truth's actuator errors (backlash, pitch, ...: :mod:`kinematics.simulate_leg_errors`),
+            of all the campaign's commands in the order sent.
     """
     options = options or CalibrationOptions()
     rng = np.random.default_rng(seed)
@@ -110,7 +124,7 @@ def run_simulated_campaign(
     session = Session(nominal, declared, legs, measured)
     while not step.done and len(step.next_poses):
         error = rng.normal(0, leg_error_mm, step.next_poses.shape) if leg_error_mm else None
-        command, reached = commanded(nominal, truth, step.next_poses, error)
+        command, reached = commanded(nominal, truth, step.next_poses, error, actuators, legs)
         m, hit = spoil(reached, noise, rng, impulse_probability, impulse_sigma)
         legs, measured, hits = np.concatenate([legs, command]), np.concatenate([measured, m]), np.r_[hits, hit]
         session = Session(nominal, declared, legs, measured, {"simulated": True, "seed": seed})

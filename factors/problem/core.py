@@ -184,6 +184,14 @@ class CalibrationProblem:
         """Where the estimation starts (the nominal, and a registration guess)."""
         return State(self.prior_mean.copy())
 
+    def state_from(self, layout: ParameterLayout, state: State) -> State:
+        """``state`` of a problem over the same session with parameter ``layout`` (a nested model: a subset of
+        the condition terms) as a state of this problem: shared parameters by name, the others at this problem's
+        prior mean; the registration poses as they are."""
+        theirs = dict(zip(layout.names, state.theta, strict=True))
+        theta = [theirs.get(name, prior) for name, prior in zip(self.layout.names, self.prior_mean, strict=True)]
+        return State(np.array(theta, dtype=float), state.poses)
+
     def evaluate(self, state: State, want_jacobian: bool = True) -> Evaluation:
         """Raw residuals (and Jacobians) of all samples at ``state``.
 

@@ -22,6 +22,28 @@ from factors.problem.normal_equations import dense_jacobian
 
 
 @dataclass(frozen=True)
+class CalibrationFit:
+    """A solved calibration as the checks (and a warm start) take it: the problem (its final noise whitens),
+    the solution and the final (N, 6) component weights (1 kept, 0 rejected)."""
+
+    problem: CalibrationProblem
+    state: State
+    weights: np.ndarray
+
+    def linearize(self, variance_factor: float) -> Linearized:
+        """:meth:`Linearized.at` this solution."""
+        return Linearized.at(self.problem, self.state, self.weights, variance_factor)
+
+    def variance_factor(self) -> tuple[float, int]:
+        """(``sum(e_kept^2) / dof``, about 1 when the noise model is right (NaN without redundancy); ``dof`` =
+        kept components minus free unknowns)."""
+        problem, kept = self.problem, self.weights > 0
+        dof = int(kept.sum()) - (problem.n_unknowns - problem.n_gauge)
+        e = problem.whitened(self.state)
+        return (float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan")), dof
+
+
+@dataclass(frozen=True)
 class Linearized:
     """The problem at its solution (module docstring).
 

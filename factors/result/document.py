@@ -33,7 +33,7 @@ from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class CalibrationResult:
     """Everything :func:`factors.solve.pipeline.calibrate` found.
 

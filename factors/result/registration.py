@@ -47,7 +47,7 @@ def _pose_from_doc(value: Any, where: str) -> np.ndarray:
     return pose_matrix(poses_deg_to_rad(q))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Registration:
     """Where a tracker stood: the registration of a tracker-frame calibration (or re-registration).
 
@@ -107,7 +107,7 @@ class Registration:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Reregistration:
     """A tracker placed anew: its registration for a new session, with the model fixed.
 
@@ -174,8 +174,6 @@ def reregister(result, session, estimate_target: bool = False) -> Reregistration
         InputError: not a tracker-frame session, fewer than 6 poses, legs the model cannot reach.
     """
     from factors.problem.tracker_frame import GAUGE_DESCRIPTION
-    from factors.solve.gauss_newton import Loss, solve
-    from factors.solve.noise import mad_start
 
     options = result.options
     problem, state = _start(result, session, estimate_target)
@@ -183,23 +181,7 @@ def reregister(result, session, estimate_target: bool = False) -> Reregistration
     before = float("nan") if old is None else _rms(problem, result.theta, old.base_T_tracker, old.platform_T_target)
     free = np.zeros(problem.n_unknowns, bool)
     free[state.theta.size : state.theta.size + (12 if estimate_target else 6)] = True
-    kw = {
-        "free": free,
-        "tol": REGISTRATION_TOL,
-        "max_linearizations": 50,
-        "max_reweightings": options.irls_max_iterations,
-    }
-    stages = []
-    if options.method == "least-squares":
-        stages.append(solve(problem, state, Loss("fixed", weights=np.ones((session.n_samples, 6))), **kw))
-    else:
-        kind = "huber-norm" if options.method == "huber" else "huber"
-        stages.append(solve(problem, state, Loss(kind, options.effective_huber_k), **kw))
-    if options.method == "robust":
-        if options.estimate_noise:
-            problem.set_noise(mad_start(problem, stages[-1].state, session.noise), stages[-1].state)
-        stages.append(solve(problem, stages[-1].state, Loss("tukey", options.tukey_c), **kw))
-        stages.append(solve(problem, stages[-1].state, Loss("fixed"), kept_set_c=options.tukey_c, **kw))
+    stages = _stages(problem, state, options, free)
     final = stages[-1]
     state, weights = final.state, final.weights if options.method == "robust" else np.ones((session.n_samples, 6))
     warnings = [f"re-registration: {t.termination.message}" for t in stages if not t.termination.converged]
@@ -211,10 +193,49 @@ def reregister(result, session, estimate_target: bool = False) -> Reregistration
     X, Y = (p.matrix() for p in state.poses)
     kept_Y = old.platform_T_target_covariance if old else np.full((6, 6), np.nan)
     cov_Y = cov[6:12, 6:12] if estimate_target else kept_Y
-    registration = Registration(X, Y, cov[:6, :6], cov_Y, GAUGE_DESCRIPTION, state.poses[0].matrix())
+    registration = Registration(
+        base_T_tracker=X,
+        platform_T_target=Y,
+        base_T_tracker_covariance=cov[:6, :6],
+        platform_T_target_covariance=cov_Y,
+        gauge=GAUGE_DESCRIPTION,
+        initial_base_T_tracker=state.poses[0].matrix(),
+    )
     after = float(np.sqrt(np.mean(r[weights > 0] ** 2)))
     rejected = int((weights == 0).sum())
-    return Reregistration(registration, before, after, rejected, estimate_target, final.termination, tuple(warnings))
+    return Reregistration(
+        registration=registration,
+        leg_rms_before_mm=before,
+        leg_rms_after_mm=after,
+        rejected_components=rejected,
+        estimated_target=estimate_target,
+        termination=final.termination,
+        warnings=tuple(warnings),
+    )
+
+
+def _stages(problem, state, options, free: np.ndarray) -> list:
+    """The robust solve of the registration poses alone (``free``: the unknowns that move), as the options'
+    method does it: each stage's :class:`factors.solve.gauss_newton.KernelResult`, the last one the answer."""
+    from factors.solve.gauss_newton import Loss, solve
+    from factors.solve.noise import mad_start
+
+    kw = {
+        "free": free,
+        "tol": REGISTRATION_TOL,
+        "max_linearizations": 50,
+        "max_reweightings": options.irls_max_iterations,
+    }
+    if options.method == "least-squares":
+        return [solve(problem, state, Loss("fixed", weights=np.ones((problem.n_samples, 6))), **kw)]
+    kind = "huber-norm" if options.method == "huber" else "huber"
+    stages = [solve(problem, state, Loss(kind, options.effective_huber_k), **kw)]
+    if options.method == "robust":
+        if options.estimate_noise:
+            problem.set_noise(mad_start(problem, stages[-1].state, problem.session.noise), stages[-1].state)
+        stages.append(solve(problem, stages[-1].state, Loss("tukey", options.tukey_c), **kw))
+        stages.append(solve(problem, stages[-1].state, Loss("fixed"), kept_set_c=options.tukey_c, **kw))
+    return stages
 
 
 def _start(result, session, estimate_target: bool):

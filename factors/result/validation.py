@@ -26,7 +26,7 @@ from kinematics.session import Session
 from kinematics.transforms import matrix_pose, pose_matrix
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ErrorSummary:
     """Mean and max of pose errors over a set of poses (mm, deg)."""
 
@@ -41,11 +41,11 @@ class ErrorSummary:
         """From per-pose position errors (mm) and rotation angles (rad)."""
         deg = np.rad2deg(angle_rad)
         return cls(
-            float(np.mean(position_mm)),
-            float(np.max(position_mm)),
-            float(np.mean(deg)),
-            float(np.max(deg)),
-            int(np.size(position_mm)),
+            position_mean_mm=float(np.mean(position_mm)),
+            position_max_mm=float(np.max(position_mm)),
+            orientation_mean_deg=float(np.mean(deg)),
+            orientation_max_deg=float(np.max(deg)),
+            n_poses=int(np.size(position_mm)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -61,17 +61,17 @@ class ErrorSummary:
         """Read an error summary."""
         try:
             return cls(
-                float(doc["position_mm"]["mean"]),
-                float(doc["position_mm"]["max"]),
-                float(doc["orientation_deg"]["mean"]),
-                float(doc["orientation_deg"]["max"]),
-                int(doc.get("n_poses", 0)),
+                position_mean_mm=float(doc["position_mm"]["mean"]),
+                position_max_mm=float(doc["position_mm"]["max"]),
+                orientation_mean_deg=float(doc["orientation_deg"]["mean"]),
+                orientation_max_deg=float(doc["orientation_deg"]["max"]),
+                n_poses=int(doc.get("n_poses", 0)),
             )
         except (KeyError, TypeError, ValueError):
             raise InputError(where, "expected {position_mm: {mean, max}, orientation_deg: {mean, max}}") from None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MeasuredErrors:
     """FK of the measured legs against the measured poses: a summary (None if nothing converged).
 
@@ -105,14 +105,14 @@ class MeasuredErrors:
             return tuple(float("nan") if v is None else float(v) for v in per.get(key, []))
 
         return cls(
-            summary,
-            tuple(int(i) for i in doc.get("unreachable_samples", [])),
-            values("position_mm"),
-            values("orientation_deg"),
+            summary=summary,
+            unreachable_samples=tuple(int(i) for i in doc.get("unreachable_samples", [])),
+            per_sample_position_mm=values("position_mm"),
+            per_sample_orientation_deg=values("orientation_deg"),
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Validation:
     """Accuracy of a model on held-out samples, the nominal's beside it.
 
@@ -161,13 +161,15 @@ class Validation:
         nominal_doc = doc.get("nominal") or {}
         nominal = ErrorSummary.from_dict(nominal_doc, f"{where}.nominal") if "position_mm" in nominal_doc else None
         return cls(
-            str(doc["basis"]),
-            model,
-            nominal,
-            MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
-            MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
-            bool(doc.get("in_sample", False)),
-            None if doc.get("evidence") is None else HeldOutEvidence.from_dict(doc["evidence"], f"{where}.evidence"),
+            basis=str(doc["basis"]),
+            model=model,
+            nominal=nominal,
+            measured_model=MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
+            measured_nominal=MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
+            in_sample=bool(doc.get("in_sample", False)),
+            evidence=None
+            if doc.get("evidence") is None
+            else HeldOutEvidence.from_dict(doc["evidence"], f"{where}.evidence"),
         )
 
 
@@ -177,10 +179,10 @@ def measured_errors(model: Geometry, session: Session) -> MeasuredErrors:
     pos, ang = pose_errors(fk.poses, session.poses)
     summary = ErrorSummary.of(pos[fk.converged], ang[fk.converged]) if fk.converged.any() else None
     return MeasuredErrors(
-        summary,
-        tuple(int(i) for i in np.flatnonzero(~fk.converged)),
-        tuple(float(v) for v in pos),
-        tuple(float(v) for v in np.rad2deg(ang)),
+        summary=summary,
+        unreachable_samples=tuple(int(i) for i in np.flatnonzero(~fk.converged)),
+        per_sample_position_mm=tuple(float(v) for v in pos),
+        per_sample_orientation_deg=tuple(float(v) for v in np.rad2deg(ang)),
     )
 
 
@@ -269,13 +271,14 @@ def validate_model(
 
 
 def _figures(model, nominal, validation, truth, terms, truth_terms, measured_model, measured_nominal) -> Validation:
-    if truth is not None and validation.conditions is not None:
-        c, q = validation.conditions, validation.poses
+    measured = {"measured_model": measured_model, "measured_nominal": measured_nominal}
+    if truth is None:
+        return Validation(basis="measured", model=measured_model.summary, nominal=measured_nominal.summary, **measured)
+    q, c = validation.poses, validation.conditions
+    if c is not None:
         model_fig = ErrorSummary.of(*commanded_pose_errors_at(model, terms, truth, truth_terms, q, c))
         nominal_fig = ErrorSummary.of(*commanded_pose_errors_at(nominal, None, truth, truth_terms, q, c))
-        return Validation("truth", model_fig, nominal_fig, measured_model, measured_nominal)
-    if truth is not None:
-        model_fig = ErrorSummary.of(*commanded_pose_errors(model, truth, validation.poses))
-        nominal_fig = ErrorSummary.of(*commanded_pose_errors(nominal, truth, validation.poses))
-        return Validation("truth", model_fig, nominal_fig, measured_model, measured_nominal)
-    return Validation("measured", measured_model.summary, measured_nominal.summary, measured_model, measured_nominal)
+    else:
+        model_fig = ErrorSummary.of(*commanded_pose_errors(model, truth, q))
+        nominal_fig = ErrorSummary.of(*commanded_pose_errors(nominal, truth, q))
+    return Validation(basis="truth", model=model_fig, nominal=nominal_fig, **measured)

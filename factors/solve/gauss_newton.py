@@ -19,7 +19,7 @@ refits) goes through :func:`solve`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -53,7 +53,7 @@ TERMINATION_MESSAGES = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Termination:
     """Why a solve stopped.
 
@@ -84,11 +84,11 @@ class Termination:
     def from_dict(cls, doc: dict[str, Any]) -> Termination:
         """Read :meth:`to_dict`'s form."""
         return cls(
-            int(doc["status"]),
-            str(doc.get("message", "")),
-            int(doc.get("solves", 0)),
-            int(doc.get("linearizations", 0)),
-            int(doc.get("reselections", 0)),
+            status=int(doc["status"]),
+            message=str(doc.get("message", "")),
+            solves=int(doc.get("solves", 0)),
+            linearizations=int(doc.get("linearizations", 0)),
+            reselections=int(doc.get("reselections", 0)),
         )
 
 
@@ -222,7 +222,7 @@ def solve(
     objective = _Objective(problem, free, priors)
     if kept_set_c is None:
         return _minimise(objective, state, loss, tol, max_linearizations, max_reweightings, rcond)
-    total = Termination(CONVERGED, "", 0, 0, 0)
+    total = Termination(status=CONVERGED, message="", solves=0, linearizations=0, reselections=0)
     weights = kept_components(problem.whitened(state), kept_set_c)
     for reselection in range(max_reselections + 1):
         out = _minimise(objective, state, Loss("fixed", weights=weights), tol, max_linearizations, 1, rcond)
@@ -234,17 +234,17 @@ def solve(
             return KernelResult(state, weights, total)
         weights = settled
     message = f"{TERMINATION_MESSAGES[UNSETTLED]} ({changed} components after {max_reselections} reselections)"
-    return KernelResult(state, weights, Termination(UNSETTLED, message, *_counts(total)))
+    return KernelResult(state, weights, replace(total, status=UNSETTLED, message=message))
 
 
 def _add(total: Termination, last: Termination, reselections: int) -> Termination:
     return Termination(
-        last.status, last.message, total.solves + last.solves, total.linearizations + last.linearizations, reselections
+        status=last.status,
+        message=last.message,
+        solves=total.solves + last.solves,
+        linearizations=total.linearizations + last.linearizations,
+        reselections=reselections,
     )
-
-
-def _counts(t: Termination) -> tuple[int, int, int]:
-    return t.solves, t.linearizations, t.reselections
 
 
 def _minimise(objective: _Objective, state, loss: Loss, tol, max_linearizations, max_reweightings, rcond):
@@ -297,4 +297,6 @@ def _descend(objective: _Objective, loss: Loss, state: State, d: np.ndarray, cos
 def _stop(state, loss: Loss, problem, status: int, solves: int, linearizations: int, detail: str = "") -> KernelResult:
     weights = loss.weight(problem.whitened(state))
     message = TERMINATION_MESSAGES[status] + detail
-    return KernelResult(state, weights, Termination(status, message, solves, linearizations))
+    return KernelResult(
+        state, weights, Termination(status=status, message=message, solves=solves, linearizations=linearizations)
+    )

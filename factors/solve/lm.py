@@ -137,7 +137,13 @@ def solve_lm(
         evaluator.set_weights(weights)
     final_error = float(optimizer.error())
     if not verdict:
-        termination = Termination(stop, TERMINATION_MESSAGES[stop], iterations, iterations, reselections)
+        termination = Termination(
+            status=stop,
+            message=TERMINATION_MESSAGES[stop],
+            solves=iterations,
+            linearizations=iterations,
+            reselections=reselections,
+        )
         return LMOutcome(state, values, weights, termination, int(iterations), final_error, None)
     linear = final_linearization(graph, values, evaluator.keys)
     termination = _termination(state, options, linear, stop, settled, final_error, iterations, reselections)
@@ -206,11 +212,12 @@ def _stop_reason(optimizer, params: gtsam.LevenbergMarquardtParams, options: Cal
 
 def _termination(state, options, linear: FinalLinearization, stop, settled, final_error, iterations, reselections):
     """The LM stage's verdict (module docstring)."""
+    counts = {"solves": iterations, "linearizations": iterations, "reselections": reselections}
     if not (np.all(np.isfinite(state.theta)) and np.isfinite(final_error)):
-        return Termination(SINGULAR, "LM produced non-finite values", iterations, iterations, reselections)
+        return Termination(status=SINGULAR, message="LM produced non-finite values", **counts)
     if not settled:
         message = f"{TERMINATION_MESSAGES[UNSETTLED]} (after {reselections} reselections of the LM stage)"
-        return Termination(UNSETTLED, message, iterations, iterations, reselections)
+        return Termination(status=UNSETTLED, message=message, **counts)
     distance = linear.step_sigma()
     how = {
         CONVERGED: "GTSAM LM stopped by its error tolerances",
@@ -219,6 +226,6 @@ def _termination(state, options, linear: FinalLinearization, stop, settled, fina
     }[stop]
     detail = f"{how}; the Gauss-Newton step left is {distance:.2g} posterior sigma"
     if distance <= OPTIMALITY_SIGMA:
-        return Termination(CONVERGED, f"converged: {detail}", iterations, iterations, reselections)
+        return Termination(status=CONVERGED, message=f"converged: {detail}", **counts)
     status = STALLED if stop == CONVERGED else stop
-    return Termination(status, f"{TERMINATION_MESSAGES[status]} ({detail})", iterations, iterations, reselections)
+    return Termination(status=status, message=f"{TERMINATION_MESSAGES[status]} ({detail})", **counts)

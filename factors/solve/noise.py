@@ -45,7 +45,7 @@ GROUPS = ("position", "orientation", "leg_length")
 CHUNK = 1024
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class NoiseEstimate:
     """Declared and estimated noise.
 

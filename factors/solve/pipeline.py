@@ -35,9 +35,10 @@ import numpy as np
 from factors.accuracy.adequacy import assess_accuracy
 from factors.accuracy.block import Accuracy
 from factors.options import METHODS, CalibrationOptions
-from factors.problem.base_frame import BaseFrameProblem
-from factors.problem.core import CalibrationProblem, prior_mean_for, prior_sigmas_for
-from factors.problem.tracker_frame import GAUGE_DESCRIPTION, TrackerFrameProblem
+from factors.problem.build import build_problem
+from factors.problem.core import CalibrationProblem
+from factors.problem.linearized import CalibrationFit
+from factors.problem.tracker_frame import GAUGE_DESCRIPTION
 from factors.result.document import CalibrationResult
 from factors.result.registration import Registration
 from factors.solve.checks import check_identifiable_without_priors, check_input
@@ -47,12 +48,12 @@ from factors.solve.leg_factor import BatchEvaluator
 from factors.solve.lm import LMOutcome, LMPolish, verdict_weights
 from factors.solve.quality import Evidence, assess
 from factors.solve.robust import robust_weights
-from factors.terms.fit import ConditionsFit, check_terms, reference_conditions, term_tests
+from factors.terms.fit import ConditionsFit, check_terms, term_tests
 from factors.thresholds import WEAK_TOL
 from kinematics.campaign import combine_sessions, session_slices
 from kinematics.conditions import TERMS, conditions_to_dict
 from kinematics.errors import InputError
-from kinematics.parameters import N_LEGS, ParameterLayout
+from kinematics.parameters import N_LEGS
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Session
 from kinematics.transforms import matrix_pose
@@ -60,22 +61,6 @@ from kinematics.transforms import matrix_pose
 UNCHECKED = "accuracy checks unavailable: the information matrix is singular"
 
 __all__ = ["METHODS", "CalibrationOptions", "CalibrationResult", "build_problem", "calibrate"]
-
-
-def build_problem(
-    session: Session, options: CalibrationOptions, terms: Sequence[str] | None = None
-) -> CalibrationProblem:
-    """The graph builder's problem for ``session`` (base or tracker frame) under ``options``.
-
-    ``terms``: the condition terms to model (default ``options.terms``).
-    """
-    layout = ParameterLayout.for_terms(options.scale_factors, options.requested_terms if terms is None else terms)
-    priors = prior_sigmas_for(layout, options)
-    reference = reference_conditions(session, options) if layout.terms else None
-    kwargs = {"prior_mean": prior_mean_for(layout, options), "reference": reference}
-    if session.frame == "tracker":
-        return TrackerFrameProblem(session, layout, priors, shared_registration=options.share_base_T_tracker, **kwargs)
-    return BaseFrameProblem(session, layout, priors, **kwargs)
 
 
 def calibrate(session: Session | Sequence[Session], options: CalibrationOptions | None = None) -> CalibrationResult:
@@ -132,13 +117,13 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
     return with_accuracy(result, fit)
 
 
-def with_accuracy(result: CalibrationResult, fit: tuple) -> CalibrationResult:
+def with_accuracy(result: CalibrationResult, fit: CalibrationFit) -> CalibrationResult:
     """``result`` with its accuracy block (:mod:`factors.accuracy.adequacy`), the block's warnings, and the
     quality gate's verdict on an inadequate model: a reason when the widened prediction exceeds
     ``required_accuracy_mm``."""
     start = time.perf_counter()
     try:
-        accuracy = assess_accuracy(result, *fit)
+        accuracy = assess_accuracy(result, fit)
     except np.linalg.LinAlgError:
         accuracy = Accuracy.unchecked(UNCHECKED)
     warnings, quality = list(result.warnings), result.quality
@@ -186,10 +171,13 @@ def _noise_declarations(sessions: Sequence[Session]) -> list[str]:
 
 
 def _calibrate(
-    session: Session, options: CalibrationOptions, terms: Sequence[str], term_warnings: list[str]
-) -> tuple[CalibrationResult, tuple]:
-    """The pipeline on one (combined) session with the condition terms ``terms``: the result, and (problem,
-    solution state, final weights) for the accuracy checks."""
+    session: Session,
+    options: CalibrationOptions,
+    terms: Sequence[str],
+    term_warnings: list[str],
+) -> tuple[CalibrationResult, CalibrationFit]:
+    """The pipeline on one (combined) session with the condition terms ``terms``: the result, and its fit for the
+    accuracy checks."""
     clock = _Stopwatch()
     problem = build_problem(session, options, terms)
     warnings = check_input(problem) + term_warnings
@@ -197,13 +185,14 @@ def _calibrate(
     clock.lap("build")
     robust, polish, lm = _robust_and_lm(problem, options, clock, warnings)
     evaluator = polish.evaluator
-    e, weights = problem.whitened(lm.state), verdict_weights(problem, lm.state, lm.weights, options)
+    weights = verdict_weights(problem, lm.state, lm.weights, options)
+    fit = CalibrationFit(problem, lm.state, weights)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
     covariance, covariance_method = _covariance(lm, evaluator, warnings)
     evaluator.release()
     clock.lap("covariance")
-    variance_factor, dof = _variance_factor(problem, e, weights)
+    variance_factor, dof = fit.variance_factor()
     evidence = Evidence(
         weights, ident["rank"], lm.termination, robust.noise, options.priors is not None, variance_factor, dof
     )
@@ -217,7 +206,7 @@ def _calibrate(
         covariance=covariance[: problem.n_params, : problem.n_params],
         weights=weights,
         leg_residuals_mm=problem.evaluate(lm.state, want_jacobian=False).r,
-        whitened_residuals=e,
+        whitened_residuals=problem.whitened(lm.state),
         converged=lm.converged,
         iterations=polish.iterations,
         final_error=lm.final_error,
@@ -236,7 +225,7 @@ def _calibrate(
         sessions=_sessions(problem, lm.state),
         terminations={**robust.terminations, "lm": lm.termination},
     )
-    return result, (problem, lm.state, weights)
+    return result, fit
 
 
 def _robust_and_lm(problem: CalibrationProblem, options: CalibrationOptions, clock: _Stopwatch, warnings: list[str]):
@@ -355,14 +344,6 @@ def _identifiability_warnings(problem: CalibrationProblem, ident: dict) -> list[
             f"{ident['singular_values'][-1]:.1e}): {describe_direction(ident['weak_directions'][0])}"
         ]
     return []
-
-
-def _variance_factor(problem: CalibrationProblem, e: np.ndarray, weights: np.ndarray) -> tuple[float, int]:
-    """(``sum(e_kept^2) / dof``, about 1 when the noise model is right (NaN without redundancy); ``dof`` = kept
-    components minus free unknowns)."""
-    kept = weights > 0
-    dof = int(kept.sum()) - (problem.n_unknowns - problem.n_gauge)
-    return (float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan")), dof
 
 
 def _registration(problem: CalibrationProblem, lm: LMOutcome, covariance: np.ndarray) -> Registration | None:

@@ -42,7 +42,7 @@ from factors.thresholds import (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Quality:
     """The gate's verdict.
 
@@ -73,11 +73,11 @@ class Quality:
     def from_dict(cls, doc: dict[str, Any]) -> Quality:
         """Read a ``quality`` block."""
         return cls(
-            bool(doc.get("usable", True)),
-            tuple(doc.get("reasons") or ()),
-            float(doc.get("rejected_share") or 0.0),
-            bool(doc.get("gate", True)),
-            dict(doc.get("checks") or {}),
+            usable=bool(doc.get("usable", True)),
+            reasons=tuple(doc.get("reasons") or ()),
+            rejected_share=float(doc.get("rejected_share") or 0.0),
+            gate=bool(doc.get("gate", True)),
+            checks=dict(doc.get("checks") or {}),
         )
 
 
@@ -152,7 +152,9 @@ def assess(problem: CalibrationProblem, options: CalibrationOptions, evidence: E
         "noise_ratio": evidence.noise.ratios() if evidence.noise is not None else {},
     }
     gate = options.quality_gate
-    quality = Quality(not reasons or not gate, tuple(reasons), rejected, gate, checks)
+    quality = Quality(
+        usable=not reasons or not gate, reasons=tuple(reasons), rejected_share=rejected, gate=gate, checks=checks
+    )
     return quality, warnings
 
 

@@ -33,6 +33,7 @@ from factors.thresholds import (
     OUTLIER_NORM_6D,
     TUKEY_C,
 )
+from kinematics.noise import Noise
 
 if TYPE_CHECKING:  # the options are passed in, never imported at run time (options import the thresholds)
     from factors.options import CalibrationOptions
@@ -134,8 +135,25 @@ class _Stages:
 Polish = Callable[[State, np.ndarray], tuple[State, np.ndarray]]
 
 
+@dataclass(frozen=True)
+class WarmStart:
+    """A start for the robust stage from a solved nested model (``--terms auto``).
+
+    Attributes:
+        state: its solution mapped onto this problem's unknowns (:meth:`CalibrationProblem.state_from`).
+        noise: its learned noise (mm, deg), or None (declared noise: nothing learned).
+    """
+
+    state: State
+    noise: Noise | None = None
+
+
 def robust_weights(
-    problem: CalibrationProblem, state: State, options: CalibrationOptions, polish: Polish | None = None
+    problem: CalibrationProblem,
+    state: State,
+    options: CalibrationOptions,
+    polish: Polish | None = None,
+    warm: WarmStart | None = None,
 ) -> RobustOutcome:
     """Stage 2 of :func:`factors.solve.pipeline.calibrate`: which pose components to keep (and the noise).
 
@@ -153,24 +171,19 @@ def robust_weights(
     (:class:`factors.solve.lm.LMPolish`); without it the numpy kernel's Gauss-Newton.
     Other methods keep every component and the declared noise. The IRLS sub-stages
     are :func:`factors.solve.gauss_newton.solve`; how each stopped is in ``terminations``.
+
+    ``warm`` (``--terms auto``): start at a nested model's solution and noise instead; the IRLS sub-stages (their
+    work: a robust start) are skipped, the kept set decided there and the noise rounds run from its noise.
     """
     declared = problem.noise
     ones = np.ones((problem.n_samples, 6))
     if options.method != "robust":
-        return RobustOutcome(state, ones, noise=NoiseEstimate(declared, declared, learned=False))
+        return RobustOutcome(state, ones, noise=NoiseEstimate(declared=declared, estimated=declared, learned=False))
     stages = _Stages(problem, options)
     learn = options.estimate_noise
-    # learning restarts Tukey at the learned scale: the Huber start need not be as tight
-    huber = stages.run(
-        "huber_irls", state, Loss("huber", options.effective_huber_k), tol=HUBER_TOL_LEARNING if learn else HUBER_TOL
-    )
-    state = huber.state
-    problem.update_whitening(state)
-    if learn:
-        problem.set_noise(noise.mad_start(problem, state, declared), state)
-    state = stages.run("tukey_irls", state, Loss("tukey", options.tukey_c)).state
+    state = _irls_start(problem, stages, state, options) if warm is None else _warm_start(problem, warm, learn)
     if not learn:  # LM polishes the kept set of the Tukey solution (and decides it again at its own)
-        estimate = NoiseEstimate(declared, declared, learned=False)
+        estimate = NoiseEstimate(declared=declared, estimated=declared, learned=False)
         return RobustOutcome(state, stages.kept(state), stages.iterations, estimate, stages.terminations)
     polish = polish or stages.settle_pair
     state, weights = polish(state, stages.kept(state))
@@ -187,13 +200,38 @@ def robust_weights(
     fixed = noise.fixed_groups(declared, redundancy)
     if fixed:  # too little redundancy to learn these: back to the declared sigmas
         problem.set_noise(noise.restore(problem.noise, declared, fixed), state)
-    estimate = NoiseEstimate(declared, problem.noise, True, redundancy, fixed, rounds)
+    estimate = NoiseEstimate(
+        declared=declared, estimated=problem.noise, learned=True, redundancy=redundancy, fixed=fixed, iterations=rounds
+    )
     return RobustOutcome(state, stages.kept(state), stages.iterations, estimate, stages.terminations)
+
+
+def _warm_start(problem: CalibrationProblem, warm: WarmStart, learn: bool) -> State:
+    """The warm start's state, the whitening evaluated there and (learning) its noise set."""
+    problem.update_whitening(warm.state)
+    if learn and warm.noise is not None:
+        problem.set_noise(warm.noise, warm.state)
+    return warm.state
+
+
+def _irls_start(problem: CalibrationProblem, stages: _Stages, state: State, options: CalibrationOptions) -> State:
+    """Huber IRLS from ``state``, the MAD start of the noise when it is learned, Tukey IRLS: the Tukey solution."""
+    learn = options.estimate_noise
+    # learning restarts Tukey at the learned scale: the Huber start need not be as tight
+    huber = stages.run(
+        "huber_irls", state, Loss("huber", options.effective_huber_k), tol=HUBER_TOL_LEARNING if learn else HUBER_TOL
+    )
+    state = huber.state
+    problem.update_whitening(state)
+    if learn:
+        problem.set_noise(noise.mad_start(problem, state, problem.noise), state)
+    return stages.run("tukey_irls", state, Loss("tukey", options.tukey_c)).state
 
 
 def _noise_termination(settled: bool, rounds: int) -> Termination:
     if settled:
-        return Termination(CONVERGED, f"the noise scales settled within 0.1 % in {rounds} rounds")
+        return Termination(status=CONVERGED, message=f"the noise scales settled within 0.1 % in {rounds} rounds")
     return Termination(
-        ITERATION_LIMIT, f"iteration limit: the noise scales still moved by more than 0.1 % after {rounds} rounds"
+        status=ITERATION_LIMIT,
+        message=f"iteration limit: the noise scales still moved by more than 0.1 % after {rounds} rounds",
     )

@@ -107,7 +107,7 @@ def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:
     return warnings
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TermTest:
     """The likelihood-ratio test of one condition term (module docstring).
 
@@ -181,11 +181,21 @@ def term_tests(
             )
         lr = max(lr, 0.0)  # within rounding of zero: no term
         p = float(chdtrc(k, lr))
-        tests.append(TermTest(term, k, lr, p, lr - 2 * k, lr - k * np.log(n_kept), p < level))
+        tests.append(
+            TermTest(
+                term=term,
+                n_parameters=k,
+                lr_statistic=lr,
+                p_value=p,
+                delta_aic=lr - 2 * k,
+                delta_bic=lr - k * np.log(n_kept),
+                supported=p < level,
+            )
+        )
     return tests, warnings
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ConditionsFit:
     """The ``conditions`` block of a result with condition terms.
 
@@ -212,7 +222,13 @@ class ConditionsFit:
         """The block of a solved ``session`` (combined or single)."""
         c = session.conditions
         data_range = np.stack([c.min(axis=0), c.max(axis=0)], axis=1)
-        return cls(tuple(t.term for t in tests), reference, data_range, tuple(tests), requested)
+        return cls(
+            terms=tuple(t.term for t in tests),
+            reference=reference,
+            data_range=data_range,
+            tests=tuple(tests),
+            requested=requested,
+        )
 
     def test(self, term: str) -> TermTest | None:
         """The test of ``term``, or None."""
@@ -236,12 +252,12 @@ class ConditionsFit:
             tests = tuple(TermTest(**t) for t in doc.get("tests", []))
             data_range = range_from_dict(doc["range"])
             return cls(
-                tuple(doc["terms"]),
-                parse_conditions(doc["reference"], f"{where}.reference"),
-                data_range,
-                tests,
-                tuple(doc.get("requested", doc["terms"])),
-                tuple(doc.get("dropped", [])),
+                terms=tuple(doc["terms"]),
+                reference=parse_conditions(doc["reference"], f"{where}.reference"),
+                data_range=data_range,
+                tests=tests,
+                requested=tuple(doc.get("requested", doc["terms"])),
+                dropped=tuple(doc.get("dropped", [])),
             )
         except (KeyError, TypeError, ValueError, AttributeError):
             raise InputError(where, "expected {terms, reference, range, tests}") from None

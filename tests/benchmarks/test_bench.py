@@ -64,7 +64,9 @@ def test_markdown_sections_are_replaced_in_place(tmp_path):
     assert "first" not in text and text.count("second") == 1 and "other" in text and "intro" in text
 
 
-@pytest.mark.parametrize("which", ["kinematics", "speed", "conditions", "campaign", "heldout", "collimation"])
+@pytest.mark.parametrize(
+    "which", ["kinematics", "speed", "conditions", "campaign", "heldout", "collimation", "actuators"]
+)
 def test_quick_benches_run(which, tmp_path):
     out = tmp_path / f"{which}.json"
     p = subprocess.run(

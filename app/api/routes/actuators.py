@@ -146,6 +146,8 @@ async def design(actuator: ActuatorDep, body: DesignCreate, interactive: Interac
         "stroke_mm": tuple(body.stroke_mm) if body.stroke_mm else None,
         "seed": body.seed,
         "time_budget_s": 10.0,
+        "approach": body.approach,
+        "leg_terms": tuple(body.leg_terms),
     }
     noise = body.noise.model_dump() if body.noise else None
     plan = None

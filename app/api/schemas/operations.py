@@ -80,6 +80,15 @@ class DesignCreate(Strict):
     conditions: ConditionPlanCreate | None = Field(
         None, description="also recommend the (elevation, temperature) conditions to measure at"
     )
+    leg_terms: list[Literal["pitch", "stroke", "scale"]] = Field(
+        default_factory=list,
+        description="leg-space terms to design for with the parameters (stroke: spread each leg over its stroke)",
+    )
+    approach: Literal["as-designed", "both-sides"] = Field(
+        "as-designed",
+        description="both-sides: measure each designed pose from below and from above (1 mm moves in z about it), "
+        "so that a play in the legs' nuts (backlash) is seen",
+    )
 
     @model_validator(mode="after")
     def _bounded_work(self) -> DesignCreate:
@@ -110,6 +119,12 @@ class DesignPublic(BaseModel):
     conditions: dict[str, Any] | None = Field(
         None, description="the recommended conditions: calibration, held_out, per_leg_functions, why"
     )
+    approach: str = Field("as-designed", description="the order the poses are listed in: as-designed or both-sides")
+    leg_term_sigmas: dict[str, Any] = Field(
+        description="each leg-space term's (backlash, pitch, stroke, scale) RMS predicted 1-sigma were it estimated "
+        "with the parameters from these poses in this order, and (latin_hypercube) from a Latin hypercube of as many"
+    )
+    leg_term_units: dict[str, str] = Field(description="the unit of each leg-space term's coefficients")
 
 
 class DriftParameter(BaseModel):

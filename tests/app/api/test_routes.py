@@ -236,3 +236,15 @@ def test_designs_respect_the_declared_stroke_and_a_stroke_without_home_is_refuse
     assert legs.min() >= 640.0 and legs.max() <= 680.0  # were 567-754 mm
     r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30, "stroke_mm": [700, 800]})
     assert r.status_code == 422 and "home pose" in r.json()["detail"]
+    r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30, "approach": "both-sides", "scale": 0.3})
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert len(doc["poses"]) == 120 and doc["approach"] == "both-sides"
+    assert set(doc["leg_term_sigmas"]) == {"backlash", "pitch", "stroke", "scale", "latin_hypercube"}
+    assert doc["leg_term_units"]["backlash"] == "mm"
+    legs = leg_lengths(Geometry.from_dict(narrow), poses_deg_to_rad(np.array(doc["poses"])))
+    assert legs.min() >= 640.0 and legs.max() <= 680.0  # the moves about each pose stay inside the stroke too
+    r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30, "leg_terms": ["stroke"]})
+    assert r.status_code == 200 and len(r.json()["poses"]) == 30, r.text
+    r = client.post(f"/v1/actuators/{a}/designs", json={"samples": 30, "leg_terms": ["backlash"]})
+    assert r.status_code == 422 and r.json()["field"].startswith("leg_terms"), r.text

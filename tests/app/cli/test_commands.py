@@ -332,3 +332,15 @@ def test_campaign_run_and_finish_print_the_final_verdict_against_the_target(camp
     assert re.search(r"TARGET MISSED: 0\.0\d+ vs 0\.005 mm", p.stderr), p.stderr
     assert "finished before the campaign was done" in p.stderr
     assert json.loads((tmp_path / "cr.json").read_text())["accuracy"]["requirement"]["meets"] is False
+
+
+def test_campaign_run_takes_a_truth_file_naming_actuator_errors(tmp_path):
+    (tmp_path / "t.json").write_text(json.dumps({"actuator_errors": [{"kind": "backlash", "size": 0.03}]}))
+    p = run("campaign", "run", "--simulate", "t.json", "--target-position-mm", "0.02", "--seed", "1", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    reason = json.loads(p.stdout)["reason"]
+    assert reason.startswith("the target needs a term the model lacks") and "backlash" in reason, reason
+    (tmp_path / "bad.json").write_text(json.dumps({"actuator_errors": [{"kind": "pitch", "size": "0.03 mm"}]}))
+    p = run("campaign", "run", "--simulate", "bad.json", "--target-position-mm", "0.02", cwd=tmp_path)
+    assert p.returncode == 2 and "bad.json: actuator_errors[0].size: expected a finite number (mm)" in p.stderr
+    assert "Traceback" not in p.stderr

@@ -58,8 +58,8 @@ def calibrated(c, options=TERMS):
 
 def linearized(sessions, options=TERMS) -> Linearized:
     session = combine_sessions(sessions)
-    result, (problem, state, weights) = pipeline._calibrate(session, options, options.terms, [])
-    return Linearized.at(problem, state, weights, result.variance_factor)
+    result, fit = pipeline._calibrate(session, options, options.terms, [])
+    return fit.linearize(result.variance_factor)
 
 
 # --- the statics ------------------------------------------------------------------------------------------------

@@ -11,7 +11,6 @@ import pytest
 from factors.accuracy.leg_space_tests import pitch_columns
 from factors.accuracy.structure_tests import leg_columns, score_test
 from factors.options import CalibrationOptions
-from factors.problem.linearized import Linearized
 from factors.solve import pipeline
 from factors.thresholds import PITCH_LEADS_MM
 from kinematics.geometry import PRESETS
@@ -63,11 +62,11 @@ def test_an_actuator_error_is_named_by_its_test(kind, size, kwargs, name, leg):
 def test_the_pitch_test_counts_its_grid_of_leads():
     session = with_leg_error(_session(4), "pitch", 0.02, lead_mm=4.0, seed=4)
     options = CalibrationOptions()
-    result, (problem, state, weights) = pipeline._calibrate(session, options, (), [])
-    lin = Linearized.at(problem, state, weights, result.variance_factor)
+    result, fit = pipeline._calibrate(session, options, (), [])
+    lin = fit.linearize(result.variance_factor)
     per_lead = [score_test(lin, "screw_pitch", leg_columns(lin, pitch_columns(lin, lead)), effect="") for lead in
                 PITCH_LEADS_MM]  # fmt: skip
-    reported = next(t for t in pipeline.with_accuracy(result, (problem, state, weights)).accuracy.tests
+    reported = next(t for t in pipeline.with_accuracy(result, fit).accuracy.tests
                     if t["name"] == "screw_pitch")  # fmt: skip
     smallest = min(t.p_value for t in per_lead)
     assert reported["p_value"] == pytest.approx(min(1.0, smallest * len(PITCH_LEADS_MM)), rel=1e-12)

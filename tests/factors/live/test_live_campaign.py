@@ -193,3 +193,20 @@ def test_a_trusted_instrument_spec_makes_the_machines_scatter_part_of_the_stop_r
         for seed in range(3):
             run = run_simulated_campaign(plan, paper.geometry, declared, seed=seed, leg_error_mm=0.02)
             assert expected in run.steps[-1].reason, (trusted, seed, run.steps[-1].reason)
+
+
+def test_a_campaign_on_actuators_with_play_says_the_target_needs_a_term_the_model_lacks():
+    """factors/live/campaign.py: with a 0.03 mm play in each leg's nut the covariance's prediction reaches a 0.02 mm
+    target while the machine's error does not; the campaign's leg-space tests name backlash instead of "target
+    reached". On the same machines without the play it says "target reached"."""
+    from factors.live.campaign import MODEL_LACKS, REACHED
+    from factors.live.simulation import run_simulated_campaign
+    from kinematics.simulate_leg_errors import ActuatorError
+
+    plan = CampaignPlan(target_position_mm=0.02, max_poses=150, batch=4)
+    paper, mid = PRESETS["paper"], noise_for_level("mid")
+    for seed in range(3):
+        play = (ActuatorError(kind="backlash", size=0.03, seed=seed),)
+        reason = run_simulated_campaign(plan, paper.geometry, mid, seed=seed, actuators=play).steps[-1].reason
+        assert reason.startswith(MODEL_LACKS) and "backlash" in reason, (seed, reason)
+        assert run_simulated_campaign(plan, paper.geometry, mid, seed=seed).steps[-1].reason.startswith(REACHED)

@@ -7,12 +7,16 @@ import subprocess
 import sys
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
+from factors.accuracy.cross_validation import cross_validate, held_out_misfit
 from factors.options import CalibrationOptions
 from factors.result.document import CalibrationResult
+from factors.solve.candidate import fit_candidate
 from factors.solve.pipeline import calibrate
-from factors.terms.selection import CANDIDATES
+from factors.terms.selection import CANDIDATES, choose_terms
+from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level
@@ -102,3 +106,53 @@ def test_selection_rates_over_seeds():
     for terms in (("gravity", "thermal"), ("gravity",), ("thermal",), ()):
         chosen = [tuple(calibrate(sessions(100 + s, terms=terms), AUTO).term_selection["chosen"]) for s in range(10)]
         assert sum(c == terms for c in chosen) >= 9, (terms, chosen)
+
+
+# --- the warm start (factors.solve.candidate) ------------------------------------------------------------------
+
+
+def test_auto_returns_the_plain_calibration_with_the_chosen_terms():
+    data = sessions(2)
+    auto = calibrate(data, AUTO)
+    plain = calibrate(data, CalibrationOptions(terms=auto.term_selection["chosen"], drop_unsupported_terms=False))
+    assert np.array_equal(auto.theta, plain.theta) and np.array_equal(auto.covariance, plain.covariance)
+    assert auto.accuracy.predicted_position_mm == plain.accuracy.predicted_position_mm
+
+
+@pytest.mark.parametrize("seed, terms", [(3, ("gravity", "thermal")), (4, ("gravity",)), (5, ())])
+def test_warm_candidates_choose_and_score_as_cold_candidates(seed, terms):
+    """Candidates warm from a nested fit choose the set cold ones choose; a candidate that describes the data
+    scores within 5 % either way: both starts reach a self-consistent kept set, and a component at the rejection
+    threshold may be kept by one and not the other (seed 3: one component at 3.5 sigma, which takes its sample
+    out of the clean held-out set and moves the score 2 %)."""
+    data = sessions(seed, terms=terms)
+    warm = choose_terms(data, AUTO, calibrate).term_selection
+    cold = choose_terms(data, AUTO, calibrate, warm=False).term_selection
+    assert warm["chosen"] == cold["chosen"] == list(terms)
+    score = {tuple(r["terms"]): r["score"] for r in cold["candidates"]}
+    for row in warm["candidates"]:
+        if set(row["terms"]) >= set(terms):  # models with the true terms (and possibly more)
+            assert row["score"] == pytest.approx(score[tuple(row["terms"])], rel=0.05), row["terms"]
+
+
+def test_a_candidate_warm_from_its_own_solution_stays_there():
+    """The warm path (IRLS skipped, kept set decided at the start, noise rounds from the nested noise) started at a
+    cold fit's own solution and noise returns that solution: within 1e-6 of its posterior sigma, same kept set."""
+    session = combine_sessions(sessions(6))
+    terms = ("gravity", "thermal")
+    cold, _ = fit_candidate(session, AUTO, terms)
+    warm, _ = fit_candidate(session, AUTO, terms, nested=cold)
+    sigma = np.sqrt(np.diag(np.linalg.inv(cold.problem.information(cold.state, cold.weights)[0])))
+    n = cold.problem.n_params
+    assert np.array_equal(warm.weights, cold.weights)
+    assert np.max(np.abs(warm.state.theta - cold.state.theta) / sigma[:n]) < 1e-6
+
+
+def test_the_held_out_misfit_is_the_cross_validations_observed_misfit():
+    session = combine_sessions(sessions(7))
+    fit, _ = fit_candidate(session, AUTO, ("gravity", "thermal"))
+    lin = fit.linearize(fit.variance_factor()[0])
+    cv, reason = cross_validate(lin)
+    misfit, same_reason = held_out_misfit(lin)
+    assert reason is same_reason is None
+    assert misfit == pytest.approx([cv.observed_position_ms, cv.observed_orientation_ms], rel=1e-12)

@@ -1,0 +1,82 @@
+"""The mismatch simulator's actuator errors and bumped tracker (kinematics/simulate_mismatch.py): its commands
+put the true machine where the session says, and each effect is the size it is declared at (seeded)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinematics.errors import InputError
+from kinematics.geometry import PRESETS
+from kinematics.inverse import leg_lengths
+from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, parse_actuator_errors
+from kinematics.simulate_mismatch import draw_truth
+
+PAPER = PRESETS["paper"]
+AT = np.array([[45.0, 5.0]])
+
+
+def _poses(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return PAPER.geometry.home_pose + np.c_[rng.uniform(-20, 20, (n, 3)), np.deg2rad(rng.uniform(-2, 2, (n, 3)))]
+
+
+@pytest.mark.parametrize("kind", LEG_ERROR_KINDS)
+def test_the_commands_of_an_actuator_error_reach_the_poses_they_were_made_for(kind):
+    """c + e(c) is the ideal actuator's command (the fixed point to well below a nanometre), the true machine
+    reaches the pose with it, and the error is there at its declared size."""
+    truth = draw_truth(PAPER.geometry, kind, 3)
+    poses = _poses(40, 3)
+    conditions = np.repeat(AT, 40, axis=0)
+    commands = truth.commands(poses, conditions, 0)
+    ideal = truth.terms.commands_from_static(truth.geometry, leg_lengths(truth.geometry, poses), conditions)
+    e = truth.actuator_errors(commands)
+    assert np.max(np.abs(commands + e - ideal)) < 1e-9
+    reached = truth.reached(commands, conditions, poses, 0)
+    assert np.max(np.abs(reached[:, :3] - poses[:, :3])) < 1e-6  # mm
+    bound = {  # mm: the largest error each kind can add on these commands
+        "backlash": truth.size,
+        "pitch": truth.size,
+        "stroke": truth.size,
+        "scale": truth.size * commands[:, 0].max(),
+        "warming": 1.2e-5 * truth.size * (commands + truth.geometry.length_offsets).max(),
+    }[kind]
+    assert 0.5 * bound < np.max(np.abs(e)) <= bound * (1 + 1e-9)
+
+
+def test_backlash_is_a_play_each_leg_takes_up_in_the_direction_it_moves():
+    truth = draw_truth(PAPER.geometry, "backlash", 4)
+    poses = _poses(30, 4)
+    conditions = np.repeat(AT, 30, axis=0)
+    commands = truth.commands(poses, conditions, 0)
+    physical = commands + truth.actuator_errors(commands)
+    assert np.allclose(commands[1:] - physical[1:], truth.size * np.sign(np.diff(physical, axis=0)))
+    assert np.all(physical[0] == commands[0])  # the first command: the play taken as zero
+    # a move smaller than the play does not move the leg at all
+    small = np.vstack([commands[:1], commands[:1] + 0.5 * truth.size])
+    moved = small + truth.actuator_errors(small)
+    assert np.array_equal(moved[1], moved[0])
+
+
+def test_a_bumped_tracker_moves_the_second_half_of_the_readings_by_its_size():
+    truth = draw_truth(PAPER.geometry, "tracker_bump", 5)
+    poses = _poses(20, 5)
+    measured = truth.measured(poses, 0)
+    assert np.array_equal(measured[:10], poses[:10])
+    moved = measured[10:, :3] - poses[10:, :3]
+    assert np.allclose(np.linalg.norm(moved, axis=1), truth.size) and np.allclose(moved, moved[0])
+
+
+def test_a_truth_files_actuator_errors_are_read_and_checked():
+    errors = parse_actuator_errors([{"kind": "scale", "size": 4e-4, "leg": 3}, {"kind": "pitch", "size": 0.02}])
+    assert errors[0].leg == 2 and errors[1].lead_mm == 5.0 and errors[0].to_dict()["leg"] == 3
+    for doc, field, says in (
+        ({"kind": "backlsh", "size": 0.03}, "actuator_errors[0].kind", "expected one of backlash"),
+        ({"kind": "backlash"}, "actuator_errors[0].size", "finite number (mm)"),
+        ({"kind": "scale", "size": 4e-4, "leg": 7}, "actuator_errors[0].leg", "leg number 1-6"),
+        ({"kind": "pitch", "size": 0.03, "lead_mm": 0}, "actuator_errors[0].lead_mm", "positive (mm)"),
+        ({"kind": "warming", "size": 3, "sizes": 1}, "actuator_errors[0]", "sizes"),
+    ):
+        with pytest.raises(InputError) as exc:
+            parse_actuator_errors([doc])
+        assert exc.value.field == field and says in exc.value.message, (exc.value.field, exc.value.message)
