@@ -47,7 +47,7 @@ ROWS = (
     ("pitch 0.03 mm, 5 mm lead", (ActuatorError(kind="pitch", size=0.03),)),
     ("stroke 0.15 mm", (ActuatorError(kind="stroke", size=0.15),)),
     ("scale 400 ppm, leg 1", (ActuatorError(kind="scale", size=4e-4),)),
-    ("legs warming 3 K", (ActuatorError(kind="warming", size=3.0),)),
+    ("legs warming 3 K over 100 commands", (ActuatorError(kind="warming", size=3.0, over_commands=100),)),
 )
 
 

@@ -15,7 +15,9 @@ the legs the control software commanded, ``l - e(l)``: the machine at command
   given, else the commands' range);
 * ``scale``: ``size`` (relative, e.g. 4e-4 for 400 ppm) times ``l`` on one leg (``leg``, 0-based);
 * ``warming``: the legs' steel (nominal ``alpha`` 1/K) warming by ``size`` K from the first sample
-  to the last, ``alpha size t L_i`` with ``t`` 0..1 and ``L_i = l_i + length_offsets_i``.
+  to the last, ``alpha size t L_i`` with ``t`` 0..1 and ``L_i = l_i + length_offsets_i`` (with ``over_commands``:
+  ``t`` rises by ``1 / over_commands`` per command and stays at 1, a rate that does not depend on how many
+  commands follow: what a campaign, which sends its commands a batch at a time, needs).
 
 One error of a kind and size is an :class:`ActuatorError`; a truth file's ``actuator_errors``
 (``subcal campaign run --simulate``, docs/live-campaign.md) are read by :func:`parse_actuator_errors`.
@@ -64,7 +66,8 @@ def with_leg_error(session: Session, kind: str, size: float, **kwargs) -> Sessio
 
 # the unit of each kind's size, as documents give it
 SIZE_UNITS = {"backlash": "mm", "pitch": "mm", "stroke": "mm", "scale": "relative, 4e-4 = 400 ppm", "warming": "K"}
-ACTUATOR_ERROR_FIELDS = ("kind", "size", "lead_mm", "leg")
+ACTUATOR_ERROR_FIELDS = ("kind", "size", "lead_mm", "leg", "over_commands")
+WARMING_COMMANDS = 100  # a truth file's warming: reached after this many commands unless it says
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +77,7 @@ class ActuatorError:
     Attributes:
         kind: one of :data:`LEG_ERROR_KINDS`; size: its size (:data:`SIZE_UNITS`).
         lead_mm: the screw's lead (``pitch``, mm); leg: the leg (``scale``, 0-based); seed: the pitch's phases.
+        over_commands: ``warming``: the commands over which the legs warm by ``size`` (None: the sequence's own).
     """
 
     kind: str
@@ -81,6 +85,7 @@ class ActuatorError:
     lead_mm: float = 5.0
     leg: int = 0
     seed: int = 0
+    over_commands: int | None = None
 
     def physical(self, commands: np.ndarray, geometry: Geometry) -> np.ndarray:
         """(N, 6) mm the legs' lengths for ``commands`` (N, 6) mm sent in this order (``backlash``: a play of
@@ -110,13 +115,19 @@ class ActuatorError:
             e[:, self.leg] = size * legs[:, self.leg]
             return e
         if self.kind == "warming":
-            t = np.linspace(0.0, 1.0, legs.shape[0])[:, None]
+            n = legs.shape[0]
+            t = (
+                np.linspace(0.0, 1.0, n)
+                if self.over_commands is None
+                else np.minimum(np.arange(n) / self.over_commands, 1.0)
+            )[:, None]
             return MATERIALS["steel"][0] * size * t * (legs + geometry.length_offsets)
         raise ValueError(f"unknown leg error {self.kind!r}: expected one of {', '.join(LEG_ERROR_KINDS)}")
 
     def to_dict(self) -> dict[str, Any]:
         """The document form (``leg`` 1-based)."""
-        return {"kind": self.kind, "size": self.size, "lead_mm": self.lead_mm, "leg": self.leg + 1}
+        out = {"kind": self.kind, "size": self.size, "lead_mm": self.lead_mm, "leg": self.leg + 1}
+        return out if self.over_commands is None else {**out, "over_commands": self.over_commands}
 
 
 def actuated(errors: tuple[ActuatorError, ...], commands: np.ndarray, geometry: Geometry) -> np.ndarray:
@@ -155,7 +166,11 @@ def parse_actuator_errors(value: Any, field: str = "actuator_errors", seed: int 
         leg = doc.get("leg", 1)
         if isinstance(leg, bool) or not isinstance(leg, int) or not 1 <= leg <= N_LEGS:
             raise InputError(f"{where}.leg", f"expected a leg number 1-{N_LEGS}, got {leg!r}")
-        out.append(ActuatorError(kind=kind, size=size, lead_mm=lead, leg=leg - 1, seed=seed))
+        over = doc.get("over_commands", WARMING_COMMANDS)
+        if isinstance(over, bool) or not isinstance(over, int) or over < 1:
+            raise InputError(f"{where}.over_commands", f"expected a positive number of commands, got {over!r}")
+        fields = {"kind": kind, "size": size, "lead_mm": lead, "leg": leg - 1, "seed": seed}
+        out.append(ActuatorError(**fields, over_commands=over if kind == "warming" else None))
     return tuple(out)
 
 

@@ -80,3 +80,15 @@ def test_a_truth_files_actuator_errors_are_read_and_checked():
         with pytest.raises(InputError) as exc:
             parse_actuator_errors([doc])
         assert exc.value.field == field and says in exc.value.message, (exc.value.field, exc.value.message)
+
+
+def test_warming_at_a_rate_does_not_depend_on_how_many_commands_follow():
+    """A campaign sends its commands a batch at a time: with ``over_commands`` a command's warming is the same
+    whether it is the last of 20 or of 200 commands; the legs warm fully after ``over_commands`` and stay."""
+    (error,) = parse_actuator_errors([{"kind": "warming", "size": 3.0}])
+    assert error.over_commands == 100
+    commands = np.full((200, 6), 650.0)
+    early, late = error.error(commands[:20], PAPER.geometry), error.error(commands, PAPER.geometry)
+    assert np.array_equal(early, late[:20])
+    full = 1.2e-5 * 3.0 * (650.0 + PAPER.geometry.length_offsets)
+    assert np.allclose(late[100:], full) and np.allclose(late[50], 0.5 * full)
