@@ -72,9 +72,7 @@ def leg_term_sigmas(
     A = W @ dl_dtheta(geometry, poses)
     out = {}
     for term, x in term_columns(geometry, leg_lengths(geometry, poses), lead_mm).items():
-        # leg i's k columns: W[:, :, i] * x[:, i, j]; ordered leg-major like the parameters
-        T = (W[:, :, :, None] * x[:, None, :, :]).reshape(len(poses), 6, -1)
-        B = np.concatenate([A, T], axis=2)
+        B = np.concatenate([A, _whitened(W, x)], axis=2)
         F = np.einsum("nki,nkj->ij", B, B)
         F[np.diag_indices(N_PARAMS)] += 1.0 / prior_sigma_mm**2
         F[np.arange(N_PARAMS, F.shape[0]), np.arange(N_PARAMS, F.shape[0])] += 1.0 / TERM_PRIOR_MM**2
@@ -92,11 +90,13 @@ def term_blocks(geometry: Geometry, poses: np.ndarray, noise: Noise, terms) -> n
     and these terms adds to each pose's information block."""
     W = whitening_matrices(geometry, poses, noise)
     columns = term_columns(geometry, leg_lengths(geometry, poses))
-    blocks = []
-    for term in terms:
-        x = columns[term]
-        blocks.append((W[:, :, :, None] * x[:, None, :, :]).reshape(len(poses), 6, -1))
-    return np.concatenate(blocks, axis=2)
+    return np.concatenate([_whitened(W, columns[term]) for term in terms], axis=2)
+
+
+def _whitened(W: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(N, 6, 6 k) whitened term columns ``W_n diag(x(n))`` of columns ``x`` (N, 6, k): leg i's k columns
+    ``W[:, :, i] x[:, i, j]``, leg-major like the parameters."""
+    return (W[:, :, :, None] * x[:, None, :, :]).reshape(x.shape[0], 6, -1)
 
 
 def both_sides(geometry: Geometry, poses: np.ndarray, offset_mm: float = APPROACH_OFFSET_MM) -> np.ndarray:
