@@ -34,12 +34,12 @@ class CalibrationFit:
         """:meth:`Linearized.at` this solution."""
         return Linearized.at(self.problem, self.state, self.weights, variance_factor)
 
-    def variance_factor(self) -> tuple[float, int]:
+    def variance_factor(self, e: np.ndarray | None = None) -> tuple[float, int]:
         """(``sum(e_kept^2) / dof``, about 1 when the noise model is right (NaN without redundancy); ``dof`` =
-        kept components minus free unknowns)."""
+        kept components minus free unknowns); ``e``: the (N, 6) whitened residuals at the solution, if at hand."""
         problem, kept = self.problem, self.weights > 0
         dof = int(kept.sum()) - (problem.n_unknowns - problem.n_gauge)
-        e = problem.whitened(self.state)
+        e = problem.whitened(self.state) if e is None else e
         return (float(np.sum(e[kept] ** 2) / dof) if dof > 0 else float("nan")), dof
 
 

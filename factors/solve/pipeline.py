@@ -185,14 +185,14 @@ def _calibrate(
     clock.lap("build")
     robust, polish, lm = _robust_and_lm(problem, options, clock, warnings)
     evaluator = polish.evaluator
-    weights = verdict_weights(problem, lm.state, lm.weights, options)
+    e, weights = problem.whitened(lm.state), verdict_weights(problem, lm.state, lm.weights, options)
     fit = CalibrationFit(problem, lm.state, weights)
     ident = problem_identifiability(problem, lm.state, weights)
     warnings += _identifiability_warnings(problem, ident)
     covariance, covariance_method = _covariance(lm, evaluator, warnings)
     evaluator.release()
     clock.lap("covariance")
-    variance_factor, dof = fit.variance_factor()
+    variance_factor, dof = fit.variance_factor(e)
     evidence = Evidence(
         weights, ident["rank"], lm.termination, robust.noise, options.priors is not None, variance_factor, dof
     )
@@ -206,7 +206,7 @@ def _calibrate(
         covariance=covariance[: problem.n_params, : problem.n_params],
         weights=weights,
         leg_residuals_mm=problem.evaluate(lm.state, want_jacobian=False).r,
-        whitened_residuals=problem.whitened(lm.state),
+        whitened_residuals=e,
         converged=lm.converged,
         iterations=polish.iterations,
         final_error=lm.final_error,
