@@ -281,19 +281,26 @@ class Subcal(CollimationCalls):
         poses: list[list[float]],
         allow_outside_limits: bool = False,
         conditions: dict | None = None,
+        approach: str = "sequence",
+        previous_leg_lengths: list[float] | None = None,
     ) -> dict:
         """Leg commands for poses (mm, deg), checked against the declared stroke and workspace.
 
         ``conditions``: ``{"elevation_deg", "temperature_c"}`` to command a model with condition terms at
-        (default: its reference conditions).
+        (default: its reference conditions). ``approach`` (a model with the backlash term): ``sequence`` (the
+        poses in order, each leg from its previous command; the first from ``previous_leg_lengths`` (mm) when
+        given), ``below``, ``above`` or ``none`` (docs/estimator.md, "Leg-space terms").
 
         Returns:
             ``{"leg_lengths": [[6] ...] (mm), "limits": which limits were checked, "conditions": the conditions
-            the commands are for and how they were chosen (models with condition terms)}``.
+            the commands are for and how they were chosen (models with condition terms), "backlash": the
+            approach the commands assume (models with the backlash term)}``.
         """
-        body = {"poses": poses, "allow_outside_limits": allow_outside_limits}
+        body = {"poses": poses, "allow_outside_limits": allow_outside_limits, "approach": approach}
         if conditions is not None:
             body["conditions"] = conditions
+        if previous_leg_lengths is not None:
+            body["previous_leg_lengths"] = previous_leg_lengths
         return self._json("POST", f"/v1/calibrations/{calibration_id}/inverse-kinematics", json=body)
 
     def forward_kinematics(
@@ -302,9 +309,11 @@ class Subcal(CollimationCalls):
         leg_lengths: list[list[float]],
         conditions: dict | None = None,
         allow_outside_limits: bool = False,
+        approach: str = "sequence",
     ) -> dict:
-        """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm) at ``conditions``."""
-        body: dict = {"leg_lengths": leg_lengths, "allow_outside_limits": allow_outside_limits}
+        """Poses (mm, deg; null where unreachable) the calibrated model reaches with the legs (mm) at ``conditions``,
+        the legs sent under ``approach`` (a model with the backlash term; as :meth:`inverse_kinematics`)."""
+        body: dict = {"leg_lengths": leg_lengths, "allow_outside_limits": allow_outside_limits, "approach": approach}
         if conditions is not None:
             body["conditions"] = conditions
         return self._json("POST", f"/v1/calibrations/{calibration_id}/forward-kinematics", json=body)

@@ -34,11 +34,12 @@ import numpy as np
 from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
 from factors.solve.pipeline import calibrate
+from kinematics.backlash import with_backlash
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths_at
 from kinematics.metrics import pose_errors
 from kinematics.simulate import noise_for_level
-from kinematics.simulate_leg_errors import ActuatorError, with_leg_error
+from kinematics.simulate_leg_errors import ActuatorError, stroke_range, with_leg_error
 from kinematics.simulate_mismatch import draw_truth, held_out_errors, simulate_mismatch_campaign
 
 FOUR = ((20.0, 15.0), (45.0, 5.0), (70.0, 20.0), (88.0, 10.0))
@@ -72,9 +73,16 @@ SCALE_PPM = 50.0
 
 
 def trial(
-    kind: str, seed: int, conditions, preset: str = "paper", declared_ppm: float = 0.0, size: float | None = None
+    kind: str,
+    seed: int,
+    conditions,
+    preset: str = "paper",
+    declared_ppm: float = 0.0,
+    size: float | None = None,
+    options: CalibrationOptions | None = None,
 ) -> dict:
-    """One seeded trial (module docstring); ``size`` of the effect (default per kind)."""
+    """One seeded trial (module docstring); ``size`` of the effect (default per kind); ``options`` instead of the
+    case's own (``--terms auto``: :func:`auto_trial`)."""
     p = PRESETS[preset]
     size = SCALE_PPM * 1e-6 if kind == "tracker_scale" else size
     truth = draw_truth(p.geometry, "control" if kind in LEG_ERRORS else kind, seed, size)
@@ -92,7 +100,8 @@ def trial(
     sessions = [replace(s, tracker_scale_ppm=declared_ppm) for s in c.sessions]
     if kind in LEG_ERRORS:
         sessions = [with_leg_error(sessions[0], kind, LEG_ERRORS[kind][0], seed=seed, **LEG_ERRORS[kind][1])]
-    r = calibrate(sessions[0] if single else sessions, CalibrationOptions() if single else TERMS)
+    options = options or (CalibrationOptions() if single else TERMS)
+    r = calibrate(sessions[0] if single else sessions, options)
     if kind in LEG_ERRORS:
         actual = _leg_error_actual(c, r, kind, seed)
     else:
@@ -102,6 +111,7 @@ def trial(
     ratio = a.predicted_position_mm / actual
     named = a.model_adequate is False and bool(set(fired) & KIND_TESTS[kind])
     return {
+        "chosen": None if r.term_selection is None else _chosen(r.term_selection),
         "actual_mm": actual,
         "covariance_mm": a.covariance_position_mm,
         "predicted_mm": a.predicted_position_mm,
@@ -115,16 +125,53 @@ def trial(
     }
 
 
+def _chosen(selection: dict) -> list[str]:
+    """The terms ``--terms auto`` chose, ``scale`` among them when it added the scale errors."""
+    return [*selection["chosen"], *(["scale"] if selection.get("scale_factors_chosen") else [])]
+
+
 def _leg_error_actual(c, r, kind: str, seed: int) -> float:
     """Mean held-out command position error (mm) of ``r`` on the true machine with the actuator error ``kind``:
     the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
     condition, targets = c.held_out_conditions[0], c.held_out_poses[0]
     at = np.tile(condition, (targets.shape[0], 1))
-    commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
+    commands = with_backlash(
+        leg_lengths_at(r.model, targets, r.condition_terms, at), r.backlash_mm, r.model.length_scales
+    )
     size, kwargs = LEG_ERRORS[kind]
-    e = ActuatorError(kind=kind, size=size, seed=seed, **kwargs).error(commands, r.nominal)
+    # the stroke error curves over the range the calibration's machine had (with_leg_error's), not the targets'
+    stroke = stroke_range(r.nominal, c.sessions[0].leg_lengths)
+    e = ActuatorError(kind=kind, size=size, seed=seed, **kwargs).error(commands, r.nominal, stroke)
     reached = c.truth.reached(commands + e, at, targets, len(c.sessions))
     return float(pose_errors(reached, targets)[0].mean())
+
+
+AUTO_KINDS = ("control", "backlash", "pitch", "stroke", "scale")  # the one-session rows again with --terms auto
+
+
+def auto_trial(kind: str, seed: int) -> dict:
+    """One seeded one-session trial of ``kind`` calibrated with ``--terms auto``, beside the plain calibration's
+    held-out error on the same data."""
+    plain = trial(kind, seed, DRIFT_CONDITION)
+    auto = trial(kind, seed, DRIFT_CONDITION, options=CalibrationOptions(terms="auto"))
+    return {**auto, "plain_actual_mm": plain["actual_mm"], "auto_over_plain": auto["actual_mm"] / plain["actual_mm"]}
+
+
+def summarise_auto(kind: str, rows: list[dict]) -> dict:
+    """A ``--terms auto`` row: the held-out error against the plain calibration's, the terms chosen."""
+    chosen = Counter("+".join(r["chosen"]) or "static" for r in rows)
+    return {
+        "truth": kind,
+        "trials": len(rows),
+        "plain_actual_mm": float(np.median([r["plain_actual_mm"] for r in rows])),
+        "actual_mm": float(np.median([r["actual_mm"] for r in rows])),
+        "auto_over_plain": float(np.median([r["auto_over_plain"] for r in rows])),
+        "auto_over_plain_max": float(max(r["auto_over_plain"] for r in rows)),
+        "ratio_median": float(np.median([r["ratio"] for r in rows])),
+        "target_share": float(np.mean([r["target_met"] for r in rows])),
+        "chosen": dict(chosen.most_common()),
+        "rows": rows,
+    }
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -171,7 +218,7 @@ def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, 
 def run(trials: int) -> dict:
     """Every case of the section."""
     todo = cases(trials)
-    progress = Progress(sum(c[-1] for c in todo), "adequacy")
+    progress = Progress(sum(c[-1] for c in todo) + 2 * trials * len(AUTO_KINDS), "adequacy")
     out = []
     for label, kind, conditions, preset, ppm, size, n in todo:
         rows = []
@@ -179,8 +226,15 @@ def run(trials: int) -> dict:
             rows.append(trial(kind, seed, conditions, preset, ppm, size))
             progress.step()
         out.append({"case": label, "truth": kind, **summarise(rows), "rows": rows})
+    auto = []
+    for kind in AUTO_KINDS:
+        rows = []
+        for seed in range(2 * trials):
+            rows.append(auto_trial(kind, seed))
+            progress.step()
+        auto.append(summarise_auto(kind, rows))
     progress.close()
-    return {"machine": machine(), "trials": trials, "cases": out, "cost": cost()}
+    return {"machine": machine(), "trials": trials, "cases": out, "auto": auto, "cost": cost()}
 
 
 def cost(repeat: int = 3) -> dict:
@@ -260,7 +314,31 @@ targets at (30, 12) and (60, 18) deg/C; drift and its white-noise twin: one sess
   `accuracy.reasons`); a tracker's scale error is invisible to self-calibration and only a declared
   `tracker_scale_ppm` makes the claim hold.
 """
+        + _auto_table(r.get("auto", []))
     )
+
+
+def _auto_table(auto: list[dict]) -> str:
+    """The one-session actuator rows again with ``--terms auto`` (the backlash term and the scale errors
+    candidates)."""
+    if not auto:
+        return ""
+    rows = "".join(
+        f"| {a['truth']} | {a['trials']} | {a['plain_actual_mm']:.4f} | {a['actual_mm']:.4f} | "
+        f"{a['auto_over_plain']:.2f} (max {a['auto_over_plain_max']:.2f}) | {a['ratio_median']:.2f} | "
+        f"{100 * a['target_share']:.0f} % | {_fired(a['chosen'], a['trials'])} |\n"
+        for a in auto
+    )
+    return f"""
+The one-session actuator rows again with `--terms auto` (the backlash term and the scale errors candidates,
+added to the best condition candidate, here static: one condition; each fitted when its leg-space test points
+to it), each trial beside the plain calibration of the same data (held-out mean command position error, mm,
+the targets commanded in their order, with the model's backlash when chosen; "scale": the scale errors
+chosen):
+
+| truth | trials | held-out, plain | held-out, auto | auto / plain (median, max) | predicted / actual | target met | chosen |
+|---|---|---|---|---|---|---|---|
+{rows}"""
 
 
 def main(args: argparse.Namespace) -> int:

@@ -37,7 +37,7 @@ from factors.live.next_pose import (
 )
 from factors.live.simulation import commanded, run_simulated_campaign, spoil
 from factors.options import CalibrationOptions
-from factors.problem.core import prior_sigmas_for
+from factors.problem.priors import prior_sigmas_for
 from factors.solve.pipeline import build_problem, calibrate
 from kinematics.geometry import N_PARAMS, PRESETS, workspace_for
 from kinematics.inverse import leg_lengths

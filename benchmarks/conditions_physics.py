@@ -85,12 +85,15 @@ def auto_cost(sessions) -> tuple[dict, object]:
     seconds = time.process_time() - start
     rows = [r for r in auto.term_selection["candidates"] if r["identifiable"]]
     scored = all(r["cross_validated"] for r in rows)
-    terms = auto.term_selection["chosen"] if scored else max((r["terms"] for r in rows), key=len)
+    largest = max((r["terms"] for r in rows), key=len)
+    terms = auto.term_selection["chosen"] if scored else [t for t in largest if t != "scale"]
+    scale = auto.term_selection["scale_factors_chosen"] if scored else "scale" in largest
     start = time.process_time()
-    calibrate(sessions, CalibrationOptions(terms=terms, drop_unsupported_terms=not scored))
+    calibrate(sessions, CalibrationOptions(terms=terms, scale_factors=scale, drop_unsupported_terms=not scored))
     plain = time.process_time() - start
     cold = choose_terms(sessions, AUTO, calibrate, warm=False)
-    return {"ratio": seconds / plain, "same_choice": cold.layout.terms == auto.layout.terms}, auto
+    same = (cold.layout.model_terms, cold.layout.scale_factors) == (auto.layout.model_terms, auto.layout.scale_factors)
+    return {"ratio": seconds / plain, "same_choice": same}, auto
 
 
 def cost_summary(costs: list[dict]) -> dict:

@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
-from kinematics.conditions import STEEL_EXPANSION_PER_K, TERMS, with_base_terms
+from kinematics.conditions import MODEL_TERMS, STEEL_EXPANSION_PER_K, with_base_terms
 from kinematics.errors import InputError, unknown_fields
 from kinematics.materials import MATERIAL_NAMES, material_prior
 
@@ -86,6 +86,9 @@ class PriorSigmas(StrictModel):
     thermal_plates_per_k: float | None = Field(
         None, ge=1e-9, le=1e-2, description="tb, tp: the rings' expansion coefficients about their prior mean, 1/K"
     )
+    backlash_mm: float | None = Field(
+        None, ge=1e-6, le=1e6, description="bk{i}: the backlash term's length change per approach direction, mm"
+    )
 
 
 class Materials(StrictModel):
@@ -134,8 +137,9 @@ class CalibrationOptions(StrictModel):
         max_rejected_share: the gate's limit on the share of rejected pose components.
         terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns),
             ``"gravity-statics"`` (24 more; brings ``"gravity"``), ``"thermal"`` (6) and/or ``"thermal-plates"``
-            (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). ``"auto"``
-            chooses the set by cross-validation (:mod:`factors.terms.selection`).
+            (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). The leg term
+            ``"backlash"`` (6 more, :mod:`kinematics.backlash`) needs no conditions. ``"auto"`` chooses the set
+            by cross-validation (:mod:`factors.terms.selection`).
         reference_conditions: where the terms vanish; default the mean of the data's conditions.
         thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
@@ -170,10 +174,10 @@ class CalibrationOptions(StrictModel):
     max_rejected_share: float = Field(
         MAX_REJECTED_SHARE, gt=0, le=1, description="quality gate: rejected components at most"
     )
-    terms: list[Literal[TERMS]] | Literal["auto"] = Field(
+    terms: list[Literal[MODEL_TERMS]] | Literal["auto"] = Field(
         default_factory=list,
         description="condition terms: gravity, gravity-statics (with gravity), thermal, thermal-plates (with "
-        "thermal; docs/conditions.md); "
+        "thermal; docs/conditions.md); the leg term backlash (docs/estimator.md); "
         '"auto": the set that predicts '
         "held-out sessions best, the likelihood-ratio tests as a guard",
     )

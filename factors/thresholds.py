@@ -91,6 +91,11 @@ CORRELATION_WARNING = 0.9
 TERM_TEST_LEVEL = 0.01  # default p-value below which a term is supported (option term_test_level)
 COLLINEAR_R2 = 0.9  # warn above this share of temperature explained by elevation
 MIN_ELEVATION_SPAN_DEG = 10.0  # below it gravity is weakly determined: warned
+# the backlash term: samples each leg needs approached from each side (fewer: k_i is not told from dl_i)
+MIN_APPROACHES_PER_SIDE = 3
+# terms "auto" fits a leg term (or the scale errors) only when its leg-space test on the best condition
+# candidate's residuals has a p-value below this screening level (a loose level: a screen, not the verdict)
+LEG_TERM_SCREEN_P = 0.05
 
 # --- drift (factors.drift.compare) --------------------------------------------------------------------------------
 FAMILY_ALPHA = 0.05  # single parameters (Bonferroni) and a single leg's change are tested at this level

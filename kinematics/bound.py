@@ -106,11 +106,14 @@ def condition_pose_sensitivity(
 
     As :func:`pose_sensitivity`, for models with condition terms: ``features`` (N, 3) are the
     targets' condition features (:func:`kinematics.conditions.condition_features`), ``theta``
-    the model's full parameter vector (the point of linearisation) and ``geometry`` the nominal.
+    the model's full parameter vector (the point of linearisation) and ``geometry`` the nominal; the backlash
+    term's approach directions are those of the targets commanded in order.
     """
+    from kinematics.backlash import sequence_approach
     from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
 
     a = SampleArrays.build(geometry, np.zeros((targets.shape[0], 6)), targets)
+    model = geometry.with_parameters(layout.static_part(theta))
     _, G = leg_residual_and_jacobian(
         a.R,
         a.offset_vectors,
@@ -121,8 +124,8 @@ def condition_pose_sensitivity(
         a.length_scales,
         layout,
         features,
+        sequence_approach(model, targets) if layout.backlash else None,
     )
-    model = geometry.with_parameters(layout.static_part(theta))
     return np.linalg.solve(dl_dq(model, targets), stacked_jacobian(G))
 
 

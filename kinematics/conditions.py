@@ -32,6 +32,7 @@ from kinematics.errors import InputError, unknown_fields
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import N_LEGS, Geometry
 from kinematics.inverse import leg_vectors
+from kinematics.parameters import LEG_TERMS
 from kinematics.rotations import rpy_to_matrix
 from kinematics.statics import N_STATICS, statics_features
 
@@ -41,10 +42,15 @@ TERMS = ("gravity", "gravity-statics", "thermal", "thermal-plates")
 BASE_TERM = {"gravity-statics": "gravity", "thermal-plates": "thermal"}
 
 
+# every term a model can carry: the condition terms, then the leg terms (no conditions needed)
+MODEL_TERMS = TERMS + LEG_TERMS
+
+
 def with_base_terms(terms) -> list[str]:
-    """``terms`` (names of :data:`TERMS`) with the base term of each refinement (:data:`BASE_TERM`), in TERMS order."""
+    """``terms`` (names of :data:`MODEL_TERMS`) with the base term of each refinement (:data:`BASE_TERM`), in
+    MODEL_TERMS order."""
     wanted = set(terms) | {BASE_TERM[t] for t in terms if t in BASE_TERM}
-    return [t for t in TERMS if t in wanted]
+    return [t for t in MODEL_TERMS if t in wanted]
 
 
 CONDITION_FIELDS = ("elevation_deg", "temperature_c")

@@ -14,7 +14,9 @@ db{i}z`` (mm); optional columns follow:
 * ``tb{i}``, ``tp{i}``: the ``thermal-plates`` term's expansion coefficients of the base and platform rings
   (1/K); one value shared by the legs, carried in every leg's block and held equal across the legs by
   constraint rows (:meth:`ParameterLayout.shared_constraints`), so that each leg's block stays whole;
-  they come with the thermal column.
+  they come with the thermal column;
+* ``bk{i}``: the ``backlash`` leg term's coefficient ``k_i`` (mm), leg i's length change per unit approach
+  direction (:mod:`kinematics.backlash`); a leg term, not a condition term: it needs no conditions.
 
 The kinematic columns and ``ds`` are the *static* part (what a Geometry holds);
 the condition columns follow them.
@@ -49,6 +51,7 @@ GRAVITY_COLUMNS: tuple[tuple[str, str], ...] = (("ga{}", "mm"), ("gb{}", "mm"))
 STATICS_COLUMNS: tuple[tuple[str, str], ...] = (("sw{}", "mm"), ("sx{}", "mm"), ("sy{}", "mm"), ("sz{}", "mm"))
 THERMAL_COLUMNS: tuple[tuple[str, str], ...] = (("ta{}", "1/K"),)
 PLATE_COLUMNS: tuple[tuple[str, str], ...] = (("tb{}", "1/K"), ("tp{}", "1/K"))
+BACKLASH_COLUMNS: tuple[tuple[str, str], ...] = (("bk{}", "mm"),)
 # Parameter groups, for priors and reports: column index within a leg block -> group name.
 GROUP_OF_COLUMN = {
     "dp": "platform_joints_mm",
@@ -64,13 +67,18 @@ GROUP_OF_COLUMN = {
     "ta": "thermal_per_k",
     "tb": "thermal_plates_per_k",
     "tp": "thermal_plates_per_k",
+    "bk": "backlash_mm",
 }
 TERM_PREFIXES = {
     "gravity": ("ga", "gb"),
     "gravity-statics": ("sw", "sx", "sy", "sz"),
     "thermal": ("ta",),
     "thermal-plates": ("tb", "tp"),
+    "backlash": ("bk",),
+    "scale": ("ds",),  # the 48-parameter model's scale errors, tested like a term when --terms auto tries them
 }
+# leg terms: functions of the commands and their order, not of the conditions (kinematics.backlash)
+LEG_TERMS = ("backlash",)
 # Columns every leg carries with one shared value (held equal across the legs by constraint rows)
 SHARED_PREFIXES = ("tb", "tp")
 
@@ -85,6 +93,7 @@ class ParameterLayout:
         thermal: the leg carries the thermal term's ``ta{i}`` (1/K).
         statics: the leg carries the ``gravity-statics`` term's ``sw{i} .. sz{i}`` (mm); implies ``gravity``.
         plates: the leg carries the ``thermal-plates`` term's ``tb{i}``, ``tp{i}`` (1/K); implies ``thermal``.
+        backlash: the leg carries the ``backlash`` leg term's ``bk{i}`` (mm).
     """
 
     scale_factors: bool = False
@@ -92,6 +101,7 @@ class ParameterLayout:
     thermal: bool = False
     statics: bool = False
     plates: bool = False
+    backlash: bool = False
 
     def __post_init__(self) -> None:
         if self.statics and not self.gravity:
@@ -101,10 +111,11 @@ class ParameterLayout:
 
     @classmethod
     def for_terms(cls, scale_factors: bool, terms: tuple[str, ...] | list[str]) -> ParameterLayout:
-        """The layout of a model with ``terms`` (a subset of :data:`kinematics.conditions.TERMS`;
-        ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``)."""
+        """The layout of a model with ``terms`` (a subset of :data:`kinematics.conditions.TERMS` and
+        :data:`LEG_TERMS`; ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``)."""
         statics, plates = "gravity-statics" in terms, "thermal-plates" in terms
-        return cls(scale_factors, "gravity" in terms or statics, "thermal" in terms or plates, statics, plates)
+        gravity, thermal = "gravity" in terms or statics, "thermal" in terms or plates
+        return cls(scale_factors, gravity, thermal, statics, plates, backlash="backlash" in terms)
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -118,13 +129,23 @@ class ParameterLayout:
         return tuple(t for t, present in on if present)
 
     @property
+    def leg_terms(self) -> tuple[str, ...]:
+        """The leg terms this layout carries (:data:`LEG_TERMS`; no conditions needed)."""
+        return ("backlash",) if self.backlash else ()
+
+    @property
+    def model_terms(self) -> tuple[str, ...]:
+        """Every term of the model, condition terms then leg terms: what the term tests test."""
+        return self.terms + self.leg_terms
+
+    @property
     def pose_dependent(self) -> bool:
         """Whether a term's features depend on the pose (``gravity-statics``, ``thermal-plates``)."""
         return self.statics or self.plates
 
     @property
     def static(self) -> ParameterLayout:
-        """The layout without condition terms (42 or 48 parameters: what a Geometry holds)."""
+        """The layout without condition or leg terms (42 or 48 parameters: what a Geometry holds)."""
         return ParameterLayout(self.scale_factors)
 
     @property
@@ -137,6 +158,7 @@ class ParameterLayout:
             + (STATICS_COLUMNS if self.statics else ())
             + (THERMAL_COLUMNS if self.thermal else ())
             + (PLATE_COLUMNS if self.plates else ())
+            + (BACKLASH_COLUMNS if self.backlash else ())
         )
 
     @property
@@ -246,11 +268,12 @@ class ParameterLayout:
 def _all_layouts() -> tuple[ParameterLayout, ...]:
     flags = (False, True)
     return tuple(
-        ParameterLayout(s, g or st, t or pl, st, pl)
+        ParameterLayout(s, g or st, t or pl, st, pl, bk)
         for g in flags
         for st in flags
         for t in flags
         for pl in flags
         for s in flags
+        for bk in flags
         if not (st and not g) and not (pl and not t)
     )

@@ -57,11 +57,24 @@ def play_commands(lengths: np.ndarray, play: float) -> np.ndarray:
     return commands
 
 
-def with_leg_error(session: Session, kind: str, size: float, **kwargs) -> Session:
+def with_leg_error(
+    session: Session, kind: str, size: float, stroke: np.ndarray | None = None, **kwargs: Any
+) -> Session:
     """``session`` reporting the commands of a machine with the actuator error ``kind`` (module docstring;
-    ``kwargs``: the other fields of :class:`ActuatorError`)."""
-    e = ActuatorError(kind=kind, size=size, **kwargs).error(session.leg_lengths, session.geometry)
+    ``stroke`` (6, 2) mm the range the ``stroke`` kind curves over, default the declared stroke, else the
+    session's own legs; ``kwargs``: the other fields of :class:`ActuatorError`). A caller that commands other
+    legs on the same machine passes the same ``stroke`` to :meth:`ActuatorError.error` (:func:`stroke_range`)."""
+    stroke = stroke_range(session.geometry, session.leg_lengths) if stroke is None else stroke
+    e = ActuatorError(kind=kind, size=size, **kwargs).error(session.leg_lengths, session.geometry, stroke)
     return replace(session, leg_lengths=session.leg_lengths - e)
+
+
+def stroke_range(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
+    """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm."""
+    if geometry.stroke_mm is not None:
+        return np.asarray(geometry.stroke_mm, dtype=float)
+    legs = np.asarray(legs, dtype=float)
+    return np.stack([legs.min(axis=0), legs.max(axis=0)], axis=1)
 
 
 # the unit of each kind's size, as documents give it

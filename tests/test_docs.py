@@ -122,6 +122,15 @@ def test_the_live_campaign_blocks_run_as_written(tmp_path):
     assert p.stdout.startswith("the target needs a term the model lacks") and "backlash" in p.stdout
 
 
+def test_the_backlash_block_of_the_estimator_page_runs_as_written(tmp_path):
+    """docs/estimator.md, "Leg-space terms": a machine with play, calibrated with the term, commanded two ways."""
+    (block,) = _blocks(ROOT / "docs" / "estimator.md", "bash")
+    p = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.startswith("['backlash'] {'backlash_mm': [-0.0")  # the play of 0.03 mm, a lag: k = -play
+    assert "commands include the calibrated backlash" in p.stderr and "moving up to its command" in p.stderr
+
+
 def test_the_collimation_walkthrough_runs_as_written(tmp_path):
     """docs/collimation.md: wavefront data in, a collimation model, a command table out."""
     script = "\n".join(_blocks(ROOT / "docs" / "collimation.md", "sh"))

@@ -58,19 +58,20 @@ def _conditions_from_args(args: argparse.Namespace):
 def _kinematics(args: argparse.Namespace, path: str, field: str, use_case) -> dict:
     """Run ``use_case`` (IK or FK) on the rows ``field`` of the file ``path`` with the model and conditions of
     ``args``, and write its answer."""
-    model, terms = load_model_and_terms(args.model)
+    model, terms, backlash = load_model_and_terms(args.model, args.approach)
     rows = wrap(path, rows_from_doc, read_json(path), field)
     conditions = _conditions_from_args(args)
     doc = wrap(path, use_case, model, rows, allow_outside_limits=args.allow_outside_limits, terms=terms,
-               conditions=conditions)  # fmt: skip
+               conditions=conditions, backlash=backlash)  # fmt: skip
     write_json(doc, args.output)
     return doc
 
 
 def cmd_ik(args: argparse.Namespace) -> int:
     doc = _kinematics(args, args.poses, "poses", use_cases.inverse_kinematics)
-    if "conditions" in doc:
-        note(doc["conditions"]["note"])
+    for block in ("conditions", "backlash"):
+        if block in doc:
+            note(doc[block]["note"])
     return 0
 
 

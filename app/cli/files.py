@@ -99,18 +99,22 @@ def _model_of(spec: str, doc: Any) -> Geometry:
     return wrap(spec, Geometry.from_dict, doc, "")
 
 
-def load_model_and_terms(spec: str):
-    """(Geometry, condition terms or None) of a model spec (:func:`load_model`); terms come from a Result."""
+def load_model_and_terms(spec: str, approach: str = "sequence"):
+    """(Geometry, condition terms or None, backlash or None) of a model spec (:func:`load_model`); the terms and
+    the backlash (:class:`kinematics.backlash.Backlash`, commanded under ``approach``) come from a Result."""
+    from kinematics.backlash import Backlash
     from kinematics.conditions import ConditionTerms
 
     if spec in PRESETS and not Path(spec).exists():
-        return PRESETS[spec].geometry, None
+        return PRESETS[spec].geometry, None, None
     doc = read_json(spec)
     model = _model_of(spec, doc)
-    block = doc.get("conditions") if isinstance(doc, dict) and "parameters" in doc else None
+    result = isinstance(doc, dict) and "parameters" in doc
+    backlash = wrap(spec, Backlash.from_result_block, doc.get("leg_terms"), approach) if result else None
+    block = doc.get("conditions") if result else None
     if block is None:
-        return model, None
-    return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates")
+        return model, None, backlash
+    return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates"), backlash
 
 
 def load_simulated_machine(spec: str):

@@ -8,6 +8,9 @@ import os
 from collections.abc import Callable
 
 NOISE_LEVELS = ("high", "low", "mid")
+# kinematics.backlash.APPROACHES, spelled here so that the parser imports no numpy (tests/app/cli/test_start_up.py)
+APPROACHES = ("sequence", "below", "above", "none")
+DEFAULT_APPROACH = "sequence"
 
 
 def parser(commands: dict[str, Callable[[argparse.Namespace], int]]) -> argparse.ArgumentParser:
@@ -37,6 +40,13 @@ def _kinematics_command(sub, fn, name: str, help_text: str, data: tuple[str, str
     p.add_argument("--allow-outside-limits", action="store_true", help="experts: skip the declared stroke/workspace")
     p.add_argument("--elevation-deg", type=float, help="command at this elevation (a model with condition terms)")
     p.add_argument("--temperature-c", type=float, help="... and this temperature (degrees Celsius)")
+    p.add_argument(
+        "--approach",
+        choices=APPROACHES,
+        default=DEFAULT_APPROACH,
+        help="a model with the backlash term: how each leg reaches its command (default: sequence, the rows in "
+        "order, each leg from its previous command, as the calibration took its samples)",
+    )
     p.add_argument("-o", "--output", default="-")
     p.set_defaults(fn=fn)
 
@@ -69,6 +79,11 @@ def _simulate(sub, fn) -> None:
     p.add_argument("--truth-in", help="simulate this machine again (a --truth file): another campaign of it")
     p.add_argument("--poses", help='measure at these poses ({"poses": [[6] ...]}, e.g. from subcal design)')
     p.add_argument(
+        "--actuator-errors",
+        help='a machine whose legs err: a file {"actuator_errors": [{"kind": "backlash", "size": 0.03}, ...]} '
+        "(docs/live-campaign.md, Simulated machines); the commands are sent in sample order",
+    )
+    p.add_argument(
         "--tracker-pose",
         help="write a tracker-frame session: base_T_tracker as x,y,z,roll,pitch,yaw (mm, deg)",
     )
@@ -95,8 +110,9 @@ def _calibrate(sub, fn) -> None:
     p.add_argument("session", nargs="+", help="Session JSON files (or .csv, or - for stdin): one actuator")
     p.add_argument(
         "--terms",
-        help="condition terms to estimate: gravity, gravity-statics, thermal, thermal-plates, comma-separated "
-        "(sessions need conditions); auto: chosen by how well they predict held-out sessions",
+        help="terms to estimate, comma-separated: the condition terms gravity, gravity-statics, thermal, "
+        "thermal-plates (sessions need conditions) and the leg term backlash (samples in commanded order); auto: "
+        "chosen by how well they predict held-out data",
     )
     p.add_argument(
         "--materials",

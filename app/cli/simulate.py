@@ -62,8 +62,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise DocumentError("arguments", "", str(exc)) from None
     meta = {"preset": preset.name, "noise_level": args.noise_level, "sigma_reading": args.sigma_reading}
+    sessions = (campaign.session, campaign.validation)
+    if args.actuator_errors:
+        errors = _actuator_errors(args.actuator_errors, args.seed)
+        sessions = tuple(with_actuator_errors(s, campaign.truth, errors) for s in sessions)
+        meta["actuator_errors"] = [e.to_dict() for e in errors]
     frame = _tracker_frame(args)
-    for session, path in ((campaign.session, args.output), (campaign.validation, args.validation)):
+    for session, path in zip(sessions, (args.output, args.validation), strict=True):
         if path:
             doc = (frame(session) if frame else session).to_dict()
             doc["geometry"] = {"preset": preset.name}
@@ -77,6 +82,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         + (f" -> {args.output}" if args.output not in (None, "-") else "")
     )
     return 0
+
+
+def _actuator_errors(path: str, seed: int):
+    """The ``actuator_errors`` of a truth file (refused naming the entry's field; pitch phases of ``seed``)."""
+    from kinematics.simulate_leg_errors import parse_actuator_errors
+
+    doc = read_json(path)
+    value = doc.get("actuator_errors") if isinstance(doc, dict) else None
+    errors = wrap(path, parse_actuator_errors, value, "actuator_errors", seed)
+    if not errors:
+        raise DocumentError(path, "actuator_errors", 'expected a list of {"kind", "size"} objects')
+    return errors
+
+
+def with_actuator_errors(session, truth, errors):
+    """``session`` (commands and measured poses of ``truth``) as measured on ``truth`` with actuator ``errors``:
+    the same commands, sent in sample order, reach other poses; the measurement noise stays as drawn."""
+    from dataclasses import replace
+
+    from kinematics.forward import forward_kinematics
+    from kinematics.simulate_leg_errors import actuated
+
+    ideal = forward_kinematics(truth, session.leg_lengths, initial=session.poses)
+    erring = forward_kinematics(truth, actuated(errors, session.leg_lengths, truth), initial=ideal.poses)
+    if not (ideal.converged.all() and erring.converged.all()):
+        raise DocumentError("arguments", "--actuator-errors", "the machine reaches no pose for some commands")
+    return replace(session, poses=session.poses + (erring.poses - ideal.poses))
 
 
 def noise_for_level_checked(level: str, reading: int):

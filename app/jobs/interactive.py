@@ -110,6 +110,7 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
     import numpy as np
 
     from app.services import use_cases
+    from kinematics.backlash import Backlash
     from kinematics.conditions import ConditionTerms
     from kinematics.geometry import Geometry
 
@@ -119,6 +120,9 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
         "allow_outside_limits": options["allow_outside_limits"],
         "terms": None if terms is None else ConditionTerms.from_dict(terms, "result.conditions.estimates"),
         "conditions": None if conditions is None else np.array(conditions, dtype=float),
+        "backlash": Backlash.from_result_block(
+            options.get("leg_terms"), options.get("approach", "sequence"), options.get("previous_leg_lengths")
+        ),
     }
     fn = use_cases.inverse_kinematics if kind == "ik" else use_cases.forward_kinematics
     return fn(Geometry.from_dict(model, "result.model"), np.array(rows, dtype=float), **kwargs)

@@ -43,6 +43,9 @@ def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
                 "length_scale_sigma": float(std[i, 7] * model.length_scales[i]) if has_scale else 0.0,
             }
         )
+        if result.backlash_mm is not None:
+            legs[-1]["backlash_mm"] = float(result.backlash_mm[i])
+            legs[-1]["backlash_sigma_mm"] = float(std[i, result.layout.column("bk")])
     return legs
 
 
@@ -80,6 +83,7 @@ def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -
             "home_height_mm": result.model.home_height,
             "commanded_length": "(|t + R p_i - b_i| - length_offset_i) / length_scale_i",
             "usable": result.usable,
+            **({"backlash_command": BACKLASH_COMMAND} if result.backlash_mm is not None else {}),
             "legs": legs,
             **_terms_block(result),
         }
@@ -87,16 +91,24 @@ def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -
     return yaml.safe_dump(doc, sort_keys=False), FORMATS[fmt]
 
 
+BACKLASH_COMMAND = (
+    "commanded_length_i - backlash_mm_i d_i / length_scale_i, d_i = +1 when leg i moves up to its command, -1 "
+    "when it moves down (docs/estimator.md, Leg-space terms)"
+)
+
+
 def terms_header(result: CalibrationResult) -> str | None:
-    """A one-line warning for exports of a model with condition terms (None without terms)."""
+    """A one-line warning for exports of a model with condition or leg terms (None without terms)."""
     terms = result.condition_terms
+    if result.backlash_mm is not None and (terms is None or not terms.terms):
+        return "backlash; the Geometry commands the play's middle: yaml carries each leg's backlash_mm"
     if terms is None or not terms.terms:
         return None
     statics = " (at home: the statics' pose dependence stays in the terms)" if terms.statics is not None else ""
     return (
         f"{','.join(terms.terms)}; the Geometry is the model at its reference conditions "
         f"({terms.reference[0]:.6g} deg, {terms.reference[1]:.6g} C){statics}: yaml carries the terms, compensation "
-        "a table"
+        "a table" + ("; backlash_mm per leg in yaml" if result.backlash_mm is not None else "")
     )
 
 

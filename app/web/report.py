@@ -19,7 +19,7 @@ import numpy as np
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
 from app.web import report_figures as figs
-from app.web.report_conditions import conditions_section
+from app.web.report_conditions import conditions_section, leg_terms_section
 from factors.result.document import POSE_COMPONENTS, CalibrationResult
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -350,6 +350,7 @@ def render_report(
         parameters=[(n, _fmt(v), _fmt(s)) for n, v, s in parameters],
         version=result.software_version,
         conditions=conditions_section(result),
+        leg_terms=leg_terms_section(result),
         adequacy=adequacy_section(result),
     )
 

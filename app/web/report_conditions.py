@@ -88,18 +88,7 @@ def conditions_section(result: CalibrationResult) -> dict[str, Any] | None:
     header += [f"statics {key} (mm)" for key in STATICS_KEYS] if terms.statics is not None else []
     header += ["compliance (um/kN)"] if terms.statics is not None and payload is not None else []
     header += ["alpha (ppm/K)"] if terms.thermal is not None else []
-    tests = [
-        [
-            t.term,
-            f"{t.lr_statistic:.4g}",
-            str(t.n_parameters),
-            "< 1e-12" if t.p_value < 1e-12 else f"{t.p_value:.3g}",
-            f"{t.delta_aic:+.1f}",
-            f"{t.delta_bic:+.1f}",
-            "supported" if t.supported else "not supported" + (" (dropped)" if t.term in c.dropped else ""),
-        ]
-        for t in c.tests
-    ]
+    tests = test_rows(c)
     return {
         "reference": f"{c.reference[0]:.2f} deg, {c.reference[1]:.2f} C",
         "range": f"elevation {c.data_range[0][0]:g}-{c.data_range[0][1]:g} deg, "
@@ -110,6 +99,40 @@ def conditions_section(result: CalibrationResult) -> dict[str, Any] | None:
         "tests": tests,
         "expansion": expansion_rows(result),
         "figure": _figure(result),
+    }
+
+
+def test_rows(block) -> list[list[str]]:
+    """(term, LR, parameters, p, AIC gain, BIC gain, verdict) of each test of a conditions or leg-terms block."""
+    return [
+        [
+            t.term,
+            f"{t.lr_statistic:.4g}",
+            str(t.n_parameters),
+            "< 1e-12" if t.p_value < 1e-12 else f"{t.p_value:.3g}",
+            f"{t.delta_aic:+.1f}",
+            f"{t.delta_bic:+.1f}",
+            "supported" if t.supported else "not supported" + (" (dropped)" if t.term in block.dropped else ""),
+        ]
+        for t in block.tests
+    ]
+
+
+def leg_terms_section(result: CalibrationResult) -> dict[str, Any] | None:
+    """The template's ``leg_terms`` context (the backlash term +- 2 sigma per leg and its test), or None."""
+    block = result.leg_terms
+    if block is None:
+        return None
+    rows = []
+    if result.backlash_mm is not None:
+        sigma = result.layout.blocks(result.std)[:, result.layout.column("bk")]
+        pairs = zip(result.backlash_mm, sigma, strict=True)
+        rows = [[str(i + 1), f"{k:+.4f} +- {2 * s:.4f}"] for i, (k, s) in enumerate(pairs)]
+    return {
+        "kept": ", ".join(block.terms) or "none",
+        "approach": block.approach,
+        "rows": rows,
+        "tests": test_rows(block),
     }
 
 

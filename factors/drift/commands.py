@@ -30,6 +30,7 @@ import numpy as np
 
 from factors.result.document import CalibrationResult
 from factors.thresholds import RELATIVE_RANK_TOL
+from kinematics.backlash import sequence_approach
 from kinematics.conditions import condition_features
 from kinematics.jacobians import dl_dq
 from kinematics.leg_noise import invert_jacobians
@@ -85,7 +86,8 @@ def gauge_directions(result: CalibrationResult) -> np.ndarray:
 
 
 def command_jacobian(result: CalibrationResult, poses: np.ndarray, features: np.ndarray | None) -> np.ndarray:
-    """(6M, n) d(commanded leg lengths, mm)/d(parameters) of ``result``'s model at poses (M, 6; mm, rad)."""
+    """(6M, n) d(commanded leg lengths, mm)/d(parameters) of ``result``'s model at poses (M, 6; mm, rad) (the
+    backlash term's approach: the poses commanded in order)."""
     layout: ParameterLayout = result.layout
     arrays = SampleArrays.build(result.nominal, np.zeros((len(poses), N_LEGS)), poses)
     _, G = leg_residual_and_jacobian(
@@ -98,6 +100,7 @@ def command_jacobian(result: CalibrationResult, poses: np.ndarray, features: np.
         arrays.length_scales,
         layout,
         features,
+        sequence_approach(result.model, poses) if layout.backlash else None,
     )
     return -stacked_jacobian(G).reshape(-1, layout.n_params)  # the residual is measured - commanded
 

@@ -46,7 +46,8 @@ from factors.live.next_pose import (
     workspace_space,
 )
 from factors.options import CalibrationOptions
-from factors.problem.core import State, prior_sigmas_for
+from factors.problem.core import State
+from factors.problem.priors import prior_sigmas_for
 from factors.solve.pipeline import build_problem
 from factors.thresholds import (
     LIVE_FLOOR_REDUNDANCY,

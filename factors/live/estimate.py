@@ -106,13 +106,18 @@ class LiveEstimate:
 
         weights = np.repeat((~self.set_aside)[:, None], 6, axis=1).astype(float)
         lin = Linearized.at(self.problem, self.state, weights, self.variance_factor)
-        return [t.effect for t in flag(structure_tests(lin) + leg_space_tests(lin)) if t.significant]
+        found = [t for t in flag(structure_tests(lin) + leg_space_tests(lin)) if t.significant]
+        return [t.effect + MODELLED_BY.get(t.name, "") for t in found]
 
     @property
     def noise(self) -> Noise:
         """The learned 1-sigma noise (the declared, scaled by ``sqrt(s2)``)."""
         declared, k = self.problem.session.noise, float(np.sqrt(self.variance_factor))
         return Noise.estimate(declared.position_mm * k, declared.orientation_deg * k, declared.leg_length_mm * k)
+
+
+# the effects a term of the calibration models: the campaign's answer says which
+MODELLED_BY = {"backlash": ' (the backlash term models it: calibrate the samples with terms ["backlash"])'}
 
 
 def live_estimate(problem: CalibrationProblem, start: State | None = None) -> LiveEstimate:

@@ -6,7 +6,8 @@ from collections.abc import Sequence
 
 from factors.options import CalibrationOptions
 from factors.problem.base_frame import BaseFrameProblem
-from factors.problem.core import CalibrationProblem, prior_mean_for, prior_sigmas_for
+from factors.problem.core import CalibrationProblem
+from factors.problem.priors import prior_mean_for, prior_sigmas_for
 from factors.problem.tracker_frame import TrackerFrameProblem
 from factors.terms.fit import reference_conditions
 from kinematics.parameters import ParameterLayout

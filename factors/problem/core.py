@@ -23,6 +23,8 @@ import numpy as np
 
 from factors.problem.normal_equations import normal_equations
 from factors.thresholds import GAUGE_SIGMA_MM, MIN_REDUNDANCY, RANK_TOL, WEIGHT_FLOOR
+from kinematics.backlash import approach_signs
+from kinematics.campaign import session_slices
 from kinematics.conditions import condition_features
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -116,6 +118,8 @@ class CalibrationProblem:
         self.W = np.empty((session.n_samples, N_LEGS, N_LEGS))
         self.reference = reference
         self.features = None
+        # the backlash term's approach directions: each session's samples in the order they were commanded
+        self.approach = approach_signs(session.leg_lengths, session_slices(session)) if layout.backlash else None
         if layout.terms:
             if session.conditions is None or reference is None:
                 raise InputError("options.terms", "condition terms need sessions with conditions")
@@ -150,6 +154,7 @@ class CalibrationProblem:
             nominal.length_scales,
             self.layout,
             self.features,
+            self.approach,
         )
 
     # --- sizes --------------------------------------------------------------------------
@@ -360,41 +365,3 @@ class CalibrationProblem:
         _, s, Vt = np.linalg.svd(C)
         rank = int(np.sum(s > s[0] * RANK_TOL))
         return Vt[rank:].T
-
-
-def prior_sigmas_for(layout: ParameterLayout, options) -> np.ndarray | None:
-    """(n_params,) prior 1-sigmas from the options: per group (``options.priors``), else
-    ``prior_sigma_mm`` for mm parameters, ``scale_prior_sigma`` for ``ds`` and the expansion priors
-    (:meth:`factors.options.CalibrationOptions.expansion_prior`) for ``ta``, ``tb``, ``tp``; ``inf`` where a
-    group has no prior; None when no parameter has one (priors off). The expansion priors stay on with the
-    others off: their means are physics (the materials), not tolerances. A shared column's prior is spread
-    over the six legs that carry it (each sqrt(6) wider), so that the shared value has the stated one."""
-    groups = options.priors.model_dump() if options.priors is not None else {}
-    default_mm = np.inf if options.prior_sigma_mm is None else float(options.prior_sigma_mm)
-    defaults = {
-        "length_scales": np.inf if options.prior_sigma_mm is None else float(options.scale_prior_sigma),
-        "thermal_per_k": options.expansion_prior("legs")[1],
-    }
-    sigmas = np.array([groups.get(group) or defaults.get(group, default_mm) for group in layout.groups], dtype=float)
-    if layout.plates:
-        for prefix, part in (("tb", "base"), ("tp", "platform")):
-            sigma = groups.get("thermal_plates_per_k") or options.expansion_prior(part)[1]
-            sigmas[_column_indices(layout, prefix)] = sigma * np.sqrt(N_LEGS)
-    return None if np.all(np.isinf(sigmas)) else sigmas
-
-
-def _column_indices(layout: ParameterLayout, prefix: str) -> np.ndarray:
-    """(6,) indices of one column in every leg's block."""
-    return layout.per_leg * np.arange(N_LEGS) + layout.column(prefix)
-
-
-def prior_mean_for(layout: ParameterLayout, options) -> np.ndarray:
-    """(n_params,) prior means: zero, but the expansion coefficients' (the materials', or
-    ``thermal_expansion_per_k``)."""
-    mean = np.zeros(layout.n_params)
-    if layout.thermal:
-        mean[layout.term_indices("thermal")] = options.expansion_prior("legs")[0]
-    if layout.plates:
-        mean[_column_indices(layout, "tb")] = options.expansion_prior("base")[0]
-        mean[_column_indices(layout, "tp")] = options.expansion_prior("platform")[0]
-    return mean

@@ -21,7 +21,7 @@ from factors.result.validation import Validation
 from factors.solve.gauss_newton import Termination
 from factors.solve.noise import NoiseEstimate
 from factors.solve.quality import Quality
-from factors.terms.fit import ConditionsFit
+from factors.terms.fit import ConditionsFit, LegTermsFit, TermTest
 from factors.thresholds import CORRELATION_WARNING, OUTLIER_NORM_6D
 from kinematics import __version__
 from kinematics.conditions import ConditionTerms
@@ -67,6 +67,7 @@ class CalibrationResult:
         accuracy: the accuracy claim and the adequacy checks behind it (:mod:`factors.accuracy.adequacy`), or None.
         term_selection: with ``terms: "auto"``, every candidate term set, the chosen one and why
             (:mod:`factors.terms.selection`), else None.
+        leg_terms: the leg terms' tests and approach convention (``backlash``), or None.
     """
 
     nominal: Geometry
@@ -99,6 +100,17 @@ class CalibrationResult:
     terminations: dict[str, Termination] = field(default_factory=dict)
     accuracy: Accuracy | None = None
     term_selection: dict[str, Any] | None = None
+    leg_terms: LegTermsFit | None = None
+
+    @property
+    def backlash_mm(self) -> np.ndarray | None:
+        """(6,) the backlash term's ``k_i`` (mm, :mod:`kinematics.backlash`), or None without the term."""
+        return self.layout.blocks(self.theta)[:, self.layout.column("bk")] if self.layout.backlash else None
+
+    @property
+    def term_tests(self) -> tuple[TermTest, ...]:
+        """The likelihood-ratio test of every term, condition terms then leg terms."""
+        return (self.conditions.tests if self.conditions else ()) + (self.leg_terms.tests if self.leg_terms else ())
 
     @property
     def condition_terms(self) -> ConditionTerms | None:
@@ -282,6 +294,9 @@ class CalibrationResult:
         }
         if self.conditions is not None:
             doc["conditions"] = {**self.conditions.to_dict(), "estimates": self.condition_terms.to_dict()}
+        if self.leg_terms is not None:
+            estimates = {} if self.backlash_mm is None else {"backlash_mm": self.backlash_mm.tolist()}
+            doc["leg_terms"] = {**self.leg_terms.to_dict(), "estimates": estimates}
         if self.sessions is not None:
             doc["sessions"] = self.sessions
         return doc
@@ -344,6 +359,7 @@ class CalibrationResult:
             terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
             accuracy=None if doc.get("accuracy") is None else Accuracy.from_dict(doc["accuracy"], f"{prefix}accuracy"),
             term_selection=doc.get("term_selection"),
+            leg_terms=None if doc.get("leg_terms") is None else LegTermsFit.from_dict(doc["leg_terms"]),
         )
 
 

@@ -22,12 +22,15 @@ from factors.solve.robust import WarmStart, robust_weights
 from factors.terms.fit import TermTest, term_tests
 from kinematics.session import Session
 
+SCALE = "scale"  # a candidate's pseudo-term: the per-leg scale errors ds{i} (option scale_factors)
+
 
 def fit_candidate(
     session: Session, options: CalibrationOptions, terms: Sequence[str], nested: CalibrationFit | None = None
 ) -> tuple[CalibrationFit, list[TermTest]]:
-    """Fit the condition terms ``terms`` (all kept) to a combined ``session`` under ``options`` (module
-    docstring), warm from ``nested`` (a solved candidate with a subset of ``terms``) if given.
+    """Fit the terms ``terms`` (all kept; :data:`SCALE` among them: with the scale errors) to a combined
+    ``session`` under ``options`` (module docstring), warm from ``nested`` (a solved candidate with a subset of
+    ``terms``) if given.
 
     Returns:
         The fit (problem with its final noise, solution, (N, 6) weights) and the test of each term.
@@ -35,7 +38,10 @@ def fit_candidate(
     Raises:
         InputError: as :func:`factors.solve.pipeline.calibrate` for input the candidate cannot be fitted to.
     """
-    options = options.model_copy(update={"terms": list(terms), "drop_unsupported_terms": False})
+    scaled = SCALE in terms  # the scale errors as a candidate: the 48-parameter model, tested like a term
+    terms = [t for t in terms if t != SCALE]
+    update = {"terms": terms, "drop_unsupported_terms": False, **({"scale_factors": True} if scaled else {})}
+    options = options.model_copy(update=update)
     problem = build_problem(session, options, terms)
     check_input(problem)
     check_identifiable_without_priors(problem)
@@ -51,5 +57,6 @@ def fit_candidate(
     else:
         out = solve(problem, robust.state, Loss("fixed", weights=robust.weights))
     fit = CalibrationFit(problem, out.state, out.weights)
-    tests, _ = term_tests(problem, out.state, out.weights, options.term_test_level)
+    tested = (*problem.layout.model_terms, SCALE) if scaled else None
+    tests, _ = term_tests(problem, out.state, out.weights, options.term_test_level, tested)
     return fit, tests

@@ -48,12 +48,12 @@ from factors.solve.leg_factor import BatchEvaluator
 from factors.solve.lm import LMOutcome, LMPolish, verdict_weights
 from factors.solve.quality import Evidence, assess
 from factors.solve.robust import robust_weights
-from factors.terms.fit import ConditionsFit, check_terms, term_tests
+from factors.terms.fit import ConditionsFit, LegTermsFit, check_terms, term_tests
 from factors.thresholds import WEAK_TOL
 from kinematics.campaign import combine_sessions, session_slices
-from kinematics.conditions import TERMS, conditions_to_dict
+from kinematics.conditions import MODEL_TERMS, TERMS, conditions_to_dict
 from kinematics.errors import InputError
-from kinematics.parameters import N_LEGS
+from kinematics.parameters import LEG_TERMS, N_LEGS
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.session import Session
 from kinematics.transforms import matrix_pose
@@ -95,11 +95,11 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
     session = session if isinstance(session, Session) else combine_sessions(session)
     term_warnings += check_terms(session, options.requested_terms)
     result, fit = _calibrate(session, options, options.requested_terms, term_warnings)
-    if result.conditions is None:
+    if not result.term_tests:
         return with_accuracy(result, fit)
-    unsupported = [t for t in result.conditions.tests if not t.supported]
+    unsupported = [t for t in result.term_tests if not t.supported]
     if unsupported and options.drop_unsupported_terms:
-        kept = [t for t in result.conditions.terms if t not in {u.term for u in unsupported}]
+        kept = [t.term for t in result.term_tests if t.supported]
         refit, fit = _calibrate(session, options, kept, term_warnings)
         result = select_terms(result, refit)
     for t in unsupported:
@@ -197,7 +197,7 @@ def _calibrate(
         weights, ident["rank"], lm.termination, robust.noise, options.priors is not None, variance_factor, dof
     )
     quality, gate_warnings = assess(problem, options, evidence)
-    conditions, test_warnings = _conditions(problem, lm.state, weights, options)
+    conditions, leg_terms, test_warnings = _term_blocks(problem, lm.state, weights, options)
     result = CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(problem.layout.static_part(lm.state.theta)),
@@ -222,6 +222,7 @@ def _calibrate(
         quality=quality,
         poses=problem.base_frame_poses(lm.state),
         conditions=conditions,
+        leg_terms=leg_terms,
         sessions=_sessions(problem, lm.state),
         terminations={**robust.terminations, "lm": lm.termination},
     )
@@ -245,26 +246,43 @@ def _robust_and_lm(problem: CalibrationProblem, options: CalibrationOptions, clo
     return robust, polish, lm
 
 
-def _conditions(problem: CalibrationProblem, state, weights, options) -> tuple[ConditionsFit | None, list[str]]:
-    """The conditions block (reference, data range and the test of each term), and the tests' warnings."""
-    if not problem.layout.terms:
-        return None, []
+def _term_blocks(problem: CalibrationProblem, state, weights, options):
+    """The conditions block (reference, data range and the test of each condition term) and the leg terms'
+    block, each None without such terms, and the tests' warnings."""
+    if not problem.layout.model_terms:
+        return None, None, []
     tests, warnings = term_tests(problem, state, weights, options.term_test_level)
-    return ConditionsFit.of(problem.session, problem.reference, tests, options.requested_terms), warnings
+    requested = options.requested_terms
+    conditions = None
+    if problem.layout.terms:
+        condition_tests = [t for t in tests if t.term in TERMS]
+        requested_conditions = tuple(t for t in requested if t in TERMS)
+        conditions = ConditionsFit.of(problem.session, problem.reference, condition_tests, requested_conditions)
+    leg_tests = tuple(t for t in tests if t.term in LEG_TERMS)
+    leg_terms = None
+    if leg_tests:
+        requested_legs = tuple(t for t in requested if t in LEG_TERMS)
+        leg_terms = LegTermsFit(terms=tuple(t.term for t in leg_tests), tests=leg_tests, requested=requested_legs)
+    return conditions, leg_terms, warnings
 
 
 def select_terms(full: CalibrationResult, refit: CalibrationResult) -> CalibrationResult:
     """``refit`` (the model with the supported terms only) carrying the tests of the terms ``full`` dropped."""
-    kept = refit.conditions.tests if refit.conditions is not None else ()
-    dropped = tuple(t for t in full.conditions.tests if t.term not in {k.term for k in kept})
-    conditions = replace(
-        full.conditions,
-        terms=tuple(t.term for t in kept),
-        tests=tuple(sorted((*kept, *dropped), key=lambda t: TERMS.index(t.term))),
-        dropped=tuple(t.term for t in dropped),
-    )
+    blocks = {}
+    for name in ("conditions", "leg_terms"):
+        block, kept_block = getattr(full, name), getattr(refit, name)
+        if block is None:
+            continue
+        kept = kept_block.tests if kept_block is not None else ()
+        dropped = tuple(t for t in block.tests if t.term not in {k.term for k in kept})
+        blocks[name] = replace(
+            block,
+            terms=tuple(t.term for t in kept),
+            tests=tuple(sorted((*kept, *dropped), key=lambda t: MODEL_TERMS.index(t.term))),
+            dropped=tuple(t.term for t in dropped),
+        )
     timings = {**refit.timings_s, "total": refit.timings_s["total"] + full.timings_s["total"]}
-    return replace(refit, conditions=conditions, timings_s=timings)
+    return replace(refit, **blocks, timings_s=timings)
 
 
 def _sessions(problem: CalibrationProblem, state) -> list[dict] | None:

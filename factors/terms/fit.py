@@ -15,6 +15,7 @@ BIC differences are reported beside it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,9 +24,17 @@ from scipy.special import chdtrc  # chi2.sf without importing scipy.stats (~1.5 
 
 from factors.problem.core import CalibrationProblem, State
 from factors.solve.gauss_newton import Loss, solve
-from factors.thresholds import COLLINEAR_R2, LSTSQ_RCOND, MIN_ELEVATION_SPAN_DEG, ROUNDING
+from factors.thresholds import (
+    COLLINEAR_R2,
+    LSTSQ_RCOND,
+    MIN_APPROACHES_PER_SIDE,
+    MIN_ELEVATION_SPAN_DEG,
+    ROUNDING,
+)
+from kinematics.backlash import DEFAULT_APPROACH, approach_signs
+from kinematics.campaign import session_slices
 from kinematics.condition_plan import temperature_explained_by_elevation
-from kinematics.conditions import conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
+from kinematics.conditions import TERMS, conditions_to_dict, parse_conditions, range_from_dict, range_to_dict
 from kinematics.errors import InputError
 from kinematics.session import Session
 
@@ -49,11 +58,12 @@ def elevation_explains_temperature(conditions: np.ndarray) -> float:
 
 
 def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:
-    """Refuse condition terms the data cannot identify; warnings for weak or confounded ones.
-
-    Raises:
-        InputError: on ``options.terms``, saying which conditions are missing.
-    """
+    """Refuse terms (of :data:`kinematics.conditions.MODEL_TERMS`) the data cannot identify; warnings for weak or
+    confounded ones. Raises InputError on ``options.terms``, saying which conditions (or approach directions)
+    are missing."""
+    if "backlash" in terms:
+        _check_approaches(session)
+    terms = tuple(t for t in terms if t in TERMS)
     if not terms:
         return []
     if session.conditions is None:
@@ -105,6 +115,22 @@ def check_terms(session: Session, terms: tuple[str, ...]) -> list[str]:
                 f"unmodelled {other} effect would be taken for the {terms[0]} term; ask for both terms"
             )
     return warnings
+
+
+def _check_approaches(session: Session) -> None:
+    """Refuse the backlash term when a leg was not approached from each side ``MIN_APPROACHES_PER_SIDE`` times
+    (its ``k_i`` would be its length offset's twin)."""
+    d = approach_signs(session.leg_lengths, session_slices(session))
+    fewest = np.minimum((d > 0).sum(axis=0), (d < 0).sum(axis=0))
+    if fewest.min() < MIN_APPROACHES_PER_SIDE:
+        leg = int(np.argmin(fewest))
+        raise InputError(
+            "options.terms",
+            f"'backlash' needs each leg approached from below and from above at least {MIN_APPROACHES_PER_SIDE} "
+            f"times in the samples' order; leg {leg + 1} has {int((d[:, leg] > 0).sum())} up and "
+            f"{int((d[:, leg] < 0).sum())} down moves. Measure in a random order or with subcal design "
+            "--approach both-sides, or drop the term",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -159,14 +185,15 @@ def _refit_without(problem: CalibrationProblem, state: State, weights: np.ndarra
 
 
 def term_tests(
-    problem: CalibrationProblem, state: State, weights: np.ndarray, level: float
+    problem: CalibrationProblem, state: State, weights: np.ndarray, level: float, terms: Sequence[str] | None = None
 ) -> tuple[list[TermTest], list[str]]:
-    """One :class:`TermTest` per condition term of the problem's layout at the solution ``state``, and warnings
-    (a refit that did not converge, a likelihood ratio that came out negative and was taken as 0)."""
+    """One :class:`TermTest` per term of the problem's layout (condition terms, then leg terms; or ``terms``, e.g.
+    with ``"scale"``, the scale errors' block) at the solution ``state``, and warnings (a refit that did not
+    converge, a likelihood ratio that came out negative and was taken as 0)."""
     full = _data_chi2(problem, state, weights)
     n_kept = int((weights > 0).sum())
     tests, warnings = [], []
-    for term in problem.layout.terms:
+    for term in problem.layout.model_terms if terms is None else terms:
         fixed = problem.layout.term_indices(term)
         refit = _refit_without(problem, state, weights, fixed)
         if not refit.termination.converged:
@@ -261,3 +288,45 @@ class ConditionsFit:
             )
         except (KeyError, TypeError, ValueError, AttributeError):
             raise InputError(where, "expected {terms, reference, range, tests}") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class LegTermsFit:
+    """The ``leg_terms`` block of a result with leg terms (:data:`kinematics.parameters.LEG_TERMS`).
+
+    Attributes:
+        terms: the leg terms estimated; tests: one test per requested leg term.
+        approach: how the calibration took each sample's approach directions (:mod:`kinematics.backlash`:
+            ``sequence``, the samples of each session in the order commanded); commands default to it.
+        requested: the leg terms the options asked for; dropped: those the tests did not support.
+    """
+
+    terms: tuple[str, ...]
+    tests: tuple[TermTest, ...] = ()
+    approach: str = DEFAULT_APPROACH
+    requested: tuple[str, ...] = ()
+    dropped: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "terms": list(self.terms),
+            "requested": list(self.requested),
+            "dropped": list(self.dropped),
+            "approach": self.approach,
+            "tests": [t.to_dict() for t in self.tests],
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str = "leg_terms") -> LegTermsFit:
+        """Read :meth:`to_dict`'s form."""
+        try:
+            return cls(
+                terms=tuple(doc["terms"]),
+                tests=tuple(TermTest(**t) for t in doc.get("tests", [])),
+                approach=str(doc.get("approach", DEFAULT_APPROACH)),
+                requested=tuple(doc.get("requested", doc["terms"])),
+                dropped=tuple(doc.get("dropped", [])),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise InputError(where, "expected {terms, approach, tests}") from None

@@ -1,9 +1,14 @@
-"""``terms: "auto"``: choose the condition terms by how well they predict held-out sessions (docs/conditions.md).
+"""``terms: "auto"``: choose the terms by how well they predict held-out data (docs/conditions.md).
 
 Every identifiable candidate set (:data:`CANDIDATES`: static, gravity,
-gravity-statics, thermal, thermal-plates and their combinations) is calibrated
-with its terms kept; each is scored by its cross-validated prediction of
-held-out data (:mod:`factors.accuracy.cross_validation`: leave one session out), the
+gravity-statics, thermal, thermal-plates and their combinations; then the leg
+terms of :data:`kinematics.parameters.LEG_TERMS` and the per-leg scale errors
+(``"scale"``, the 48-parameter model, unless the options have them) added to the
+best of those, alone and together, each only when its leg-space test on the
+best condition candidate's residuals points to it, p below
+:data:`factors.thresholds.LEG_TERM_SCREEN_P`) is calibrated with its terms kept; each is
+scored by its cross-validated prediction of held-out data
+(:mod:`factors.accuracy.cross_validation`: leave one session out, or k-fold), the
 raw mean squared pose misfit of the held-out clean samples in units of the
 *declared* noise (the same for every candidate, so that a model whose
 misfit inflated its learned noise is not flattered). A candidate is eligible
@@ -30,18 +35,22 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from itertools import combinations
 from typing import Any
 
 import numpy as np
 
 from factors.accuracy.cross_validation import held_out_misfit
+from factors.accuracy.leg_space_tests import leg_space_tests
 from factors.options import CalibrationOptions
-from factors.problem.linearized import CalibrationFit
+from factors.problem.linearized import CalibrationFit, Linearized
 from factors.result.document import CalibrationResult
-from factors.solve.candidate import fit_candidate
+from factors.solve.candidate import SCALE, fit_candidate
 from factors.terms.fit import TermTest, check_terms
+from factors.thresholds import LEG_TERM_SCREEN_P
 from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
+from kinematics.parameters import LEG_TERMS
 from kinematics.session import Session
 
 CANDIDATES: tuple[tuple[str, ...], ...] = (
@@ -57,18 +66,26 @@ CANDIDATES: tuple[tuple[str, ...], ...] = (
 )
 
 
+# the leg-space test (factors.accuracy.leg_space_tests) whose effect each added term models
+SCREENING_TEST = {"backlash": "backlash", SCALE: "encoder_scale"}
+
+
 @dataclass(frozen=True)
 class _Candidate:
-    """A candidate's fit, the tests of its terms and its held-out RMS misfit ((mm, deg), or None)."""
+    """A candidate's fit, the tests of its terms, its held-out RMS misfit ((mm, deg), or None) and its
+    linearisation at the learned noise."""
 
     fit: CalibrationFit
     tests: list[TermTest]
     held_out: tuple[float, float] | None
+    lin: Linearized
 
     @classmethod
     def of(cls, fit: CalibrationFit, tests: list[TermTest]) -> _Candidate:
-        ms, _ = held_out_misfit(fit.linearize(fit.variance_factor()[0]))
-        return cls(fit, tests, None if ms is None else (float(np.sqrt(ms[0])), float(np.rad2deg(np.sqrt(ms[1])))))
+        lin = fit.linearize(fit.variance_factor()[0])
+        ms, _ = held_out_misfit(lin)
+        held_out = None if ms is None else (float(np.sqrt(ms[0])), float(np.rad2deg(np.sqrt(ms[1]))))
+        return cls(fit, tests, held_out, lin)
 
     def score(self, noise) -> float | None:
         """Held-out misfit per clean sample in declared-noise units (position and orientation), or None."""
@@ -125,34 +142,89 @@ def choose_terms(
     noise = combined.noise
     done: dict[tuple[str, ...], _Candidate] = {}
     rows = []
-    for terms in CANDIDATES:
+
+    def consider(terms: tuple[str, ...]) -> None:
         try:
             check_terms(combined, terms)
         except InputError as exc:
             rows.append(_row(terms, None, exc.message, noise))
-            continue
+            return
         nested = _nested(terms, done, noise) if warm else None
         done[terms] = _Candidate.of(*fit_candidate(combined, options, terms, nested))
         rows.append(_row(terms, done[terms], "", noise))
+
+    for terms in CANDIDATES:
+        consider(terms)
+    for terms, unfitted in _leg_candidates(rows, done, options):
+        if unfitted:  # not fitted: whether it is identifiable is not asked
+            rows.append({**_row(terms, None, unfitted, noise), "identifiable": None})
+        else:
+            consider(terms)
     eligible = [r for r in rows if r["eligible"]]
     unscored = ["+".join(r["terms"]) or "static" for r in rows if r["identifiable"] and not r["cross_validated"]]
     if eligible and not unscored:
         best = min(eligible, key=lambda r: r["score"])
-        fixed = options.model_copy(update={"terms": best["terms"], "drop_unsupported_terms": False})
-        chosen = calibrate(session, fixed)
+        chosen = calibrate(session, _options_for(options, best["terms"], drop=False))
         why = _why(best, eligible, rows)
     else:
         largest = max(done, key=len)
-        chosen = calibrate(session, options.model_copy(update={"terms": list(largest), "drop_unsupported_terms": True}))
+        chosen = calibrate(session, _options_for(options, largest, drop=True))
         why = (
             f"{', '.join(unscored)} could not be cross-validated (too few sessions for the redundancy it needs), so "
             f"the candidates cannot be compared: chosen by the likelihood-ratio tests alone from "
             f"{'+'.join(largest) or 'static'}"
         )
-    selection = {"candidates": rows, "chosen": list(chosen.layout.terms), "why": why}
+    # "chosen" is what options.terms takes; the scale errors are the scale_factors option
+    scaled = chosen.layout.scale_factors and not options.scale_factors
+    selection = {
+        "candidates": rows,
+        "chosen": list(chosen.layout.model_terms),
+        "scale_factors_chosen": scaled,
+        "why": why,
+    }
     timings = {**chosen.timings_s, "term_selection": time.perf_counter() - start}
-    warnings = [*chosen.warnings, f"condition terms chosen automatically: {why}"]
+    warnings = [*chosen.warnings, f"terms chosen automatically: {why}"]
     return replace(chosen, term_selection=selection, timings_s=timings, warnings=warnings)
+
+
+def _leg_candidates(rows: list[dict[str, Any]], done: dict, options: CalibrationOptions):
+    """The candidates with the leg terms and the scale errors, each with why it is not fitted ("": fit it).
+
+    After the condition terms: added to the best condition candidate, alone and together (not a table tripled;
+    they depend on the commands, not on the conditions). Together, each must be supported given the other: a
+    leg's scale error partly reads as backlash (the sign of a change follows the length), so the pair tells them
+    apart."""
+    scored = [r for r in rows if r["eligible"]]
+    best = tuple(min(scored, key=lambda r: r["score"])["terms"]) if scored else ()
+    extras = [*LEG_TERMS, *([] if options.scale_factors else [SCALE])]
+    unindicated = _screen(done.get(best), extras)
+    return [
+        ((*best, *added), "; ".join(unindicated[e] for e in added if e in unindicated))
+        for k in range(1, len(extras) + 1)
+        for added in combinations(extras, k)
+    ]
+
+
+def _screen(base: _Candidate | None, extras: list[str]) -> dict[str, str]:
+    """Why each of ``extras`` is not worth a fit: its leg-space test on ``base``'s residuals has a p-value of at
+    least :data:`LEG_TERM_SCREEN_P` (a fit per extra and pair costs what a condition candidate does, and data
+    without the effect do not need it). An extra whose test these data cannot answer is fitted."""
+    p = {} if base is None else {t.name: t.p_value for t in leg_space_tests(base.lin)}
+    out = {}
+    for extra in extras:
+        p_value = p.get(SCREENING_TEST[extra])
+        if p_value is not None and p_value >= LEG_TERM_SCREEN_P:
+            out[extra] = (
+                f"not fitted: the {SCREENING_TEST[extra]} test on the residuals without {extra} has p = "
+                f"{p_value:.2g} (fitted below {LEG_TERM_SCREEN_P:g})"
+            )
+    return out
+
+
+def _options_for(options: CalibrationOptions, terms, drop: bool) -> CalibrationOptions:
+    """``options`` calibrating a candidate's ``terms`` (:data:`SCALE` among them: with the scale errors)."""
+    update = {"terms": [t for t in terms if t != SCALE], "drop_unsupported_terms": drop}
+    return options.model_copy(update={**update, "scale_factors": options.scale_factors or SCALE in terms})
 
 
 def _why(best: dict[str, Any], eligible: list[dict[str, Any]], rows: list[dict[str, Any]]) -> str:
@@ -162,13 +234,13 @@ def _why(best: dict[str, Any], eligible: list[dict[str, Any]], rows: list[dict[s
     score = f"score {best['score']:.3g} in declared-noise units per sample"
     others = ", ".join(f"{'+'.join(r['terms']) or 'static'} {r['score']:.3g}" for r in eligible if r is not best)
     if others:
-        why = f"{name} predicts held-out sessions best ({score}; {others})"
+        why = f"{name} predicts held-out data best ({score}; {others})"
     else:
         reasons = sorted({r["reason"] for r in rows if r is not best and r["reason"]})
         why = f"{name} is the only candidate eligible ({score}; the others: {'; '.join(reasons) or 'not eligible'})"
     if best["terms"]:
         return why + " and the likelihood-ratio test supports each of its terms"
-    return why + "; the static model has no condition terms to test"
+    return why + "; the static model has no terms to test"
 
 
 def selection_table(selection: dict[str, Any]) -> list[tuple[str, str, str, str]]:
@@ -180,6 +252,7 @@ def selection_table(selection: dict[str, Any]) -> list[tuple[str, str, str, str]
             out.append((terms, "-", "-", row["reason"] or "-"))
             continue
         rms = f"{row['held_out_rms_position_mm']:.4f} / {row['held_out_rms_orientation_deg']:.5f}"
-        verdict = "chosen" if row["terms"] == selection["chosen"] else (row["reason"] or "eligible, scored worse")
+        chosen = selection["chosen"] + ([SCALE] if selection.get("scale_factors_chosen") else [])
+        verdict = "chosen" if row["terms"] == chosen else (row["reason"] or "eligible, scored worse")
         out.append((terms, rms, f"{row['score']:.3g}", verdict))
     return out

@@ -97,3 +97,10 @@ def test_bench_adequacy_quick_states_every_case(tmp_path):
         met = [0.7 <= r["ratio"] <= 1.5 or (r["adequate"] is False and bool(r["fired"])) for r in c["rows"]]
         assert c["target_share"] <= sum(met) / len(met) + 1e-12
     assert "| tracker_scale | 6 sessions, 50 ppm declared |" in p.stdout
+    # the --terms auto rows: each trial's ratio from its own two held-out errors, the choice counted
+    assert [a["truth"] for a in doc["auto"]] == ["control", "backlash", "pitch", "stroke", "scale"]
+    for a in doc["auto"]:
+        for r in a["rows"]:
+            assert r["auto_over_plain"] == r["actual_mm"] / r["plain_actual_mm"]
+        assert sum(a["chosen"].values()) == a["trials"] == len(a["rows"])
+    assert "| backlash | 2 |" in p.stdout

@@ -9,7 +9,14 @@ import pytest
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
-from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, parse_actuator_errors
+from kinematics.simulate import noise_for_level, simulate_campaign
+from kinematics.simulate_leg_errors import (
+    LEG_ERROR_KINDS,
+    ActuatorError,
+    parse_actuator_errors,
+    stroke_range,
+    with_leg_error,
+)
 from kinematics.simulate_mismatch import draw_truth
 
 PAPER = PRESETS["paper"]
@@ -92,3 +99,20 @@ def test_warming_at_a_rate_does_not_depend_on_how_many_commands_follow():
     assert np.array_equal(early, late[:20])
     full = 1.2e-5 * 3.0 * (650.0 + PAPER.geometry.length_offsets)
     assert np.allclose(late[100:], full) and np.allclose(late[50], 0.5 * full)
+
+
+def test_a_stroke_error_curves_over_one_range_for_the_calibration_and_for_other_commands():
+    """``with_leg_error`` and a later command set of the same machine see one curve: the declared stroke when
+    there is one, else the range ``stroke_range`` takes from the calibration's legs (not each set's own)."""
+    large = PRESETS["large-stroke"].geometry
+    legs = np.full((3, 6), 650.0) + np.array([[0.0], [135.0], [270.0]])  # the stroke's ends and middle
+    error = ActuatorError(kind="stroke", size=0.15)
+    np.testing.assert_allclose(error.error(legs, large, stroke_range(large, legs[1:2]))[:, 0], [0.15, 0.0, 0.15])
+    calibration = np.full((4, 6), 700.0) + np.arange(4.0)[:, None] * 10.0  # 700..730 mm, no declared stroke
+    stroke = stroke_range(PAPER.geometry, calibration)
+    later = np.full((2, 6), 715.0) + np.array([[0.0], [5.0]])  # inside the calibration's range
+    np.testing.assert_allclose(error.error(later, PAPER.geometry, stroke)[:, 0], [0.0, 0.15 * (5 / 15) ** 2])
+    session = simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=20, seed=1).session
+    reported = with_leg_error(session, "stroke", 0.15, stroke=stroke)
+    expected = error.error(session.leg_lengths, PAPER.geometry, stroke)
+    np.testing.assert_allclose(session.leg_lengths - reported.leg_lengths, expected)

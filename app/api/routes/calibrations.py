@@ -226,12 +226,16 @@ async def _kinematics(kind: str, calibration, rows, body, interactive):
             allow_outside_limits=body.allow_outside_limits,
             terms=calibration.terms,
             conditions=conditions,
+            backlash=calibration.backlash(body.approach, body.previous_leg_lengths),
         )
     block = calibration.job.result.get("conditions")
     options = {
         "allow_outside_limits": body.allow_outside_limits,
         "terms": None if block is None else block["estimates"],
         "conditions": None if conditions is None else conditions.tolist(),
+        "leg_terms": calibration.job.result.get("leg_terms"),
+        "approach": body.approach,
+        "previous_leg_lengths": body.previous_leg_lengths,
     }
     model = calibration.job.result["model"]
     return await interactive.run(kinematics_document, kind, model, rows, options, timeout_s=60)

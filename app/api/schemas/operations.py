@@ -8,6 +8,7 @@ from pydantic import BaseModel, Field, model_validator
 
 from app.api.schemas.documents import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, ConditionsDoc, NoiseDoc, Strict, Vector6
 from app.api.schemas.results import RegistrationPublic, ValidationPublic
+from kinematics.backlash import APPROACHES, DEFAULT_APPROACH
 from kinematics.conditions import TERMS
 
 
@@ -20,12 +21,33 @@ class ConditionsUsed(BaseModel):
     note: str
 
 
-class PosesIn(Strict):
+class BacklashUsed(BaseModel):
+    """The backlash term the commands include, and the approach they assume (docs/estimator.md)."""
+
+    approach: Literal[APPROACHES]
+    backlash_mm: list[float] = Field(description="k_i per leg, mm")
+    note: str
+
+
+class KinematicsIn(Strict):
+    """What inverse and forward kinematics share: limits, conditions, the backlash term's approach."""
+
+    allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
+    conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
+    approach: Literal[APPROACHES] = Field(
+        DEFAULT_APPROACH,
+        description="a model with the backlash term: sequence (rows in order, each leg from its previous "
+        "command), below, above, or none (the play's middle)",
+    )
+    previous_leg_lengths: Vector6 | None = Field(
+        None, description="approach sequence: the legs' commands before the first row (mm)"
+    )
+
+
+class PosesIn(KinematicsIn):
     """Poses for inverse kinematics (mm, deg)."""
 
     poses: list[Vector6] = Field(min_length=1, examples=[[POSE_EXAMPLE]])
-    allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
-    conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
 
 
 class LegLengthsOut(BaseModel):
@@ -34,14 +56,13 @@ class LegLengthsOut(BaseModel):
     leg_lengths: list[list[float]]
     limits: str = Field(description="which limits were checked")
     conditions: ConditionsUsed | None = None
+    backlash: BacklashUsed | None = None
 
 
-class LegLengthsIn(Strict):
+class LegLengthsIn(KinematicsIn):
     """Leg lengths for forward kinematics (mm)."""
 
     leg_lengths: list[Vector6] = Field(min_length=1, examples=[[LEGS_EXAMPLE]])
-    allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
-    conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
 
 
 class PosesOut(BaseModel):
@@ -51,6 +72,7 @@ class PosesOut(BaseModel):
     converged: list[bool]
     limits: str = Field(description="which limits were checked")
     conditions: ConditionsUsed | None = None
+    backlash: BacklashUsed | None = None
 
 
 class ConditionPlanCreate(Strict):

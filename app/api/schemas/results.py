@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from kinematics.conditions import TERMS
+from kinematics.conditions import MODEL_TERMS
 
 Number = float | None  # non-finite numbers are stored as null
 
@@ -191,7 +191,7 @@ class Software(Open):
     version: str
 
 
-TermName = Literal[TERMS]
+TermName = Literal[MODEL_TERMS]
 
 
 class TermTestPublic(Open):
@@ -238,6 +238,17 @@ class ConditionsPublic(Open):
     range: ConditionRangePublic
     tests: list[TermTestPublic]
     estimates: ConditionTermsPublic
+
+
+class LegTermsPublic(Open):
+    """The ``leg_terms`` block of a Result with leg terms (docs/estimator.md, "Leg-space terms")."""
+
+    terms: list[TermName] = Field(description="leg terms in the model")
+    requested: list[TermName]
+    dropped: list[TermName] = Field(description="requested, unsupported by the tests")
+    approach: str = Field(description="how the calibration took the approach directions: sequence (sample order)")
+    tests: list[TermTestPublic]
+    estimates: dict[str, list[Number]] = Field(description="backlash_mm: k_i per leg, mm")
 
 
 class SessionSummaryPublic(Open):
@@ -316,4 +327,5 @@ class ResultPublic(Open):
     timings_s: dict[str, float]
     software: Software
     conditions: ConditionsPublic | None = None
+    leg_terms: LegTermsPublic | None = None
     sessions: list[SessionSummaryPublic] | None = None

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from kinematics.geometry import PRESETS
 from kinematics.simulate import noise_for_level, simulate_campaign
 
@@ -49,20 +47,16 @@ def test_lists_do_not_read_stored_bodies(client):
         loaded.append(statement)
 
     event.listen(engine, "after_cursor_execute", record)
-    timings = {}
-    for name, url in (
-        ("sessions", f"/v1/actuators/{a}/sessions"),
-        ("history", f"/v1/actuators/{a}/calibrations"),
-        ("drift 404", f"/v1/actuators/{a}/drift?to_id=999999"),
+    for url in (
+        f"/v1/actuators/{a}/sessions",
+        f"/v1/actuators/{a}/calibrations",
+        f"/v1/actuators/{a}/drift?to_id=999999",
     ):
-        t0 = time.perf_counter()
         r = client.get(url)
-        timings[name] = time.perf_counter() - t0
         assert r.status_code in (200, 404), r.text
     event.remove(engine, "after_cursor_execute", record)
-    # the statements are the check; the time only a coarse guard, half the fastest of the old 1.0, 2.1 and 1.8 s
-    # (0.1 s failed once on a loaded 2-core machine at 0.101 s with the bodies unread)
-    assert all(t < 0.5 for t in timings.values()), timings
+    # the statements are the check (a time would be a timed unit test: it failed at 0.55 s on a loaded machine
+    # with the bodies unread; the lists' speed is `subcal bench service`'s)
     statements = " ".join(loaded).lower()
     assert "calibrations.result" not in statements and "sessions.document" not in statements
     assert "sessions.raw" not in statements

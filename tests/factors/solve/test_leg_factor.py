@@ -4,8 +4,9 @@ from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from factors.options import CalibrationOptions
 from factors.problem.base_frame import BaseFrameProblem
-from factors.problem.core import State, prior_sigmas_for
+from factors.problem.core import State
 from factors.problem.normal_equations import dense_jacobian
+from factors.problem.priors import prior_sigmas_for
 from factors.solve.leg_factor import PARAMETERS_KEY, BatchEvaluator, build_graph
 from kinematics.parameters import ParameterLayout
 from kinematics.simulate import noise_for_level, simulate_campaign

@@ -14,7 +14,8 @@ import pytest
 
 from factors.options import CalibrationOptions
 from factors.problem.base_frame import BaseFrameProblem
-from factors.problem.core import State, prior_mean_for, prior_sigmas_for
+from factors.problem.core import State
+from factors.problem.priors import prior_mean_for, prior_sigmas_for
 from factors.result.document import CalibrationResult
 from factors.solve.pipeline import build_problem, calibrate
 from kinematics.campaign import combine_sessions
@@ -58,6 +59,12 @@ def test_leg_jacobian_with_condition_terms_matches_central_differences(scale_fac
     problem = build_problem(combine_sessions(c.sessions), options)
     theta = rng.uniform(-1, 1, problem.n_params)
     theta[problem.layout.term_indices("thermal")] = 1.3e-5
+    assert_leg_jacobian_matches_central_differences(problem, theta)
+
+
+def assert_leg_jacobian_matches_central_differences(problem, theta: np.ndarray) -> None:
+    """The problem's per-leg Jacobian at ``theta`` against central differences of its residuals, each parameter
+    moving its own leg only."""
     G = problem.evaluate(State(theta)).G  # (N, 6, k)
     # units differ by 1e5 (mm against 1/K): step each parameter by its own scale
     steps = np.where(np.array(problem.layout.units) == "1/K", 1e-9, 1e-5)

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from factors.options import CalibrationOptions
-from factors.problem.core import State, prior_mean_for, prior_sigmas_for
+from factors.problem.core import State
+from factors.problem.priors import prior_mean_for, prior_sigmas_for
 from factors.result.document import CalibrationResult
 from factors.solve.pipeline import build_problem, calibrate
 from kinematics.campaign import combine_sessions

@@ -39,10 +39,20 @@ def test_a_machine_with_both_terms_gets_both_and_the_table_says_why():
     r = calibrate(sessions(0), AUTO)
     selection = r.term_selection
     assert selection["chosen"] == ["gravity", "thermal"] == list(r.layout.terms)
-    assert [tuple(row["terms"]) for row in selection["candidates"]] == list(CANDIDATES)
-    scores = {tuple(row["terms"]): row["score"] for row in selection["candidates"]}
-    assert scores[("gravity", "thermal")] == min(scores.values())
-    assert "predicts held-out sessions best" in selection["why"]
+    # the condition candidates, then backlash and the scale errors added to the best of them, alone and together.
+    # No play here: backlash is not supported. The simulator's thermal truth vanishes at 20 C, the model's
+    # reference is the data's mean (12.7 C), so at the reference the legs carry a scale of alpha x 7.3 K,
+    # about 90 ppm, that the offsets absorb but for ~0.002 mm: this seed's scale candidate is supported and
+    # predicts 0.6 % better, and is chosen (a real, small effect)
+    tried = [tuple(row["terms"]) for row in selection["candidates"]]
+    best = ("gravity", "thermal")
+    assert tried == [*CANDIDATES, (*best, "backlash"), (*best, "scale"), (*best, "backlash", "scale")]
+    rows = {tuple(row["terms"]): row for row in selection["candidates"]}
+    assert not rows[(*best, "backlash")]["eligible"] and not rows[(*best, "backlash", "scale")]["eligible"]
+    scores = {terms: row["score"] for terms, row in rows.items() if row["eligible"]}
+    winner = (*best, "scale") if selection["scale_factors_chosen"] else best
+    assert scores[winner] == min(scores.values()) and r.layout.scale_factors == selection["scale_factors_chosen"]
+    assert "predicts held-out data best" in selection["why"]
     assert any("chosen automatically" in w for w in r.warnings)
     back = CalibrationResult.from_dict(r.to_dict())
     assert back.term_selection == selection
@@ -52,8 +62,13 @@ def test_a_machine_without_terms_stays_static():
     r = calibrate(sessions(1, terms=()), AUTO)
     assert r.term_selection["chosen"] == [] and r.conditions is None
     assert "supports each of its terms" not in r.term_selection["why"]
-    unsupported = [row for row in r.term_selection["candidates"] if row["terms"] and not row["eligible"]]
+    rows = r.term_selection["candidates"]
+    unsupported = [row for row in rows if row["terms"] and row["identifiable"] and not row["eligible"]]
     assert unsupported and all("does not support" in row["reason"] for row in unsupported)
+    # no play, no scale error: the leg-space tests do not point to the leg terms, which are not fitted
+    screened = [row for row in rows if row["identifiable"] is None]
+    assert [row["terms"][-1] for row in screened] == ["backlash", "scale", "scale"]
+    assert all("not fitted" in row["reason"] and "has p = " in row["reason"] for row in screened)
 
 
 def test_four_sessions_fall_back_to_the_likelihood_ratio_tests():
@@ -62,17 +77,21 @@ def test_four_sessions_fall_back_to_the_likelihood_ratio_tests():
     assert r.term_selection["chosen"] == ["gravity", "thermal"]
 
 
-def test_without_conditions_only_the_static_model_is_a_candidate():
+def test_without_conditions_only_the_static_model_and_the_leg_terms_are_candidates():
     plain = [replace(s, conditions=None) for s in sessions(2)]
     r = calibrate(plain, AUTO)
     rows = r.term_selection["candidates"]
-    assert r.term_selection["chosen"] == [] and [row["identifiable"] for row in rows] == [
+    assert r.term_selection["chosen"] == [] and [row["identifiable"] for row in rows[: len(CANDIDATES)]] == [
         not terms for terms in CANDIDATES
     ]
+    # backlash and the scale errors need no conditions; this machine has neither, and its leg-space tests say so:
+    # neither is fitted
+    assert [row["terms"] for row in rows[-3:]] == [["backlash"], ["scale"], ["backlash", "scale"]]
+    assert [row["identifiable"] for row in rows[-3:]] == [None] * 3
     assert "need conditions" in rows[1]["reason"]
     why = r.term_selection["why"]  # no term test to speak of, and no other candidate beaten
     assert "static is the only candidate eligible" in why and "need conditions" in why
-    assert "supports each of its terms" not in why and "no condition terms to test" in why
+    assert "supports each of its terms" not in why and "no terms to test" in why
 
 
 def test_auto_is_the_only_word_accepted():
@@ -96,16 +115,21 @@ def test_the_cli_takes_terms_auto(tmp_path):
         timeout=300,
     )
     assert p.returncode == 0, p.stderr
-    assert "condition terms chosen automatically" in p.stderr
+    assert "terms chosen automatically" in p.stderr
     assert json.loads(out.read_text())["term_selection"]["chosen"] == ["gravity", "thermal"]
 
 
 @pytest.mark.slow
 def test_selection_rates_over_seeds():
-    """Both terms, gravity only, thermal only, none: the true set chosen in >= 9 of 10 seeded trials each."""
+    """Both terms, gravity only, thermal only, none: the true condition terms chosen in >= 9 of 10 seeded trials
+    each; the scale errors at most once in 10 where the truth has no thermal term (with it, the legs carry a real
+    ~90 ppm scale at the model's reference: docs/conditions.md, "Choosing the terms")."""
     for terms in (("gravity", "thermal"), ("gravity",), ("thermal",), ()):
-        chosen = [tuple(calibrate(sessions(100 + s, terms=terms), AUTO).term_selection["chosen"]) for s in range(10)]
+        selections = [calibrate(sessions(100 + s, terms=terms), AUTO).term_selection for s in range(10)]
+        chosen = [tuple(x["chosen"]) for x in selections]
         assert sum(c == terms for c in chosen) >= 9, (terms, chosen)
+        if "thermal" not in terms:
+            assert sum(x["scale_factors_chosen"] for x in selections) <= 1, terms
 
 
 # --- the warm start (factors.solve.candidate) ------------------------------------------------------------------
@@ -114,7 +138,11 @@ def test_selection_rates_over_seeds():
 def test_auto_returns_the_plain_calibration_with_the_chosen_terms():
     data = sessions(2)
     auto = calibrate(data, AUTO)
-    plain = calibrate(data, CalibrationOptions(terms=auto.term_selection["chosen"], drop_unsupported_terms=False))
+    chosen = auto.term_selection
+    options = CalibrationOptions(
+        terms=chosen["chosen"], scale_factors=chosen["scale_factors_chosen"], drop_unsupported_terms=False
+    )
+    plain = calibrate(data, options)
     assert np.array_equal(auto.theta, plain.theta) and np.array_equal(auto.covariance, plain.covariance)
     assert auto.accuracy.predicted_position_mm == plain.accuracy.predicted_position_mm
 
@@ -129,9 +157,11 @@ def test_warm_candidates_choose_and_score_as_cold_candidates(seed, terms):
     warm = choose_terms(data, AUTO, calibrate).term_selection
     cold = choose_terms(data, AUTO, calibrate, warm=False).term_selection
     assert warm["chosen"] == cold["chosen"] == list(terms)
-    score = {tuple(r["terms"]): r["score"] for r in cold["candidates"]}
+    score = {tuple(r["terms"]): r.get("score") for r in cold["candidates"]}
     for row in warm["candidates"]:
-        if set(row["terms"]) >= set(terms):  # models with the true terms (and possibly more)
+        # models with the true terms (and possibly more), fitted by both (the leg terms' screen may differ at its
+        # level: it reads each start's own base candidate)
+        if set(row["terms"]) >= set(terms) and row.get("score") is not None and score[tuple(row["terms"])]:
             assert row["score"] == pytest.approx(score[tuple(row["terms"])], rel=0.05), row["terms"]
 
 
