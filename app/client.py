@@ -293,8 +293,8 @@ class Subcal(CollimationCalls):
 
         Returns:
             ``{"leg_lengths": [[6] ...] (mm), "limits": which limits were checked, "conditions": the conditions
-            the commands are for and how they were chosen (models with condition terms), "backlash": the
-            approach the commands assume (models with the backlash term)}``.
+            the commands are for and how they were chosen (models with condition terms), "leg_terms": the
+            leg terms and the approach the commands assume (models with leg terms)}``.
         """
         body = {"poses": poses, "allow_outside_limits": allow_outside_limits, "approach": approach}
         if conditions is not None:

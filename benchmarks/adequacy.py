@@ -34,7 +34,6 @@ import numpy as np
 from benchmarks.common import Progress, emit, machine
 from factors.options import CalibrationOptions
 from factors.solve.pipeline import calibrate
-from kinematics.backlash import with_backlash
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths_at
 from kinematics.metrics import pose_errors
@@ -135,9 +134,9 @@ def _leg_error_actual(c, r, kind: str, seed: int) -> float:
     the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
     condition, targets = c.held_out_conditions[0], c.held_out_poses[0]
     at = np.tile(condition, (targets.shape[0], 1))
-    commands = with_backlash(
-        leg_lengths_at(r.model, targets, r.condition_terms, at), r.backlash_mm, r.model.length_scales
-    )
+    commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
+    if (legs := r.leg_correction()) is not None:  # the targets commanded in order: sequence
+        commands = legs.commands(commands, r.model.length_scales)
     size, kwargs = LEG_ERRORS[kind]
     # the stroke error curves over the range the calibration's machine had (with_leg_error's), not the targets'
     stroke = stroke_range(r.nominal, c.sessions[0].leg_lengths)
@@ -319,7 +318,7 @@ targets at (30, 12) and (60, 18) deg/C; drift and its white-noise twin: one sess
 
 
 def _auto_table(auto: list[dict]) -> str:
-    """The one-session actuator rows again with ``--terms auto`` (the backlash term and the scale errors
+    """The one-session actuator rows again with ``--terms auto`` (the leg terms and the scale errors
     candidates)."""
     if not auto:
         return ""
@@ -330,11 +329,11 @@ def _auto_table(auto: list[dict]) -> str:
         for a in auto
     )
     return f"""
-The one-session actuator rows again with `--terms auto` (the backlash term and the scale errors candidates,
-added to the best condition candidate, here static: one condition; each fitted when its leg-space test points
-to it), each trial beside the plain calibration of the same data (held-out mean command position error, mm,
-the targets commanded in their order, with the model's backlash when chosen; "scale": the scale errors
-chosen):
+The one-session actuator rows again with `--terms auto` (the leg terms backlash, pitch and stroke and the
+scale errors candidates, added to the best condition candidate, here static: one condition; each fitted when
+its leg-space test points to it), each trial beside the plain calibration of the same data (held-out mean
+command position error, mm, the targets commanded in their order with the model's leg terms when chosen;
+"scale": the scale errors chosen):
 
 | truth | trials | held-out, plain | held-out, auto | auto / plain (median, max) | predicted / actual | target met | chosen |
 |---|---|---|---|---|---|---|---|

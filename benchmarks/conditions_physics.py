@@ -89,7 +89,11 @@ def auto_cost(sessions) -> tuple[dict, object]:
     terms = auto.term_selection["chosen"] if scored else [t for t in largest if t != "scale"]
     scale = auto.term_selection["scale_factors_chosen"] if scored else "scale" in largest
     start = time.process_time()
-    calibrate(sessions, CalibrationOptions(terms=terms, scale_factors=scale, drop_unsupported_terms=not scored))
+    lead = auto.options.pitch_lead_mm  # the pitch term's lead auto found, when it tried it
+    plain_options = CalibrationOptions(
+        terms=terms, scale_factors=scale, drop_unsupported_terms=not scored, pitch_lead_mm=lead
+    )
+    calibrate(sessions, plain_options)
     plain = time.process_time() - start
     cold = choose_terms(sessions, AUTO, calibrate, warm=False)
     same = (cold.layout.model_terms, cold.layout.scale_factors) == (auto.layout.model_terms, auto.layout.scale_factors)

@@ -12,10 +12,13 @@ preset and the large-stroke preset (another geometry, legs 650-920 mm), seeded:
 * ``converged``: true when the estimate is within 0.01 posterior sigma of the optimum found with
   generous limits; scenarios: default options, LM limited to one and to two iterations.
 * ``changed`` (drift): the same machine calibrated twice (base/base, base/tracker, tracker/base), and
-  single-leg slips of 0.05, 0.1 and 0.2 mm between two 50-sample campaigns; the slipped leg named.
+  single-leg slips of 0.05, 0.1 and 0.2 mm between two 50-sample campaigns; the slipped leg named; a tracker
+  bumped mid-session; a machine with backlash 0.03 mm, unchanged or slipped, calibrated with and without the
+  backlash term.
 * ``outlier`` (per sample): impulses of 5 sigma on 5 % of the components against clean samples.
 * ``supported`` (condition terms): from ``subcal bench conditions``' protocol, the truth with and
-  without terms (fewer trials: four sessions each).
+  without terms (fewer trials: four sessions each); the backlash, pitch and stroke terms on one 50-sample
+  session of a machine with the error and without.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from kinematics.inverse import leg_lengths
 from kinematics.metrics import commanded_pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import noise_for_level, reachable_poses
+from kinematics.simulate_leg_errors import with_leg_error
 from kinematics.transforms import invert, matrix_pose, pose_matrix
 
 PRESET_NAMES = ("paper", "large-stroke")
@@ -113,9 +117,21 @@ def tracker_view(session: Session, seed: int, moved: bool = False) -> Session:
     return replace(session, poses=matrix_pose(invert(X) @ pose_matrix(session.poses) @ Y), frame="tracker")
 
 
-def drift_pair(preset: str, seed: int, frame_a: str, frame_b: str, slip_mm: float, leg: int = 1, bump_mm: float = 0.0):
+def drift_pair(
+    preset: str,
+    seed: int,
+    frame_a: str,
+    frame_b: str,
+    slip_mm: float,
+    leg: int = 1,
+    bump_mm: float = 0.0,
+    leg_error: tuple[str, float] | None = None,
+    terms: list[str] | None = None,
+):
     """Two calibrations of one machine (the second after a ``slip_mm`` slip of ``leg``; with ``bump_mm`` the second
-    session's tracker bumped along x by that much halfway through, the machine unchanged), in the given frames."""
+    session's tracker bumped along x by that much halfway through, the machine unchanged), in the given frames;
+    ``leg_error`` (kind, size): both sessions' machine has that actuator error
+    (:func:`kinematics.simulate_leg_errors.with_leg_error`); ``terms``: the calibrations' ``options.terms``."""
     out = []
     for k, frame in enumerate((frame_a, frame_b)):
         slip = (leg, slip_mm) if k == 1 and slip_mm else None
@@ -124,7 +140,9 @@ def drift_pair(preset: str, seed: int, frame_a: str, frame_b: str, slip_mm: floa
             poses = session.poses.copy()
             poses[poses.shape[0] // 2 :, 0] += bump_mm
             session = replace(session, poses=poses)
-        out.append(calibrate(session))
+        if leg_error is not None:
+            session = with_leg_error(session, leg_error[0], leg_error[1], seed=seed)
+        out.append(calibrate(session, CalibrationOptions(terms=terms or [])))
     return tuple(out)
 
 
@@ -193,7 +211,9 @@ CONVERGED_SCENARIOS = {
 def _drift_case(preset: str, seed: int, spec: dict) -> dict:
     leg = 1 + seed % 6
     frames, slip = spec["frames"], spec.get("slip", 0.0)
-    a, b = drift_pair(preset, seed, frames[0], frames[1], slip, leg, spec.get("bump", 0.0))
+    a, b = drift_pair(
+        preset, seed, frames[0], frames[1], slip, leg, spec.get("bump", 0.0), spec.get("leg_error"), spec.get("terms")
+    )
     d = compare(a, b)
     named = d.attribution["leg"] == leg and d.attribution["explains"]
     return {"said": d.changed, "truth": slip > 0, "named": bool(named), "p": d.p_value, "cannot_tell": d.cannot_tell}
@@ -208,6 +228,20 @@ DRIFT_SCENARIOS = {
     "slip 0.2 mm, base -> base": {"frames": ("base", "base"), "slip": 0.2},
     "slip 0.1 mm, base -> tracker": {"frames": ("base", "tracker"), "slip": 0.1},
     "unchanged, tracker bumped 0.1 mm in B": {"frames": ("base", "base"), "bump": 0.1},
+    # a machine whose legs have backlash (issue 30): without the term both models fail their checks; with it
+    "unchanged, backlash 0.03 mm": {"frames": ("base", "base"), "leg_error": ("backlash", 0.03)},
+    "slip 0.1 mm, backlash 0.03 mm": {"frames": ("base", "base"), "slip": 0.1, "leg_error": ("backlash", 0.03)},
+    "unchanged, backlash 0.03 mm, backlash term": {
+        "frames": ("base", "base"),
+        "leg_error": ("backlash", 0.03),
+        "terms": ["backlash"],
+    },
+    "slip 0.1 mm, backlash 0.03 mm, backlash term": {
+        "frames": ("base", "base"),
+        "slip": 0.1,
+        "leg_error": ("backlash", 0.03),
+        "terms": ["backlash"],
+    },
 }
 
 
@@ -222,6 +256,27 @@ def _outlier_case(preset: str, seed: int, spec: dict) -> dict:
         "spoiled": int(spoiled.sum()),
         "missed": int((~flagged & spoiled).sum()),
     }
+
+
+# the leg terms' rows: per term, the sizes of its machines (mm; 0: none), one session each
+LEG_TERM_SIZES = {"backlash": (0.03, 0.02, 0.0), "pitch": (0.03, 0.0), "stroke": (0.15, 0.0)}
+
+
+def leg_term_rates(trials: int) -> dict[str, dict[str, float]]:
+    """Per leg term and size (mm, keyed by its text): the share of one-session calibrations (paper, 50 poses in a
+    random order, mid noise with impulses) of a machine with that error (``with_leg_error``: the pitch at a 5 mm
+    lead, the stroke over the session's range) asked for that term that report it supported."""
+    out: dict[str, dict[str, float]] = {}
+    for term, sizes in LEG_TERM_SIZES.items():
+        options = CalibrationOptions(terms=[term], pitch_lead_mm=5.0 if term == "pitch" else None)
+        for size in sizes:
+            supported = []
+            for k in range(trials):
+                session = simulated_session("paper", 950 + k)
+                session = with_leg_error(session, term, size, seed=k) if size else session
+                supported.append(calibrate(session, options).leg_terms.tests[0].supported)
+            out.setdefault(term, {})[f"{size:g}"] = float(np.mean(supported))
+    return out
 
 
 def _task(task: tuple) -> tuple:
@@ -253,7 +308,15 @@ def run(trials: int, workers: int | None = None) -> dict:
         cells.setdefault(kind, {}).setdefault(preset, {}).setdefault(name, []).append(out)
     from benchmarks.verdicts_summary import term_rates
 
-    return {"machine": machine(), "trials": trials, "cells": cells, "terms": term_rates(max(2, trials // 4))}
+    few = max(2, trials // 4)
+    return {
+        "machine": machine(),
+        "trials": trials,
+        "cells": cells,
+        "terms": term_rates(few),
+        "leg_terms": leg_term_rates(trials),
+        "leg_term_trials": trials,
+    }
 
 
 def main(args: argparse.Namespace) -> int:

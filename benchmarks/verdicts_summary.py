@@ -112,4 +112,19 @@ def markdown(r: dict) -> str:
         f"| without terms (false-alarm rate) | {100 * t['without terms']['gravity']:.0f} % | "
         f"{100 * t['without terms']['thermal']:.0f} % |",
     ]
+    if "leg_terms" in r:
+        lines += [
+            "",
+            f"### supported (the leg terms, one session of 50 poses in a random order, {r['leg_term_trials']} "
+            "trials per row)",
+            "",
+            "| term | machine | reported supported |",
+            "|---|---|---|",
+            *(
+                f"| {term} | {'without the error (false-alarm rate)' if size == '0' else f'{size} mm (1 - miss rate)'}"
+                f" | {100 * share:.0f} % |"
+                for term, sizes in r["leg_terms"].items()
+                for size, share in sizes.items()
+            ),
+        ]
     return "\n".join(lines)

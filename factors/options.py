@@ -89,6 +89,8 @@ class PriorSigmas(StrictModel):
     backlash_mm: float | None = Field(
         None, ge=1e-6, le=1e6, description="bk{i}: the backlash term's length change per approach direction, mm"
     )
+    pitch_mm: float | None = Field(None, ge=1e-6, le=1e6, description="pa{i}, pb{i}: the pitch term's amplitudes, mm")
+    stroke_mm: float | None = Field(None, ge=1e-6, le=1e6, description="sq{i}: the stroke term's coefficients, mm")
 
 
 class Materials(StrictModel):
@@ -137,9 +139,11 @@ class CalibrationOptions(StrictModel):
         max_rejected_share: the gate's limit on the share of rejected pose components.
         terms: condition terms to estimate with the kinematic parameters, ``"gravity"`` (12 unknowns),
             ``"gravity-statics"`` (24 more; brings ``"gravity"``), ``"thermal"`` (6) and/or ``"thermal-plates"``
-            (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). The leg term
-            ``"backlash"`` (6 more, :mod:`kinematics.backlash`) needs no conditions. ``"auto"`` chooses the set
-            by cross-validation (:mod:`factors.terms.selection`).
+            (2 more; brings ``"thermal"``); the sessions must carry conditions (docs/conditions.md). The leg terms
+            ``"backlash"`` (6 more), ``"pitch"`` (12, at ``pitch_lead_mm``) and ``"stroke"`` (12; 6 with the scale
+            errors; :mod:`kinematics.leg_terms`) need no conditions. ``"auto"`` chooses the set by cross-validation
+            (:mod:`factors.terms.selection`).
+        pitch_lead_mm: the lead screws' lead (mm), which the ``pitch`` term needs.
         reference_conditions: where the terms vanish; default the mean of the data's conditions.
         thermal_expansion_per_k: prior mean of the legs' expansion coefficients (steel: 1.2e-5 /K).
         thermal_prior_sigma_per_k: prior 1-sigma of the expansion coefficients (1/K).
@@ -177,9 +181,13 @@ class CalibrationOptions(StrictModel):
     terms: list[Literal[MODEL_TERMS]] | Literal["auto"] = Field(
         default_factory=list,
         description="condition terms: gravity, gravity-statics (with gravity), thermal, thermal-plates (with "
-        "thermal; docs/conditions.md); the leg term backlash (docs/estimator.md); "
+        "thermal; docs/conditions.md); the leg terms backlash, pitch (with pitch_lead_mm), stroke "
+        "(docs/estimator.md); "
         '"auto": the set that predicts '
         "held-out sessions best, the likelihood-ratio tests as a guard",
+    )
+    pitch_lead_mm: float | None = Field(
+        None, gt=0, le=1000, description="the lead screws' lead, mm: the pitch term's period in leg length"
     )
     reference_conditions: ReferenceConditions | None = Field(
         None, description="where the condition terms vanish (default: the data's mean)"

@@ -109,8 +109,9 @@ def condition_pose_sensitivity(
     the model's full parameter vector (the point of linearisation) and ``geometry`` the nominal; the backlash
     term's approach directions are those of the targets commanded in order.
     """
-    from kinematics.backlash import sequence_approach
+    from kinematics.inverse import leg_lengths
     from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
+    from kinematics.leg_terms import basis_of_targets
 
     a = SampleArrays.build(geometry, np.zeros((targets.shape[0], 6)), targets)
     model = geometry.with_parameters(layout.static_part(theta))
@@ -124,7 +125,7 @@ def condition_pose_sensitivity(
         a.length_scales,
         layout,
         features,
-        sequence_approach(model, targets) if layout.backlash else None,
+        basis_of_targets(layout, leg_lengths(model, targets)),
     )
     return np.linalg.solve(dl_dq(model, targets), stacked_jacobian(G))
 

@@ -58,13 +58,13 @@ def leg_residual_and_jacobian(
     length_scales: np.ndarray | None = None,
     layout: ParameterLayout | None = None,
     features: np.ndarray | None = None,
-    approach: np.ndarray | None = None,
+    leg_basis: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Residuals ``l - l_model`` and their per-leg Jacobians.
 
     With condition terms (:mod:`kinematics.conditions`) the model's command is
-    ``(|L| (1 - alpha dT) - offset - dl - a dcos - b dsin - f . s_stat) / s``; the ``backlash`` leg term
-    (:mod:`kinematics.backlash`) subtracts ``k d`` from the numerator.
+    ``(|L| (1 - alpha dT) - offset - dl - a dcos - b dsin - f . s_stat) / s``; the leg terms
+    (:mod:`kinematics.leg_terms`: backlash, pitch, stroke) subtract ``B . c`` from the numerator.
 
     Args:
         R: (..., 3, 3) measured rotations.
@@ -78,8 +78,8 @@ def leg_residual_and_jacobian(
         features: (..., 3) ``[cos el - cos el_ref, sin el - sin el_ref, T - T_ref]`` per sample
             (:func:`kinematics.conditions.condition_features`), (..., 3 + 24) with the ``gravity-statics``
             features; required with condition terms.
-        approach: (..., 6) each leg's approach direction (+1, -1, 0; :func:`kinematics.backlash.approach_signs`);
-            required with the ``backlash`` term.
+        leg_basis: (..., 6, q) the leg terms' columns of each sample's commands
+            (:func:`kinematics.leg_terms.leg_basis`); required with leg terms.
 
     Returns:
         ((..., 6) residuals mm, (..., 6, k) ``d r_i / d theta_i`` (per unit of each column) or None).
@@ -87,25 +87,25 @@ def leg_residual_and_jacobian(
     layout = layout or ParameterLayout(scale_factors=theta.shape[1] == PARAMS_PER_LEG + 1)
     if layout.terms and features is None:
         raise ValueError("features: condition terms need the per-sample condition features")
-    if layout.backlash and approach is None:
-        raise ValueError("approach: the backlash term needs each sample's approach directions")
+    if layout.leg_terms and leg_basis is None:
+        raise ValueError("leg_basis: the leg terms need each sample's columns (kinematics.leg_terms.leg_basis)")
     L = offset_vectors + theta[:, 0:3] @ np.swapaxes(R, -1, -2) - theta[:, 4:7]
     norm = np.sqrt(np.sum(L * L, axis=-1))
     scale = np.ones(N_LEGS) if length_scales is None else length_scales
     if layout.scale_factors:
         scale = scale * (1.0 + theta[:, layout.column("ds")])
     shrink, gravity = _condition_parts(layout, theta, features)
-    if layout.backlash:  # the play enters like a length offset that follows the approach direction
-        gravity = gravity + approach * theta[:, layout.column("bk")]
+    if layout.leg_terms:  # like a length offset that follows each leg's command (and its approach)
+        gravity = gravity + np.einsum("...ij,ij->...i", leg_basis, theta[:, layout.leg_term_columns()])
     extension = norm * shrink - length_offsets - theta[:, 3] - gravity
     residual = measured_lengths - extension / scale
     if not want_jacobian:
         return residual, None
-    G = _jacobian(L / norm[..., None], R, norm, shrink, scale, extension, layout, theta, features, approach)
+    G = _jacobian(L / norm[..., None], R, norm, shrink, scale, extension, layout, theta, features, leg_basis)
     return residual, G
 
 
-def _jacobian(u, R, norm, shrink, scale, extension, layout: ParameterLayout, theta, features, approach) -> np.ndarray:
+def _jacobian(u, R, norm, shrink, scale, extension, layout: ParameterLayout, theta, features, basis) -> np.ndarray:
     """(..., 6, k) ``d r_i / d theta_i`` (see :func:`leg_residual_and_jacobian`); u (..., 6, 3) the legs' directions."""
     G = np.empty((*u.shape[:-1], theta.shape[1]))
     G[..., 0:3] = -(u @ R)
@@ -124,8 +124,8 @@ def _jacobian(u, R, norm, shrink, scale, extension, layout: ParameterLayout, the
     if layout.plates:  # the rings' expansion lengthens the leg the pose needs: the command grows
         first = layout.column("tb")
         G[..., first : first + N_PLATES] = leg_features(features)[..., N_STATICS:]
-    if layout.backlash:
-        G[..., layout.column("bk")] = approach
+    if layout.leg_terms:
+        G[..., layout.leg_term_columns()] = basis
     G /= scale[:, None]
     if layout.scale_factors:  # not per unit of command: d r / d ds = extension / (s (1 + ds))
         G[..., layout.column("ds")] = extension / (scale * (1.0 + theta[:, layout.column("ds")]))

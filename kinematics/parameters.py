@@ -16,7 +16,12 @@ db{i}z`` (mm); optional columns follow:
   constraint rows (:meth:`ParameterLayout.shared_constraints`), so that each leg's block stays whole;
   they come with the thermal column;
 * ``bk{i}``: the ``backlash`` leg term's coefficient ``k_i`` (mm), leg i's length change per unit approach
-  direction (:mod:`kinematics.backlash`); a leg term, not a condition term: it needs no conditions.
+  direction (:mod:`kinematics.backlash`); a leg term, not a condition term: it needs no conditions;
+* ``pa{i}``, ``pb{i}``: the ``pitch`` leg term's sine and cosine amplitudes (mm) at the screws' lead
+  (:attr:`ParameterLayout.pitch_lead_mm`);
+* ``sl{i}``, ``sq{i}``: the ``stroke`` leg term's coefficients (mm) of ``u`` and ``u^2``, ``u`` the command
+  over the stroke (:attr:`ParameterLayout.stroke_mm`) mapped to -1..1 (:mod:`kinematics.leg_terms`); without
+  ``sl{i}`` in the 48-parameter model, whose ``ds{i}`` is the linear part.
 
 The kinematic columns and ``ds`` are the *static* part (what a Geometry holds);
 the condition columns follow them.
@@ -52,6 +57,8 @@ STATICS_COLUMNS: tuple[tuple[str, str], ...] = (("sw{}", "mm"), ("sx{}", "mm"), 
 THERMAL_COLUMNS: tuple[tuple[str, str], ...] = (("ta{}", "1/K"),)
 PLATE_COLUMNS: tuple[tuple[str, str], ...] = (("tb{}", "1/K"), ("tp{}", "1/K"))
 BACKLASH_COLUMNS: tuple[tuple[str, str], ...] = (("bk{}", "mm"),)
+PITCH_COLUMNS: tuple[tuple[str, str], ...] = (("pa{}", "mm"), ("pb{}", "mm"))
+STROKE_COLUMNS: tuple[tuple[str, str], ...] = (("sl{}", "mm"), ("sq{}", "mm"))
 # Parameter groups, for priors and reports: column index within a leg block -> group name.
 GROUP_OF_COLUMN = {
     "dp": "platform_joints_mm",
@@ -68,6 +75,10 @@ GROUP_OF_COLUMN = {
     "tb": "thermal_plates_per_k",
     "tp": "thermal_plates_per_k",
     "bk": "backlash_mm",
+    "pa": "pitch_mm",
+    "pb": "pitch_mm",
+    "sl": "stroke_mm",
+    "sq": "stroke_mm",
 }
 TERM_PREFIXES = {
     "gravity": ("ga", "gb"),
@@ -75,10 +86,12 @@ TERM_PREFIXES = {
     "thermal": ("ta",),
     "thermal-plates": ("tb", "tp"),
     "backlash": ("bk",),
+    "pitch": ("pa", "pb"),
+    "stroke": ("sl", "sq"),  # sl only without ds: the scale errors are the linear part
     "scale": ("ds",),  # the 48-parameter model's scale errors, tested like a term when --terms auto tries them
 }
-# leg terms: functions of the commands and their order, not of the conditions (kinematics.backlash)
-LEG_TERMS = ("backlash",)
+# leg terms: functions of the commands and their order, not of the conditions (kinematics.leg_terms)
+LEG_TERMS = ("backlash", "pitch", "stroke")
 # Columns every leg carries with one shared value (held equal across the legs by constraint rows)
 SHARED_PREFIXES = ("tb", "tp")
 
@@ -94,6 +107,12 @@ class ParameterLayout:
         statics: the leg carries the ``gravity-statics`` term's ``sw{i} .. sz{i}`` (mm); implies ``gravity``.
         plates: the leg carries the ``thermal-plates`` term's ``tb{i}``, ``tp{i}`` (1/K); implies ``thermal``.
         backlash: the leg carries the ``backlash`` leg term's ``bk{i}`` (mm).
+        pitch: the leg carries the ``pitch`` leg term's ``pa{i}``, ``pb{i}`` (mm), at ``pitch_lead_mm``.
+        stroke: the leg carries the ``stroke`` leg term's ``sq{i}`` (mm), over ``stroke_mm``.
+        pitch_lead_mm: the screws' lead (mm) the pitch term's phase ``2 pi l / lead`` uses, or None.
+        stroke_mm: ((min, max) mm per leg) the range the stroke term maps to -1..1, or None.
+        (The two constants are the model's, not estimated: a layout read from parameter names lacks them
+        until its Result's ``leg_terms`` block gives them.)
     """
 
     scale_factors: bool = False
@@ -102,6 +121,10 @@ class ParameterLayout:
     statics: bool = False
     plates: bool = False
     backlash: bool = False
+    pitch: bool = False
+    stroke: bool = False
+    pitch_lead_mm: float | None = None
+    stroke_mm: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         if self.statics and not self.gravity:
@@ -110,12 +133,31 @@ class ParameterLayout:
             raise ValueError("plates: the thermal-plates term comes with the thermal term")
 
     @classmethod
-    def for_terms(cls, scale_factors: bool, terms: tuple[str, ...] | list[str]) -> ParameterLayout:
+    def for_terms(
+        cls,
+        scale_factors: bool,
+        terms: tuple[str, ...] | list[str],
+        pitch_lead_mm: float | None = None,
+        stroke_mm: tuple[tuple[float, float], ...] | None = None,
+    ) -> ParameterLayout:
         """The layout of a model with ``terms`` (a subset of :data:`kinematics.conditions.TERMS` and
-        :data:`LEG_TERMS`; ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``)."""
+        :data:`LEG_TERMS`; ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``), the
+        pitch term at ``pitch_lead_mm`` and the stroke term over ``stroke_mm`` (kept only with their terms)."""
         statics, plates = "gravity-statics" in terms, "thermal-plates" in terms
         gravity, thermal = "gravity" in terms or statics, "thermal" in terms or plates
-        return cls(scale_factors, gravity, thermal, statics, plates, backlash="backlash" in terms)
+        pitch, stroke = "pitch" in terms, "stroke" in terms
+        return cls(
+            scale_factors,
+            gravity,
+            thermal,
+            statics,
+            plates,
+            backlash="backlash" in terms,
+            pitch=pitch,
+            stroke=stroke,
+            pitch_lead_mm=pitch_lead_mm if pitch else None,
+            stroke_mm=stroke_mm if stroke else None,
+        )
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -131,7 +173,8 @@ class ParameterLayout:
     @property
     def leg_terms(self) -> tuple[str, ...]:
         """The leg terms this layout carries (:data:`LEG_TERMS`; no conditions needed)."""
-        return ("backlash",) if self.backlash else ()
+        on = {"backlash": self.backlash, "pitch": self.pitch, "stroke": self.stroke}
+        return tuple(t for t in LEG_TERMS if on[t])
 
     @property
     def model_terms(self) -> tuple[str, ...]:
@@ -159,7 +202,20 @@ class ParameterLayout:
             + (THERMAL_COLUMNS if self.thermal else ())
             + (PLATE_COLUMNS if self.plates else ())
             + (BACKLASH_COLUMNS if self.backlash else ())
+            + (PITCH_COLUMNS if self.pitch else ())
+            + ((STROKE_COLUMNS[1:] if self.scale_factors else STROKE_COLUMNS) if self.stroke else ())
         )
+
+    def prefixes(self, term: str) -> tuple[str, ...]:
+        """The column prefixes of ``term`` this layout carries (``stroke``: ``sl``, ``sq``; ``sq`` alone with the
+        scale errors)."""
+        present = {pattern[:2] for pattern, _ in self.columns}
+        return tuple(p for p in TERM_PREFIXES[term] if p in present)
+
+    def leg_term_columns(self) -> list[int]:
+        """Indices within a leg block of the leg terms' columns, in :func:`kinematics.leg_terms.leg_basis`'s
+        order (backlash, pitch sine and cosine, stroke linear (without ``ds``) and square)."""
+        return [self.column(p) for t in self.leg_terms for p in self.prefixes(t)]
 
     @property
     def per_leg(self) -> int:
@@ -212,12 +268,12 @@ class ParameterLayout:
     def term_indices(self, term: str) -> np.ndarray:
         """Indices in a full vector of one condition term's parameters (``"gravity"``: 12, ``"gravity-statics"``:
         24, ``"thermal"``: 6)."""
-        cols = [self.column(p) for p in TERM_PREFIXES[term]]
+        cols = [self.column(p) for p in self.prefixes(term)]
         return np.array([self.per_leg * i + c for i in range(N_LEGS) for c in cols])
 
     def term_dof(self, term: str) -> int:
         """Free parameters of one term: its columns times the legs, once for a shared column."""
-        return sum(1 if p in SHARED_PREFIXES else N_LEGS for p in TERM_PREFIXES[term])
+        return sum(1 if p in SHARED_PREFIXES else N_LEGS for p in self.prefixes(term))
 
     def shared_constraints(self) -> np.ndarray | None:
         """(r, n_params) rows ``x_{i+1} - x_i`` of every shared column (zero when the legs agree), or None."""
@@ -268,12 +324,14 @@ class ParameterLayout:
 def _all_layouts() -> tuple[ParameterLayout, ...]:
     flags = (False, True)
     return tuple(
-        ParameterLayout(s, g or st, t or pl, st, pl, bk)
+        ParameterLayout(s, g or st, t or pl, st, pl, bk, pi, sq)
         for g in flags
         for st in flags
         for t in flags
         for pl in flags
         for s in flags
         for bk in flags
+        for pi in flags
+        for sq in flags
         if not (st and not g) and not (pl and not t)
     )

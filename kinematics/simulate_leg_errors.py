@@ -70,7 +70,8 @@ def with_leg_error(
 
 
 def stroke_range(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
-    """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm."""
+    """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm (e.g.
+    the nominal's commands over the workspace's corners: :func:`kinematics.simulate_mismatch.draw_truth`)."""
     if geometry.stroke_mm is not None:
         return np.asarray(geometry.stroke_mm, dtype=float)
     legs = np.asarray(legs, dtype=float)
@@ -100,12 +101,13 @@ class ActuatorError:
     seed: int = 0
     over_commands: int | None = None
 
-    def physical(self, commands: np.ndarray, geometry: Geometry) -> np.ndarray:
+    def physical(self, commands: np.ndarray, geometry: Geometry, stroke: np.ndarray | None = None) -> np.ndarray:
         """(N, 6) mm the legs' lengths for ``commands`` (N, 6) mm sent in this order (``backlash``: a play of
-        ``+-size``, :func:`play_reached`; the others ``c + e(c)``, the stroke error over the declared stroke)."""
+        ``+-size``, :func:`play_reached`; the others ``c + e(c)``, the stroke error over ``stroke`` (6, 2) mm,
+        default the declared stroke)."""
         if self.kind == "backlash":
             return play_reached(commands, self.size)
-        return commands + self.error(commands, geometry, geometry.stroke_mm)
+        return commands + self.error(commands, geometry, geometry.stroke_mm if stroke is None else stroke)
 
     def error(self, legs: np.ndarray, geometry: Geometry, stroke: np.ndarray | None = None) -> np.ndarray:
         """(N, 6) the error ``e`` (mm) of legs ``legs`` (N, 6) mm commanded in order (module docstring; ``backlash``

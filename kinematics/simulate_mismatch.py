@@ -48,7 +48,7 @@ from kinematics.metrics import pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import IMPULSE_PROBABILITY, add_measurement_noise, reachable_poses
 from kinematics.simulate_conditions import HELD_OUT_CONDITIONS, draw_terms, poses_within_stroke
-from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands
+from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands, stroke_range
 from kinematics.statics import load_basis
 
 ACTUATOR_KINDS = LEG_ERROR_KINDS
@@ -92,6 +92,8 @@ class MismatchTruth:
         geometry: the true geometry; terms: its model-form condition terms.
         compliance: (6,) mm/N (``statics``), else None.
         seed: fixes the per-session draws (gradient and drift directions).
+        stroke_mm: (6, 2) mm the range a ``stroke`` error curves over (the declared stroke, else the nominal's
+            legs over the workspace's corners: one curve for every command set), else None.
     """
 
     kind: str
@@ -100,6 +102,7 @@ class MismatchTruth:
     terms: ConditionTerms
     compliance: np.ndarray | None = None
     seed: int = 0
+    stroke_mm: np.ndarray | None = None
 
     def _session_rng(self, session: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, 7919, session])
@@ -149,7 +152,7 @@ class MismatchTruth:
         if self.kind not in ACTUATOR_KINDS:
             return np.zeros_like(commands)
         error = ActuatorError(kind=self.kind, size=self.size, seed=self.seed)
-        return error.physical(commands, self.geometry) - commands
+        return error.physical(commands, self.geometry, self.stroke_mm) - commands
 
     def commands(self, poses: np.ndarray, conditions: np.ndarray, session: int) -> np.ndarray:
         """(N, 6) mm the commands that put the true machine at poses (N, 6) at conditions (N, 2)."""
@@ -199,6 +202,10 @@ def draw_truth(nominal: Geometry, kind: str, seed: int, size: float | None = Non
     terms = draw_terms(rng, ("gravity", "thermal"), 0.1, 1.2e-5, 0.1)
     size = DEFAULT_SIZES[kind] if size is None else float(size)
     truth = MismatchTruth(kind, size, nominal.with_parameters(theta), terms, seed=seed)
+    if kind == "stroke":
+        low, high = workspace_for(nominal).bounds(nominal.home_pose)
+        corners = np.array(np.meshgrid(*np.stack([low, high], axis=1))).reshape(6, -1).T
+        return replace(truth, stroke_mm=stroke_range(nominal, leg_lengths(nominal, corners)))
     if kind != "statics":
         return truth
     home = nominal.home_pose[None]

@@ -128,7 +128,7 @@ def test_the_backlash_block_of_the_estimator_page_runs_as_written(tmp_path):
     p = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-2000:]
     assert p.stdout.startswith("['backlash'] {'backlash_mm': [-0.0")  # the play of 0.03 mm, a lag: k = -play
-    assert "commands include the calibrated backlash" in p.stderr and "moving up to its command" in p.stderr
+    assert "commands include the calibrated leg terms (backlash)" in p.stderr and "moving up to its command" in p.stderr
 
 
 def test_the_collimation_walkthrough_runs_as_written(tmp_path):

@@ -148,11 +148,12 @@ class Succeeded:
         block = self.job.result.get("conditions")
         return None if block is None else ConditionTerms.from_dict(block["estimates"], "result.conditions.estimates")
 
-    def backlash(self, approach: str, previous: list[float] | None = None):
-        """The model's backlash term (:class:`kinematics.backlash.Backlash`) commanded under ``approach``, or None."""
-        from kinematics.backlash import Backlash
+    def leg_terms(self, approach: str, previous: list[float] | None = None):
+        """The model's leg terms (:class:`kinematics.leg_terms.LegCorrection`) commanded under ``approach``, or
+        None."""
+        from kinematics.leg_terms import LegCorrection
 
-        return Backlash.from_result_block(self.job.result.get("leg_terms"), approach, previous)
+        return LegCorrection.from_result_block(self.job.result.get("leg_terms"), approach, previous)
 
     @property
     def result(self) -> CalibrationResult:

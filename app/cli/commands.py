@@ -58,18 +58,18 @@ def _conditions_from_args(args: argparse.Namespace):
 def _kinematics(args: argparse.Namespace, path: str, field: str, use_case) -> dict:
     """Run ``use_case`` (IK or FK) on the rows ``field`` of the file ``path`` with the model and conditions of
     ``args``, and write its answer."""
-    model, terms, backlash = load_model_and_terms(args.model, args.approach)
+    model, terms, leg_terms = load_model_and_terms(args.model, args.approach)
     rows = wrap(path, rows_from_doc, read_json(path), field)
     conditions = _conditions_from_args(args)
     doc = wrap(path, use_case, model, rows, allow_outside_limits=args.allow_outside_limits, terms=terms,
-               conditions=conditions, backlash=backlash)  # fmt: skip
+               conditions=conditions, leg_terms=leg_terms)  # fmt: skip
     write_json(doc, args.output)
     return doc
 
 
 def cmd_ik(args: argparse.Namespace) -> int:
     doc = _kinematics(args, args.poses, "poses", use_cases.inverse_kinematics)
-    for block in ("conditions", "backlash"):
+    for block in ("conditions", "leg_terms"):
         if block in doc:
             note(doc[block]["note"])
     return 0
@@ -173,6 +173,7 @@ def _options_from_args(args: argparse.Namespace):
             "terms": _terms_option(args.terms),
             "share_base_T_tracker": args.share_base_T_tracker,
             "required_accuracy_mm": args.required_accuracy_mm,
+            "pitch_lead_mm": args.pitch_lead_mm,
             **({"priors": _pairs_from_arg(args.priors)} if args.priors else {}),
             **(
                 {"materials": _pairs_from_arg(args.materials, "--materials", str, "part=material")}

@@ -100,21 +100,22 @@ def _model_of(spec: str, doc: Any) -> Geometry:
 
 
 def load_model_and_terms(spec: str, approach: str = "sequence"):
-    """(Geometry, condition terms or None, backlash or None) of a model spec (:func:`load_model`); the terms and
-    the backlash (:class:`kinematics.backlash.Backlash`, commanded under ``approach``) come from a Result."""
-    from kinematics.backlash import Backlash
+    """(Geometry, condition terms or None, leg terms or None) of a model spec (:func:`load_model`); the terms
+    and the leg terms (:class:`kinematics.leg_terms.LegCorrection`, commanded under ``approach``) come from a
+    Result."""
     from kinematics.conditions import ConditionTerms
+    from kinematics.leg_terms import LegCorrection
 
     if spec in PRESETS and not Path(spec).exists():
         return PRESETS[spec].geometry, None, None
     doc = read_json(spec)
     model = _model_of(spec, doc)
     result = isinstance(doc, dict) and "parameters" in doc
-    backlash = wrap(spec, Backlash.from_result_block, doc.get("leg_terms"), approach) if result else None
+    legs = wrap(spec, LegCorrection.from_result_block, doc.get("leg_terms"), approach) if result else None
     block = doc.get("conditions") if result else None
     if block is None:
-        return model, None, backlash
-    return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates"), backlash
+        return model, None, legs
+    return model, wrap(spec, ConditionTerms.from_dict, block.get("estimates"), "conditions.estimates"), legs
 
 
 def load_simulated_machine(spec: str):

@@ -111,9 +111,10 @@ def _calibrate(sub, fn) -> None:
     p.add_argument(
         "--terms",
         help="terms to estimate, comma-separated: the condition terms gravity, gravity-statics, thermal, "
-        "thermal-plates (sessions need conditions) and the leg term backlash (samples in commanded order); auto: "
-        "chosen by how well they predict held-out data",
+        "thermal-plates (sessions need conditions) and the leg terms backlash (samples in commanded order), pitch "
+        "(with --pitch-lead-mm), stroke; auto: chosen by how well they predict held-out data",
     )
+    p.add_argument("--pitch-lead-mm", type=float, help="the lead screws' lead (mm): the pitch term's period")
     p.add_argument(
         "--materials",
         help="legs=steel,base=aluminium,platform=aluminium: the expansion priors and plausible ranges "

@@ -110,9 +110,9 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
     import numpy as np
 
     from app.services import use_cases
-    from kinematics.backlash import Backlash
     from kinematics.conditions import ConditionTerms
     from kinematics.geometry import Geometry
+    from kinematics.leg_terms import LegCorrection
 
     terms = options.get("terms")
     conditions = options.get("conditions")
@@ -120,7 +120,7 @@ def kinematics_document(kind: str, model: dict[str, Any], rows: list, options: d
         "allow_outside_limits": options["allow_outside_limits"],
         "terms": None if terms is None else ConditionTerms.from_dict(terms, "result.conditions.estimates"),
         "conditions": None if conditions is None else np.array(conditions, dtype=float),
-        "backlash": Backlash.from_result_block(
+        "leg_terms": LegCorrection.from_result_block(
             options.get("leg_terms"), options.get("approach", "sequence"), options.get("previous_leg_lengths")
         ),
     }

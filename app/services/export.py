@@ -43,10 +43,17 @@ def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
                 "length_scale_sigma": float(std[i, 7] * model.length_scales[i]) if has_scale else 0.0,
             }
         )
-        if result.backlash_mm is not None:
-            legs[-1]["backlash_mm"] = float(result.backlash_mm[i])
-            legs[-1]["backlash_sigma_mm"] = float(std[i, result.layout.column("bk")])
+        for name, column in _leg_term_columns(result.layout):
+            legs[-1][f"{name}_mm"] = float(result.layout.blocks(result.theta)[i, column])
+            legs[-1][f"{name}_sigma_mm"] = float(std[i, column])
     return legs
+
+
+def _leg_term_columns(layout) -> list[tuple[str, int]]:
+    """(export name, column in a leg block) of the leg terms' coefficients (backlash, pitch_sin, pitch_cos,
+    stroke linear and square; docs/estimator.md, "Leg-space terms")."""
+    names = {"bk": "backlash", "pa": "pitch_sin", "pb": "pitch_cos", "sl": "stroke_linear", "sq": "stroke_square"}
+    return [(names[p], layout.column(p)) for t in layout.leg_terms for p in layout.prefixes(t)]
 
 
 def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -> tuple[str, str]:
@@ -83,7 +90,7 @@ def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -
             "home_height_mm": result.model.home_height,
             "commanded_length": "(|t + R p_i - b_i| - length_offset_i) / length_scale_i",
             "usable": result.usable,
-            **({"backlash_command": BACKLASH_COMMAND} if result.backlash_mm is not None else {}),
+            **({"leg_terms_command": leg_terms_command(result.layout)} if result.layout.leg_terms else {}),
             "legs": legs,
             **_terms_block(result),
         }
@@ -91,24 +98,37 @@ def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -
     return yaml.safe_dump(doc, sort_keys=False), FORMATS[fmt]
 
 
-BACKLASH_COMMAND = (
-    "commanded_length_i - backlash_mm_i d_i / length_scale_i, d_i = +1 when leg i moves up to its command, -1 "
-    "when it moves down (docs/estimator.md, Leg-space terms)"
-)
+def leg_terms_command(layout) -> str:
+    """How a controller applies the model's leg terms to a command (docs/estimator.md, "Leg-space terms")."""
+    parts = {
+        "backlash": "backlash_mm_i d_i (d_i = +1 when leg i moves up to its command, -1 when it moves down)",
+        "pitch": f"pitch_sin_mm_i sin(2 pi l_i / {layout.pitch_lead_mm:g}) + pitch_cos_mm_i cos(2 pi l_i / "
+        f"{layout.pitch_lead_mm:g})"
+        if layout.pitch
+        else "",
+        "stroke": "stroke_linear_mm_i u_i + stroke_square_mm_i u_i^2 (u_i the command over stroke_range_mm "
+        "mapped to -1..1)",
+    }
+    change = " + ".join(parts[t] for t in layout.leg_terms)
+    return (
+        f"commanded_length_i - ({change}) / length_scale_i, l_i the command itself (a fixed point: iterate "
+        "from the command without the terms; docs/estimator.md, Leg-space terms)"
+    )
 
 
 def terms_header(result: CalibrationResult) -> str | None:
     """A one-line warning for exports of a model with condition or leg terms (None without terms)."""
     terms = result.condition_terms
-    if result.backlash_mm is not None and (terms is None or not terms.terms):
-        return "backlash; the Geometry commands the play's middle: yaml carries each leg's backlash_mm"
+    legs = ",".join(result.layout.leg_terms)
+    if legs and (terms is None or not terms.terms):
+        return f"{legs}; the Geometry commands without them: yaml carries each leg's coefficients"
     if terms is None or not terms.terms:
         return None
     statics = " (at home: the statics' pose dependence stays in the terms)" if terms.statics is not None else ""
     return (
         f"{','.join(terms.terms)}; the Geometry is the model at its reference conditions "
         f"({terms.reference[0]:.6g} deg, {terms.reference[1]:.6g} C){statics}: yaml carries the terms, compensation "
-        "a table" + ("; backlash_mm per leg in yaml" if result.backlash_mm is not None else "")
+        "a table" + (f"; the leg terms ({legs}) per leg in yaml" if legs else "")
     )
 
 

@@ -17,10 +17,10 @@ from app.core.formats import design_document
 from factors.options import CalibrationOptions
 from factors.result.document import CalibrationResult
 from factors.result.validation import Validation
-from kinematics.backlash import Backlash
 from kinematics.conditions import ConditionTerms
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS, Geometry, Workspace
+from kinematics.leg_terms import LegCorrection
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 from kinematics.session import Noise, Session
 
@@ -45,7 +45,7 @@ def inverse_kinematics(
     allow_outside_limits: bool = False,
     terms: ConditionTerms | None = None,
     conditions: np.ndarray | None = None,
-    backlash: Backlash | None = None,
+    leg_terms: LegCorrection | None = None,
 ) -> dict[str, Any]:
     """``{"leg_lengths": [[6] ...]}`` (mm) that put ``model`` at poses (N, 6; mm, deg): commands for hardware.
 
@@ -54,9 +54,9 @@ def inverse_kinematics(
     (legs <= 0, a pose more than 1 m from home) are refused and the answer says no limits are set.
     ``allow_outside_limits`` skips the declared limits (for experts; logged). A model with
     condition ``terms`` commands at ``conditions`` ((2,) [elevation deg, temperature C]), or at
-    its reference conditions when none are given; the answer says which. A model with the ``backlash`` leg
-    term commands each leg past the play for the approach ``backlash`` names (:mod:`kinematics.backlash`;
-    the answer's ``backlash`` block says which).
+    its reference conditions when none are given; the answer says which. A model with leg terms
+    (``leg_terms``, :class:`kinematics.leg_terms.LegCorrection`: backlash, pitch, stroke) commands them, the
+    backlash for the approach it names; the answer's ``leg_terms`` block says which.
 
     Raises:
         InputError: naming the pose (``poses[k]``), the leg or axis, and the limit.
@@ -68,14 +68,14 @@ def inverse_kinematics(
     check_physical_poses(model, poses, field)  # whatever the override: before anything is computed
     with np.errstate(all="ignore"):
         lengths = leg_lengths_at(model, poses, terms, conditions)
-        if backlash is not None:
-            lengths = backlash.commands(lengths, model.length_scales)
+        if leg_terms is not None:
+            lengths = leg_terms.commands(lengths, model.length_scales)
     check_command(model, poses, lengths, field, allow_outside_limits)
     return {
         "leg_lengths": lengths.tolist(),
         **_limits_note(model, allow_outside_limits),
         **_conditions_note(terms, conditions),
-        **({"backlash": backlash.note()} if backlash is not None else {}),
+        **({"leg_terms": leg_terms.note()} if leg_terms is not None else {}),
     }
 
 
@@ -86,12 +86,12 @@ def forward_kinematics(
     allow_outside_limits: bool = False,
     terms: ConditionTerms | None = None,
     conditions: np.ndarray | None = None,
-    backlash: Backlash | None = None,
+    leg_terms: LegCorrection | None = None,
 ) -> dict[str, Any]:
     """``{"poses": [[6] | null ...], "converged": [...]}`` (mm, deg) the model reaches with the legs (N, 6; mm).
 
     Legs outside the declared stroke (or <= 0) are refused, and so are poses outside the declared
-    workspace, unless ``allow_outside_limits``. Condition ``terms``, ``conditions`` and ``backlash`` (the legs
+    workspace, unless ``allow_outside_limits``. Condition ``terms``, ``conditions`` and ``leg_terms`` (the legs
     sent in order under its approach): as :func:`inverse_kinematics`.
 
     Raises:
@@ -103,7 +103,7 @@ def forward_kinematics(
     check_leg_values(lengths_mm, field)  # whatever the override, before anything is computed
     if not allow_outside_limits:
         check_stroke(model, lengths_mm, field)  # the legs first: the poses' check needs the FK
-    static = lengths_mm if backlash is None else backlash.static(lengths_mm, model.length_scales)
+    static = lengths_mm if leg_terms is None else leg_terms.static(lengths_mm, model.length_scales)
     if terms is not None:
         static = terms.static_from_commands(model, static, terms.broadcast(conditions, len(lengths_mm)))
     with np.errstate(all="ignore"):
@@ -116,7 +116,7 @@ def forward_kinematics(
         "converged": result.converged.tolist(),
         **_limits_note(model, allow_outside_limits),
         **_conditions_note(terms, conditions),
-        **({"backlash": backlash.note()} if backlash is not None else {}),
+        **({"leg_terms": leg_terms.note()} if leg_terms is not None else {}),
     }
 
 
@@ -325,7 +325,7 @@ def validate(
         noise,
         predicted,
         noise_dof,
-        backlash=None if result.backlash_mm is None else Backlash(result.backlash_mm),
+        leg_terms=result.leg_correction(),
     )
     return replace(v, in_sample=in_sample)
 

@@ -118,17 +118,28 @@ def test_rows(block) -> list[list[str]]:
     ]
 
 
+# the report's column title of each leg-term coefficient
+COLUMN_TITLES = {
+    "bk": "backlash k (mm, +- 2 sigma)",
+    "pa": "pitch sine (mm, +- 2 sigma)",
+    "pb": "pitch cosine (mm, +- 2 sigma)",
+    "sl": "stroke u (mm, +- 2 sigma)",
+    "sq": "stroke u^2 (mm, +- 2 sigma)",
+}
+
+
 def leg_terms_section(result: CalibrationResult) -> dict[str, Any] | None:
-    """The template's ``leg_terms`` context (the backlash term +- 2 sigma per leg and its test), or None."""
+    """The template's ``leg_terms`` context (each leg term's coefficients +- 2 sigma per leg, mm, and the tests),
+    or None."""
     block = result.leg_terms
     if block is None:
         return None
-    rows = []
-    if result.backlash_mm is not None:
-        sigma = result.layout.blocks(result.std)[:, result.layout.column("bk")]
-        pairs = zip(result.backlash_mm, sigma, strict=True)
-        rows = [[str(i + 1), f"{k:+.4f} +- {2 * s:.4f}"] for i, (k, s) in enumerate(pairs)]
+    layout = result.layout
+    columns = [(p, layout.column(p)) for t in layout.leg_terms for p in layout.prefixes(t)]
+    values, sigma = layout.blocks(result.theta), layout.blocks(result.std)
+    rows = [[str(i + 1), *(f"{values[i, c]:+.4f} +- {2 * sigma[i, c]:.4f}" for _, c in columns)] for i in range(N_LEGS)]
     return {
+        "columns": [COLUMN_TITLES[p] for p, _ in columns],
         "kept": ", ".join(block.terms) or "none",
         "approach": block.approach,
         "rows": rows,

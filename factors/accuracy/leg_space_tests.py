@@ -130,16 +130,25 @@ def leg_space_tests(lin: Linearized) -> list[StructureTest]:
         test = score_test(lin, name, X, effect=LEG_EFFECTS[name])
         if test is not None:  # legs warming is one column common to all legs: no leg to name
             out.append(test if name == "legs_warming" else replace(test, effect=test.effect + _largest_leg(test, 1)))
+    pitch = pitch_test(lin)
+    if pitch is not None:
+        lead, best = pitch
+        grid = ", ".join(f"{p:g}" for p in PITCH_LEADS_MM)
+        effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm (tried: {grid} mm)"
+        out.append(replace(best, effect=effect + _largest_leg(best, 2)))
+    return out
+
+
+def pitch_test(lin: Linearized) -> tuple[float, StructureTest] | None:
+    """(lead mm, test) of the lead of :data:`PITCH_LEADS_MM` whose pitch columns score best, its p-value times
+    the number of leads tried (Bonferroni within the grid), or None when no lead can be tested."""
     pitch = []
     for lead in PITCH_LEADS_MM:
         X = leg_columns(lin, pitch_columns(lin, lead))
         test = score_test(lin, "screw_pitch", X, effect=LEG_EFFECTS["screw_pitch"])
         if test is not None:
             pitch.append((lead, test))
-    if pitch:
-        lead, best = min(pitch, key=lambda item: item[1].p_value)
-        grid = ", ".join(f"{p:g}" for p in PITCH_LEADS_MM)
-        effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm (tried: {grid} mm)"
-        p_value = min(1.0, best.p_value * len(pitch))
-        out.append(replace(best, effect=effect + _largest_leg(best, 2), p_value=p_value))
-    return out
+    if not pitch:
+        return None
+    lead, best = min(pitch, key=lambda item: item[1].p_value)
+    return lead, replace(best, p_value=min(1.0, best.p_value * len(pitch)))

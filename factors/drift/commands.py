@@ -30,11 +30,12 @@ import numpy as np
 
 from factors.result.document import CalibrationResult
 from factors.thresholds import RELATIVE_RANK_TOL
-from kinematics.backlash import sequence_approach
 from kinematics.conditions import condition_features
+from kinematics.inverse import leg_lengths
 from kinematics.jacobians import dl_dq
 from kinematics.leg_noise import invert_jacobians
 from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
+from kinematics.leg_terms import basis_of_targets
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.simulate import workspace_poses
 from kinematics.transforms import skew
@@ -100,7 +101,7 @@ def command_jacobian(result: CalibrationResult, poses: np.ndarray, features: np.
         arrays.length_scales,
         layout,
         features,
-        sequence_approach(result.model, poses) if layout.backlash else None,
+        basis_of_targets(layout, leg_lengths(result.model, poses)),
     )
     return -stacked_jacobian(G).reshape(-1, layout.n_params)  # the residual is measured - commanded
 

@@ -117,7 +117,11 @@ class LiveEstimate:
 
 
 # the effects a term of the calibration models: the campaign's answer says which
-MODELLED_BY = {"backlash": ' (the backlash term models it: calibrate the samples with terms ["backlash"])'}
+MODELLED_BY = {
+    "backlash": ' (the backlash term models it: calibrate the samples with terms ["backlash"])',
+    "screw_pitch": ' (the pitch term models it: calibrate the samples with terms ["pitch"] and its lead)',
+    "stroke_nonlinearity": ' (the stroke term models it: calibrate the samples with terms ["stroke"])',
+}
 
 
 def live_estimate(problem: CalibrationProblem, start: State | None = None) -> LiveEstimate:

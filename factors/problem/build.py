@@ -10,6 +10,8 @@ from factors.problem.core import CalibrationProblem
 from factors.problem.priors import prior_mean_for, prior_sigmas_for
 from factors.problem.tracker_frame import TrackerFrameProblem
 from factors.terms.fit import reference_conditions
+from kinematics.errors import InputError
+from kinematics.leg_terms import stroke_range
 from kinematics.parameters import ParameterLayout
 from kinematics.session import Session
 
@@ -19,9 +21,15 @@ def build_problem(
 ) -> CalibrationProblem:
     """The graph builder's problem for ``session`` (base or tracker frame) under ``options``.
 
-    ``terms``: the condition terms to model (default ``options.terms``).
+    ``terms``: the terms to model (default ``options.terms``; the pitch term at ``options.pitch_lead_mm``, the
+    stroke term over the declared stroke or the commanded range).
     """
-    layout = ParameterLayout.for_terms(options.scale_factors, options.requested_terms if terms is None else terms)
+    terms = options.requested_terms if terms is None else terms
+    if "pitch" in terms and options.pitch_lead_mm is None:
+        raise InputError("options.pitch_lead_mm", "the pitch term needs the lead screws' lead (mm, e.g. 5)")
+    # the stroke term curves over the declared stroke, else over the legs this calibration commanded
+    stroke = stroke_range(session.geometry.stroke_mm, session.leg_lengths) if "stroke" in terms else None
+    layout = ParameterLayout.for_terms(options.scale_factors, terms, options.pitch_lead_mm, stroke)
     priors = prior_sigmas_for(layout, options)
     reference = reference_conditions(session, options) if layout.terms else None
     kwargs = {"prior_mean": prior_mean_for(layout, options), "reference": reference}

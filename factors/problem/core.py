@@ -30,6 +30,7 @@ from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.leg_noise import invert_jacobians, whitening_from_jacobians
 from kinematics.leg_residual import leg_residual_and_jacobian
+from kinematics.leg_terms import leg_basis
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.session import Noise, Session
 
@@ -118,8 +119,10 @@ class CalibrationProblem:
         self.W = np.empty((session.n_samples, N_LEGS, N_LEGS))
         self.reference = reference
         self.features = None
-        # the backlash term's approach directions: each session's samples in the order they were commanded
-        self.approach = approach_signs(session.leg_lengths, session_slices(session)) if layout.backlash else None
+        # the leg terms' columns of the commands; the backlash term's approach directions: each session's samples
+        # in the order they were commanded
+        approach = approach_signs(session.leg_lengths, session_slices(session)) if layout.backlash else None
+        self.leg_basis = leg_basis(layout, session.leg_lengths, approach)
         if layout.terms:
             if session.conditions is None or reference is None:
                 raise InputError("options.terms", "condition terms need sessions with conditions")
@@ -154,7 +157,7 @@ class CalibrationProblem:
             nominal.length_scales,
             self.layout,
             self.features,
-            self.approach,
+            self.leg_basis,
         )
 
     # --- sizes --------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from kinematics import __version__
 from kinematics.conditions import ConditionTerms
 from kinematics.errors import InputError
 from kinematics.geometry import Geometry
+from kinematics.leg_terms import DEFAULT_APPROACH, LegCorrection
 from kinematics.parameters import ParameterLayout
 from kinematics.rotations import poses_deg_to_rad, poses_rad_to_deg
 
@@ -45,15 +46,14 @@ class CalibrationResult:
         weights: (N, 6) per-component robust weights of the final solve.
         leg_residuals_mm: (N, 6) raw leg residuals at the solution.
         whitened_residuals: (N, 6) at the solution, unweighted.
-        converged, iterations, final_error: of the final LM solve.
-        variance_factor: a-posteriori sigma0^2 of the kept components (NaN without redundancy).
+        converged, iterations, final_error: of the final LM solve; variance_factor: a-posteriori sigma0^2 of the
+            kept components (NaN without redundancy).
         identifiability: see :func:`factors.solve.identifiability.identifiability`.
         warnings: human-readable warnings.
         options: the options used.
         timings_s: wall time per stage.
         validation: accuracy on held-out samples, when computed.
-        covariance_method: how the covariance was computed.
-        stage_iterations: iterations per stage.
+        covariance_method: how the covariance was computed; stage_iterations: iterations per stage.
         registration: base_T_tracker and platform_T_target for tracker-frame data.
         software_version: of the subcal that computed it.
         calibrated_at: when the calibration ran, ISO 8601 UTC to the second ("" for Results of earlier versions).
@@ -102,10 +102,14 @@ class CalibrationResult:
     term_selection: dict[str, Any] | None = None
     leg_terms: LegTermsFit | None = None
 
-    @property
-    def backlash_mm(self) -> np.ndarray | None:
-        """(6,) the backlash term's ``k_i`` (mm, :mod:`kinematics.backlash`), or None without the term."""
-        return self.layout.blocks(self.theta)[:, self.layout.column("bk")] if self.layout.backlash else None
+    backlash_mm = property(
+        lambda self: self.layout.blocks(self.theta)[:, self.layout.column("bk")] if self.layout.backlash else None,
+        doc="(6,) the backlash term's k_i (mm, kinematics.backlash), or None without the term.",
+    )
+
+    def leg_correction(self, approach: str = DEFAULT_APPROACH, previous=None) -> LegCorrection | None:
+        """The model's leg terms (:class:`kinematics.leg_terms.LegCorrection`) under ``approach``, or None."""
+        return LegCorrection.of(self.layout, self.theta, approach, previous)
 
     @property
     def term_tests(self) -> tuple[TermTest, ...]:
@@ -135,15 +139,8 @@ class CalibrationResult:
         idx = self.layout.static_indices()
         return self.covariance[np.ix_(idx, idx)]
 
-    @property
-    def names(self) -> tuple[str, ...]:
-        """Parameter names in order."""
-        return self.layout.names
-
-    @property
-    def n_params(self) -> int:
-        """Number of parameters."""
-        return self.layout.n_params
+    names = property(lambda self: self.layout.names, doc="Parameter names in order.")
+    n_params = property(lambda self: self.layout.n_params, doc="Number of parameters.")
 
     @property
     def std(self) -> np.ndarray:
@@ -295,8 +292,8 @@ class CalibrationResult:
         if self.conditions is not None:
             doc["conditions"] = {**self.conditions.to_dict(), "estimates": self.condition_terms.to_dict()}
         if self.leg_terms is not None:
-            estimates = {} if self.backlash_mm is None else {"backlash_mm": self.backlash_mm.tolist()}
-            doc["leg_terms"] = {**self.leg_terms.to_dict(), "estimates": estimates}
+            correction = self.leg_correction()  # None when the tests dropped every leg term
+            doc["leg_terms"] = {**self.leg_terms.to_dict(), "estimates": correction.estimates() if correction else {}}
         if self.sessions is not None:
             doc["sessions"] = self.sessions
         return doc
@@ -317,14 +314,14 @@ class CalibrationResult:
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{prefix}parameters", "expected [{name, value, std}]") from None
         layout = ParameterLayout.from_names(names, f"{prefix}parameters")
+        leg_terms = None if doc.get("leg_terms") is None else LegTermsFit.from_dict(doc["leg_terms"])
+        layout = layout if leg_terms is None else leg_terms.layout_of(layout)
         n = layout.n_params
         covariance = read_matrix(doc, "covariance", where or "result", n)
         samples = doc.get("samples") or []
         weights, residuals, whitened = _sample_arrays(samples, f"{prefix}samples")
         options_doc = dict(doc.get("options") or {})
         options = CalibrationOptions.from_dict(options_doc, f"{prefix}options")
-        registration = doc.get("registration")
-        validation = doc.get("validation")
 
         return cls(
             nominal=Geometry.from_dict(doc.get("nominal"), f"{prefix}nominal"),
@@ -342,12 +339,10 @@ class CalibrationResult:
             warnings=list(doc.get("warnings") or []),
             options=options,
             timings_s=dict(doc.get("timings_s") or {}),
-            validation=None if validation is None else Validation.from_dict(validation, f"{prefix}validation"),
+            validation=_part(doc, "validation", Validation.from_dict, f"{prefix}validation"),
             covariance_method=str(doc.get("covariance_method", "")),
             stage_iterations=dict(doc.get("stage_iterations") or {}),
-            registration=None
-            if registration is None
-            else Registration.from_dict(registration, f"{prefix}registration"),
+            registration=_part(doc, "registration", Registration.from_dict, f"{prefix}registration"),
             layout=layout,
             software_version=str((doc.get("software") or {}).get("version", "")),
             calibrated_at=str(doc.get("calibrated_at") or ""),  # absent in Results of earlier versions
@@ -359,8 +354,13 @@ class CalibrationResult:
             terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
             accuracy=None if doc.get("accuracy") is None else Accuracy.from_dict(doc["accuracy"], f"{prefix}accuracy"),
             term_selection=doc.get("term_selection"),
-            leg_terms=None if doc.get("leg_terms") is None else LegTermsFit.from_dict(doc["leg_terms"]),
+            leg_terms=leg_terms,
         )
+
+
+def _part(doc: dict, key: str, parse, where: str):
+    """``parse(doc[key], where)``, or None where the part is null or absent."""
+    return None if doc.get(key) is None else parse(doc[key], where)
 
 
 def _number(doc: dict, key: str) -> float:

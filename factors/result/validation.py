@@ -240,7 +240,7 @@ def validate_model(
     noise=None,
     predicted: tuple[float | None, float | None] = (None, None),
     noise_dof: float | None = None,
-    backlash=None,
+    leg_terms=None,
 ) -> Validation:
     """The validation block of a result: the model's figures, the nominal's beside them.
 
@@ -257,13 +257,13 @@ def validate_model(
         noise: the noise the calibration used (:class:`kinematics.session.Noise`): adds the held-out ``evidence``
             on ``predicted``, the (mm, deg) predicted mean command error (None: the figures without a verdict);
             ``noise_dof``: the redundancy a learned noise came from (None: known).
-        backlash: the model's backlash term (:class:`kinematics.backlash.Backlash`; the session's commands sent
+        leg_terms: the model's leg terms (:class:`kinematics.leg_terms.LegCorrection`; the session's commands sent
             in sample order), or None.
     """
     validation = to_base_frame(validation, registration)
     at_conditions = validation
-    if backlash is not None:
-        at_conditions = replace(validation, leg_lengths=backlash.static(validation.leg_lengths, model.length_scales))
+    if leg_terms is not None:
+        at_conditions = replace(validation, leg_lengths=leg_terms.static(validation.leg_lengths, model.length_scales))
     if terms is not None:
         c = terms.broadcast(validation.conditions, validation.n_samples)
         legs = terms.static_from_commands(model, at_conditions.leg_lengths, c)

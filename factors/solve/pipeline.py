@@ -262,7 +262,14 @@ def _term_blocks(problem: CalibrationProblem, state, weights, options):
     leg_terms = None
     if leg_tests:
         requested_legs = tuple(t for t in requested if t in LEG_TERMS)
-        leg_terms = LegTermsFit(terms=tuple(t.term for t in leg_tests), tests=leg_tests, requested=requested_legs)
+        layout = problem.layout
+        leg_terms = LegTermsFit(
+            terms=tuple(t.term for t in leg_tests),
+            tests=leg_tests,
+            requested=requested_legs,
+            pitch_lead_mm=layout.pitch_lead_mm,
+            stroke_range_mm=layout.stroke_mm,
+        )
     return conditions, leg_terms, warnings
 
 

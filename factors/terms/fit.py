@@ -16,7 +16,7 @@ BIC differences are reported beside it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -299,6 +299,8 @@ class LegTermsFit:
         approach: how the calibration took each sample's approach directions (:mod:`kinematics.backlash`:
             ``sequence``, the samples of each session in the order commanded); commands default to it.
         requested: the leg terms the options asked for; dropped: those the tests did not support.
+        pitch_lead_mm: the pitch term's lead (mm), or None; stroke_range_mm: ((min, max) mm per leg) the stroke
+            term's range (:mod:`kinematics.leg_terms`), or None.
     """
 
     terms: tuple[str, ...]
@@ -306,6 +308,8 @@ class LegTermsFit:
     approach: str = DEFAULT_APPROACH
     requested: tuple[str, ...] = ()
     dropped: tuple[str, ...] = ()
+    pitch_lead_mm: float | None = None
+    stroke_range_mm: tuple[tuple[float, float], ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -315,6 +319,8 @@ class LegTermsFit:
             "dropped": list(self.dropped),
             "approach": self.approach,
             "tests": [t.to_dict() for t in self.tests],
+            **({} if self.pitch_lead_mm is None else {"pitch_lead_mm": self.pitch_lead_mm}),
+            **({} if self.stroke_range_mm is None else {"stroke_range_mm": [list(r) for r in self.stroke_range_mm]}),
         }
 
     @classmethod
@@ -327,6 +333,23 @@ class LegTermsFit:
                 approach=str(doc.get("approach", DEFAULT_APPROACH)),
                 requested=tuple(doc.get("requested", doc["terms"])),
                 dropped=tuple(doc.get("dropped", [])),
+                pitch_lead_mm=None if doc.get("pitch_lead_mm") is None else float(doc["pitch_lead_mm"]),
+                stroke_range_mm=None
+                if doc.get("stroke_range_mm") is None
+                else tuple((float(lo), float(hi)) for lo, hi in doc["stroke_range_mm"]),
             )
         except (KeyError, TypeError, ValueError, AttributeError):
             raise InputError(where, "expected {terms, approach, tests}") from None
+
+    def layout_of(self, layout):
+        """``layout`` (read from parameter names) with this block's pitch lead and stroke range.
+
+        Raises:
+            InputError: when its leg terms need a constant this block lacks.
+        """
+        if layout.pitch and self.pitch_lead_mm is None:
+            raise InputError("leg_terms.pitch_lead_mm", "the pitch term's lead is missing (mm)")
+        if layout.stroke and self.stroke_range_mm is None:
+            raise InputError("leg_terms.stroke_range_mm", "the stroke term's range is missing ([min, max] mm per leg)")
+        lead, stroke = self.pitch_lead_mm if layout.pitch else None, self.stroke_range_mm if layout.stroke else None
+        return replace(layout, pitch_lead_mm=lead, stroke_mm=stroke)

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from factors.accuracy.cross_validation import held_out_misfit
-from factors.accuracy.leg_space_tests import leg_space_tests
+from factors.accuracy.leg_space_tests import leg_space_tests, pitch_test
 from factors.options import CalibrationOptions
 from factors.problem.linearized import CalibrationFit, Linearized
 from factors.result.document import CalibrationResult
@@ -67,7 +67,12 @@ CANDIDATES: tuple[tuple[str, ...], ...] = (
 
 
 # the leg-space test (factors.accuracy.leg_space_tests) whose effect each added term models
-SCREENING_TEST = {"backlash": "backlash", SCALE: "encoder_scale"}
+SCREENING_TEST = {
+    "backlash": "backlash",
+    "pitch": "screw_pitch",
+    "stroke": "stroke_nonlinearity",
+    SCALE: "encoder_scale",
+}
 
 
 @dataclass(frozen=True)
@@ -143,32 +148,34 @@ def choose_terms(
     done: dict[tuple[str, ...], _Candidate] = {}
     rows = []
 
-    def consider(terms: tuple[str, ...]) -> None:
+    def consider(terms: tuple[str, ...], fitting: CalibrationOptions) -> None:
         try:
             check_terms(combined, terms)
         except InputError as exc:
             rows.append(_row(terms, None, exc.message, noise))
             return
         nested = _nested(terms, done, noise) if warm else None
-        done[terms] = _Candidate.of(*fit_candidate(combined, options, terms, nested))
+        done[terms] = _Candidate.of(*fit_candidate(combined, fitting, terms, nested))
         rows.append(_row(terms, done[terms], "", noise))
 
     for terms in CANDIDATES:
-        consider(terms)
-    for terms, unfitted in _leg_candidates(rows, done, options):
+        consider(terms, options)
+    legs, lead = _leg_candidates(rows, done, options)
+    fitting = options if options.pitch_lead_mm is not None else options.model_copy(update={"pitch_lead_mm": lead})
+    for terms, unfitted in legs:
         if unfitted:  # not fitted: whether it is identifiable is not asked
             rows.append({**_row(terms, None, unfitted, noise), "identifiable": None})
         else:
-            consider(terms)
+            consider(terms, fitting)
     eligible = [r for r in rows if r["eligible"]]
     unscored = ["+".join(r["terms"]) or "static" for r in rows if r["identifiable"] and not r["cross_validated"]]
     if eligible and not unscored:
         best = min(eligible, key=lambda r: r["score"])
-        chosen = calibrate(session, _options_for(options, best["terms"], drop=False))
+        chosen = calibrate(session, _options_for(options, best["terms"], False, lead))
         why = _why(best, eligible, rows)
     else:
         largest = max(done, key=len)
-        chosen = calibrate(session, _options_for(options, largest, drop=True))
+        chosen = calibrate(session, _options_for(options, largest, True, lead))
         why = (
             f"{', '.join(unscored)} could not be cross-validated (too few sessions for the redundancy it needs), so "
             f"the candidates cannot be compared: chosen by the likelihood-ratio tests alone from "
@@ -188,7 +195,8 @@ def choose_terms(
 
 
 def _leg_candidates(rows: list[dict[str, Any]], done: dict, options: CalibrationOptions):
-    """The candidates with the leg terms and the scale errors, each with why it is not fitted ("": fit it).
+    """The candidates with the leg terms and the scale errors, each with why it is not fitted ("": fit it), and
+    the pitch term's lead (mm, or None).
 
     After the condition terms: added to the best condition candidate, alone and together (not a table tripled;
     they depend on the commands, not on the conditions). Together, each must be supported given the other: a
@@ -197,33 +205,41 @@ def _leg_candidates(rows: list[dict[str, Any]], done: dict, options: Calibration
     scored = [r for r in rows if r["eligible"]]
     best = tuple(min(scored, key=lambda r: r["score"])["terms"]) if scored else ()
     extras = [*LEG_TERMS, *([] if options.scale_factors else [SCALE])]
-    unindicated = _screen(done.get(best), extras)
-    return [
-        ((*best, *added), "; ".join(unindicated[e] for e in added if e in unindicated))
+    unindicated, lead = _screen(done.get(best), extras, options.pitch_lead_mm)
+    candidates = [  # every combination of the indicated ones; each one not indicated once, saying why
+        ((*best, *added), unindicated.get(added[0], ""))
         for k in range(1, len(extras) + 1)
         for added in combinations(extras, k)
+        if not set(added) & set(unindicated) or (k == 1 and added[0] in unindicated)
     ]
+    return candidates, lead
 
 
-def _screen(base: _Candidate | None, extras: list[str]) -> dict[str, str]:
+def _screen(base: _Candidate | None, extras: list[str], lead: float | None) -> tuple[dict[str, str], float | None]:
     """Why each of ``extras`` is not worth a fit: its leg-space test on ``base``'s residuals has a p-value of at
     least :data:`LEG_TERM_SCREEN_P` (a fit per extra and pair costs what a condition candidate does, and data
-    without the effect do not need it). An extra whose test these data cannot answer is fitted."""
+    without the effect do not need it). An extra whose test these data cannot answer is fitted. With them, the
+    pitch term's lead: the declared ``lead`` (mm), else the lead the pitch test found (None: pitch not fitted)."""
     p = {} if base is None else {t.name: t.p_value for t in leg_space_tests(base.lin)}
-    out = {}
+    found = None if base is None else pitch_test(base.lin)
+    lead = lead if lead is not None else (None if found is None else found[0])
+    out = {} if lead is not None else {"pitch": "not fitted: no lead declared (options.pitch_lead_mm) or found"}
     for extra in extras:
         p_value = p.get(SCREENING_TEST[extra])
-        if p_value is not None and p_value >= LEG_TERM_SCREEN_P:
+        if extra not in out and p_value is not None and p_value >= LEG_TERM_SCREEN_P:
             out[extra] = (
                 f"not fitted: the {SCREENING_TEST[extra]} test on the residuals without {extra} has p = "
                 f"{p_value:.2g} (fitted below {LEG_TERM_SCREEN_P:g})"
             )
-    return out
+    return out, lead
 
 
-def _options_for(options: CalibrationOptions, terms, drop: bool) -> CalibrationOptions:
-    """``options`` calibrating a candidate's ``terms`` (:data:`SCALE` among them: with the scale errors)."""
+def _options_for(options: CalibrationOptions, terms, drop: bool, lead: float | None = None) -> CalibrationOptions:
+    """``options`` calibrating a candidate's ``terms`` (:data:`SCALE` among them: with the scale errors; the pitch
+    term at ``lead`` mm when the options declare none)."""
     update = {"terms": [t for t in terms if t != SCALE], "drop_unsupported_terms": drop}
+    if "pitch" in terms and options.pitch_lead_mm is None:
+        update["pitch_lead_mm"] = lead
     return options.model_copy(update={**update, "scale_factors": options.scale_factors or SCALE in terms})
 
 

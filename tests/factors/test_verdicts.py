@@ -41,6 +41,22 @@ def test_a_slip_is_changed_attributed_and_above_the_practical_threshold():
     assert "changed" in d.verdict
 
 
+def test_drift_on_a_machine_with_backlash_cannot_tell_without_the_term_and_sees_a_slip_with_it():
+    """Backlash 0.03 mm in both calibrations' machine (factors/drift/compare.py): without the term neither model
+    describes its data, so a slip of 0.1 mm is "cannot tell", never "changed" alone; with the backlash term both
+    are adequate, the slip is changed and named, and the unchanged pair is not changed (seeds 0-1)."""
+    for seed in range(2):
+        error = ("backlash", 0.03)
+        d = compare(*drift_pair("paper", seed, "base", "base", 0.1, leg=2, leg_error=error))
+        assert d.cannot_tell and not d.changed, d.verdict
+        termed = drift_pair("paper", seed, "base", "base", 0.1, leg=2, leg_error=error, terms=["backlash"])
+        assert all(r.leg_terms.terms == ("backlash",) for r in termed)
+        d = compare(*termed)
+        assert d.changed and not d.cannot_tell and d.attribution["leg"] == 2, d.verdict
+        d = compare(*drift_pair("paper", seed, "base", "base", 0.0, leg_error=error, terms=["backlash"]))
+        assert not d.changed and not d.cannot_tell, d.verdict
+
+
 def test_a_significant_change_below_a_practical_threshold_is_not_changed():
     a, b = drift_pair("paper", 8, "base", "base", slip_mm=0.1, leg=2)
     d = compare(a, b, threshold_mm=1.0, threshold_deg=1.0)

@@ -226,7 +226,7 @@ async def _kinematics(kind: str, calibration, rows, body, interactive):
             allow_outside_limits=body.allow_outside_limits,
             terms=calibration.terms,
             conditions=conditions,
-            backlash=calibration.backlash(body.approach, body.previous_leg_lengths),
+            leg_terms=calibration.leg_terms(body.approach, body.previous_leg_lengths),
         )
     block = calibration.job.result.get("conditions")
     options = {

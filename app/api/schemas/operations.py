@@ -21,16 +21,19 @@ class ConditionsUsed(BaseModel):
     note: str
 
 
-class BacklashUsed(BaseModel):
-    """The backlash term the commands include, and the approach they assume (docs/estimator.md)."""
+class LegTermsUsed(BaseModel):
+    """The leg terms the commands include, and the approach they assume (docs/estimator.md)."""
 
+    terms: list[str] = Field(description="backlash, pitch, stroke: those of the model")
     approach: Literal[APPROACHES]
-    backlash_mm: list[float] = Field(description="k_i per leg, mm")
+    backlash_mm: list[float] | None = Field(None, description="k_i per leg, mm")
+    pitch_mm: list[list[float]] | None = Field(None, description="[sine, cosine] amplitude per leg, mm")
+    stroke_mm: list[list[float]] | None = Field(None, description="the stroke term's [u, u^2] coefficients per leg, mm")
     note: str
 
 
 class KinematicsIn(Strict):
-    """What inverse and forward kinematics share: limits, conditions, the backlash term's approach."""
+    """What inverse and forward kinematics share: limits, conditions, the leg terms' approach."""
 
     allow_outside_limits: bool = Field(False, description="experts only: skip the declared stroke and workspace")
     conditions: ConditionsDoc | None = Field(None, description="default: the model's reference conditions")
@@ -56,7 +59,7 @@ class LegLengthsOut(BaseModel):
     leg_lengths: list[list[float]]
     limits: str = Field(description="which limits were checked")
     conditions: ConditionsUsed | None = None
-    backlash: BacklashUsed | None = None
+    leg_terms: LegTermsUsed | None = None
 
 
 class LegLengthsIn(KinematicsIn):
@@ -72,7 +75,7 @@ class PosesOut(BaseModel):
     converged: list[bool]
     limits: str = Field(description="which limits were checked")
     conditions: ConditionsUsed | None = None
-    backlash: BacklashUsed | None = None
+    leg_terms: LegTermsUsed | None = None
 
 
 class ConditionPlanCreate(Strict):

@@ -248,7 +248,11 @@ class LegTermsPublic(Open):
     dropped: list[TermName] = Field(description="requested, unsupported by the tests")
     approach: str = Field(description="how the calibration took the approach directions: sequence (sample order)")
     tests: list[TermTestPublic]
-    estimates: dict[str, list[Number]] = Field(description="backlash_mm: k_i per leg, mm")
+    pitch_lead_mm: Number | None = Field(None, description="the pitch term's lead, mm")
+    stroke_range_mm: list[list[Number]] | None = Field(None, description="the stroke term's [min, max] per leg, mm")
+    estimates: dict[str, list[Number] | list[list[Number]]] = Field(
+        description="backlash_mm: k_i per leg; pitch_mm: [sine, cosine] per leg; stroke_mm: [u, u^2] per leg; mm"
+    )
 
 
 class SessionSummaryPublic(Open):

@@ -44,7 +44,7 @@ def test_ik_over_http_commands_the_backlash_for_the_approach_asked(client, playe
     job_id = _stored(client, session, result)
     ik = f"/v1/calibrations/{job_id}/inverse-kinematics"
     sequence = client.post(ik, json={"poses": POSES}).json()
-    assert sequence["backlash"]["approach"] == "sequence"
+    assert sequence["leg_terms"]["approach"] == "sequence"
     legs = np.array(sequence["leg_lengths"])
     # the same pose reached from above (row 3, after row 2's longer legs) and first (row 1, counted 0)
     np.testing.assert_allclose((legs[0] - legs[2]) * result.model.length_scales, -result.backlash_mm, atol=1e-9)
@@ -78,4 +78,30 @@ def test_the_pool_path_commands_what_the_request_thread_does(client, played):
     }
     pooled = kinematics_document("ik", doc["model"], POSES, options)
     np.testing.assert_array_equal(pooled["leg_lengths"], inline["leg_lengths"])
-    assert pooled["backlash"] == inline["backlash"]
+    assert pooled["leg_terms"] == {k: v for k, v in inline["leg_terms"].items() if v is not None}  # the schema's nulls
+
+
+def test_a_calibration_with_pitch_and_stroke_is_served_and_commands_its_terms(client):
+    """The Result's leg_terms block (pitch lead, stroke range, [sin, cos] and [u, u^2] estimates) passes the
+    public schema, and IK over HTTP commands the terms as the use case does (same numbers)."""
+    from app.services import use_cases
+    from factors.result.document import CalibrationResult
+
+    p = PRESETS["paper"]
+    truth = draw_truth(p.geometry, "pitch", 1, 0.03)
+    c = simulate_mismatch_campaign(
+        p.geometry, p.workspace, noise_for_level("mid"), truth, ((45.0, 10.0),), n_samples=50, seed=1
+    )
+    options = CalibrationOptions(terms=["pitch", "stroke"], pitch_lead_mm=5.0, drop_unsupported_terms=False)
+    result = calibrate(c.sessions[0], options)  # the stroke term kept though this machine has no stroke error
+    job_id = _stored(client, c.sessions[0], result)
+    r = client.get(f"/v1/calibrations/{job_id}")
+    assert r.status_code == 200, r.text
+    block = r.json()["result"]["leg_terms"]
+    assert block["pitch_lead_mm"] == 5.0 and len(block["stroke_range_mm"]) == 6
+    assert np.array(block["estimates"]["pitch_mm"]).shape == (6, 2) == np.array(block["estimates"]["stroke_mm"]).shape
+    answer = client.post(f"/v1/calibrations/{job_id}/inverse-kinematics", json={"poses": POSES}).json()
+    assert answer["leg_terms"]["terms"] == ["pitch", "stroke"]
+    stored = CalibrationResult.from_dict(r.json()["result"])
+    inline = use_cases.inverse_kinematics(stored.model, np.array(POSES), leg_terms=stored.leg_correction())
+    np.testing.assert_allclose(answer["leg_lengths"], inline["leg_lengths"], atol=1e-9)

@@ -1,4 +1,5 @@
-"""``subcal simulate --actuator-errors``: a session measured on a machine whose legs err (app.cli.simulate)."""
+"""``subcal simulate --actuator-errors``: a session measured on a machine whose legs err (app.cli.simulate), and
+``subcal calibrate`` with the leg terms it asks for (app.cli.commands)."""
 
 from __future__ import annotations
 
@@ -32,3 +33,19 @@ def test_the_same_commands_reach_other_poses_on_a_machine_with_play(tmp_path):
     # the first sample sits at its commands, then each leg lags its move by the play
     assert moved[0].max() < 1e-9 and 1e-3 < moved[1:].max() < 0.1
     assert played["metadata"]["actuator_errors"][0]["kind"] == "backlash"
+
+
+def test_calibrate_takes_the_pitch_term_with_its_lead_and_refuses_it_without(tmp_path):
+    """``subcal calibrate --terms pitch`` needs ``--pitch-lead-mm`` (exit 2 naming the option, nothing written);
+    with it the Result's leg_terms block carries the lead and the amplitudes."""
+    pitch = tmp_path / "pitch.json"
+    pitch.write_text(json.dumps({"actuator_errors": [{"kind": "pitch", "size": 0.03, "lead_mm": 5.0}]}))
+    p = run("simulate", "--samples", "50", "--seed", "3", "--actuator-errors", str(pitch), "-o", "s.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    p = run("calibrate", "s.json", "--terms", "pitch", "-o", "r.json", cwd=tmp_path)
+    assert p.returncode == 2 and "options.pitch_lead_mm" in p.stderr and not (tmp_path / "r.json").exists()
+    p = run("calibrate", "s.json", "--terms", "pitch", "--pitch-lead-mm", "5", "-o", "r.json", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    block = json.loads((tmp_path / "r.json").read_text())["leg_terms"]
+    assert block["terms"] == ["pitch"] and block["pitch_lead_mm"] == 5.0
+    np.testing.assert_allclose(np.hypot(*np.array(block["estimates"]["pitch_mm"]).T), 0.03, atol=0.01)

@@ -15,11 +15,11 @@ from app.services import use_cases
 from factors.options import CalibrationOptions
 from factors.result.document import CalibrationResult
 from factors.solve.pipeline import build_problem, calibrate
-from kinematics.backlash import Backlash, with_backlash
 from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths_at
+from kinematics.leg_terms import LegCorrection
 from kinematics.metrics import pose_errors
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.simulate import noise_for_level
@@ -33,21 +33,29 @@ AT = ((45.0, 10.0),)
 BACKLASH = CalibrationOptions(terms=["backlash"])
 
 
-def _campaign(kind: str, seed: int):
-    p = PRESETS["paper"]
-    truth = draw_truth(p.geometry, kind, seed, PLAY_MM if kind == "backlash" else None)
+def mismatch_campaign(kind: str, seed: int, size: float | None = None, preset: str = "paper"):
+    """One session of 50 poses of the mismatch simulator's ``kind`` machine (``size``, default per kind) at AT,
+    and 200 held-out targets."""
+    p = PRESETS[preset]
+    truth = draw_truth(p.geometry, kind, seed, size)
     return simulate_mismatch_campaign(
         p.geometry, p.workspace, noise_for_level("mid"), truth, AT, n_samples=50, held_out_conditions=AT,
         n_held_out=200, seed=seed,
     )  # fmt: skip
 
 
-def _held_out_mm(campaign, result: CalibrationResult) -> float:
-    """Mean position error (mm) of the held-out targets commanded in order by ``result`` on the true machine."""
+def _campaign(kind: str, seed: int):
+    return mismatch_campaign(kind, seed, PLAY_MM if kind == "backlash" else None)
+
+
+def held_out_mm(campaign, result: CalibrationResult) -> float:
+    """Mean position error (mm) of the held-out targets commanded in order by ``result`` (its leg terms with
+    them) on the true machine."""
     condition, targets = campaign.held_out_conditions[0], campaign.held_out_poses[0]
     at = np.tile(condition, (targets.shape[0], 1))
-    static = leg_lengths_at(result.model, targets, result.condition_terms, at)
-    commands = with_backlash(static, result.backlash_mm, result.model.length_scales)
+    commands = leg_lengths_at(result.model, targets, result.condition_terms, at)
+    if (legs := result.leg_correction()) is not None:
+        commands = legs.commands(commands, result.model.length_scales)
     reached = campaign.truth.reached(commands, at, targets, len(campaign.sessions))
     return float(pose_errors(reached, targets)[0].mean())
 
@@ -70,7 +78,7 @@ def test_leg_jacobian_with_backlash_matches_central_differences(rng):
     )  # fmt: skip
     options = CalibrationOptions(terms=["gravity", "thermal", "backlash"], scale_factors=True)
     problem = build_problem(combine_sessions(c.sessions), options)
-    assert np.any(problem.approach != 0)
+    assert np.any(problem.leg_basis != 0) and problem.leg_basis.shape == (problem.n_samples, 6, 1)
     theta = rng.uniform(-1, 1, problem.n_params)
     theta[problem.layout.term_indices("thermal")] = 1.3e-5
     assert_leg_jacobian_matches_central_differences(problem, theta)
@@ -93,8 +101,8 @@ def test_the_term_recovers_the_play_and_cuts_the_held_out_error(played):
         assert np.all(np.abs(k + PLAY_MM) < np.minimum(4 * sigma, 0.005)), (k, sigma)
         test = with_term.leg_terms.tests[0]
         assert test.term == "backlash" and test.supported and test.n_parameters == 6
-        actual = _held_out_mm(c, with_term)
-        assert actual <= 0.6 * _held_out_mm(c, static)
+        actual = held_out_mm(c, with_term)
+        assert actual <= 0.6 * held_out_mm(c, static)
         assert 0.7 <= with_term.accuracy.predicted_position_mm / actual <= 1.5
 
 
@@ -146,11 +154,11 @@ def test_the_result_document_carries_the_term(played):
 def test_commands_with_backlash_reach_the_targets_and_fk_inverts_them(played, approach):
     c, _, with_term = played[0]
     targets = c.held_out_poses[0][:20]
-    backlash = Backlash.from_result_block(with_term.to_dict()["leg_terms"], approach)
-    answer = use_cases.inverse_kinematics(with_term.model, poses_rad_to_deg(targets), backlash=backlash)
-    assert answer["backlash"]["approach"] == approach
+    legs_terms = LegCorrection.from_result_block(with_term.to_dict()["leg_terms"], approach)
+    answer = use_cases.inverse_kinematics(with_term.model, poses_rad_to_deg(targets), leg_terms=legs_terms)
+    assert answer["leg_terms"]["approach"] == approach and answer["leg_terms"]["terms"] == ["backlash"]
     legs = np.array(answer["leg_lengths"])
-    back = use_cases.forward_kinematics(with_term.model, legs, backlash=backlash)
+    back = use_cases.forward_kinematics(with_term.model, legs, leg_terms=legs_terms)
     np.testing.assert_allclose(np.array(back["poses"]), poses_rad_to_deg(targets), atol=1e-6)
     static = leg_lengths_at(with_term.model, targets)
     shift = (static - legs) * with_term.model.length_scales  # k d

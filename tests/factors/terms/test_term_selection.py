@@ -39,16 +39,21 @@ def test_a_machine_with_both_terms_gets_both_and_the_table_says_why():
     r = calibrate(sessions(0), AUTO)
     selection = r.term_selection
     assert selection["chosen"] == ["gravity", "thermal"] == list(r.layout.terms)
-    # the condition candidates, then backlash and the scale errors added to the best of them, alone and together.
-    # No play here: backlash is not supported. The simulator's thermal truth vanishes at 20 C, the model's
-    # reference is the data's mean (12.7 C), so at the reference the legs carry a scale of alpha x 7.3 K,
-    # about 90 ppm, that the offsets absorb but for ~0.002 mm: this seed's scale candidate is supported and
-    # predicts 0.6 % better, and is chosen (a real, small effect)
+    # the condition candidates, then the leg terms and the scale errors added to the best of them: each once
+    # (fitted, or why not), and every combination of those fitted. No play, pitch or stroke error here. The
+    # simulator's thermal truth vanishes at 20 C, the model's reference is the data's mean (12.7 C), so at the
+    # reference the legs carry a scale of alpha x 7.3 K, about 90 ppm, that the offsets absorb but for ~0.002 mm:
+    # this seed's scale candidate is fitted, supported, predicts 0.6 % better and is chosen (a real, small effect)
     tried = [tuple(row["terms"]) for row in selection["candidates"]]
     best = ("gravity", "thermal")
-    assert tried == [*CANDIDATES, (*best, "backlash"), (*best, "scale"), (*best, "backlash", "scale")]
+    extras = ("backlash", "pitch", "stroke", "scale")
+    assert tried[: len(CANDIDATES)] == list(CANDIDATES)
+    added = tried[len(CANDIDATES) :]
+    assert [t for t in added if len(t) == 3] == [(*best, e) for e in extras]
     rows = {tuple(row["terms"]): row for row in selection["candidates"]}
-    assert not rows[(*best, "backlash")]["eligible"] and not rows[(*best, "backlash", "scale")]["eligible"]
+    fitted = {t[-1] for t in added if len(t) == 3 and rows[t]["identifiable"] is not None}
+    assert {e for t in added if len(t) > 3 for e in t[2:]} <= fitted and "scale" in fitted
+    assert not rows[(*best, "backlash")]["eligible"] and not rows[(*best, "pitch")]["eligible"]
     scores = {terms: row["score"] for terms, row in rows.items() if row["eligible"]}
     winner = (*best, "scale") if selection["scale_factors_chosen"] else best
     assert scores[winner] == min(scores.values()) and r.layout.scale_factors == selection["scale_factors_chosen"]
@@ -67,7 +72,7 @@ def test_a_machine_without_terms_stays_static():
     assert unsupported and all("does not support" in row["reason"] for row in unsupported)
     # no play, no scale error: the leg-space tests do not point to the leg terms, which are not fitted
     screened = [row for row in rows if row["identifiable"] is None]
-    assert [row["terms"][-1] for row in screened] == ["backlash", "scale", "scale"]
+    assert [row["terms"][-1] for row in screened] == ["backlash", "pitch", "stroke", "scale"]
     assert all("not fitted" in row["reason"] and "has p = " in row["reason"] for row in screened)
 
 
@@ -84,10 +89,10 @@ def test_without_conditions_only_the_static_model_and_the_leg_terms_are_candidat
     assert r.term_selection["chosen"] == [] and [row["identifiable"] for row in rows[: len(CANDIDATES)]] == [
         not terms for terms in CANDIDATES
     ]
-    # backlash and the scale errors need no conditions; this machine has neither, and its leg-space tests say so:
-    # neither is fitted
-    assert [row["terms"] for row in rows[-3:]] == [["backlash"], ["scale"], ["backlash", "scale"]]
-    assert [row["identifiable"] for row in rows[-3:]] == [None] * 3
+    # the leg terms and the scale errors need no conditions; this machine has none of them, and its leg-space
+    # tests say so: none is fitted
+    assert [row["terms"] for row in rows[-4:]] == [["backlash"], ["pitch"], ["stroke"], ["scale"]]
+    assert [row["identifiable"] for row in rows[-4:]] == [None] * 4
     assert "need conditions" in rows[1]["reason"]
     why = r.term_selection["why"]  # no term test to speak of, and no other candidate beaten
     assert "static is the only candidate eligible" in why and "need conditions" in why
