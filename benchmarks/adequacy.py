@@ -59,6 +59,7 @@ KIND_TESTS = {
     "pitch": {"screw_pitch"},
     "stroke": {"stroke_nonlinearity"},
     "scale": {"encoder_scale"},
+    "warming": {"legs_warming"},
 }
 # actuator errors (kinematics.simulate_leg_errors) on the control machine, one session: (size, options)
 LEG_ERRORS = {
@@ -66,7 +67,10 @@ LEG_ERRORS = {
     "pitch": (0.03, {"lead_mm": 5.0}),
     "stroke": (0.15, {}),
     "scale": (4e-4, {"leg": 2}),
+    "warming": (3.0, {}),  # K over the session (and over the held-out sequence: the legs warm as they work)
 }
+# the issue's other sizes of the same kinds (mm)
+MORE_LEG_ERROR_SIZES = (("backlash", 0.02), ("stroke", 0.05))
 TRUTHS = ("control", "statics", "height_gravity", "session_gradient", "plates", "tracker_scale")
 SCALE_PPM = 50.0
 
@@ -98,11 +102,12 @@ def trial(
     )
     sessions = [replace(s, tracker_scale_ppm=declared_ppm) for s in c.sessions]
     if kind in LEG_ERRORS:
-        sessions = [with_leg_error(sessions[0], kind, LEG_ERRORS[kind][0], seed=seed, **LEG_ERRORS[kind][1])]
+        size = LEG_ERRORS[kind][0] if size is None else size
+        sessions = [with_leg_error(sessions[0], kind, size, seed=seed, **LEG_ERRORS[kind][1])]
     options = options or (CalibrationOptions() if single else TERMS)
     r = calibrate(sessions[0] if single else sessions, options)
     if kind in LEG_ERRORS:
-        actual = _leg_error_actual(c, r, kind, seed)
+        actual = _leg_error_actual(c, r, kind, seed, size)
     else:
         actual = float(held_out_errors(c, r.model, r.condition_terms)[0].mean())
     a = r.accuracy
@@ -129,15 +134,15 @@ def _chosen(selection: dict) -> list[str]:
     return [*selection["chosen"], *(["scale"] if selection.get("scale_factors_chosen") else [])]
 
 
-def _leg_error_actual(c, r, kind: str, seed: int) -> float:
-    """Mean held-out command position error (mm) of ``r`` on the true machine with the actuator error ``kind``:
-    the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
+def _leg_error_actual(c, r, kind: str, seed: int, size: float) -> float:
+    """Mean held-out command position error (mm) of ``r`` on the true machine with the actuator error ``kind`` of
+    ``size``: the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
     condition, targets = c.held_out_conditions[0], c.held_out_poses[0]
     at = np.tile(condition, (targets.shape[0], 1))
     commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
     if (legs := r.leg_correction()) is not None:  # the targets commanded in order: sequence
         commands = legs.commands(commands, r.model.length_scales)
-    size, kwargs = LEG_ERRORS[kind]
+    kwargs = LEG_ERRORS[kind][1]
     # the stroke error curves over the range the calibration's machine had (with_leg_error's), not the targets'
     stroke = stroke_range(r.nominal, c.sessions[0].leg_lengths)
     e = ActuatorError(kind=kind, size=size, seed=seed, **kwargs).error(commands, r.nominal, stroke)
@@ -206,9 +211,11 @@ def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, 
     for size in (0.07, 0.05, 0.03):
         out.append((f"1 session, 50 samples, {size:g} mm", "drift", DRIFT_CONDITION, "paper", 0.0, size, 2 * trials))
     out.append(("1 session, 50 samples", "control", DRIFT_CONDITION, "paper", 0.0, None, 2 * trials))
-    for kind, (size, kwargs) in LEG_ERRORS.items():
-        what = f"{size:g} mm" if kind != "scale" else f"{size * 1e6:g} ppm on leg {kwargs['leg'] + 1}"
-        out.append((f"1 session, 50 samples, {what}", kind, DRIFT_CONDITION, "paper", 0.0, None, 2 * trials))
+    units = {"warming": "K"}
+    for kind, size in [*((k, v[0]) for k, v in LEG_ERRORS.items()), *MORE_LEG_ERROR_SIZES]:
+        what = {"scale": f"{size * 1e6:g} ppm on leg {LEG_ERRORS['scale'][1].get('leg', 0) + 1}"}.get(kind)
+        what = what or f"{size:g} {units.get(kind, 'mm')}"
+        out.append((f"1 session, 50 samples, {what}", kind, DRIFT_CONDITION, "paper", 0.0, size, 2 * trials))
     out.append(("6 sessions, large-stroke", "control", SIX, "large-stroke", 0.0, None, trials))
     out.append(("6 sessions, large-stroke", "statics", SIX, "large-stroke", 0.0, None, trials))
     return out

@@ -109,7 +109,6 @@ def condition_pose_sensitivity(
     the model's full parameter vector (the point of linearisation) and ``geometry`` the nominal; the backlash
     term's approach directions are those of the targets commanded in order.
     """
-    from kinematics.inverse import leg_lengths
     from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
     from kinematics.leg_terms import basis_of_targets
 
@@ -125,7 +124,7 @@ def condition_pose_sensitivity(
         a.length_scales,
         layout,
         features,
-        basis_of_targets(layout, leg_lengths(model, targets)),
+        basis_of_targets(layout, model, targets),
     )
     return np.linalg.solve(dl_dq(model, targets), stacked_jacobian(G))
 

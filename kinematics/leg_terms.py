@@ -31,6 +31,8 @@ from kinematics.parameters import N_LEGS, ParameterLayout
 # rounds of the fixed point l = static - B(l) c / s: the pitch term's slope is 2 pi a / lead (~0.04 at 0.03 mm
 # and a 5 mm lead), so each round shrinks the error ~25x: five take it far below a nanometre
 FIXED_POINT_ROUNDS = 5
+# a leg commanded over less than twice this (mm) gets this half range: its stroke term is then weakly determined
+MIN_STROKE_HALF_RANGE_MM = 0.5
 # estimate keys of the Result's leg_terms block: term -> (key, columns per leg)
 ESTIMATE_KEYS = {"backlash": ("backlash_mm", 1), "pitch": ("pitch_mm", 2), "stroke": ("stroke_mm", 2)}
 
@@ -67,21 +69,25 @@ def leg_basis(layout: ParameterLayout, commands: np.ndarray, approach: np.ndarra
     return np.stack(parts, axis=-1)
 
 
-def basis_of_targets(layout: ParameterLayout, commands: np.ndarray) -> np.ndarray | None:
-    """(N, 6, q) the leg terms' columns of targets whose commands are ``commands`` (N, 6) mm, sent in the order
-    given (the backlash term's ``sequence``, the first counted 0): what a prediction over targets assumes."""
+def basis_of_targets(layout: ParameterLayout, model, targets: np.ndarray) -> np.ndarray | None:
+    """(N, 6, q) the leg terms' columns of targets (N, 6; mm, rad) commanded by ``model`` (a Geometry: its
+    commands without the leg terms, which move them by micrometres) in the order given (the backlash term's
+    ``sequence``, the first counted 0): what a prediction over targets assumes; None without leg terms."""
     if not layout.leg_terms:
         return None
+    from kinematics.inverse import leg_lengths
+
+    commands = leg_lengths(model, np.atleast_2d(targets))
     return leg_basis(layout, commands, approach_signs(commands) if layout.backlash else None)
 
 
 def stroke_range(stroke_mm: np.ndarray | None, commands: np.ndarray) -> tuple[tuple[float, float], ...]:
     """The stroke term's range: the declared stroke ``stroke_mm`` (6, 2) mm, else the range of ``commands`` (N, 6)
-    mm, the calibration's (a leg commanded over less than 1 mm gets 1 mm: the term is then weakly determined)."""
+    mm, the calibration's (a leg commanded over less than 1 mm gets 1 mm: :data:`MIN_STROKE_HALF_RANGE_MM`)."""
     if stroke_mm is not None:
         return tuple((float(lo), float(hi)) for lo, hi in np.asarray(stroke_mm, dtype=float))
     low, high = np.min(commands, axis=0), np.max(commands, axis=0)
-    middle, half = 0.5 * (low + high), np.maximum(0.5 * (high - low), 0.5)
+    middle, half = 0.5 * (low + high), np.maximum(0.5 * (high - low), MIN_STROKE_HALF_RANGE_MM)
     return tuple((float(m - h), float(m + h)) for m, h in zip(middle, half, strict=True))
 
 

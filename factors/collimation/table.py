@@ -174,7 +174,6 @@ def _features(result, rad: np.ndarray, conditions: np.ndarray):
 
 def _actuator_variance(result, rad: np.ndarray, conditions: np.ndarray) -> np.ndarray:
     """(M, 6) variance of each leg from the calibrated parameters' covariance (condition terms included)."""
-    from kinematics.inverse import leg_lengths
     from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
     from kinematics.leg_terms import basis_of_targets
 
@@ -182,7 +181,7 @@ def _actuator_variance(result, rad: np.ndarray, conditions: np.ndarray) -> np.nd
     _, G = leg_residual_and_jacobian(
         a.R, a.offset_vectors, a.length_offsets, a.measured_lengths, result.layout.blocks(result.theta), True,
         a.length_scales, result.layout, _features(result, rad, conditions),
-        basis_of_targets(result.layout, leg_lengths(result.model, rad)),
+        basis_of_targets(result.layout, result.model, rad),
     )  # fmt: skip
     S = stacked_jacobian(G)  # (M, 6, n): d leg / d parameter
     covariance = np.nan_to_num(result.covariance)

@@ -31,7 +31,6 @@ import numpy as np
 from factors.result.document import CalibrationResult
 from factors.thresholds import RELATIVE_RANK_TOL
 from kinematics.conditions import condition_features
-from kinematics.inverse import leg_lengths
 from kinematics.jacobians import dl_dq
 from kinematics.leg_noise import invert_jacobians
 from kinematics.leg_residual import SampleArrays, leg_residual_and_jacobian, stacked_jacobian
@@ -101,7 +100,7 @@ def command_jacobian(result: CalibrationResult, poses: np.ndarray, features: np.
         arrays.length_scales,
         layout,
         features,
-        basis_of_targets(layout, leg_lengths(result.model, poses)),
+        basis_of_targets(layout, result.model, poses),
     )
     return -stacked_jacobian(G).reshape(-1, layout.n_params)  # the residual is measured - commanded
 
