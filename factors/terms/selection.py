@@ -221,16 +221,19 @@ def _screen(base: _Candidate | None, extras: list[str], lead: float | None) -> t
     without the effect do not need it). An extra whose test these data cannot answer is fitted. With them, the
     pitch term's lead: the declared ``lead`` (mm), else the lead the pitch test found (None: pitch not fitted)."""
     p = {} if base is None else {t.name: t.p_value for t in leg_space_tests(base.lin)}
-    found = None if base is None else pitch_test(base.lin)
-    lead = lead if lead is not None else (None if found is None else found[0])
-    out = {} if lead is not None else {"pitch": "not fitted: no lead declared (options.pitch_lead_mm) or found"}
+    out = {}
     for extra in extras:
         p_value = p.get(SCREENING_TEST[extra])
-        if extra not in out and p_value is not None and p_value >= LEG_TERM_SCREEN_P:
+        if p_value is not None and p_value >= LEG_TERM_SCREEN_P:
             out[extra] = (
                 f"not fitted: the {SCREENING_TEST[extra]} test on the residuals without {extra} has p = "
                 f"{p_value:.2g} (fitted below {LEG_TERM_SCREEN_P:g})"
             )
+    if lead is None and "pitch" in extras and "pitch" not in out:  # the grid's best lead, only when it is needed
+        found = None if base is None else pitch_test(base.lin)
+        lead = None if found is None else found[0]
+        if lead is None:
+            out["pitch"] = "not fitted: no lead declared (options.pitch_lead_mm) or found by the pitch test"
     return out, lead
 
 
