@@ -28,6 +28,7 @@ FORMATS = {
 def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
     model, std = result.model, result.layout.blocks(result.std)
     has_scale = result.layout.scale_factors
+    values = result.layout.blocks(result.theta)
     legs = []
     for i in range(N_LEGS):
         legs.append(
@@ -44,7 +45,7 @@ def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
             }
         )
         for name, column in _leg_term_columns(result.layout):
-            legs[-1][f"{name}_mm"] = float(result.layout.blocks(result.theta)[i, column])
+            legs[-1][f"{name}_mm"] = float(values[i, column])
             legs[-1][f"{name}_sigma_mm"] = float(std[i, column])
     return legs
 
@@ -90,12 +91,21 @@ def export_model(result: CalibrationResult, fmt: str, reference_pose_deg=None) -
             "home_height_mm": result.model.home_height,
             "commanded_length": "(|t + R p_i - b_i| - length_offset_i) / length_scale_i",
             "usable": result.usable,
-            **({"leg_terms_command": leg_terms_command(result.layout)} if result.layout.leg_terms else {}),
+            **(_leg_terms_block(result.layout) if result.layout.leg_terms else {}),
             "legs": legs,
             **_terms_block(result),
         }
     }
     return yaml.safe_dump(doc, sort_keys=False), FORMATS[fmt]
+
+
+def _leg_terms_block(layout) -> dict[str, Any]:
+    """The YAML's leg-term keys: the command formula, the pitch lead and the stroke range it uses."""
+    return {
+        "leg_terms_command": leg_terms_command(layout),
+        **({"pitch_lead_mm": layout.pitch_lead_mm} if layout.pitch else {}),
+        **({"stroke_range_mm": [list(r) for r in layout.stroke_mm]} if layout.stroke else {}),
+    }
 
 
 def leg_terms_command(layout) -> str:
@@ -106,8 +116,8 @@ def leg_terms_command(layout) -> str:
         f"{layout.pitch_lead_mm:g})"
         if layout.pitch
         else "",
-        "stroke": "stroke_linear_mm_i u_i + stroke_square_mm_i u_i^2 (u_i the command over stroke_range_mm "
-        "mapped to -1..1)",
+        "stroke": "stroke_linear_mm_i u_i + stroke_square_mm_i u_i^2 (u_i the command over stroke_range_mm_i "
+        "mapped to -1..1; no stroke_linear_mm with the scale errors: 0)",
     }
     change = " + ".join(parts[t] for t in layout.leg_terms)
     return (

@@ -44,6 +44,7 @@ def test_the_report_and_the_yaml_export_carry_the_pitch_and_stroke_coefficients(
     assert all(f"<td>{q:+.4f} +- " in html for q in square)
     doc = yaml.safe_load(export_model(result, "yaml")[0])["subcal_model"]
     assert "sin(2 pi l_i / 5)" in doc["leg_terms_command"] and "stroke_square_mm_i u_i^2" in doc["leg_terms_command"]
+    assert doc["pitch_lead_mm"] == 5.0 and doc["stroke_range_mm"] == [list(r) for r in p.geometry.stroke_mm.tolist()]
     legs = doc["legs"]
     assert [leg["stroke_square_mm"] for leg in legs] == [float(q) for q in square]
     keys = {"pitch_sin_mm", "pitch_cos_mm", "stroke_linear_mm", "stroke_square_sigma_mm"}
