@@ -124,6 +124,11 @@ def command_table(result, collimation: CollimationModel, elevations, temperature
     rad = np.c_[poses[:, :3], np.deg2rad(poses[:, 3:])]
     with np.errstate(all="ignore"):
         legs = leg_lengths_at(result.model, rad, terms, conditions)
+        # the leg terms at each command (a table has no order: the backlash at the play's middle)
+        if (leg_terms := result.leg_correction("none")) is not None:
+            legs = leg_terms.commands(legs, result.model.length_scales)
+            middle = "; the backlash at the play's middle (a table has no order)" if result.layout.backlash else ""
+            notes.append(f"commands include the leg terms ({', '.join(result.layout.leg_terms)}){middle}")
     try:
         check_command(result.model, rad, legs, "grid", overridable=False)
     except InputError as exc:

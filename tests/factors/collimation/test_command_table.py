@@ -101,3 +101,26 @@ def test_a_grid_point_the_actuator_cannot_command_is_refused_naming_it():
     with pytest.raises(InputError, match="start:stop:step"):
         grid("90:15:5", "elevations", "deg")
     assert model is not None
+
+
+def test_a_model_with_leg_terms_commands_them_in_the_table_as_inverse_kinematics_does():
+    """Gravity, thermal and the stroke term (kept whether supported or not): each grid point's legs are the
+    inverse kinematics' with the leg terms (the backlash at the play's middle), and the notes say so."""
+    from app.services.use_cases import inverse_kinematics
+
+    p = get_preset("paper")
+    campaign = simulate_conditions_campaign(p.geometry, p.workspace, noise_for_level("mid"), PROTOCOL, 30, seed=4)
+    options = CalibrationOptions(terms=["gravity", "thermal", "stroke"], drop_unsupported_terms=False)
+    result = calibrate(combine_sessions(campaign.sessions), options)
+    E, T = np.array([25.0, 60.0]), np.array([12.0])
+    table = command_table(result, _collimation(), E, T)
+    assert any("commands include the leg terms (stroke)" in n for n in table.notes)
+    legs = result.leg_correction("none")
+    for k in range(table.poses.shape[0]):
+        at = np.array([table.elevation_deg[k], table.temperature_c[k]])
+        answer = inverse_kinematics(result.model, table.poses[k : k + 1], terms=result.condition_terms, conditions=at,
+                                    leg_terms=legs)  # fmt: skip
+        np.testing.assert_allclose(table.leg_lengths[k], answer["leg_lengths"][0], atol=1e-9)
+    without = leg_lengths_at(result.model, np.c_[table.poses[:, :3], np.deg2rad(table.poses[:, 3:])],
+                             result.condition_terms, np.c_[table.elevation_deg, table.temperature_c])  # fmt: skip
+    assert np.max(np.abs(table.leg_lengths - without)) > 1e-6  # the term moved them
