@@ -7,8 +7,10 @@ preset and the large-stroke preset (another geometry, legs 650-920 mm), seeded:
   over held-out workspace poses is within a factor 2 of what its covariance predicts (the accuracy
   claim holds) and at most half the nominal's. Scenarios: good data with the noise declared x0.2, x1, x5 (learned, and x0.2 / x5 kept
   with ``estimate_noise`` off); data with no noise at all; angles in radians; positions in metres;
-  poses computed from the commands; 40 % of the components corrupted. A refused input counts as
-  "not usable".
+  poses computed from the commands; 40 % of the components corrupted; a machine whose legs have a play of
+  0.03 mm, calibrated without the backlash term (with and without a required accuracy of 0.02 mm, which the
+  gate holds an inadequate model's widened prediction to) and with it (realised on that machine, the targets
+  commanded in their order). A refused input counts as "not usable".
 * ``converged``: true when the estimate is within 0.01 posterior sigma of the optimum found with
   generous limits; scenarios: default options, LM limited to one and to two iterations.
 * ``changed`` (drift): the same machine calibrated twice (base/base, base/tracker, tracker/base), and
@@ -34,12 +36,13 @@ from factors.drift.compare import compare
 from factors.options import CalibrationOptions
 from factors.solve.pipeline import calibrate
 from kinematics.errors import InputError
+from kinematics.forward import forward_kinematics
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.inverse import leg_lengths
-from kinematics.metrics import commanded_pose_errors
+from kinematics.metrics import commanded_pose_errors, pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import noise_for_level, reachable_poses
-from kinematics.simulate_leg_errors import with_leg_error
+from kinematics.simulate_leg_errors import ActuatorError, with_leg_error
 from kinematics.transforms import invert, matrix_pose, pose_matrix
 
 PRESET_NAMES = ("paper", "large-stroke")
@@ -146,10 +149,25 @@ def drift_pair(
     return tuple(out)
 
 
-def _fit_for_use(result, trial: Trial) -> bool:
-    """Realised mean command error within a factor 2 of what the covariance predicts, and <= 0.5x the nominal's."""
-    realised = commanded_pose_errors(result.model, trial.truth, trial.held_out)[0].mean()
-    nominal = commanded_pose_errors(result.nominal, trial.truth, trial.held_out)[0].mean()
+def _realised_mm(model, legs, trial: Trial, leg_error: tuple[str, float] | None) -> float:
+    """Mean position error (mm) of the held-out targets commanded in order by ``model`` (with its leg terms
+    ``legs``, a :class:`kinematics.leg_terms.LegCorrection` or None) on the true machine, whose legs have the
+    actuator error ``leg_error`` (kind, size: :class:`kinematics.simulate_leg_errors.ActuatorError`) or none."""
+    if leg_error is None and legs is None:
+        return float(commanded_pose_errors(model, trial.truth, trial.held_out)[0].mean())
+    commands = leg_lengths(model, trial.held_out)
+    commands = commands if legs is None else legs.commands(commands, model.length_scales)
+    if leg_error is not None:  # the targets commanded in their order: each leg physically c + e(c)
+        commands = commands + ActuatorError(kind=leg_error[0], size=leg_error[1]).error(commands, model)
+    reached = forward_kinematics(trial.truth, commands, initial=trial.held_out)
+    return float(np.nanmean(np.where(reached.converged, pose_errors(reached.poses, trial.held_out)[0], np.nan)))
+
+
+def _fit_for_use(result, trial: Trial, leg_error: tuple[str, float] | None = None) -> bool:
+    """Realised mean command error within a factor 2 of what the covariance predicts, and <= 0.5x the nominal's
+    (on a machine whose legs have ``leg_error``, when given)."""
+    realised = _realised_mm(result.model, result.leg_correction(), trial, leg_error)
+    nominal = _realised_mm(result.nominal, None, trial, leg_error)
     predicted = result.predicted_command_errors(n_poses=100, n_draws=300)
     if predicted is None:
         return False
@@ -168,6 +186,10 @@ USABLE_SCENARIOS = {
     "positions in metres": {"mistake": "metres"},
     "poses computed from the commands": {"mistake": "computed"},
     "40 % corrupted": {"impulses": 0.4},
+    # a machine whose legs have a play (issue 30): the model without the term, and with it
+    "backlash 0.03 mm": {"leg_error": ("backlash", 0.03)},
+    "backlash 0.03 mm, 0.02 mm required": {"leg_error": ("backlash", 0.03), "required_mm": 0.02},
+    "backlash 0.03 mm, backlash term": {"leg_error": ("backlash", 0.03), "terms": ["backlash"]},
 }
 
 
@@ -184,11 +206,19 @@ def _usable_case(preset: str, seed: int, spec: dict) -> dict:
         session = replace(session, poses=session.poses * np.r_[1e-3, 1e-3, 1e-3, 1, 1, 1])
     elif mistake == "computed":
         session = replace(session, leg_lengths=leg_lengths(session.geometry, session.poses))
+    leg_error = spec.get("leg_error")
+    if leg_error is not None:
+        session = with_leg_error(session, leg_error[0], leg_error[1], seed=seed)
+    options = CalibrationOptions(
+        estimate_noise=spec.get("estimate_noise", True),
+        terms=spec.get("terms", []),
+        required_accuracy_mm=spec.get("required_mm"),
+    )
     try:
-        result = calibrate(session, CalibrationOptions(estimate_noise=spec.get("estimate_noise", True)))
+        result = calibrate(session, options)
     except InputError:
         return {"usable": False, "fit": False, "refused": True}
-    fit = mistake is None and _fit_for_use(result, trial)
+    fit = mistake is None and _fit_for_use(result, trial, leg_error)
     return {"usable": result.usable, "fit": fit, "refused": False}
 
 

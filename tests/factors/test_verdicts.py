@@ -231,3 +231,21 @@ def test_designs_stay_inside_the_declared_stroke_and_workspace():
     doc["stroke_mm"] = [500.0, 600.0]  # home legs are 657.5 mm
     with pytest.raises(InputError, match="must include the home pose"):
         design(Geometry.from_dict(doc), workspace_for(paper), Noise(0.0167, 0.00167), 30)
+
+
+def test_a_machine_with_backlash_is_usable_only_with_the_term_or_a_required_accuracy_it_cannot_meet():
+    """A play of 0.03 mm (seeds 0-1): without the term the model fails its adequacy checks and the gate, which
+    acts on adequacy only against a required accuracy, keeps it usable (bench verdicts: not fit for use); a
+    required 0.02 mm below its widened prediction makes it not usable, naming why; with the backlash term the
+    model is adequate and usable."""
+    from kinematics.simulate_leg_errors import with_leg_error
+
+    for seed in range(2):
+        session = with_leg_error(simulated_session("paper", 500 + seed), "backlash", 0.03, seed=seed)
+        plain = calibrate(session)
+        assert plain.usable and plain.accuracy.model_adequate is False
+        assert plain.accuracy.predicted_position_mm > 0.02
+        required = calibrate(session, CalibrationOptions(required_accuracy_mm=0.02))
+        assert not required.usable and any("0.02" in reason for reason in required.quality.reasons)
+        termed = calibrate(session, CalibrationOptions(terms=["backlash"]))
+        assert termed.usable and termed.accuracy.model_adequate and termed.leg_terms.terms == ("backlash",)
