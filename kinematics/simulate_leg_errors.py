@@ -12,7 +12,7 @@ the legs the control software commanded, ``l - e(l)``: the machine at command
   mismatch simulator and simulated campaigns use) is this with ``-size``, but for moves smaller than the play;
 * ``pitch``: ``size sin(2 pi l / lead_mm + phase_i)``, a random phase per leg;
 * ``stroke``: ``size u^2``, ``u`` the leg's length over its stroke mapped to -1..1 (the declared stroke when
-  given, else the commands' range);
+  given, else :func:`workspace_stroke`; :meth:`ActuatorError.error` alone takes the commands' own range);
 * ``scale``: ``size`` (relative, e.g. 4e-4 for 400 ppm) times ``l`` on one leg (``leg``, 0-based);
 * ``warming``: the legs' steel (nominal ``alpha`` 1/K) warming by ``size`` K from the first sample
   to the last, ``alpha size t L_i`` with ``t`` 0..1 and ``L_i = l_i + length_offsets_i`` (with ``over_commands``:
@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from kinematics.errors import InputError, unknown_fields
-from kinematics.geometry import N_LEGS, Geometry
+from kinematics.geometry import N_LEGS, Geometry, workspace_for
 from kinematics.materials import MATERIALS
 from kinematics.session import Session
 
@@ -69,6 +69,18 @@ def with_leg_error(
     return replace(session, leg_lengths=session.leg_lengths - e)
 
 
+def workspace_stroke(geometry: Geometry) -> np.ndarray:
+    """(6, 2) mm [min, max] per leg of the nominal's commands at the corners of ``geometry``'s workspace
+    (:func:`kinematics.geometry.workspace_for`): the range a stroke error of a machine that declares no stroke
+    curves over."""
+    from kinematics.inverse import leg_lengths
+
+    low, high = workspace_for(geometry).bounds(geometry.home_pose)
+    corners = np.array(np.meshgrid(*np.stack([low, high], axis=1))).reshape(6, -1).T
+    legs = leg_lengths(geometry, corners)
+    return np.stack([legs.min(axis=0), legs.max(axis=0)], axis=1)
+
+
 def stroke_range(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
     """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm (e.g.
     the nominal's commands over the workspace's corners: :func:`kinematics.simulate_mismatch.draw_truth`)."""
@@ -104,10 +116,12 @@ class ActuatorError:
     def physical(self, commands: np.ndarray, geometry: Geometry, stroke: np.ndarray | None = None) -> np.ndarray:
         """(N, 6) mm the legs' lengths for ``commands`` (N, 6) mm sent in this order (``backlash``: a play of
         ``+-size``, :func:`play_reached`; the others ``c + e(c)``, the stroke error over ``stroke`` (6, 2) mm,
-        default the declared stroke)."""
+        default the declared stroke, else :func:`workspace_stroke`: one machine whatever commands are sent)."""
         if self.kind == "backlash":
             return play_reached(commands, self.size)
-        return commands + self.error(commands, geometry, geometry.stroke_mm if stroke is None else stroke)
+        if stroke is None and self.kind == "stroke":
+            stroke = geometry.stroke_mm if geometry.stroke_mm is not None else workspace_stroke(geometry)
+        return commands + self.error(commands, geometry, stroke)
 
     def error(self, legs: np.ndarray, geometry: Geometry, stroke: np.ndarray | None = None) -> np.ndarray:
         """(N, 6) the error ``e`` (mm) of legs ``legs`` (N, 6) mm commanded in order (module docstring; ``backlash``

@@ -48,7 +48,7 @@ from kinematics.metrics import pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import IMPULSE_PROBABILITY, add_measurement_noise, reachable_poses
 from kinematics.simulate_conditions import HELD_OUT_CONDITIONS, draw_terms, poses_within_stroke
-from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands, stroke_range
+from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands, workspace_stroke
 from kinematics.statics import load_basis
 
 ACTUATOR_KINDS = LEG_ERROR_KINDS
@@ -202,10 +202,9 @@ def draw_truth(nominal: Geometry, kind: str, seed: int, size: float | None = Non
     terms = draw_terms(rng, ("gravity", "thermal"), 0.1, 1.2e-5, 0.1)
     size = DEFAULT_SIZES[kind] if size is None else float(size)
     truth = MismatchTruth(kind, size, nominal.with_parameters(theta), terms, seed=seed)
-    if kind == "stroke":
-        low, high = workspace_for(nominal).bounds(nominal.home_pose)
-        corners = np.array(np.meshgrid(*np.stack([low, high], axis=1))).reshape(6, -1).T
-        return replace(truth, stroke_mm=stroke_range(nominal, leg_lengths(nominal, corners)))
+    if kind == "stroke":  # the nominal's range: the true machine's commands curve over one range
+        stroke = nominal.stroke_mm if nominal.stroke_mm is not None else workspace_stroke(nominal)
+        return replace(truth, stroke_mm=np.asarray(stroke, dtype=float))
     if kind != "statics":
         return truth
     home = nominal.home_pose[None]

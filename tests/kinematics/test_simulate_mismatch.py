@@ -127,3 +127,15 @@ def test_a_stroke_error_curves_over_one_range_for_the_calibration_and_for_other_
     reported = with_leg_error(session, "stroke", 0.15, stroke=stroke)
     expected = error.error(session.leg_lengths, PAPER.geometry, stroke)
     np.testing.assert_allclose(session.leg_lengths - reported.leg_lengths, expected)
+
+
+def test_a_stroke_errors_machine_is_one_machine_whatever_commands_are_sent():
+    """``ActuatorError.physical`` without a declared stroke curves over the nominal's legs at the workspace's
+    corners (``workspace_stroke``): a command's physical length is the same in a set of 5 commands as in 40."""
+    from kinematics.simulate_leg_errors import workspace_stroke
+
+    error = ActuatorError(kind="stroke", size=0.15)
+    commands = leg_lengths(PAPER.geometry, _poses(40, 5))
+    few, many = error.physical(commands[:5], PAPER.geometry), error.physical(commands, PAPER.geometry)
+    np.testing.assert_allclose(few, many[:5], atol=1e-12)
+    np.testing.assert_allclose(many - commands, error.error(commands, PAPER.geometry, workspace_stroke(PAPER.geometry)))
