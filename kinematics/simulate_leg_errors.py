@@ -32,6 +32,7 @@ import numpy as np
 
 from kinematics.errors import InputError, unknown_fields
 from kinematics.geometry import N_LEGS, Geometry, workspace_for
+from kinematics.leg_terms import stroke_range as model_stroke_range
 from kinematics.materials import MATERIALS
 from kinematics.session import Session
 
@@ -82,12 +83,9 @@ def workspace_stroke(geometry: Geometry) -> np.ndarray:
 
 
 def stroke_range(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
-    """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm (e.g.
-    the nominal's commands over the workspace's corners: :func:`kinematics.simulate_mismatch.draw_truth`)."""
-    if geometry.stroke_mm is not None:
-        return np.asarray(geometry.stroke_mm, dtype=float)
-    legs = np.asarray(legs, dtype=float)
-    return np.stack([legs.min(axis=0), legs.max(axis=0)], axis=1)
+    """(6, 2) mm [min, max] per leg: ``geometry``'s declared stroke, else the range of ``legs`` (N, 6) mm: the
+    range the model's stroke term takes (:func:`kinematics.leg_terms.stroke_range`), as an array."""
+    return np.asarray(model_stroke_range(geometry.stroke_mm, np.asarray(legs, dtype=float)), dtype=float)
 
 
 # the unit of each kind's size, as documents give it

@@ -39,6 +39,7 @@ from factors.accuracy.structure_tests import (
 )
 from factors.problem.linearized import Linearized
 from factors.thresholds import PITCH_LEADS_MM
+from kinematics.backlash import approach_signs as commanded_approach
 from kinematics.campaign import session_slices
 from kinematics.parameters import N_LEGS
 
@@ -61,12 +62,10 @@ def _per_leg(values: np.ndarray) -> np.ndarray:
 
 
 def approach_signs(lin: Linearized) -> np.ndarray:
-    """(N, 6) sign of each leg's commanded change since the previous pose of its session (0 at a session's start)."""
-    legs = lin.problem.session.leg_lengths
-    signs = np.zeros_like(legs)
-    for rows in session_slices(lin.problem.session):
-        signs[rows[1:]] = np.sign(np.diff(legs[rows], axis=0))
-    return signs
+    """(N, 6) sign of each leg's commanded change since the previous pose of its session (0 at a session's start):
+    the backlash term's approach directions (:func:`kinematics.backlash.approach_signs`)."""
+    session = lin.problem.session
+    return commanded_approach(session.leg_lengths, session_slices(session))
 
 
 def _stroke_position(lin: Linearized) -> np.ndarray:
