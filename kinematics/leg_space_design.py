@@ -6,9 +6,12 @@ n, ``x`` a function of the commands in the order they are sent:
 
 * ``backlash``: the sign of each leg's commanded change since the previous sample (0 for the first);
 * ``pitch``: ``sin`` and ``cos`` of ``2 pi l / lead`` (two coefficients per leg, mm);
-* ``stroke``: ``u^2``, ``u`` the leg's length over its stroke mapped to -1..1 (the declared stroke, or the
-  commands' range);
+* ``stroke``: ``u`` and ``u^2``, ``u`` the leg's length over its stroke mapped to -1..1 (the declared stroke, or
+  the commands' range): two coefficients per leg, mm;
 * ``scale``: ``l`` (a dimensionless coefficient).
+
+The first three are the model's own columns (:func:`kinematics.leg_terms.leg_basis`, the model without the
+scale errors), so that a design's sigma is the one a calibration with the term would have.
 
 Were ``b`` estimated with the 42 parameters, its covariance would be the inverse of the augmented information
 ``sum [A_n T_n]^T [A_n T_n] + P``: ``A_n`` the whitened parameter Jacobian (6, 42) of sample n, ``T_n = W_n
@@ -25,11 +28,14 @@ from dataclasses import replace
 
 import numpy as np
 
+from kinematics.backlash import approach_signs
 from kinematics.geometry import N_PARAMS, Geometry, Workspace
 from kinematics.inverse import leg_lengths
 from kinematics.jacobians import dl_dq, dl_dtheta
 from kinematics.leg_noise import whitening_matrices
+from kinematics.leg_terms import leg_basis, stroke_range
 from kinematics.limits import leg_limits
+from kinematics.parameters import ParameterLayout
 from kinematics.session import Noise
 
 LEG_TERMS = ("backlash", "pitch", "stroke", "scale")
@@ -42,18 +48,12 @@ APPROACH_OFFSET_MM = 1.0  # the pre-move that takes up a play: far above any bac
 def term_columns(geometry: Geometry, commands: np.ndarray, lead_mm: float = DEFAULT_LEAD_MM) -> dict[str, np.ndarray]:
     """{term: (N, 6, k) leg-space columns ``x`` (module docstring)} of ``commands`` (N, 6) mm sent in order."""
     c = np.asarray(commands, dtype=float)
-    signs = np.zeros_like(c)
-    signs[1:] = np.sign(np.diff(c, axis=0))
-    phase = 2 * np.pi * c / lead_mm
-    if geometry.stroke_mm is not None:
-        low, high = geometry.stroke_mm[:, 0], geometry.stroke_mm[:, 1]
-    else:
-        low, high = c.min(axis=0), c.max(axis=0)
-    u = (c - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), np.finfo(float).eps)
+    layout = ParameterLayout.for_terms(False, ("pitch", "stroke"), lead_mm, stroke_range(geometry.stroke_mm, c))
+    pitch_and_stroke = leg_basis(layout, c)  # (N, 6, 4): sin, cos, u, u^2
     return {
-        "backlash": signs[:, :, None],
-        "pitch": np.stack([np.sin(phase), np.cos(phase)], axis=2),
-        "stroke": (u**2)[:, :, None],
+        "backlash": approach_signs(c)[:, :, None],
+        "pitch": pitch_and_stroke[:, :, :2],
+        "stroke": pitch_and_stroke[:, :, 2:],
         "scale": c[:, :, None],
     }
 

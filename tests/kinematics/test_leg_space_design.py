@@ -31,7 +31,7 @@ def test_with_room_needs_a_z_range_larger_than_the_move():
         with_room(Workspace((10.0, 10.0, 0.5), (1.0, 1.0, 1.0)))
 
 
-@pytest.mark.parametrize("term", ["backlash", "pitch"])
+@pytest.mark.parametrize("term", ["backlash", "pitch", "stroke"])
 def test_the_predicted_sigma_is_the_spread_of_least_squares_estimates(term):
     """400 noisy data sets of the linearised model with the term, built sample by sample and leg by leg, fitted by
     least squares with the same priors: the spread of the term's estimates is the predicted sigma (to 10 %: the
@@ -39,14 +39,18 @@ def test_the_predicted_sigma_is_the_spread_of_least_squares_estimates(term):
     g, noise = PAPER.geometry, noise_for_level("mid")
     poses = candidate_poses(g, PAPER.workspace, 30, 1.0, None, 3)
     W, J, legs = whitening_matrices(g, poses, noise), dl_dtheta(g, poses), leg_lengths(g, poses)
+    low, high = legs.min(axis=0), legs.max(axis=0)  # the paper declares no stroke: the commanded range
     rows = []
     for n in range(len(poses)):
         columns = []
         for i in range(6):
             if term == "backlash":
                 x = [0.0 if n == 0 else float(np.sign(legs[n, i] - legs[n - 1, i]))]
-            else:
+            elif term == "pitch":
                 x = [np.sin(2 * np.pi * legs[n, i] / 5.0), np.cos(2 * np.pi * legs[n, i] / 5.0)]
+            else:  # the model's stroke term: linear and quadratic over the leg's range
+                u = (2 * legs[n, i] - low[i] - high[i]) / (high[i] - low[i])
+                x = [u, u**2]
             columns += [W[n][:, i] * v for v in x]
         rows.append(np.hstack([W[n] @ J[n], np.array(columns).T]))
     X = np.vstack(rows)
@@ -65,7 +69,7 @@ def test_the_predicted_sigma_is_the_spread_of_least_squares_estimates(term):
 
 def test_designing_for_the_stroke_term_spreads_the_legs_and_determines_it_better():
     """kinematics/design.py with leg_terms: on the large-stroke preset (declared stroke) the stroke term's sigma
-    falls below the parameters-only design's (measured 0.82x) at about the same parameter accuracy."""
+    falls below the parameters-only design's (measured 0.70x) at about the same parameter accuracy."""
     p, noise = PRESETS["large-stroke"], noise_for_level("mid")
     plain = design_poses(p.geometry, p.workspace, noise, 30)
     spread = design_poses(p.geometry, p.workspace, noise, 30, leg_terms=("stroke",))
