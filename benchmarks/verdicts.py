@@ -4,8 +4,9 @@ A verdict is a classifier; each is measured against the truth the simulation kno
 preset and the large-stroke preset (another geometry, legs 650-920 mm), seeded:
 
 * ``usable`` (the quality gate): a calibration is *fit for use* when its realised mean command error
-  over held-out workspace poses is within a factor 2 of what its covariance predicts (the accuracy
-  claim holds) and at most half the nominal's. Scenarios: good data with the noise declared x0.2, x1, x5 (learned, and x0.2 / x5 kept
+  over held-out workspace poses is within a factor 2 of what its accuracy block predicts
+  (``predicted_position_mm``: the claim holds), at most half the nominal's and within a declared required
+  accuracy; beside it, the same against what its covariance alone predicts. Scenarios: good data with the noise declared x0.2, x1, x5 (learned, and x0.2 / x5 kept
   with ``estimate_noise`` off); data with no noise at all; angles in radians; positions in metres;
   poses computed from the commands; 40 % of the components corrupted; a machine whose legs have a play of
   0.03 mm, calibrated without the backlash term (with and without a required accuracy of 0.02 mm, which the
@@ -163,16 +164,19 @@ def _realised_mm(model, legs, trial: Trial, leg_error: tuple[str, float] | None)
     return float(np.nanmean(np.where(reached.converged, pose_errors(reached.poses, trial.held_out)[0], np.nan)))
 
 
-def _fit_for_use(result, trial: Trial, leg_error: tuple[str, float] | None = None) -> bool:
-    """Realised mean command error within a factor 2 of what the covariance predicts, and <= 0.5x the nominal's
-    (on a machine whose legs have ``leg_error``, when given)."""
+def _fit_for_use(result, trial: Trial, leg_error: tuple[str, float] | None = None) -> dict[str, bool]:
+    """Whether the realised mean command error is within a factor 2 of the claim, at most 0.5x the nominal's and
+    within a declared required accuracy (on a machine whose legs have ``leg_error``, when given): ``fit`` against
+    the accuracy block's prediction (the claim the result makes), ``fit_covariance`` against the covariance's."""
     realised = _realised_mm(result.model, result.leg_correction(), trial, leg_error)
     nominal = _realised_mm(result.nominal, None, trial, leg_error)
     predicted = result.predicted_command_errors(n_poses=100, n_draws=300)
     if predicted is None:
-        return False
-    claim = predicted[1].mean()
-    return bool(0.5 * claim <= realised <= 2 * claim and realised <= 0.5 * nominal)
+        return {"fit": False, "fit_covariance": False}
+    required = result.options.required_accuracy_mm
+    good = realised <= 0.5 * nominal and (required is None or realised <= required)
+    claims = {"fit": result.accuracy.predicted_position_mm, "fit_covariance": predicted[1].mean()}
+    return {key: bool(good and 0.5 * claim <= realised <= 2 * claim) for key, claim in claims.items()}
 
 
 USABLE_SCENARIOS = {
@@ -217,9 +221,9 @@ def _usable_case(preset: str, seed: int, spec: dict) -> dict:
     try:
         result = calibrate(session, options)
     except InputError:
-        return {"usable": False, "fit": False, "refused": True}
-    fit = mistake is None and _fit_for_use(result, trial, leg_error)
-    return {"usable": result.usable, "fit": fit, "refused": False}
+        return {"usable": False, "fit": False, "fit_covariance": False, "refused": True}
+    fit = _fit_for_use(result, trial, leg_error) if mistake is None else {"fit": False, "fit_covariance": False}
+    return {"usable": result.usable, **fit, "refused": False}
 
 
 def _converged_case(preset: str, seed: int, spec: dict) -> dict:

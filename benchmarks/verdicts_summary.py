@@ -39,8 +39,9 @@ def _share(values) -> str:
 
 def _usable_rows(cells: dict) -> list[str]:
     rows = [
-        "| preset | scenario | said usable | fit for use | false alarm (usable, not fit) | miss (not usable, fit) |",
-        "|---|---|---|---|---|---|",
+        "| preset | scenario | said usable | fit for use | false alarm (usable, not fit) | miss (not usable, fit) "
+        "| fit for the covariance's claim | false alarm against it |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for preset, scenarios in cells.items():
         for name, outs in scenarios.items():
@@ -48,7 +49,12 @@ def _usable_rows(cells: dict) -> list[str]:
             fit = [o["fit"] for o in outs]
             false = [o["usable"] for o in outs if not o["fit"]]
             miss = [not o["usable"] for o in outs if o["fit"]]
-            rows.append(f"| {preset} | {name} | {_share(said)} | {_share(fit)} | {_share(false)} | {_share(miss)} |")
+            covariance = [o["fit_covariance"] for o in outs]
+            false_covariance = [o["usable"] for o in outs if not o["fit_covariance"]]
+            rows.append(
+                f"| {preset} | {name} | {_share(said)} | {_share(fit)} | {_share(false)} | {_share(miss)} "
+                f"| {_share(covariance)} | {_share(false_covariance)} |"
+            )
     return rows
 
 

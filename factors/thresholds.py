@@ -159,6 +159,9 @@ HELD_SHARE = 1e-6
 # Share of a (unit-norm) candidate direction the model's unknowns must leave unabsorbed for a structure test to
 # use it (below it the test has no power).
 MIN_UNABSORBED = 1e-3
+# Legs warming and a pose drift, each tested beyond the other: "needed beyond the other" below this p-value. Not the
+# family's Bonferroni level: this only attributes what the family already found (docs/estimator.md, "Adequacy").
+TELL_APART_P = 0.05
 PITCH_LEADS_MM = (2.0, 4.0, 5.0, 10.0)  # the lead screws' leads the pitch test tries (one test, Bonferroni within)
 
 # --- numerical tolerances of the kernels (factors.solve, factors.problem, factors.result) -------------------------

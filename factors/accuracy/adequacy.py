@@ -86,11 +86,12 @@ def unseen_sources(result: CalibrationResult, problem: CalibrationProblem) -> di
 
 
 def flag(tests: list[StructureTest]) -> list[StructureTest]:
-    """The tests with ``significant`` and ``level`` set for their Bonferroni family."""
+    """The tests with ``significant`` and ``level`` set for their Bonferroni family (a test another one explains,
+    ``explained_by``, is not significant)."""
     from dataclasses import replace
 
     level = ADEQUACY_LEVEL / max(len(tests), 1)
-    return [replace(t, significant=t.p_value < level, level=level) for t in tests]
+    return [replace(t, significant=t.p_value < level and t.explained_by is None, level=level) for t in tests]
 
 
 def _cv_test(cv: CrossValidation) -> StructureTest:
@@ -100,33 +101,45 @@ def _cv_test(cv: CrossValidation) -> StructureTest:
 def model_error(
     cv: CrossValidation | None, tests: list[StructureTest], space: CommandSpace | None, n_params: int
 ) -> tuple[float, float]:
-    """(position mm^2, orientation rad^2) model error the checks reveal (module docstring).
+    """(position mm^2, orientation rad^2) model error the checks reveal (module docstring): the largest of the
+    significant tests' (:func:`_revealed`); a test not told apart from another (``alike``) counts as the larger
+    of the two readings."""
+    by_name = {t.name: t for t in tests}
+    pos = ori = 0.0
+    for t in tests:
+        if not t.significant:
+            continue
+        readings = [t] + ([by_name[t.alike]] if t.alike in by_name else [])
+        for reading in readings:
+            p, o = _revealed(reading, cv, space, n_params)
+            pos, ori = max(pos, p), max(ori, o)
+    return pos, ori
+
+
+def _revealed(
+    t: StructureTest, cv: CrossValidation | None, space: CommandSpace | None, n_params: int
+) -> tuple[float, float]:
+    """(position mm^2, orientation rad^2) model error of one test's effect.
 
     For an effect of the instrument (:data:`MEASUREMENT_EFFECTS`) the machine is what the estimate absorbed of
     it: the parameters' bias, mapped to commands over the workspace (``space``); for an effect of the machine, what
     the model could not absorb.
     """
+    if t.name in MEASUREMENT_EFFECTS and t.parameter_bias is not None and space is not None:
+        p, o = space.pose_changes(t.parameter_bias[:n_params])
+        # the frame the instrument set up at a session's start is off by half the drift at its middle
+        drift = t.coefficients.reshape(-1, 6)
+        offset_pos = 0.25 * float(np.mean(np.sum(drift[:, :3] ** 2, axis=1)))
+        offset_ori = 0.25 * float(np.mean(np.sum(drift[:, 3:] ** 2, axis=1)))
+        return float(np.mean(p**2)) + offset_pos, float(np.mean(np.deg2rad(o) ** 2)) + offset_ori
     pos = ori = 0.0
-    for t in tests:
-        if not t.significant:
-            continue
-        if t.name in MEASUREMENT_EFFECTS and t.parameter_bias is not None and space is not None:
-            p, o = space.pose_changes(t.parameter_bias[:n_params])
-            # the frame the instrument set up at a session's start is off by half the drift at its middle
-            drift = t.coefficients.reshape(-1, 6)
-            offset_pos = 0.25 * float(np.mean(np.sum(drift[:, :3] ** 2, axis=1)))
-            offset_ori = 0.25 * float(np.mean(np.sum(drift[:, 3:] ** 2, axis=1)))
-            pos = max(pos, float(np.mean(p**2)) + offset_pos)
-            ori = max(ori, float(np.mean(np.deg2rad(o) ** 2)) + offset_ori)
-            continue
-        if t.name == "cross_validation" and cv is not None:
-            pos = max(pos, cv.model_position_ms - WIDEN_SE * cv.model_position_se)
-            ori = max(ori, cv.model_orientation_ms - WIDEN_SE * cv.model_orientation_se)
-        # per-session constants: what the model left unabsorbed is (S - F) of the S sessions' variation; a new
-        # session draws the whole of it
-        fresh = t.columns / t.dof if t.name in SESSION_EFFECTS else 1.0
-        pos, ori = max(pos, fresh * t.explained_position_ms), max(ori, fresh * t.explained_orientation_ms)
-    return pos, ori
+    if t.name == "cross_validation" and cv is not None:
+        pos = cv.model_position_ms - WIDEN_SE * cv.model_position_se
+        ori = cv.model_orientation_ms - WIDEN_SE * cv.model_orientation_se
+    # per-session constants: what the model left unabsorbed is (S - F) of the S sessions' variation; a new
+    # session draws the whole of it
+    fresh = t.columns / t.dof if t.name in SESSION_EFFECTS else 1.0
+    return max(pos, fresh * t.explained_position_ms), max(ori, fresh * t.explained_orientation_ms)
 
 
 def _basis(model_error: bool, unseen: bool, machine: dict | None) -> str:

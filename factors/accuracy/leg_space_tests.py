@@ -18,8 +18,11 @@ the poses were commanded in, in the accuracy block's one test family:
   its scale factors, which absorb it: p ~ 1 on 400 ppm, a test that only costs the family a slot);
 - ``legs_warming``: common to all legs, ``L_i = l_i + offset_i`` times the sample order within
   each session (the legs warming during a session: a length change in proportion to each leg's
-  length), tested given the pose drifting (``sample_order_trend``'s columns), which it is told
-  apart from.
+  length). A common growth of the legs reads much like a pose drift (``sample_order_trend``), so
+  each is also tested beyond the other (:func:`told_from_drift`): when a drift explains the data
+  and the warming adds nothing to it, the warming test is not significant whatever its p-value
+  (``explained_by``); its sentence says which of the two the data point to, or that they cannot
+  tell them apart.
 
 The leg with the largest estimated effect is named in the test's sentence.
 """
@@ -38,7 +41,7 @@ from factors.accuracy.structure_tests import (
     score_test,
 )
 from factors.problem.linearized import Linearized
-from factors.thresholds import PITCH_LEADS_MM
+from factors.thresholds import PITCH_LEADS_MM, TELL_APART_P
 from kinematics.backlash import approach_signs as commanded_approach
 from kinematics.campaign import session_slices
 from kinematics.parameters import N_LEGS
@@ -116,19 +119,20 @@ def leg_space_tests(lin: Linearized) -> list[StructureTest]:
     """The leg-space tests these data can answer (module docstring), unflagged (the caller sets the family level)."""
     # backlash given each leg's smooth function of its length: the sign of the change since the previous pose
     # follows the length itself (a long leg was more likely reached from a shorter one), so any pose-dependent
-    # leg error (statics) would read as backlash; legs warming given the pose drifting (sample_order_trend)
-    nuisance = {
-        "backlash": np.concatenate([_per_leg(_stroke_position(lin)[:, :, None] ** p) for p in (1, 2)], axis=2),
-        "legs_warming": sample_order_trend(lin),
-    }
+    # leg error (statics) would read as backlash
+    backlash_given = np.concatenate([_per_leg(_stroke_position(lin)[:, :, None] ** p) for p in (1, 2)], axis=2)
     out = []
     for name, d in leg_space_effects(lin).items():
         X = leg_columns(lin, d)
-        if name in nuisance:
-            X = conditional_columns(lin, X, leg_columns(lin, nuisance[name]))
+        if name == "backlash":
+            X = conditional_columns(lin, X, leg_columns(lin, backlash_given))
         test = score_test(lin, name, X, effect=LEG_EFFECTS[name])
-        if test is not None:  # legs warming is one column common to all legs: no leg to name
-            out.append(test if name == "legs_warming" else replace(test, effect=test.effect + _largest_leg(test, 1)))
+        if test is None:
+            continue
+        if name == "legs_warming":  # one column common to all legs: no leg to name; told from a pose drift
+            out.append(replace(test, **told_from_drift(lin, X)))
+        else:
+            out.append(replace(test, effect=test.effect + _largest_leg(test, 1)))
     pitch = pitch_test(lin)
     if pitch is not None:
         lead, best = pitch
@@ -136,6 +140,37 @@ def leg_space_tests(lin: Linearized) -> list[StructureTest]:
         effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm (tried: {grid} mm)"
         out.append(replace(best, effect=effect + _largest_leg(best, 2)))
     return out
+
+
+def told_from_drift(lin: Linearized, warming: np.ndarray) -> dict:
+    """The legs-warming test's fields against a pose drift (``sample_order_trend``'s columns), each tested beyond
+    the other at :data:`TELL_APART_P`, for whitened warming columns ``warming`` (N, 6, S).
+
+    ``explained_by`` is ``"sample_order_trend"`` when the drift is needed beyond the warming and the warming not
+    beyond the drift (the warming test is then not significant); ``alike`` is that name when neither is needed
+    beyond the other (the prediction counts the larger reading); ``effect`` is the sentence with a clause giving
+    both p-values (none when either cannot be tested beyond the other).
+    """
+    drift = leg_columns(lin, sample_order_trend(lin))
+    beyond_drift = score_test(lin, "legs_warming", conditional_columns(lin, warming, drift), effect="")
+    drift_beyond = score_test(lin, "sample_order_trend", conditional_columns(lin, drift, warming), effect="")
+    effect = LEG_EFFECTS["legs_warming"]
+    if beyond_drift is None or drift_beyond is None:
+        return {"effect": effect}
+    p_w, p_d = beyond_drift.p_value, drift_beyond.p_value
+    figures = f"the warming beyond a drift: p = {p_w:.2g}; a drift beyond the warming: p = {p_d:.2g}"
+    if p_d < TELL_APART_P <= p_w:
+        drift = "sample_order_trend"
+        return {
+            "effect": f"{effect}; a pose drift explains it, the warming adds nothing ({figures})",
+            "explained_by": drift,
+        }
+    if p_w < TELL_APART_P <= p_d:
+        return {"effect": f"{effect}; told from a pose drift: the warming explains it ({figures})"}
+    if p_w < TELL_APART_P:
+        return {"effect": f"{effect}; beside a pose drift: both are needed ({figures})"}
+    alike = f"{effect}; not told apart from a pose drift, which explains it as well ({figures})"
+    return {"effect": alike, "alike": "sample_order_trend"}
 
 
 def pitch_test(lin: Linearized) -> tuple[float, StructureTest] | None:

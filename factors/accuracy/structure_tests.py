@@ -79,6 +79,10 @@ class StructureTest:
             per unit of the candidate's variable; ``sample_order_trend``: the pose drift over each session, mm and
             rad), shrunk likewise, or None.
         columns: the candidate's column count (its dof before the model absorbed some of them).
+        explained_by: the name of a test whose effect explains this one's data, this one adding nothing to it
+            (``legs_warming`` against a pose drift): not significant whatever its p-value; None otherwise.
+        alike: the name of a test whose effect explains this one's data as well (the two not told apart): the
+            prediction counts the larger of their model errors; None otherwise.
     """
 
     name: str
@@ -93,6 +97,8 @@ class StructureTest:
     parameter_bias: np.ndarray | None = None
     coefficients: np.ndarray | None = None
     columns: int = 0
+    explained_by: str | None = None
+    alike: str | None = None
 
     def to_dict(self) -> dict:
         """JSON form."""

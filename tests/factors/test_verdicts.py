@@ -233,11 +233,12 @@ def test_designs_stay_inside_the_declared_stroke_and_workspace():
         design(Geometry.from_dict(doc), workspace_for(paper), Noise(0.0167, 0.00167), 30)
 
 
-def test_a_machine_with_backlash_is_usable_only_with_the_term_or_a_required_accuracy_it_cannot_meet():
+def test_a_machine_with_backlash_is_usable_at_its_widened_prediction_unless_more_is_required():
     """A play of 0.03 mm (seeds 0-1): without the term the model fails its adequacy checks and the gate, which
-    acts on adequacy only against a required accuracy, keeps it usable (bench verdicts: not fit for use); a
-    required 0.02 mm below its widened prediction makes it not usable, naming why; with the backlash term the
-    model is adequate and usable."""
+    acts on adequacy only against a required accuracy, keeps it usable at its widened prediction (bench
+    verdicts: realised within 2x of that prediction, not of the covariance's); a required 0.02 mm below the
+    widened prediction makes it not usable, naming why; with the backlash term the model is adequate and
+    usable."""
     from kinematics.simulate_leg_errors import with_leg_error
 
     for seed in range(2):

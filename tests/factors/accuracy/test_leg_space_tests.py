@@ -8,8 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from factors.accuracy.adequacy import flag, model_error
 from factors.accuracy.leg_space_tests import pitch_columns
-from factors.accuracy.structure_tests import leg_columns, score_test
+from factors.accuracy.structure_tests import StructureTest, leg_columns, score_test
 from factors.options import CalibrationOptions
 from factors.solve import pipeline
 from factors.thresholds import PITCH_LEADS_MM
@@ -42,8 +43,8 @@ def test_control_data_rarely_fire_a_leg_space_test():
         ("pitch", 0.03, {"lead_mm": 5.0}, "screw_pitch", None),
         ("stroke", 0.15, {}, "stroke_nonlinearity", None),
         ("scale", 4e-4, {"leg": 2}, "encoder_scale", 3),
-        # warming legs grow nearly alike: in this geometry almost a platform drift along z, flagged as a trend
-        ("warming", 6.0, {}, "sample_order_trend", None),
+        # warming legs grow nearly alike, in this geometry almost a platform drift along z: named, not told apart
+        ("warming", 6.0, {}, "legs_warming", None),
     ],
 )
 def test_an_actuator_error_is_named_by_its_test(kind, size, kwargs, name, leg):
@@ -80,14 +81,43 @@ def test_the_scale_test_is_not_run_when_the_model_has_scale_factors():
 
 
 @pytest.mark.parametrize("axis", [0, 2])
-def test_a_drifting_instrument_is_not_called_warming_legs(axis):
-    # the tracker drifting 0.05 mm along x (or z) through the session moves the pose, not each leg by its length
+def test_a_drifting_instrument_is_never_called_warming_legs_alone(axis):
+    # the tracker drifting 0.05 mm along x (or z) through the session moves the pose, not each leg by its length:
+    # the warming test may fire (a z drift grows the legs nearly alike) but never says the warming explains it
     drifting = 0
     for seed in range(4):
         session = _session(seed)
         poses = session.poses.copy()
         poses[:, axis] += np.linspace(0.0, 0.05, session.n_samples)
         fired = _significant(pipeline.calibrate(replace(session, poses=poses)))
-        assert "legs_warming" not in fired
+        if "legs_warming" in fired:
+            assert "the warming explains it" not in fired["legs_warming"]["effect"], fired["legs_warming"]
         drifting += "sample_order_trend" in fired
     assert drifting >= 3
+
+
+def test_warming_legs_are_not_read_as_a_drift_alone():
+    # legs warming 6 K: the drift test may fire too, but the warming test is never out-explained by a drift, and
+    # its sentence gives both p-values of the two tested beyond each other
+    for seed in range(3):
+        result = pipeline.calibrate(with_leg_error(_session(seed), "warming", 6.0, seed=seed))
+        warming = next(t for t in result.accuracy.tests if t["name"] == "legs_warming")
+        assert "a pose drift explains it, the warming adds nothing" not in warming["effect"]
+        assert "the warming beyond a drift: p = " in warming["effect"]
+
+
+def _test(name: str, p: float, explained_ms: float, **fields) -> StructureTest:
+    return StructureTest(name=name, effect="", statistic=1.0, dof=1, p_value=p, explained_position_ms=explained_ms,
+                         explained_orientation_ms=0.0, **fields)  # fmt: skip
+
+
+def test_a_test_another_explains_is_not_significant_and_one_alike_counts_the_larger_reading():
+    # factors.accuracy.adequacy.flag and model_error: an out-explained warming test never fires; one not told
+    # apart from its rival widens the prediction by the larger of the two model errors (mm^2)
+    out = flag([_test("legs_warming", 1e-9, 4e-4, explained_by="autocorrelation"), _test("autocorrelation", 0.5, 1e-4)])
+    assert [t.significant for t in out] == [False, False]
+    alike = flag([_test("legs_warming", 1e-9, 1e-4, alike="autocorrelation"), _test("autocorrelation", 0.5, 9e-4)])
+    assert alike[0].significant and not alike[1].significant
+    assert model_error(None, alike, None, 42) == pytest.approx((9e-4, 0.0), rel=1e-12)
+    alone = [replace(alike[0], alike=None), alike[1]]
+    assert model_error(None, alone, None, 42) == pytest.approx((1e-4, 0.0), rel=1e-12)
