@@ -162,7 +162,9 @@ MIN_UNABSORBED = 1e-3
 # Legs warming and a pose drift, each tested beyond the other: "needed beyond the other" below this p-value. Not the
 # family's Bonferroni level: this only attributes what the family already found (docs/estimator.md, "Adequacy").
 TELL_APART_P = 0.05
-PITCH_LEADS_MM = (2.0, 4.0, 5.0, 10.0)  # the lead screws' leads the pitch test tries (one test, Bonferroni within)
+# The lead screws' leads the pitch test tries when none is declared (one test, Bonferroni within): the standard
+# ball-screw leads of 1-12 mm (ISO 3408). A lead off the grid is found only when declared (options.pitch_lead_mm).
+PITCH_LEADS_MM = (1.0, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0)
 
 # --- numerical tolerances of the kernels (factors.solve, factors.problem, factors.result) -------------------------
 MAX_HALVINGS = 4  # a Gauss-Newton step that raises the cost is halved at most this often

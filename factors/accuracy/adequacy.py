@@ -158,7 +158,8 @@ def assess_accuracy(result: CalibrationResult, fit: CalibrationFit) -> Accuracy:
     """The accuracy block of a solved calibration (module docstring); the estimate is not changed."""
     problem, lin = fit.problem, fit.linearize(result.variance_factor)
     cv, cv_reason = cross_validate(lin)
-    tests = flag(structure_tests(lin) + leg_space_tests(lin) + ([_cv_test(cv)] if cv is not None else []))
+    leg_tests = leg_space_tests(lin, result.options.pitch_lead_mm)
+    tests = flag(structure_tests(lin) + leg_tests + ([_cv_test(cv)] if cv is not None else []))
     reasons = [
         f"{t.effect} ({t.name}: p = {t.p_value:.2g} against a family level of {t.level:.2g})"
         for t in tests

@@ -10,8 +10,9 @@ the poses were commanded in, in the accuracy block's one test family:
   and quadratic function of the length (the sign follows the length: a long leg was more likely
   reached from a shorter one, so a pose-dependent leg error would otherwise read as backlash);
 - ``screw_pitch``: per leg, sine and cosine of ``2 pi l / lead`` (a lead screw's periodic
-  error) for each lead of :data:`PITCH_LEADS_MM`; one test for the grid, its p-value the
-  smallest lead's times the number of leads (Bonferroni within), the lead named;
+  error) at the declared lead (``options.pitch_lead_mm``), else for each lead of
+  :data:`PITCH_LEADS_MM`: one test for the grid, its p-value the smallest lead's times the
+  number of leads (Bonferroni within), the lead named;
 - ``stroke_nonlinearity``: per leg, the centred square of ``l`` over the leg's commanded
   range (an encoder or screw nonlinearity over the stroke);
 - ``encoder_scale``: per leg, ``l`` centred (an encoder scale error; not tested when the model has
@@ -115,8 +116,9 @@ def _largest_leg(test: StructureTest, per_leg: int) -> str:
     return f"; largest on leg {leg + 1}: {amplitude[leg]:.2g} mm"
 
 
-def leg_space_tests(lin: Linearized) -> list[StructureTest]:
-    """The leg-space tests these data can answer (module docstring), unflagged (the caller sets the family level)."""
+def leg_space_tests(lin: Linearized, lead_mm: float | None = None) -> list[StructureTest]:
+    """The leg-space tests these data can answer (module docstring), unflagged (the caller sets the family level);
+    the pitch test at the declared lead ``lead_mm`` (mm), else over :data:`PITCH_LEADS_MM`."""
     # backlash given each leg's smooth function of its length: the sign of the change since the previous pose
     # follows the length itself (a long leg was more likely reached from a shorter one), so any pose-dependent
     # leg error (statics) would read as backlash
@@ -133,11 +135,12 @@ def leg_space_tests(lin: Linearized) -> list[StructureTest]:
             out.append(replace(test, **told_from_drift(lin, X)))
         else:
             out.append(replace(test, effect=test.effect + _largest_leg(test, 1)))
-    pitch = pitch_test(lin)
+    pitch = pitch_test(lin, lead_mm)
     if pitch is not None:
         lead, best = pitch
         grid = ", ".join(f"{p:g}" for p in PITCH_LEADS_MM)
-        effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm (tried: {grid} mm)"
+        tried = "the declared lead" if lead_mm is not None else f"tried: {grid} mm"
+        effect = f"{LEG_EFFECTS['screw_pitch']} at a lead of {lead:g} mm ({tried})"
         out.append(replace(best, effect=effect + _largest_leg(best, 2)))
     return out
 
@@ -173,11 +176,12 @@ def told_from_drift(lin: Linearized, warming: np.ndarray) -> dict:
     return {"effect": alike, "alike": "sample_order_trend"}
 
 
-def pitch_test(lin: Linearized) -> tuple[float, StructureTest] | None:
+def pitch_test(lin: Linearized, lead_mm: float | None = None) -> tuple[float, StructureTest] | None:
     """(lead mm, test) of the lead of :data:`PITCH_LEADS_MM` whose pitch columns score best, its p-value times
-    the number of leads tried (Bonferroni within the grid), or None when no lead can be tested."""
+    the number of leads tried (Bonferroni within the grid), or None when no lead can be tested; with a declared
+    ``lead_mm`` (mm), the test at that lead alone."""
     pitch = []
-    for lead in PITCH_LEADS_MM:
+    for lead in PITCH_LEADS_MM if lead_mm is None else (lead_mm,):
         X = leg_columns(lin, pitch_columns(lin, lead))
         test = score_test(lin, "screw_pitch", X, effect=LEG_EFFECTS["screw_pitch"])
         if test is not None:

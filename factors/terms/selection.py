@@ -220,7 +220,7 @@ def _screen(base: _Candidate | None, extras: list[str], lead: float | None) -> t
     least :data:`LEG_TERM_SCREEN_P` (a fit per extra and pair costs what a condition candidate does, and data
     without the effect do not need it). An extra whose test these data cannot answer is fitted. With them, the
     pitch term's lead: the declared ``lead`` (mm), else the lead the pitch test found (None: pitch not fitted)."""
-    p = {} if base is None else {t.name: t.p_value for t in leg_space_tests(base.lin)}
+    p = {} if base is None else {t.name: t.p_value for t in leg_space_tests(base.lin, lead)}
     out = {}
     for extra in extras:
         p_value = p.get(SCREENING_TEST[extra])

@@ -74,6 +74,18 @@ def test_the_pitch_test_counts_its_grid_of_leads():
     assert per_lead[PITCH_LEADS_MM.index(4.0)].p_value == smallest
 
 
+@pytest.mark.parametrize("lead", [3.0, 7.0])
+def test_a_declared_lead_is_tested_and_one_off_the_grid_is_found_only_when_declared(lead):
+    # a pitch error at a 3 mm lead (on the grid of standard leads) or 7 mm (off it): found with the lead declared
+    # (options.pitch_lead_mm, the test at that lead alone); without, only the one on the grid is found
+    for seed in range(2):
+        session = with_leg_error(_session(seed), "pitch", 0.03, lead_mm=lead, seed=seed)
+        declared = _significant(pipeline.calibrate(session, CalibrationOptions(pitch_lead_mm=lead)))
+        assert f"at a lead of {lead:g} mm (the declared lead)" in declared["screw_pitch"]["effect"]
+        grid = _significant(pipeline.calibrate(session))
+        assert ("screw_pitch" in grid) == (lead in PITCH_LEADS_MM), grid.keys()
+
+
 def test_the_scale_test_is_not_run_when_the_model_has_scale_factors():
     result = pipeline.calibrate(_session(5), CalibrationOptions(scale_factors=True))
     names = {t["name"] for t in result.accuracy.tests}
