@@ -274,7 +274,9 @@ def campaign_step(
         basis += f", and the machine's repeatability {machine[0]:.2g} mm (scatter beyond the trusted instrument spec)"
     set_aside = _suspects(est, asked, new_from)
     done, reason, needed = _verdict(plan, n, est, space, (position, orientation), machine)
-    if done and reason.startswith(REACHED) and (lacking := est.lacking()):  # more poses cannot make up for these
+    if (
+        done and reason.startswith(REACHED) and (lacking := est.lacking(options.pitch_lead_mm))
+    ):  # more poses cannot make up for these
         reason = f"{MODEL_LACKS} ({'; '.join(lacking)}): the covariance's prediction is within it, this effect is not"
     if done:
         return CampaignStep(n, est, position, orientation, basis, np.zeros((0, 6)), True, reason, needed, set_aside)

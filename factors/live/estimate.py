@@ -96,9 +96,10 @@ class LiveEstimate:
         _, position, orientation = machine_share(model, session.geometry, poses, v_pos, v_ori)
         return position, orientation
 
-    def lacking(self) -> list[str]:
+    def lacking(self, lead_mm: float | None = None) -> list[str]:
         """The effects the model lacks that the adequacy checks find at this estimate (the structure and leg-space
-        tests of :mod:`factors.accuracy.adequacy`, one Bonferroni family; no cross-validation), in words."""
+        tests of :mod:`factors.accuracy.adequacy`, one Bonferroni family; no cross-validation), in words; the
+        pitch test at the declared lead ``lead_mm`` (mm), else over its grid."""
         from factors.accuracy.adequacy import flag
         from factors.accuracy.leg_space_tests import leg_space_tests
         from factors.accuracy.structure_tests import structure_tests
@@ -106,7 +107,7 @@ class LiveEstimate:
 
         weights = np.repeat((~self.set_aside)[:, None], 6, axis=1).astype(float)
         lin = Linearized.at(self.problem, self.state, weights, self.variance_factor)
-        found = [t for t in flag(structure_tests(lin) + leg_space_tests(lin)) if t.significant]
+        found = [t for t in flag(structure_tests(lin) + leg_space_tests(lin, lead_mm)) if t.significant]
         return [t.effect + MODELLED_BY.get(t.name, "") for t in found]
 
     @property

@@ -210,3 +210,13 @@ def test_a_campaign_on_actuators_with_play_says_the_target_needs_a_term_the_mode
         reason = run_simulated_campaign(plan, paper.geometry, mid, seed=seed, actuators=play).steps[-1].reason
         assert reason.startswith(MODEL_LACKS) and "backlash" in reason, (seed, reason)
         assert run_simulated_campaign(plan, paper.geometry, mid, seed=seed).steps[-1].reason.startswith(REACHED)
+
+
+def test_what_the_live_model_lacks_includes_a_pitch_error_at_the_declared_lead():
+    # a 0.03 mm pitch error at a 7 mm lead, off the pitch test's grid: named with the lead declared, not without
+    from kinematics.simulate_leg_errors import with_leg_error
+
+    session = with_leg_error(session_of("paper", 50, 3), "pitch", 0.03, lead_mm=7.0, seed=3)
+    est = live_estimate(build_problem(session, CalibrationOptions()))
+    assert any("at a lead of 7 mm (the declared lead)" in effect for effect in est.lacking(7.0))
+    assert not any("periodic" in effect for effect in est.lacking())
