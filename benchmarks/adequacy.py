@@ -71,6 +71,8 @@ LEG_ERRORS = {
 }
 # the issue's other sizes of the same kinds (mm)
 MORE_LEG_ERROR_SIZES = (("backlash", 0.02), ("stroke", 0.05))
+# pitch errors of 0.03 mm at other leads: 3 mm (on the pitch test's grid) and 7 mm (off it), undeclared and declared
+OTHER_LEADS_MM = ((3.0, False), (7.0, False), (7.0, True))
 TRUTHS = ("control", "statics", "height_gravity", "session_gradient", "plates", "tracker_scale")
 SCALE_PPM = 50.0
 
@@ -83,9 +85,12 @@ def trial(
     declared_ppm: float = 0.0,
     size: float | None = None,
     options: CalibrationOptions | None = None,
+    leg: dict | None = None,
 ) -> dict:
     """One seeded trial (module docstring); ``size`` of the effect (default per kind); ``options`` instead of the
-    case's own (``--terms auto``: :func:`auto_trial`)."""
+    case's own (``--terms auto``: :func:`auto_trial`); ``leg``: the actuator error's options instead of the
+    kind's (:data:`LEG_ERRORS`)."""
+    leg = LEG_ERRORS[kind][1] if leg is None and kind in LEG_ERRORS else leg
     p = PRESETS[preset]
     size = SCALE_PPM * 1e-6 if kind == "tracker_scale" else size
     truth = draw_truth(p.geometry, "control" if kind in LEG_ERRORS else kind, seed, size)
@@ -103,11 +108,11 @@ def trial(
     sessions = [replace(s, tracker_scale_ppm=declared_ppm) for s in c.sessions]
     if kind in LEG_ERRORS:
         size = LEG_ERRORS[kind][0] if size is None else size
-        sessions = [with_leg_error(sessions[0], kind, size, seed=seed, **LEG_ERRORS[kind][1])]
+        sessions = [with_leg_error(sessions[0], kind, size, seed=seed, **leg)]
     options = options or (CalibrationOptions() if single else TERMS)
     r = calibrate(sessions[0] if single else sessions, options)
     if kind in LEG_ERRORS:
-        actual = _leg_error_actual(c, r, kind, seed, size)
+        actual = _leg_error_actual(c, r, kind, seed, size, leg)
     else:
         actual = float(held_out_errors(c, r.model, r.condition_terms)[0].mean())
     a = r.accuracy
@@ -134,7 +139,7 @@ def _chosen(selection: dict) -> list[str]:
     return [*selection["chosen"], *(["scale"] if selection.get("scale_factors_chosen") else [])]
 
 
-def _leg_error_actual(c, r, kind: str, seed: int, size: float) -> float:
+def _leg_error_actual(c, r, kind: str, seed: int, size: float, leg: dict) -> float:
     """Mean held-out command position error (mm) of ``r`` on the true machine with the actuator error ``kind`` of
     ``size``: the targets commanded in their order, each leg physically ``c + e(c)`` at command ``c``."""
     condition, targets = c.held_out_conditions[0], c.held_out_poses[0]
@@ -142,7 +147,7 @@ def _leg_error_actual(c, r, kind: str, seed: int, size: float) -> float:
     commands = leg_lengths_at(r.model, targets, r.condition_terms, at)
     if (legs := r.leg_correction()) is not None:  # the targets commanded in order: sequence
         commands = legs.commands(commands, r.model.length_scales)
-    kwargs = LEG_ERRORS[kind][1]
+    kwargs = leg
     # the stroke error curves over the range the calibration's machine had (with_leg_error's), not the targets'
     stroke = stroke_range(r.nominal, c.sessions[0].leg_lengths)
     e = ActuatorError(kind=kind, size=size, seed=seed, **kwargs).error(commands, r.nominal, stroke)
@@ -198,8 +203,9 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
-def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, int]]:
-    """(label, truth, conditions, preset, declared ppm, effect size, trials) of every case."""
+def cases(trials: int) -> list[tuple]:
+    """(label, truth, conditions, preset, declared ppm, effect size, trials, pitch lead mm or None, whether the
+    lead is declared) of every case."""
     out = []
     for kind in TRUTHS:
         for label, conditions in (("4 sessions", FOUR), ("6 sessions", SIX)):
@@ -216,20 +222,25 @@ def cases(trials: int) -> list[tuple[str, str, tuple, str, float, float | None, 
         what = {"scale": f"{size * 1e6:g} ppm on leg {LEG_ERRORS['scale'][1].get('leg', 0) + 1}"}.get(kind)
         what = what or f"{size:g} {units.get(kind, 'mm')}"
         out.append((f"1 session, 50 samples, {what}", kind, DRIFT_CONDITION, "paper", 0.0, size, 2 * trials))
+    for lead, declared in OTHER_LEADS_MM:
+        label = f"1 session, 50 samples, 0.03 mm at a {lead:g} mm lead" + (", declared" if declared else "")
+        out.append((label, "pitch", DRIFT_CONDITION, "paper", 0.0, 0.03, 2 * trials, lead, declared))
     out.append(("6 sessions, large-stroke", "control", SIX, "large-stroke", 0.0, None, trials))
     out.append(("6 sessions, large-stroke", "statics", SIX, "large-stroke", 0.0, None, trials))
-    return out
+    return [(*case, None, False)[:9] for case in out]
 
 
 def run(trials: int) -> dict:
     """Every case of the section."""
     todo = cases(trials)
-    progress = Progress(sum(c[-1] for c in todo) + 2 * trials * len(AUTO_KINDS), "adequacy")
+    progress = Progress(sum(c[6] for c in todo) + 2 * trials * len(AUTO_KINDS), "adequacy")
     out = []
-    for label, kind, conditions, preset, ppm, size, n in todo:
+    for label, kind, conditions, preset, ppm, size, n, lead, declared in todo:
+        leg = None if lead is None else {"lead_mm": lead}
+        options = CalibrationOptions(pitch_lead_mm=lead) if declared else None
         rows = []
         for seed in range(n):
-            rows.append(trial(kind, seed, conditions, preset, ppm, size))
+            rows.append(trial(kind, seed, conditions, preset, ppm, size, options, leg))
             progress.step()
         out.append({"case": label, "truth": kind, **summarise(rows), "rows": rows})
     auto = []
@@ -275,7 +286,8 @@ def _misses(r: dict) -> str:
     ) + (
         ". A per-session gradient leaves in the residuals only what the per-leg functions cannot absorb of the "
         "sessions' draws, sometimes almost nothing, while a held-out session draws a new one; more sessions find it. "
-        "A tracker's scale error and a drift too small for the trend test are what self-calibration cannot see"
+        "A tracker's scale error and a drift too small for the trend test are what self-calibration cannot see; "
+        "a screw pitch at a lead off the pitch test's grid is found only when the lead is declared"
         if short
         else "none"
     )

@@ -5,7 +5,8 @@
   (default) and with the declared noise kept: accuracy, predicted/actual RMS,
   false rejections, impulse recall.
 * Quality gate cases: a good session, angles in radians (small workspace),
-  positions in metres, most components corrupted.
+  half the samples' positions off by ~2 mm; an input refused before solving
+  (exit 2, 422) counts as not usable, its message the reason.
 * Tolerance priors: calibrate at 1/10 of the workspace, validate over all of it,
   against the Bayesian bound with the same prior.
 * The large-stroke preset measured by a tracker 200 mm off and rotated, legs as
@@ -27,6 +28,7 @@ from factors.problem.core import State
 from factors.problem.tracker_frame import TrackerFrameProblem
 from factors.solve.pipeline import calibrate
 from kinematics.bound import bayesian_covariance, expected_validation_errors, pose_sensitivity
+from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths
@@ -145,12 +147,16 @@ def gate_cases() -> list[dict]:
     corrupted[::2, :3] += np.random.default_rng(1).normal(0, 2.0, (15, 3))
     cases = [
         ("good session (30 samples, scale 1/10)", c.session),
-        ("angles in radians (small workspace: no unit error fires)", replace(c.session, poses=radians)),
+        ("angles in radians (small workspace)", replace(c.session, poses=radians)),
         ("half the samples' positions off by ~2 mm", replace(c.session, poses=corrupted)),
     ]
     out = []
     for label, session in cases:
-        r = calibrate(session)
+        try:
+            r = calibrate(session)
+        except InputError as exc:  # refused before solving: nothing estimated, nothing rejected
+            out.append({"case": label, "usable": False, "rejected_share": None, "reasons": [f"refused: {exc}"]})
+            continue
         out.append(
             {
                 "case": label,
@@ -241,9 +247,8 @@ def markdown(r: dict) -> str:
     lines += ["| case | verdict | rejected | reasons |", "|---|---|---:|---|"]
     for g in r["gate"]:
         reasons = "; ".join(g["reasons"]) or "-"
-        lines.append(
-            f"| {g['case']} | {'usable' if g['usable'] else 'NOT usable'} | {100 * g['rejected_share']:.0f} % | {reasons} |"
-        )
+        rejected = "-" if g["rejected_share"] is None else f"{100 * g['rejected_share']:.0f} %"
+        lines.append(f"| {g['case']} | {'usable' if g['usable'] else 'NOT usable'} | {rejected} | {reasons} |")
     p = r["prior"]
     lines += [
         "",

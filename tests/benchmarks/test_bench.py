@@ -104,3 +104,13 @@ def test_bench_adequacy_quick_states_every_case(tmp_path):
             assert r["auto_over_plain"] == r["actual_mm"] / r["plain_actual_mm"]
         assert sum(a["chosen"].values()) == a["trials"] == len(a["rows"])
     assert "| backlash | 2 |" in p.stdout
+
+
+def test_realrig_gate_reports_a_refused_input_as_not_usable():
+    # benchmarks/real_rig.py: the unit check refuses angles in radians before solving; the bench says so
+    from benchmarks.real_rig import gate_cases
+
+    good, radians, corrupted = gate_cases()
+    assert good["usable"] and not corrupted["usable"] and corrupted["rejected_share"] > 0.2
+    assert not radians["usable"] and radians["rejected_share"] is None
+    assert radians["reasons"][0].startswith("refused: samples: the angles are in radians")
