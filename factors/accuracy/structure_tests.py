@@ -215,9 +215,9 @@ def lag1_portmanteau(series: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float
     """Box-Pierce statistic at lag 1 summed over series: ``sum n_pairs r1^2`` with one dof per series.
 
     Each item is ``(values (n,), kept (n,) bool)``: the mean and the variance are those of the kept values, and
-    a pair counts when both of its samples are kept (series with fewer than 10 pairs are skipped). With every
-    value kept this is statsmodels' ``acorr_ljungbox(x, lags=[1], boxpierce=True)`` Box-Pierce statistic times
-    ``(n - 1) / n`` (the pairs, not the samples, weigh ``r1``; the test checks both against it).
+    a pair counts when both of its samples are kept (series with fewer than 10 pairs, or constant, are skipped).
+    With every value kept this is statsmodels' ``acorr_ljungbox(x, lags=[1], boxpierce=True)`` Box-Pierce
+    statistic times ``(n - 1) / n`` (the pairs, not the samples, weigh ``r1``; the test checks both against it).
     """
     statistic, dof = 0.0, 0
     for values, kept in series:
@@ -225,7 +225,10 @@ def lag1_portmanteau(series: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float
         if pair.sum() < 10:
             continue
         centred = values - values[kept].mean()
-        r1 = np.sum((centred[1:] * centred[:-1])[pair]) / np.sum(centred[kept] ** 2)
+        variance = np.sum(centred[kept] ** 2)
+        if variance <= 0:  # a constant series (every sample at one pose) says nothing of its correlation
+            continue
+        r1 = np.sum((centred[1:] * centred[:-1])[pair]) / variance
         statistic += pair.sum() * r1**2
         dof += 1
     return float(statistic), dof

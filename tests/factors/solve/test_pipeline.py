@@ -99,6 +99,8 @@ def test_all_samples_at_one_pose_warns_and_keeps_going(paper):
     assert any("one pose" in w for w in r.warnings)
     assert any("priors alone" in w for w in r.warnings)
     assert np.all(np.isfinite(r.covariance))
+    # the structure tests skip what constant residuals cannot answer: no test reports a p-value of NaN
+    assert all(np.isfinite(t["p_value"]) for t in r.accuracy.tests)
 
 
 def test_rank_deficient_without_priors_is_an_error(paper):
