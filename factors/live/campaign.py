@@ -21,9 +21,8 @@ sample measured so far and the previous solution, and answers:
   with the noise at its lower confidence limit (and at the robust noise, when that is lower),
   judged from :data:`~factors.thresholds.LIVE_FLOOR_REDUNDANCY` redundant observations on.
 
-Before any measurement (:func:`first_poses`) the next poses are the smallest design that
-identifies the model with :data:`~factors.thresholds.MIN_REDUNDANT_OBSERVATIONS` to spare
-(chosen by the same criterion from the priors' covariance), or ``batch`` if more.
+Before any measurement (:func:`first_poses`): the smallest design that identifies the model with
+:data:`~factors.thresholds.MIN_REDUNDANT_OBSERVATIONS` to spare (same criterion, priors' covariance), or ``batch``.
 """
 
 from __future__ import annotations
@@ -274,9 +273,8 @@ def campaign_step(
         basis += f", and the machine's repeatability {machine[0]:.2g} mm (scatter beyond the trusted instrument spec)"
     set_aside = _suspects(est, asked, new_from)
     done, reason, needed = _verdict(plan, n, est, space, (position, orientation), machine)
-    if (
-        done and reason.startswith(REACHED) and (lacking := est.lacking(options.pitch_lead_mm))
-    ):  # more poses cannot make up for these
+    lacking = done and reason.startswith(REACHED) and est.lacking(options.pitch_lead_mm)
+    if lacking:  # more poses cannot make up for these
         reason = f"{MODEL_LACKS} ({'; '.join(lacking)}): the covariance's prediction is within it, this effect is not"
     if done:
         return CampaignStep(n, est, position, orientation, basis, np.zeros((0, 6)), True, reason, needed, set_aside)
