@@ -23,6 +23,7 @@ import numpy as np
 from scipy.special import chdtrc  # chi2.sf without importing scipy.stats (~1.5 s)
 
 from factors.problem.core import CalibrationProblem, State
+from factors.result.schema import ConditionsPublic, LegTermsPublic, TermTestPublic, number, read_block
 from factors.solve.gauss_newton import Loss, solve
 from factors.thresholds import (
     COLLINEAR_R2,
@@ -158,6 +159,12 @@ class TermTest:
         """JSON form."""
         return dict(self.__dict__)
 
+    @classmethod
+    def from_block(cls, block: TermTestPublic) -> TermTest:
+        """The test of a validated block (:class:`factors.result.schema.TermTestPublic`; null numbers read as NaN)."""
+        numbers = {k: number(getattr(block, k)) for k in ("lr_statistic", "p_value", "delta_aic", "delta_bic")}
+        return cls(term=block.term, n_parameters=block.n_parameters, supported=block.supported, **numbers)
+
 
 def _data_chi2(problem: CalibrationProblem, state: State, weights: np.ndarray) -> float:
     e = problem.whitened(state)
@@ -274,20 +281,24 @@ class ConditionsFit:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "conditions") -> ConditionsFit:
-        """Read :meth:`to_dict`'s form."""
+        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.ConditionsPublic`).
+
+        Raises:
+            InputError: naming the field when the block is malformed.
+        """
+        block = read_block(ConditionsPublic, doc, where)
         try:
-            tests = tuple(TermTest(**t) for t in doc.get("tests", []))
-            data_range = range_from_dict(doc["range"])
-            return cls(
-                terms=tuple(doc["terms"]),
-                reference=parse_conditions(doc["reference"], f"{where}.reference"),
-                data_range=data_range,
-                tests=tests,
-                requested=tuple(doc.get("requested", doc["terms"])),
-                dropped=tuple(doc.get("dropped", [])),
-            )
-        except (KeyError, TypeError, ValueError, AttributeError):
-            raise InputError(where, "expected {terms, reference, range, tests}") from None
+            data_range = range_from_dict(block.range.model_dump())
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{where}.range", "expected [min, max] per condition (deg, C)") from None
+        return cls(
+            terms=tuple(block.terms),
+            reference=parse_conditions(block.reference, f"{where}.reference"),
+            data_range=data_range,
+            tests=tuple(TermTest.from_block(t) for t in block.tests),
+            requested=tuple(block.terms if block.requested is None else block.requested),
+            dropped=tuple(block.dropped),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -325,21 +336,24 @@ class LegTermsFit:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "leg_terms") -> LegTermsFit:
-        """Read :meth:`to_dict`'s form."""
-        try:
-            return cls(
-                terms=tuple(doc["terms"]),
-                tests=tuple(TermTest(**t) for t in doc.get("tests", [])),
-                approach=str(doc.get("approach", DEFAULT_APPROACH)),
-                requested=tuple(doc.get("requested", doc["terms"])),
-                dropped=tuple(doc.get("dropped", [])),
-                pitch_lead_mm=None if doc.get("pitch_lead_mm") is None else float(doc["pitch_lead_mm"]),
-                stroke_range_mm=None
-                if doc.get("stroke_range_mm") is None
-                else tuple((float(lo), float(hi)) for lo, hi in doc["stroke_range_mm"]),
-            )
-        except (KeyError, TypeError, ValueError, AttributeError):
-            raise InputError(where, "expected {terms, approach, tests}") from None
+        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.LegTermsPublic`).
+
+        Raises:
+            InputError: naming the field when the block is malformed.
+        """
+        block = read_block(LegTermsPublic, doc, where)
+        stroke = block.stroke_range_mm
+        if stroke is not None and any(len(r) != 2 or None in r for r in stroke):
+            raise InputError(f"{where}.stroke_range_mm", "expected [min, max] per leg (mm)")
+        return cls(
+            terms=tuple(block.terms),
+            tests=tuple(TermTest.from_block(t) for t in block.tests),
+            approach=block.approach,
+            requested=tuple(block.terms if block.requested is None else block.requested),
+            dropped=tuple(block.dropped),
+            pitch_lead_mm=block.pitch_lead_mm,
+            stroke_range_mm=None if stroke is None else tuple((float(lo), float(hi)) for lo, hi in stroke),
+        )
 
     def layout_of(self, layout):
         """``layout`` (read from parameter names) with this block's pitch lead and stroke range.

@@ -11,10 +11,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.api.schemas.results import ValidationPublic
 from app.services import use_cases
 from factors.accuracy.held_out import HeldOutEvidence, error_covariances, held_out_evidence
 from factors.options import CalibrationOptions
+from factors.result.schema import ValidationPublic
 from factors.result.validation import Validation
 from factors.solve.pipeline import calibrate
 from kinematics.forward import forward_kinematics

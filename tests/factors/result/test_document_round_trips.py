@@ -8,11 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.api.schemas.results import ResultPublic
 from app.core.formats import sanitize
 from factors.options import CalibrationOptions
 from factors.result.document import CalibrationResult
 from factors.result.registration import Registration
+from factors.result.schema import ResultPublic
 from factors.result.validation import Validation, validate_model
 from factors.solve.pipeline import calibrate
 from kinematics.geometry import PRESETS, Geometry

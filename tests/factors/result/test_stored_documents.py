@@ -1,0 +1,76 @@
+"""Stored Result documents (factors.result.schema, the readers of its blocks): a document written by today's
+version (tests/fixtures/result-2026-12-25.json: four sessions, the gravity and backlash terms) still loads and
+writes back every field it had; older documents without the fields later versions added load with the defaults
+they imply; a malformed block is refused naming the field's path."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from app.core.formats import sanitize
+from factors.result.document import CalibrationResult
+from factors.result.schema import ResultPublic
+from kinematics.errors import InputError
+
+FIXTURE = Path(__file__).resolve().parents[2] / "fixtures" / "result-2026-12-25.json"
+
+
+def assert_keeps(written, stored, path=""):
+    """Every field of ``stored`` is in ``written`` with the same value (numbers to 1e-12): a later version may add
+    fields, not lose or change one."""
+    if isinstance(stored, dict):
+        assert isinstance(written, dict) and set(stored) <= set(written), (path, set(stored) - set(written))
+        for k in stored:
+            assert_keeps(written[k], stored[k], f"{path}.{k}")
+    elif isinstance(stored, list):
+        assert isinstance(written, list) and len(written) == len(stored), path
+        for k, (w, v) in enumerate(zip(written, stored, strict=True)):
+            assert_keeps(w, v, f"{path}[{k}]")
+    elif isinstance(stored, float):
+        assert written == pytest.approx(stored, rel=1e-12, abs=1e-12), path
+    else:
+        assert written == stored, path
+
+
+@pytest.fixture(scope="module")
+def stored() -> dict:
+    return json.loads(FIXTURE.read_text())
+
+
+def test_a_document_of_this_version_loads_and_writes_back_the_same(stored):
+    ResultPublic.model_validate(stored)
+    back = CalibrationResult.from_dict(copy.deepcopy(stored))
+    assert back.conditions.terms == ("gravity",) and back.leg_terms.terms == ("backlash",)
+    assert_keeps(json.loads(json.dumps(sanitize(back.to_dict()), allow_nan=False)), stored)
+
+
+def test_term_blocks_without_the_later_fields_load_with_their_defaults(stored):
+    old = copy.deepcopy(stored)
+    for block in ("conditions", "leg_terms"):
+        for key in ("requested", "dropped"):
+            del old[block][key]
+    del old["leg_terms"]["approach"]
+    back = CalibrationResult.from_dict(old)
+    assert back.conditions.requested == back.conditions.terms == ("gravity",) and back.conditions.dropped == ()
+    assert back.leg_terms.requested == ("backlash",) and back.leg_terms.approach == "sequence"
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda d: d["leg_terms"]["tests"][0].update(p_value="small"), "leg_terms.tests[0].p_value"),
+        (lambda d: d["leg_terms"].update(approach="sideways"), "leg_terms.approach"),
+        (lambda d: d["conditions"].pop("range"), "conditions.range"),
+        (lambda d: d["conditions"]["tests"][0].update(term="wind"), "conditions.tests[0].term"),
+    ],
+)
+def test_a_malformed_term_block_is_refused_naming_the_field(stored, edit, field):
+    doc = copy.deepcopy(stored)
+    edit(doc)
+    with pytest.raises(InputError) as caught:
+        CalibrationResult.from_dict(doc)
+    assert caught.value.field == field, str(caught.value)
