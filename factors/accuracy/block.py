@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from kinematics.errors import InputError
+from factors.result.schema import AccuracyPublic, read_block
 
 
 def _number(value: Any) -> float | None:
@@ -115,32 +115,24 @@ class Accuracy:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "accuracy") -> Accuracy:
-        """Read :meth:`to_dict`'s form.
+        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.AccuracyPublic`).
 
         Raises:
-            InputError: naming ``where`` when it is not an accuracy block.
+            InputError: naming the field when the block is malformed.
         """
-        if not isinstance(doc, dict):
-            raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}")
-        try:
-            adequate = doc.get("model_adequate")
-            return cls(
-                covariance_position_mm=_number(doc.get("covariance_position_mm")),
-                covariance_orientation_deg=_number(doc.get("covariance_orientation_deg")),
-                covariance_basis=str(doc.get("covariance_basis", "")),
-                cross_validated_position_mm=_number(doc.get("cross_validated_position_mm")),
-                cross_validated_orientation_deg=_number(doc.get("cross_validated_orientation_deg")),
-                cross_validation=doc.get("cross_validation"),
-                predicted_position_mm=_number(doc.get("predicted_position_mm")),
-                predicted_orientation_deg=_number(doc.get("predicted_orientation_deg")),
-                predicted_basis=str(doc.get("predicted_basis", "")),
-                model_adequate=None if adequate is None else bool(adequate),
-                reasons=tuple(str(r) for r in doc.get("reasons") or ()),
-                tests=tuple(dict(t) for t in doc.get("tests") or ()),
-                unseen={str(k): float(v) for k, v in (doc.get("unseen") or {}).items()},
-                requirement=doc.get("requirement"),  # absent in documents of earlier versions
-                repeatability_mm=_number(doc.get("repeatability_mm")),
-                repeatability=doc.get("repeatability"),
-            )
-        except (TypeError, ValueError, AttributeError):
-            raise InputError(where, "expected an accuracy block {predicted_position_mm, model_adequate, ...}") from None
+        block = read_block(AccuracyPublic, doc, where)
+        numbers = ("covariance_position_mm", "covariance_orientation_deg", "cross_validated_position_mm")
+        numbers += ("cross_validated_orientation_deg", "predicted_position_mm", "predicted_orientation_deg")
+        numbers += ("repeatability_mm",)
+        return cls(
+            **{k: _number(getattr(block, k)) for k in numbers},
+            covariance_basis=block.covariance_basis,
+            cross_validation=block.cross_validation,
+            predicted_basis=block.predicted_basis,
+            model_adequate=block.model_adequate,
+            reasons=tuple(block.reasons),
+            tests=tuple(t.model_dump() for t in block.tests),
+            unseen=dict(block.unseen),
+            requirement=block.requirement,  # absent in documents of earlier versions
+            repeatability=block.repeatability,
+        )

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 from scipy.special import chdtrc, chdtri, fdtrc, fdtri
 
+from factors.result.schema import HeldOutEvidencePublic, number, read_block
 from factors.thresholds import HELD_OUT_LEVEL
-from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
 from kinematics.jacobians import dl_dq
@@ -77,29 +77,25 @@ class HeldOutEvidence:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "validation.evidence") -> HeldOutEvidence:
-        """Read :meth:`to_dict`'s form.
+        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.HeldOutEvidencePublic`).
 
         Raises:
-            InputError: naming ``where`` when it is not an evidence block.
+            InputError: naming the field when the block is malformed.
         """
-        try:
-            return cls(
-                observed_position_mm=float(doc["observed_position_mm"]),
-                expected_position_mm=float(doc["expected_position_mm"]),
-                expected_spread_mm=float(doc["expected_spread_mm"]),
-                statistic=float(doc["statistic"]),
-                dof=int(doc["dof"]),
-                p_value=float(doc["p_value"]),
-                supported=None if doc["supported"] is None else bool(doc["supported"]),
-                outlier_samples=tuple(int(i) for i in doc["outlier_samples"]),
-                supported_without_outliers=(
-                    None if doc["supported_without_outliers"] is None else bool(doc["supported_without_outliers"])
-                ),
-                level=float(doc["level"]),
-                statement=str(doc["statement"]),
-            )
-        except (KeyError, TypeError, ValueError):
-            raise InputError(where, "expected {observed_position_mm, expected_position_mm, supported, ...}") from None
+        return cls.from_block(read_block(HeldOutEvidencePublic, doc, where))
+
+    @classmethod
+    def from_block(cls, block: HeldOutEvidencePublic) -> HeldOutEvidence:
+        """The evidence of a validated block (null numbers read as NaN)."""
+        numbers = ("observed_position_mm", "expected_position_mm", "expected_spread_mm", "statistic", "p_value")
+        return cls(
+            **{k: number(getattr(block, k)) for k in (*numbers, "level")},
+            dof=block.dof,
+            supported=block.supported,
+            outlier_samples=tuple(block.outlier_samples),
+            supported_without_outliers=block.supported_without_outliers,
+            statement=block.statement,
+        )
 
 
 def error_covariances(

@@ -314,7 +314,7 @@ class CalibrationResult:
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{prefix}parameters", "expected [{name, value, std}]") from None
         layout = ParameterLayout.from_names(names, f"{prefix}parameters")
-        leg_terms = None if doc.get("leg_terms") is None else LegTermsFit.from_dict(doc["leg_terms"])
+        leg_terms = _part(doc, "leg_terms", LegTermsFit.from_dict, f"{prefix}leg_terms")
         layout = layout if leg_terms is None else leg_terms.layout_of(layout)
         n = layout.n_params
         covariance = read_matrix(doc, "covariance", where or "result", n)
@@ -346,13 +346,13 @@ class CalibrationResult:
             layout=layout,
             software_version=str((doc.get("software") or {}).get("version", "")),
             calibrated_at=str(doc.get("calibrated_at") or ""),  # absent in Results of earlier versions
-            noise=NoiseEstimate.from_dict(doc["noise"]) if doc.get("noise") else None,
-            quality=Quality.from_dict(doc["quality"]) if doc.get("quality") else None,
+            noise=_part(doc, "noise", NoiseEstimate.from_dict, f"{prefix}noise"),
+            quality=_part(doc, "quality", Quality.from_dict, f"{prefix}quality"),
             poses=_sample_poses(samples),
-            conditions=None if doc.get("conditions") is None else ConditionsFit.from_dict(doc["conditions"]),
+            conditions=_part(doc, "conditions", ConditionsFit.from_dict, f"{prefix}conditions"),
             sessions=doc.get("sessions"),
             terminations=_terminations(doc.get("termination"), f"{prefix}termination"),
-            accuracy=None if doc.get("accuracy") is None else Accuracy.from_dict(doc["accuracy"], f"{prefix}accuracy"),
+            accuracy=_part(doc, "accuracy", Accuracy.from_dict, f"{prefix}accuracy"),
             term_selection=doc.get("term_selection"),
             leg_terms=leg_terms,
         )

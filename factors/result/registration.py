@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from factors.result.schema import RegistrationPublic, read_block
 from factors.solve.gauss_newton import Termination
 from factors.thresholds import REGISTRATION_TOL
 from kinematics.errors import InputError
@@ -92,15 +93,15 @@ class Registration:
         Raises:
             InputError: naming the field on a missing or malformed value.
         """
-        if not isinstance(doc, dict):
-            raise InputError(where, "expected a registration object")
-        initial = doc.get("initial_base_T_tracker")
+        block = read_block(RegistrationPublic, doc, where)
+        initial = block.initial_base_T_tracker
+        covariances = block.model_dump(include={"base_T_tracker_covariance", "platform_T_target_covariance"})
         return cls(
-            base_T_tracker=_pose_from_doc(doc.get("base_T_tracker"), f"{where}.base_T_tracker"),
-            platform_T_target=_pose_from_doc(doc.get("platform_T_target"), f"{where}.platform_T_target"),
-            base_T_tracker_covariance=read_matrix(doc, "base_T_tracker_covariance", where, 6),
-            platform_T_target_covariance=read_matrix(doc, "platform_T_target_covariance", where, 6),
-            gauge=str(doc.get("gauge", "")),
+            base_T_tracker=_pose_from_doc(block.base_T_tracker, f"{where}.base_T_tracker"),
+            platform_T_target=_pose_from_doc(block.platform_T_target, f"{where}.platform_T_target"),
+            base_T_tracker_covariance=read_matrix(covariances, "base_T_tracker_covariance", where, 6),
+            platform_T_target_covariance=read_matrix(covariances, "platform_T_target_covariance", where, 6),
+            gauge=block.gauge,
             initial_base_T_tracker=None
             if initial is None
             else _pose_from_doc(initial, f"{where}.initial_base_T_tracker"),

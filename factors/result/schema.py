@@ -132,13 +132,16 @@ class ErrorSummaryPublic(Open):
     orientation_deg: MeanMax | None = None
     n_poses: int | None = None
     unreachable_samples: list[int] | None = None
+    per_sample: dict[str, list[Number]] | None = Field(
+        None, description="measured errors: each sample's position_mm and orientation_deg (null where unreachable)"
+    )
 
 
 class MeasuredPublic(Open):
     """FK of the measured legs against the measured poses, model and nominal."""
 
-    model: ErrorSummaryPublic
-    nominal: ErrorSummaryPublic
+    model: ErrorSummaryPublic = Field(default_factory=ErrorSummaryPublic)
+    nominal: ErrorSummaryPublic = Field(default_factory=ErrorSummaryPublic)
 
 
 class HeldOutEvidencePublic(Open):
@@ -162,8 +165,8 @@ class ValidationPublic(ErrorSummaryPublic):
 
     basis: Literal["truth", "measured"]
     in_sample: bool = Field(False, description="the samples include the calibration's own: no held-out accuracy")
-    nominal: ErrorSummaryPublic
-    measured: MeasuredPublic
+    nominal: ErrorSummaryPublic = Field(default_factory=ErrorSummaryPublic)
+    measured: MeasuredPublic = Field(default_factory=MeasuredPublic)
     evidence: HeldOutEvidencePublic | None = None
 
 
@@ -177,8 +180,8 @@ class ValidationRunPublic(ValidationPublic):
 class RegistrationPublic(Open):
     """Where the tracker stood: poses [x, y, z, roll, pitch, yaw] (mm, deg), 6x6 covariances [rad, mm]."""
 
-    frame: Literal["tracker"]
-    gauge: str
+    frame: Literal["tracker"] = "tracker"
+    gauge: str = ""
     base_T_tracker: list[float]
     platform_T_target: list[float]
     base_T_tracker_covariance: list[list[Number]]
@@ -189,22 +192,22 @@ class RegistrationPublic(Open):
 class NoisePublic(Open):
     """Declared and estimated 1-sigma noise (mm, deg), estimated over declared per group."""
 
-    learned: bool
-    declared: dict[str, float]
+    learned: bool = False
+    declared: dict[str, Any] = Field(description="the session's noise document (kinematics.session.Noise)")
     estimated: dict[str, float]
-    ratio: dict[str, float]
-    redundancy: dict[str, float]
-    fixed: list[str]
-    iterations: int
+    ratio: dict[str, float] = {}
+    redundancy: dict[str, float] = {}
+    fixed: list[str] = []
+    iterations: int = 0
 
 
 class QualityPublic(Open):
     """The quality gate's verdict: usable or not, and why."""
 
-    usable: bool
-    reasons: list[str]
-    rejected_share: float
-    gate: bool
+    usable: bool = True
+    reasons: list[str] = []
+    rejected_share: float = 0.0
+    gate: bool = True
     checks: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -306,26 +309,31 @@ class AdequacyTestPublic(Open):
 
 
 class AccuracyPublic(Open):
-    """What command accuracy to expect, and on what grounds (mm, deg; docs/formats.md)."""
+    """What command accuracy to expect, and on what grounds (mm, deg; docs/formats.md). Every field has the
+    default a document of an earlier version, which lacked it, implies."""
 
-    covariance_position_mm: Number | None = Field(description="the covariance's mean command error over the workspace")
-    covariance_orientation_deg: Number | None
-    covariance_basis: str
-    cross_validated_position_mm: Number | None = Field(description="held-out prediction error, noise removed")
-    cross_validated_orientation_deg: Number | None
-    cross_validation: dict[str, Any] | None
-    predicted_position_mm: Number | None = Field(description="what you will get: mean command position error")
-    predicted_orientation_deg: Number | None
-    predicted_basis: str
-    model_adequate: bool | None
-    reasons: list[str]
-    tests: list[AdequacyTestPublic]
-    unseen: dict[str, Number] = Field(description="declared sources the data cannot reveal, and their share (mm)")
+    covariance_position_mm: Number = Field(None, description="the covariance's mean command error over the workspace")
+    covariance_orientation_deg: Number = None
+    covariance_basis: str = ""
+    cross_validated_position_mm: Number = Field(None, description="held-out prediction error, noise removed")
+    cross_validated_orientation_deg: Number = None
+    cross_validation: dict[str, Any] | None = None
+    predicted_position_mm: Number = Field(None, description="what you will get: mean command position error")
+    predicted_orientation_deg: Number = None
+    predicted_basis: str = ""
+    model_adequate: bool | None = None
+    reasons: list[str] = []
+    tests: list[AdequacyTestPublic] = []
+    unseen: dict[str, float] = Field({}, description="declared sources the data cannot reveal, and their share (mm)")
     requirement: dict[str, Any] | None = Field(
         None,
         description="the required mean command position error (mm), whether the prediction meets it "
         "(meets: true, false, or null without a prediction) and the sentence saying so; null when none was declared",
     )
+    repeatability_mm: Number = Field(
+        None, description="what the machine adds to every command beyond a trusted instrument's noise, mm"
+    )
+    repeatability: dict[str, Any] | None = Field(None, description="how the repeatability was found")
 
 
 class ResultPublic(Open):

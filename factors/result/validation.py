@@ -17,6 +17,7 @@ import numpy as np
 
 from factors.accuracy.held_out import HeldOutEvidence, held_out_evidence
 from factors.result.registration import Registration
+from factors.result.schema import ErrorSummaryPublic, ValidationPublic, number, read_block
 from factors.thresholds import SAME_POSE_SCALE
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -57,18 +58,23 @@ class ErrorSummary:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str) -> ErrorSummary:
-        """Read an error summary."""
-        try:
-            return cls(
-                position_mean_mm=float(doc["position_mm"]["mean"]),
-                position_max_mm=float(doc["position_mm"]["max"]),
-                orientation_mean_deg=float(doc["orientation_deg"]["mean"]),
-                orientation_max_deg=float(doc["orientation_deg"]["max"]),
-                n_poses=int(doc.get("n_poses", 0)),
-            )
-        except (KeyError, TypeError, ValueError):
-            raise InputError(where, "expected {position_mm: {mean, max}, orientation_deg: {mean, max}}") from None
+    def from_block(cls, block: ErrorSummaryPublic, where: str) -> ErrorSummary | None:
+        """The summary of a validated block (null numbers read as NaN), or None when it has no position figures.
+
+        Raises:
+            InputError: naming ``where.orientation_deg`` when the position figures come without orientation ones.
+        """
+        if block.position_mm is None:
+            return None
+        if block.orientation_deg is None:
+            raise InputError(f"{where}.orientation_deg", "expected {mean, max} (deg) beside position_mm")
+        return cls(
+            position_mean_mm=number(block.position_mm.mean),
+            position_max_mm=number(block.position_mm.max),
+            orientation_mean_deg=number(block.orientation_deg.mean),
+            orientation_max_deg=number(block.orientation_deg.max),
+            n_poses=block.n_poses or 0,
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,21 +100,14 @@ class MeasuredErrors:
         return {**out, "unreachable_samples": list(self.unreachable_samples), "per_sample": per_sample}
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str) -> MeasuredErrors:
-        """Read a measured-errors block."""
-        if not isinstance(doc, dict):
-            raise InputError(where, "expected an object")
-        summary = ErrorSummary.from_dict(doc, where) if "position_mm" in doc else None
-        per = doc.get("per_sample") or {}
-
-        def values(key: str) -> tuple[float, ...]:
-            return tuple(float("nan") if v is None else float(v) for v in per.get(key, []))
-
+    def from_block(cls, block: ErrorSummaryPublic, where: str) -> MeasuredErrors:
+        """The errors of a validated block (null per-sample errors read as NaN)."""
+        per = block.per_sample or {}
         return cls(
-            summary=summary,
-            unreachable_samples=tuple(int(i) for i in doc.get("unreachable_samples", [])),
-            per_sample_position_mm=values("position_mm"),
-            per_sample_orientation_deg=values("orientation_deg"),
+            summary=ErrorSummary.from_block(block, where),
+            unreachable_samples=tuple(block.unreachable_samples or ()),
+            per_sample_position_mm=tuple(number(v) for v in per.get("position_mm", [])),
+            per_sample_orientation_deg=tuple(number(v) for v in per.get("orientation_deg", [])),
         )
 
 
@@ -153,23 +152,20 @@ class Validation:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "validation") -> Validation:
-        """Read a ``validation`` block."""
-        if not isinstance(doc, dict) or "basis" not in doc:
-            raise InputError(where, "expected a validation object with a basis")
-        measured = doc.get("measured") or {}
-        model = ErrorSummary.from_dict(doc, where) if "position_mm" in doc else None
-        nominal_doc = doc.get("nominal") or {}
-        nominal = ErrorSummary.from_dict(nominal_doc, f"{where}.nominal") if "position_mm" in nominal_doc else None
+        """Read a ``validation`` block (:class:`factors.result.schema.ValidationPublic`).
+
+        Raises:
+            InputError: naming the field when the block is malformed.
+        """
+        block = read_block(ValidationPublic, doc, where)
         return cls(
-            basis=str(doc["basis"]),
-            model=model,
-            nominal=nominal,
-            measured_model=MeasuredErrors.from_dict(measured.get("model", {}), f"{where}.measured.model"),
-            measured_nominal=MeasuredErrors.from_dict(measured.get("nominal", {}), f"{where}.measured.nominal"),
-            in_sample=bool(doc.get("in_sample", False)),
-            evidence=None
-            if doc.get("evidence") is None
-            else HeldOutEvidence.from_dict(doc["evidence"], f"{where}.evidence"),
+            basis=block.basis,
+            model=ErrorSummary.from_block(block, where),
+            nominal=ErrorSummary.from_block(block.nominal, f"{where}.nominal"),
+            measured_model=MeasuredErrors.from_block(block.measured.model, f"{where}.measured.model"),
+            measured_nominal=MeasuredErrors.from_block(block.measured.nominal, f"{where}.measured.nominal"),
+            in_sample=block.in_sample,
+            evidence=None if block.evidence is None else HeldOutEvidence.from_block(block.evidence),
         )
 
 

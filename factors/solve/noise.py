@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from factors.problem.core import CalibrationProblem, State
+from factors.result.schema import NoisePublic, read_block
 from factors.thresholds import (
     MAD_TO_SIGMA,
     MIN_REDUNDANCY,
@@ -114,15 +115,20 @@ class NoiseEstimate:
         }
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any]) -> NoiseEstimate:
-        """Read a ``noise`` block."""
+    def from_dict(cls, doc: Any, where: str = "noise") -> NoiseEstimate:
+        """Read a ``noise`` block (:class:`factors.result.schema.NoisePublic`).
+
+        Raises:
+            InputError: naming the field when the block is malformed.
+        """
+        block = read_block(NoisePublic, doc, where)
         return cls(
-            declared=Noise.from_dict(doc["declared"]),
-            estimated=Noise.estimate(**{k: float(v) for k, v in doc["estimated"].items()}),
-            learned=bool(doc.get("learned")),
-            redundancy={k: float(v) for k, v in (doc.get("redundancy") or {}).items()},
-            fixed=tuple(doc.get("fixed") or ()),
-            iterations=int(doc.get("iterations") or 0),
+            declared=Noise.from_dict(block.declared),
+            estimated=Noise.estimate(**block.estimated),
+            learned=block.learned,
+            redundancy=dict(block.redundancy),
+            fixed=tuple(block.fixed),
+            iterations=block.iterations,
         )
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from factors.options import CalibrationOptions
 from factors.problem.core import CalibrationProblem
+from factors.result.schema import QualityPublic, read_block
 from factors.solve.checks import median_nominal_residual, rigid_transform_explains, unit_mistake
 from factors.solve.gauss_newton import Termination
 from factors.solve.noise import NoiseEstimate
@@ -70,14 +71,19 @@ class Quality:
         }
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any]) -> Quality:
-        """Read a ``quality`` block."""
+    def from_dict(cls, doc: Any, where: str = "quality") -> Quality:
+        """Read a ``quality`` block (:class:`factors.result.schema.QualityPublic`).
+
+        Raises:
+            InputError: naming the field when the block is malformed.
+        """
+        block = read_block(QualityPublic, doc, where)
         return cls(
-            usable=bool(doc.get("usable", True)),
-            reasons=tuple(doc.get("reasons") or ()),
-            rejected_share=float(doc.get("rejected_share") or 0.0),
-            gate=bool(doc.get("gate", True)),
-            checks=dict(doc.get("checks") or {}),
+            usable=block.usable,
+            reasons=tuple(block.reasons),
+            rejected_share=block.rejected_share,
+            gate=block.gate,
+            checks=dict(block.checks),
         )
 
 

@@ -36,6 +36,14 @@ def assert_keeps(written, stored, path=""):
         assert written == stored, path
 
 
+_REGISTRATION = {
+    "base_T_tracker": [0.0] * 6,
+    "platform_T_target": [0.0] * 6,
+    "base_T_tracker_covariance": [[0.0] * 6] * 6,
+    "platform_T_target_covariance": [[0.0] * 6] * 6,
+}
+
+
 @pytest.fixture(scope="module")
 def stored() -> dict:
     return json.loads(FIXTURE.read_text())
@@ -48,8 +56,13 @@ def test_a_document_of_this_version_loads_and_writes_back_the_same(stored):
     assert_keeps(json.loads(json.dumps(sanitize(back.to_dict()), allow_nan=False)), stored)
 
 
-def test_term_blocks_without_the_later_fields_load_with_their_defaults(stored):
+def test_blocks_without_the_later_fields_load_with_their_defaults(stored):
     old = copy.deepcopy(stored)
+    for key in ("requirement", "repeatability_mm", "repeatability", "unseen"):
+        del old["accuracy"][key]
+    for block, keys in (("noise", ("redundancy", "fixed", "iterations")), ("quality", ("checks", "gate"))):
+        for key in keys:
+            del old[block][key]
     for block in ("conditions", "leg_terms"):
         for key in ("requested", "dropped"):
             del old[block][key]
@@ -57,6 +70,8 @@ def test_term_blocks_without_the_later_fields_load_with_their_defaults(stored):
     back = CalibrationResult.from_dict(old)
     assert back.conditions.requested == back.conditions.terms == ("gravity",) and back.conditions.dropped == ()
     assert back.leg_terms.requested == ("backlash",) and back.leg_terms.approach == "sequence"
+    assert back.accuracy.requirement is None and back.accuracy.repeatability_mm is None and back.accuracy.unseen == {}
+    assert back.noise.iterations == 0 and back.noise.fixed == () and back.quality.gate and back.quality.checks == {}
 
 
 @pytest.mark.parametrize(
@@ -66,9 +81,19 @@ def test_term_blocks_without_the_later_fields_load_with_their_defaults(stored):
         (lambda d: d["leg_terms"].update(approach="sideways"), "leg_terms.approach"),
         (lambda d: d["conditions"].pop("range"), "conditions.range"),
         (lambda d: d["conditions"]["tests"][0].update(term="wind"), "conditions.tests[0].term"),
+        (lambda d: d["accuracy"]["tests"][0].update(dof="many"), "accuracy.tests[0].dof"),
+        (lambda d: d["accuracy"].update(reasons="none"), "accuracy.reasons"),
+        (lambda d: d["noise"].update(iterations="several"), "noise.iterations"),
+        (lambda d: d["quality"].update(usable="maybe"), "quality.usable"),
+        (lambda d: d["noise"].pop("estimated"), "noise.estimated"),
+        (
+            lambda d: d.update(registration={**_REGISTRATION, "platform_T_target": "here"}),
+            "registration.platform_T_target",
+        ),
+        (lambda d: d.update(registration={**_REGISTRATION, "gauge": 3}), "registration.gauge"),
     ],
 )
-def test_a_malformed_term_block_is_refused_naming_the_field(stored, edit, field):
+def test_a_malformed_block_is_refused_naming_the_field(stored, edit, field):
     doc = copy.deepcopy(stored)
     edit(doc)
     with pytest.raises(InputError) as caught:
