@@ -31,16 +31,17 @@ def campaign():
     return simulate_campaign(PAPER.geometry, PAPER.workspace, noise_for_level("mid"), n_samples=40, seed=23)
 
 
-def assert_same_document(a, b, path=""):
-    """Equal structure and strings; numbers equal to 1e-12 (poses pass through deg -> rad -> deg)."""
+def assert_same_document(a, b, path="", keeps=False):
+    """Equal structure and strings; numbers equal to 1e-12 (poses pass through deg -> rad -> deg). ``keeps``: ``a``
+    may have fields ``b`` lacks (a later version adds fields; it must not lose or change one)."""
     if isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) == set(b), path
-        for k in a:
-            assert_same_document(a[k], b[k], f"{path}.{k}")
+        assert isinstance(b, dict) and (set(b) <= set(a) if keeps else set(a) == set(b)), (path, set(a) ^ set(b))
+        for k in b:
+            assert_same_document(a[k], b[k], f"{path}.{k}", keeps)
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), path
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same_document(x, y, f"{path}[{k}]")
+            assert_same_document(x, y, f"{path}[{k}]", keeps)
     elif isinstance(a, float) and not isinstance(b, bool):
         assert b == pytest.approx(a, rel=1e-12, abs=1e-12), path
     else:

@@ -15,25 +15,9 @@ from app.core.formats import sanitize
 from factors.result.document import CalibrationResult
 from factors.result.schema import ResultPublic
 from kinematics.errors import InputError
+from tests.factors.result.test_document_round_trips import assert_same_document
 
 FIXTURE = Path(__file__).resolve().parents[2] / "fixtures" / "result-2026-12-25.json"
-
-
-def assert_keeps(written, stored, path=""):
-    """Every field of ``stored`` is in ``written`` with the same value (numbers to 1e-12): a later version may add
-    fields, not lose or change one."""
-    if isinstance(stored, dict):
-        assert isinstance(written, dict) and set(stored) <= set(written), (path, set(stored) - set(written))
-        for k in stored:
-            assert_keeps(written[k], stored[k], f"{path}.{k}")
-    elif isinstance(stored, list):
-        assert isinstance(written, list) and len(written) == len(stored), path
-        for k, (w, v) in enumerate(zip(written, stored, strict=True)):
-            assert_keeps(w, v, f"{path}[{k}]")
-    elif isinstance(stored, float):
-        assert written == pytest.approx(stored, rel=1e-12, abs=1e-12), path
-    else:
-        assert written == stored, path
 
 
 _REGISTRATION = {
@@ -53,7 +37,7 @@ def test_a_document_of_this_version_loads_and_writes_back_the_same(stored):
     ResultPublic.model_validate(stored)
     back = CalibrationResult.from_dict(copy.deepcopy(stored))
     assert back.conditions.terms == ("gravity",) and back.leg_terms.terms == ("backlash",)
-    assert_keeps(json.loads(json.dumps(sanitize(back.to_dict()), allow_nan=False)), stored)
+    assert_same_document(json.loads(json.dumps(sanitize(back.to_dict()), allow_nan=False)), stored, keeps=True)
 
 
 def test_blocks_without_the_later_fields_load_with_their_defaults(stored):
