@@ -10,14 +10,16 @@ Three figures, each in mm (position) and deg (orientation), mean command error:
   covariance's RMS error, ``m^2`` the model error the checks reveal (the
   cross-validated excess beyond :data:`~factors.thresholds.WIDEN_SE` standard
   errors, or what a significant structure test's effect leaves unabsorbed,
-  whichever is larger), ``u^2`` the declared sources the data cannot reveal
+  whichever is larger; a test not told apart from another, ``alike``, counts the
+  larger of the two readings), ``u^2`` the declared sources the data cannot reveal
   (tracker scale times the mean distance of the workspace from the tracker, a
   constant tracker drift), and ``kappa`` the covariance's mean / RMS ratio (so
   that ``predicted`` is a mean error like the others and never smaller than the
   covariance's).
 
-``model_adequate`` is False when any structure test (:mod:`factors.accuracy.structure_tests`)
-or the cross-validation is significant in their Bonferroni family, None when no
+``model_adequate`` is False when any structure test (:mod:`factors.accuracy.structure_tests`,
+:mod:`factors.accuracy.leg_space_tests`) or the cross-validation is significant in their
+Bonferroni family (a test another one explains, ``explained_by``, is not), None when no
 check could run or the robust stage kept less than
 :data:`~factors.thresholds.MIN_CHECKED_SHARE` of the data.
 """

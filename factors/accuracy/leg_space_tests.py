@@ -22,8 +22,8 @@ the poses were commanded in, in the accuracy block's one test family:
   length). A common growth of the legs reads much like a pose drift (``sample_order_trend``), so
   each is also tested beyond the other (:func:`told_from_drift`): when a drift explains the data
   and the warming adds nothing to it, the warming test is not significant whatever its p-value
-  (``explained_by``); its sentence says which of the two the data point to, or that they cannot
-  tell them apart.
+  (``explained_by``); its sentence says which of the two the data point to, or that the two cannot
+  be told apart (``alike``: the prediction then counts the larger of their readings).
 
 The leg with the largest estimated effect is named in the test's sentence.
 """
@@ -163,11 +163,8 @@ def told_from_drift(lin: Linearized, warming: np.ndarray) -> dict:
     p_w, p_d = beyond_drift.p_value, drift_beyond.p_value
     figures = f"the warming beyond a drift: p = {p_w:.2g}; a drift beyond the warming: p = {p_d:.2g}"
     if p_d < TELL_APART_P <= p_w:
-        drift = "sample_order_trend"
-        return {
-            "effect": f"{effect}; a pose drift explains it, the warming adds nothing ({figures})",
-            "explained_by": drift,
-        }
+        explained = f"{effect}; a pose drift explains it, the warming adds nothing ({figures})"
+        return {"effect": explained, "explained_by": "sample_order_trend"}
     if p_w < TELL_APART_P <= p_d:
         return {"effect": f"{effect}; told from a pose drift: the warming explains it ({figures})"}
     if p_w < TELL_APART_P:
