@@ -278,7 +278,9 @@ class LegTermsPublic(Open):
     )
     tests: list[TermTestPublic] = []
     pitch_lead_mm: float | None = Field(None, gt=0, description="the pitch term's lead, mm")
-    stroke_range_mm: list[list[float]] | None = Field(None, description="the stroke term's [min, max] per leg, mm")
+    stroke_range_mm: list[tuple[float, float]] | None = Field(
+        None, description="the stroke term's [min, max] per leg, mm"
+    )
     estimates: dict[str, list[Number] | list[list[Number]]] | None = Field(
         None,
         description="backlash_mm: k_i per leg; pitch_mm: [sine, cosine] per leg; stroke_mm: [u, u^2] per leg; mm "

@@ -229,6 +229,14 @@ def term_tests(
     return tests, warnings
 
 
+def _term_fields(block: ConditionsPublic | LegTermsPublic) -> dict[str, tuple]:
+    """The fields a validated ``conditions`` or ``leg_terms`` block shares: terms, tests, requested (absent in
+    documents of earlier versions: the terms) and dropped."""
+    requested = block.terms if block.requested is None else block.requested
+    tests = tuple(TermTest.from_block(t) for t in block.tests)
+    return {"terms": tuple(block.terms), "tests": tests, "requested": tuple(requested), "dropped": tuple(block.dropped)}
+
+
 @dataclass(frozen=True, kw_only=True)
 class ConditionsFit:
     """The ``conditions`` block of a result with condition terms.
@@ -292,12 +300,9 @@ class ConditionsFit:
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{where}.range", "expected [min, max] per condition (deg, C)") from None
         return cls(
-            terms=tuple(block.terms),
+            **_term_fields(block),
             reference=parse_conditions(block.reference, f"{where}.reference"),
             data_range=data_range,
-            tests=tuple(TermTest.from_block(t) for t in block.tests),
-            requested=tuple(block.terms if block.requested is None else block.requested),
-            dropped=tuple(block.dropped),
         )
 
 
@@ -343,16 +348,11 @@ class LegTermsFit:
         """
         block = read_block(LegTermsPublic, doc, where)
         stroke = block.stroke_range_mm
-        if stroke is not None and any(len(r) != 2 or None in r for r in stroke):
-            raise InputError(f"{where}.stroke_range_mm", "expected [min, max] per leg (mm)")
         return cls(
-            terms=tuple(block.terms),
-            tests=tuple(TermTest.from_block(t) for t in block.tests),
+            **_term_fields(block),
             approach=block.approach,
-            requested=tuple(block.terms if block.requested is None else block.requested),
-            dropped=tuple(block.dropped),
             pitch_lead_mm=block.pitch_lead_mm,
-            stroke_range_mm=None if stroke is None else tuple((float(lo), float(hi)) for lo, hi in stroke),
+            stroke_range_mm=None if stroke is None else tuple(stroke),
         )
 
     def layout_of(self, layout):

@@ -63,6 +63,7 @@ def test_blocks_without_the_later_fields_load_with_their_defaults(stored):
     [
         (lambda d: d["leg_terms"]["tests"][0].update(p_value="small"), "leg_terms.tests[0].p_value"),
         (lambda d: d["leg_terms"].update(approach="sideways"), "leg_terms.approach"),
+        (lambda d: d["leg_terms"].update(stroke_range_mm=[[600.0, 700.0], [600.0]]), "leg_terms.stroke_range_mm[1][1]"),
         (lambda d: d["conditions"].pop("range"), "conditions.range"),
         (lambda d: d["conditions"]["tests"][0].update(term="wind"), "conditions.tests[0].term"),
         (lambda d: d["accuracy"]["tests"][0].update(dof="many"), "accuracy.tests[0].dof"),
