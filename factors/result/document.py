@@ -17,6 +17,7 @@ import numpy as np
 from factors.accuracy.block import Accuracy
 from factors.options import CalibrationOptions
 from factors.result.registration import Registration, read_matrix
+from factors.result.schema import number
 from factors.result.validation import Validation
 from factors.solve.gauss_newton import Termination
 from factors.solve.noise import NoiseEstimate
@@ -333,8 +334,8 @@ class CalibrationResult:
             whitened_residuals=whitened,
             converged=bool(doc.get("converged")),
             iterations=int(doc.get("iterations") or 0),
-            final_error=_number(doc, "final_error"),
-            variance_factor=_number(doc, "variance_factor"),
+            final_error=number(doc.get("final_error")),
+            variance_factor=number(doc.get("variance_factor")),
             identifiability=dict(doc.get("identifiability") or {}),
             warnings=list(doc.get("warnings") or []),
             options=options,
@@ -361,12 +362,6 @@ class CalibrationResult:
 def _part(doc: dict, key: str, parse, where: str):
     """``parse(doc[key], where)``, or None where the part is null or absent."""
     return None if doc.get(key) is None else parse(doc[key], where)
-
-
-def _number(doc: dict, key: str) -> float:
-    """A number of the document, NaN where it is null or absent."""
-    value = doc.get(key)
-    return float("nan") if value is None else float(value)
 
 
 def _terminations(doc: Any, where: str) -> dict[str, Termination]:
