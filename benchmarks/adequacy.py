@@ -10,8 +10,8 @@ Drift: one session of 50 poses at (45, 10) without terms, the tracker drifting
 by 0.07, 0.05 or 0.03 mm from the first sample to the last, held out at the same
 condition, beside the same machine without drift (white noise). Actuator errors
 (:mod:`kinematics.simulate_leg_errors`, on that control machine and session):
-backlash 0.03 mm, pitch 0.03 mm at a 5 mm lead, a 0.15 mm quadratic over the
-stroke, 400 ppm on leg 3; the held-out targets commanded in their order on the
+backlash 0.03 mm, pitch 0.03 mm at a 5 mm lead, a 0.15 mm quadratic or S-curve (u^3)
+over the stroke, 400 ppm on leg 3; the held-out targets commanded in their order on the
 machine with the error. Tracker scale: 50 ppm, undeclared and declared
 (``tracker_scale_ppm``). Per trial: the held-out
 mean command position error on the true machine, ``predicted_position_mm`` /
@@ -58,6 +58,7 @@ KIND_TESTS = {
     "backlash": {"backlash"},
     "pitch": {"screw_pitch"},
     "stroke": {"stroke_nonlinearity"},
+    "stroke-cubic": {"stroke_nonlinearity"},
     "scale": {"encoder_scale"},
     "warming": {"legs_warming"},
 }
@@ -66,6 +67,7 @@ LEG_ERRORS = {
     "backlash": (0.03, {}),
     "pitch": (0.03, {"lead_mm": 5.0}),
     "stroke": (0.15, {}),
+    "stroke-cubic": (0.15, {}),  # an S-curve (u^3): what the stroke term's spline part is for
     "scale": (4e-4, {"leg": 2}),
     "warming": (3.0, {}),  # K over the session (and over the held-out sequence: the legs warm as they work)
 }
@@ -155,7 +157,8 @@ def _leg_error_actual(c, r, kind: str, seed: int, size: float, leg: dict) -> flo
     return float(pose_errors(reached, targets)[0].mean())
 
 
-AUTO_KINDS = ("control", "backlash", "pitch", "stroke", "scale")  # the one-session rows again with --terms auto
+# the one-session rows again with --terms auto
+AUTO_KINDS = ("control", "backlash", "pitch", "stroke", "stroke-cubic", "scale")
 
 
 def auto_trial(kind: str, seed: int) -> dict:

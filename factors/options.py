@@ -91,6 +91,13 @@ class PriorSigmas(StrictModel):
     )
     pitch_mm: float | None = Field(None, ge=1e-6, le=1e6, description="pa{i}, pb{i}: the pitch term's amplitudes, mm")
     stroke_mm: float | None = Field(None, ge=1e-6, le=1e6, description="sq{i}: the stroke term's coefficients, mm")
+    # the stroke spline's two priors: unset, chosen by the data (the evidence: factors.terms.smoothness)
+    stroke_bend_mm: float | None = Field(
+        None, ge=1e-6, le=1e3, description="sa{i}: the stroke spline's S-curve (the common change at its knots), mm"
+    )
+    stroke_smoothness_mm: float | None = Field(
+        None, ge=1e-6, le=1e3, description="sb{i}, sc{i}: the stroke spline's smoothness prior (the bends), mm"
+    )
 
 
 class Materials(StrictModel):

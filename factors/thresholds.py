@@ -206,3 +206,10 @@ COLLIMATION_MIN_TEMPERATURE_SPAN_C = 0.5  # below it the T term is not estimated
 # The learned pose noise exceeds the declared when its variance ratio passes chi2(r) / r at this survival (r: the
 # group's redundancy): below it the difference is the estimate's own sampling error.
 EXCESS_LEVEL = 0.01
+
+# The stroke spline's priors (factors.terms.smoothness), when the options do not declare them: the evidence is
+# maximised over this many log-spaced sigmas of each between these bounds (mm; the lower holds a part at zero), and
+# the spline part is kept when its Bayes factor over the quadratic exceeds this ("strong": Kass & Raftery, 1995)
+STROKE_SMOOTHNESS_RANGE_MM = (1e-4, 1.0)
+STROKE_SMOOTHNESS_GRID = 41
+STROKE_SPLINE_BAYES_FACTOR = 20.0

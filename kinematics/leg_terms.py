@@ -9,7 +9,10 @@ known functions of the command ``l_i`` (mm) and its order, times unknown coeffic
 * ``stroke`` (``sl{i}``, ``sq{i}``): ``e_i u_i + c_i u_i^2``, ``u_i`` the command mapped to -1..1 over the
   leg's stroke (``ParameterLayout.stroke_mm``: the declared stroke, else the calibration's commanded range),
   a smooth error of the encoder or the screw over the stroke, a quadratic whose vertex may sit anywhere (its
-  constant is ``dl{i}``'s; with the scale errors ``ds{i}`` the linear part is theirs and ``sl{i}`` is absent).
+  constant is ``dl{i}``'s; with the scale errors ``ds{i}`` the linear part is theirs and ``sl{i}`` is absent);
+  with its spline part (``sa{i}``, ``sb{i}``, ``sc{i}``) also ``+ sum_k w_ik (u_i - k)_+^2`` over the knots
+  :data:`STROKE_KNOTS`, a quadratic spline whose curvature may change at each knot by what the smoothness
+  prior allows (docs/estimator.md, "Leg-space terms").
 
 :func:`leg_basis` gives the columns ``B`` (N, 6, q) in the order of
 :meth:`kinematics.parameters.ParameterLayout.leg_term_columns`, so that the length change is
@@ -33,8 +36,16 @@ from kinematics.parameters import N_LEGS, ParameterLayout
 FIXED_POINT_ROUNDS = 5
 # a leg commanded over less than twice this (mm) gets this half range: its stroke term is then weakly determined
 MIN_STROKE_HALF_RANGE_MM = 0.5
-# estimate keys of the Result's leg_terms block: term -> (key, columns per leg)
-ESTIMATE_KEYS = {"backlash": ("backlash_mm", 1), "pitch": ("pitch_mm", 2), "stroke": ("stroke_mm", 2)}
+# the stroke term's spline knots on u (-1..1 over the stroke): the curve is a quadratic on each quarter
+STROKE_KNOTS = (-0.5, 0.0, 0.5)
+# the knots' changes of curvature in orthonormal coordinates (columns): their mean, their trend, their bend; the
+# mean alone is an S-curve like u^3, which the data fix well, the differences are what a smoothness prior holds
+STROKE_KNOT_COORDINATES = np.array(
+    [[1.0 / np.sqrt(3), 1.0 / np.sqrt(2), 1.0 / np.sqrt(6)], [1.0 / np.sqrt(3), 0.0, -2.0 / np.sqrt(6)],
+     [1.0 / np.sqrt(3), -1.0 / np.sqrt(2), 1.0 / np.sqrt(6)]]
+)  # fmt: skip
+# estimate keys of the Result's leg_terms block: term -> (key, columns per leg; the stroke term's with its spline)
+ESTIMATE_KEYS = {"backlash": ("backlash_mm", (1,)), "pitch": ("pitch_mm", (2,)), "stroke": ("stroke_mm", (2, 5))}
 
 
 def stroke_position(layout: ParameterLayout, commands: np.ndarray) -> np.ndarray:
@@ -66,7 +77,17 @@ def leg_basis(layout: ParameterLayout, commands: np.ndarray, approach: np.ndarra
     if layout.stroke:
         u = stroke_position(layout, commands)
         parts += [u**2] if layout.scale_factors else [u, u**2]
+        if layout.stroke_knots:
+            parts += list(np.moveaxis(stroke_knot_basis(u), -1, 0))
     return np.stack(parts, axis=-1)
+
+
+def stroke_knot_basis(u: np.ndarray) -> np.ndarray:
+    """(..., 3) the stroke term's spline columns of ``u`` (...) (the commands over the stroke, -1..1): the
+    truncated squares ``(u - k)_+^2`` at :data:`STROKE_KNOTS` times :data:`STROKE_KNOT_COORDINATES` (the changes'
+    common part, then their two differences)."""
+    u = np.asarray(u, dtype=float)[..., None]
+    return (np.maximum(u - np.asarray(STROKE_KNOTS), 0.0) ** 2) @ STROKE_KNOT_COORDINATES
 
 
 def basis_of_targets(layout: ParameterLayout, model, targets: np.ndarray) -> np.ndarray | None:
@@ -114,7 +135,9 @@ class LegCorrection:
         being applied by the Geometry)."""
         if not layout.leg_terms:
             return None
-        canonical = ParameterLayout.for_terms(False, layout.leg_terms, layout.pitch_lead_mm, layout.stroke_mm)
+        canonical = ParameterLayout.for_terms(
+            False, layout.leg_terms, layout.pitch_lead_mm, layout.stroke_mm, layout.stroke_knots
+        )
         blocks = layout.blocks(theta)
         columns = [
             blocks[:, layout.column(p)] if p in layout.prefixes(t) else np.zeros(N_LEGS)
@@ -150,10 +173,10 @@ class LegCorrection:
 
     def estimates(self) -> dict[str, Any]:
         """The coefficients by the Result's keys (``backlash_mm`` (6,), ``pitch_mm`` (6, 2) sine and cosine,
-        ``stroke_mm`` (6, 2) of ``u`` and ``u^2``)."""
+        ``stroke_mm`` (6, 2) of ``u`` and ``u^2``, or (6, 5) with the spline part's three after them)."""
         out, first = {}, 0
         for term in self.layout.leg_terms:
-            key, q = ESTIMATE_KEYS[term]
+            key, q = ESTIMATE_KEYS[term][0], len(self.layout.prefixes(term))
             block = self.coefficients[:, first : first + q]
             out[key] = (block[:, 0] if q == 1 else block).tolist()
             first += q
@@ -199,12 +222,15 @@ class LegCorrection:
             return None
         columns = []
         for term in terms:
-            key, q = ESTIMATE_KEYS[term]
+            key, sizes = ESTIMATE_KEYS[term]
             values = np.asarray(estimates[key], dtype=float)
-            if values.shape != ((N_LEGS,) if q == 1 else (N_LEGS, q)) or not np.all(np.isfinite(values)):
-                raise InputError(f"leg_terms.estimates.{key}", f"expected {N_LEGS} x {q} finite numbers (mm)")
-            columns.append(values.reshape(N_LEGS, q))
-        layout = ParameterLayout.for_terms(False, terms, *_constants(block, terms))
+            shapes = [(N_LEGS,) if q == 1 else (N_LEGS, q) for q in sizes]
+            if values.shape not in shapes or not np.all(np.isfinite(values)):
+                expected = " or ".join(f"{N_LEGS} x {q}" for q in sizes)
+                raise InputError(f"leg_terms.estimates.{key}", f"expected {expected} finite numbers (mm)")
+            columns.append(values.reshape(N_LEGS, -1))
+        knots = "stroke" in terms and columns[terms.index("stroke")].shape[1] == max(ESTIMATE_KEYS["stroke"][1])
+        layout = ParameterLayout.for_terms(False, terms, *_constants(block, terms), stroke_knots=knots)
         if previous is not None:
             previous = np.asarray(previous, dtype=float)
             if previous.shape != (N_LEGS,) or not np.all(np.isfinite(previous)):

@@ -21,7 +21,13 @@ db{i}z`` (mm); optional columns follow:
   (:attr:`ParameterLayout.pitch_lead_mm`);
 * ``sl{i}``, ``sq{i}``: the ``stroke`` leg term's coefficients (mm) of ``u`` and ``u^2``, ``u`` the command
   over the stroke (:attr:`ParameterLayout.stroke_mm`) mapped to -1..1 (:mod:`kinematics.leg_terms`); without
-  ``sl{i}`` in the 48-parameter model, whose ``ds{i}`` is the linear part.
+  ``sl{i}`` in the 48-parameter model, whose ``ds{i}`` is the linear part;
+* ``sa{i}``, ``sb{i}``, ``sc{i}``: the stroke term's spline part (mm), the changes of the curve's ``u^2``
+  coefficient at the knots ``u`` = -0.5, 0, 0.5 (:func:`kinematics.leg_terms.stroke_knot_basis`) in orthonormal
+  coordinates: ``sa`` their common part (equal changes: an S-curve like ``u^3``), ``sb``, ``sc`` their
+  differences; their priors (``stroke_bend_mm``, ``stroke_smoothness_mm``) are chosen by the data
+  (:mod:`factors.terms.smoothness`), so that the stroke term is a quadratic spline that bends where the data
+  ask and is the quadratic where they do not.
 
 The kinematic columns and ``ds`` are the *static* part (what a Geometry holds);
 the condition columns follow them.
@@ -59,6 +65,7 @@ PLATE_COLUMNS: tuple[tuple[str, str], ...] = (("tb{}", "1/K"), ("tp{}", "1/K"))
 BACKLASH_COLUMNS: tuple[tuple[str, str], ...] = (("bk{}", "mm"),)
 PITCH_COLUMNS: tuple[tuple[str, str], ...] = (("pa{}", "mm"), ("pb{}", "mm"))
 STROKE_COLUMNS: tuple[tuple[str, str], ...] = (("sl{}", "mm"), ("sq{}", "mm"))
+STROKE_KNOT_COLUMNS: tuple[tuple[str, str], ...] = (("sa{}", "mm"), ("sb{}", "mm"), ("sc{}", "mm"))
 # Parameter groups, for priors and reports: column index within a leg block -> group name.
 GROUP_OF_COLUMN = {
     "dp": "platform_joints_mm",
@@ -79,6 +86,9 @@ GROUP_OF_COLUMN = {
     "pb": "pitch_mm",
     "sl": "stroke_mm",
     "sq": "stroke_mm",
+    "sa": "stroke_bend_mm",
+    "sb": "stroke_smoothness_mm",
+    "sc": "stroke_smoothness_mm",
 }
 TERM_PREFIXES = {
     "gravity": ("ga", "gb"),
@@ -87,7 +97,8 @@ TERM_PREFIXES = {
     "thermal-plates": ("tb", "tp"),
     "backlash": ("bk",),
     "pitch": ("pa", "pb"),
-    "stroke": ("sl", "sq"),  # sl only without ds: the scale errors are the linear part
+    # sl only without ds (the scale errors are the linear part); sa, sb, sc with the spline part
+    "stroke": ("sl", "sq", "sa", "sb", "sc"),
     "scale": ("ds",),  # the 48-parameter model's scale errors, tested like a term when --terms auto tries them
 }
 # leg terms: functions of the commands and their order, not of the conditions (kinematics.leg_terms)
@@ -109,6 +120,8 @@ class ParameterLayout:
         backlash: the leg carries the ``backlash`` leg term's ``bk{i}`` (mm).
         pitch: the leg carries the ``pitch`` leg term's ``pa{i}``, ``pb{i}`` (mm), at ``pitch_lead_mm``.
         stroke: the leg carries the ``stroke`` leg term's ``sq{i}`` (mm), over ``stroke_mm``.
+        stroke_knots: the stroke term carries its spline part ``sa{i}``, ``sb{i}``, ``sc{i}`` (mm); implies
+            ``stroke``.
         pitch_lead_mm: the screws' lead (mm) the pitch term's phase ``2 pi l / lead`` uses, or None.
         stroke_mm: ((min, max) mm per leg) the range the stroke term maps to -1..1, or None.
         (The two constants are the model's, not estimated: a layout read from parameter names lacks them
@@ -125,12 +138,15 @@ class ParameterLayout:
     stroke: bool = False
     pitch_lead_mm: float | None = None
     stroke_mm: tuple[tuple[float, float], ...] | None = None
+    stroke_knots: bool = False
 
     def __post_init__(self) -> None:
         if self.statics and not self.gravity:
             raise ValueError("statics: the gravity-statics term comes with the gravity term")
         if self.plates and not self.thermal:
             raise ValueError("plates: the thermal-plates term comes with the thermal term")
+        if self.stroke_knots and not self.stroke:
+            raise ValueError("stroke_knots: the stroke term's spline part comes with the stroke term")
 
     @classmethod
     def for_terms(
@@ -139,10 +155,12 @@ class ParameterLayout:
         terms: tuple[str, ...] | list[str],
         pitch_lead_mm: float | None = None,
         stroke_mm: tuple[tuple[float, float], ...] | None = None,
+        stroke_knots: bool = False,
     ) -> ParameterLayout:
         """The layout of a model with ``terms`` (a subset of :data:`kinematics.conditions.TERMS` and
         :data:`LEG_TERMS`; ``gravity-statics`` brings ``gravity`` with it, ``thermal-plates`` ``thermal``), the
-        pitch term at ``pitch_lead_mm`` and the stroke term over ``stroke_mm`` (kept only with their terms)."""
+        pitch term at ``pitch_lead_mm`` and the stroke term over ``stroke_mm``, with its spline part when
+        ``stroke_knots`` (kept only with their terms)."""
         statics, plates = "gravity-statics" in terms, "thermal-plates" in terms
         gravity, thermal = "gravity" in terms or statics, "thermal" in terms or plates
         pitch, stroke = "pitch" in terms, "stroke" in terms
@@ -157,6 +175,7 @@ class ParameterLayout:
             stroke=stroke,
             pitch_lead_mm=pitch_lead_mm if pitch else None,
             stroke_mm=stroke_mm if stroke else None,
+            stroke_knots=stroke_knots and stroke,
         )
 
     @property
@@ -204,17 +223,18 @@ class ParameterLayout:
             + (BACKLASH_COLUMNS if self.backlash else ())
             + (PITCH_COLUMNS if self.pitch else ())
             + ((STROKE_COLUMNS[1:] if self.scale_factors else STROKE_COLUMNS) if self.stroke else ())
+            + (STROKE_KNOT_COLUMNS if self.stroke_knots else ())
         )
 
     def prefixes(self, term: str) -> tuple[str, ...]:
         """The column prefixes of ``term`` this layout carries (``stroke``: ``sl``, ``sq``; ``sq`` alone with the
-        scale errors)."""
+        scale errors; then ``sa``, ``sb``, ``sc`` with the spline part)."""
         present = {pattern[:2] for pattern, _ in self.columns}
         return tuple(p for p in TERM_PREFIXES[term] if p in present)
 
     def leg_term_columns(self) -> list[int]:
         """Indices within a leg block of the leg terms' columns, in :func:`kinematics.leg_terms.leg_basis`'s
-        order (backlash, pitch sine and cosine, stroke linear (without ``ds``) and square)."""
+        order (backlash, pitch sine and cosine, stroke linear (without ``ds``), square and spline part)."""
         return [self.column(p) for t in self.leg_terms for p in self.prefixes(t)]
 
     @property
@@ -324,7 +344,7 @@ class ParameterLayout:
 def _all_layouts() -> tuple[ParameterLayout, ...]:
     flags = (False, True)
     return tuple(
-        ParameterLayout(s, g or st, t or pl, st, pl, bk, pi, sq)
+        ParameterLayout(s, g or st, t or pl, st, pl, bk, pi, sq, stroke_knots=sk)
         for g in flags
         for st in flags
         for t in flags
@@ -333,5 +353,6 @@ def _all_layouts() -> tuple[ParameterLayout, ...]:
         for bk in flags
         for pi in flags
         for sq in flags
-        if not (st and not g) and not (pl and not t)
+        for sk in flags
+        if not (st and not g) and not (pl and not t) and not (sk and not sq)
     )

@@ -13,6 +13,7 @@ the legs the control software commanded, ``l - e(l)``: the machine at command
 * ``pitch``: ``size sin(2 pi l / lead_mm + phase_i)``, a random phase per leg;
 * ``stroke``: ``size u^2``, ``u`` the leg's length over its stroke mapped to -1..1 (the declared stroke when
   given, else :func:`workspace_stroke`; :meth:`ActuatorError.error` alone takes the commands' own range);
+* ``stroke-cubic``: ``size u^3`` over the same range, a nonlinearity no quadratic describes (an S-curve);
 * ``scale``: ``size`` (relative, e.g. 4e-4 for 400 ppm) times ``l`` on one leg (``leg``, 0-based);
 * ``warming``: the legs' steel (nominal ``alpha`` 1/K) warming by ``size`` K from the first sample
   to the last, ``alpha size t L_i`` with ``t`` 0..1 and ``L_i = l_i + length_offsets_i`` (with ``over_commands``:
@@ -36,7 +37,8 @@ from kinematics.leg_terms import stroke_range as model_stroke_range
 from kinematics.materials import MATERIALS
 from kinematics.session import Session
 
-LEG_ERROR_KINDS = ("backlash", "pitch", "stroke", "scale", "warming")
+LEG_ERROR_KINDS = ("backlash", "pitch", "stroke", "stroke-cubic", "scale", "warming")
+STROKE_KINDS = {"stroke": 2, "stroke-cubic": 3}  # kind -> the power of u
 
 
 def play_reached(commands: np.ndarray, play: float) -> np.ndarray:
@@ -89,7 +91,14 @@ def stroke_range(geometry: Geometry, legs: np.ndarray) -> np.ndarray:
 
 
 # the unit of each kind's size, as documents give it
-SIZE_UNITS = {"backlash": "mm", "pitch": "mm", "stroke": "mm", "scale": "relative, 4e-4 = 400 ppm", "warming": "K"}
+SIZE_UNITS = {
+    "backlash": "mm",
+    "pitch": "mm",
+    "stroke": "mm",
+    "stroke-cubic": "mm",
+    "scale": "relative, 4e-4 = 400 ppm",
+    "warming": "K",
+}
 ACTUATOR_ERROR_FIELDS = ("kind", "size", "lead_mm", "leg", "over_commands")
 WARMING_COMMANDS = 100  # a truth file's warming: reached after this many commands unless it says
 
@@ -117,7 +126,7 @@ class ActuatorError:
         default the declared stroke, else :func:`workspace_stroke`: one machine whatever commands are sent)."""
         if self.kind == "backlash":
             return play_reached(commands, self.size)
-        if stroke is None and self.kind == "stroke":
+        if stroke is None and self.kind in STROKE_KINDS:
             stroke = geometry.stroke_mm if geometry.stroke_mm is not None else workspace_stroke(geometry)
         return commands + self.error(commands, geometry, stroke)
 
@@ -133,10 +142,10 @@ class ActuatorError:
         if self.kind == "pitch":
             phase = np.random.default_rng(self.seed).uniform(0, 2 * np.pi, legs.shape[1])
             return size * np.sin(2 * np.pi * legs / self.lead_mm + phase)
-        if self.kind == "stroke":
+        if self.kind in STROKE_KINDS:
             low, high = (legs.min(axis=0), legs.max(axis=0)) if stroke is None else (stroke[:, 0], stroke[:, 1])
             u = (legs - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), 1e-9)
-            return size * u**2
+            return size * u ** STROKE_KINDS[self.kind]
         if self.kind == "scale":
             e = np.zeros_like(legs)
             e[:, self.leg] = size * legs[:, self.leg]

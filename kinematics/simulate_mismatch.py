@@ -48,7 +48,13 @@ from kinematics.metrics import pose_errors
 from kinematics.session import Noise, Session
 from kinematics.simulate import IMPULSE_PROBABILITY, add_measurement_noise, reachable_poses
 from kinematics.simulate_conditions import HELD_OUT_CONDITIONS, draw_terms, poses_within_stroke
-from kinematics.simulate_leg_errors import LEG_ERROR_KINDS, ActuatorError, play_commands, workspace_stroke
+from kinematics.simulate_leg_errors import (
+    LEG_ERROR_KINDS,
+    STROKE_KINDS,
+    ActuatorError,
+    play_commands,
+    workspace_stroke,
+)
 from kinematics.statics import load_basis
 
 ACTUATOR_KINDS = LEG_ERROR_KINDS
@@ -77,6 +83,7 @@ DEFAULT_SIZES = {
     "backlash": 0.03,
     "pitch": 0.03,
     "stroke": 0.15,
+    "stroke-cubic": 0.15,
     "scale": 4e-4,
     "warming": 3.0,
 }
@@ -202,7 +209,7 @@ def draw_truth(nominal: Geometry, kind: str, seed: int, size: float | None = Non
     terms = draw_terms(rng, ("gravity", "thermal"), 0.1, 1.2e-5, 0.1)
     size = DEFAULT_SIZES[kind] if size is None else float(size)
     truth = MismatchTruth(kind, size, nominal.with_parameters(theta), terms, seed=seed)
-    if kind == "stroke":  # the nominal's range: the true machine's commands curve over one range
+    if kind in STROKE_KINDS:  # the nominal's range: the true machine's commands curve over one range
         stroke = nominal.stroke_mm if nominal.stroke_mm is not None else workspace_stroke(nominal)
         return replace(truth, stroke_mm=np.asarray(stroke, dtype=float))
     if kind != "statics":

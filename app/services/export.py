@@ -52,8 +52,10 @@ def _legs(result: CalibrationResult) -> list[dict[str, Any]]:
 
 def _leg_term_columns(layout) -> list[tuple[str, int]]:
     """(export name, column in a leg block) of the leg terms' coefficients (backlash, pitch_sin, pitch_cos,
-    stroke linear and square; docs/estimator.md, "Leg-space terms")."""
+    stroke linear and square, and the stroke spline's S-curve and its two bends; docs/estimator.md, "Leg-space
+    terms")."""
     names = {"bk": "backlash", "pa": "pitch_sin", "pb": "pitch_cos", "sl": "stroke_linear", "sq": "stroke_square"}
+    names |= {"sa": "stroke_s_curve", "sb": "stroke_bend_trend", "sc": "stroke_bend_curvature"}
     return [(names[p], layout.column(p)) for t in layout.leg_terms for p in layout.prefixes(t)]
 
 

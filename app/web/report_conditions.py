@@ -125,6 +125,9 @@ COLUMN_TITLES = {
     "pb": "pitch cosine (mm, +- 2 sigma)",
     "sl": "stroke u (mm, +- 2 sigma)",
     "sq": "stroke u^2 (mm, +- 2 sigma)",
+    "sa": "stroke spline S-curve (mm, +- 2 sigma)",
+    "sb": "stroke spline bend trend (mm, +- 2 sigma)",
+    "sc": "stroke spline bend curvature (mm, +- 2 sigma)",
 }
 
 
@@ -144,6 +147,7 @@ def leg_terms_section(result: CalibrationResult) -> dict[str, Any] | None:
         "approach": block.approach,
         "rows": rows,
         "tests": test_rows(block),
+        "stroke_shape": None if block.stroke_smoothness is None else block.stroke_smoothness.sentence,
     }
 
 

@@ -14,7 +14,9 @@ the poses were commanded in, in the accuracy block's one test family:
   :data:`PITCH_LEADS_MM`: one test for the grid, its p-value the smallest lead's times the
   number of leads (Bonferroni within), the lead named;
 - ``stroke_nonlinearity``: per leg, the centred square of ``l`` over the leg's commanded
-  range (an encoder or screw nonlinearity over the stroke);
+  range and its cube less the cube's straight-line part (an encoder or screw nonlinearity over the
+  stroke, a curve or an S-curve: the cube's own line is the scale test's, and without it an S-curve,
+  orthogonal to the square, went unseen);
 - ``encoder_scale``: per leg, ``l`` centred (an encoder scale error; not tested when the model has
   its scale factors, which absorb it: p ~ 1 on 400 ppm, a test that only costs the family a slot);
 - ``legs_warming``: common to all legs, ``L_i = l_i + offset_i`` times the sample order within
@@ -79,6 +81,15 @@ def _stroke_position(lin: Linearized) -> np.ndarray:
     return (legs - 0.5 * (low + high)) / np.maximum(0.5 * (high - low), 1.0)
 
 
+def _beyond_line(u: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(N, 6) ``values`` (N, 6) less, per leg, their least-squares line in ``u`` (N, 6)."""
+    out = np.empty_like(values)
+    for i in range(u.shape[1]):
+        X = np.stack([np.ones(u.shape[0]), u[:, i]], axis=1)
+        out[:, i] = values[:, i] - X @ np.linalg.lstsq(X, values[:, i], rcond=None)[0]
+    return out
+
+
 def leg_space_effects(lin: Linearized) -> dict[str, np.ndarray]:
     """Leg-space columns (N, 6, q) mm of the effects other than the pitch (module docstring)."""
     problem = lin.problem
@@ -86,7 +97,7 @@ def leg_space_effects(lin: Linearized) -> dict[str, np.ndarray]:
     square = u**2 - np.mean(u**2, axis=0)
     out = {
         "backlash": _per_leg(approach_signs(lin)[:, :, None]),
-        "stroke_nonlinearity": _per_leg(square[:, :, None]),
+        "stroke_nonlinearity": _per_leg(np.stack([square, _beyond_line(u, u**3)], axis=2)),
     }
     if not problem.layout.scale_factors:  # the model's ds absorb it but for what their prior holds back
         out["encoder_scale"] = _per_leg(u[:, :, None])
@@ -134,7 +145,7 @@ def leg_space_tests(lin: Linearized, lead_mm: float | None = None) -> list[Struc
         if name == "legs_warming":  # one column common to all legs: no leg to name; told from a pose drift
             out.append(replace(test, **told_from_drift(lin, X)))
         else:
-            out.append(replace(test, effect=test.effect + _largest_leg(test, 1)))
+            out.append(replace(test, effect=test.effect + _largest_leg(test, d.shape[2])))
     pitch = pitch_test(lin, lead_mm)
     if pitch is not None:
         lead, best = pitch

@@ -29,7 +29,10 @@ def build_problem(
         raise InputError("options.pitch_lead_mm", "the pitch term needs the lead screws' lead (mm, e.g. 5)")
     # the stroke term curves over the declared stroke, else over the legs this calibration commanded
     stroke = stroke_range(session.geometry.stroke_mm, session.leg_lengths) if "stroke" in terms else None
-    layout = ParameterLayout.for_terms(options.scale_factors, terms, options.pitch_lead_mm, stroke)
+    # the stroke term's spline part comes with its two priors (declared, or chosen: factors.terms.smoothness)
+    priors = options.priors
+    knots = priors is not None and None not in (priors.stroke_bend_mm, priors.stroke_smoothness_mm)
+    layout = ParameterLayout.for_terms(options.scale_factors, terms, options.pitch_lead_mm, stroke, knots)
     priors = prior_sigmas_for(layout, options)
     reference = reference_conditions(session, options) if layout.terms else None
     kwargs = {"prior_mean": prior_mean_for(layout, options), "reference": reference}

@@ -34,8 +34,8 @@ from kinematics.leg_terms import leg_basis
 from kinematics.parameters import N_LEGS, ParameterLayout
 from kinematics.session import Noise, Session
 
-# priors whose means are physics (the materials' expansion), not tolerances
-PHYSICS_PRIOR_GROUPS = ("thermal_per_k", "thermal_plates_per_k")
+# priors that are not tolerances: the expansion coefficients' (physics) and the stroke spline's (chosen by the data)
+PHYSICS_PRIOR_GROUPS = ("thermal_per_k", "thermal_plates_per_k", "stroke_bend_mm", "stroke_smoothness_mm")
 SHARED_UNIT = 1e-6  # 1/K: the shared expansion coefficients' ties are written per ppm/K
 PAYLOAD_TIE_UNIT = 1e-3  # mm: the payload's ties are written per micrometre
 

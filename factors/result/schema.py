@@ -267,6 +267,15 @@ class ConditionsPublic(Open):
     estimates: ConditionTermsPublic | None = Field(None, description="in a Result document: always present")
 
 
+class StrokeSmoothnessPublic(Open):
+    """The stroke spline's smoothness prior (:mod:`factors.terms.smoothness`)."""
+
+    bend_mm: float = Field(ge=0, description="the S-curve's prior 1-sigma (sa), mm; 0: the stroke term is a quadratic")
+    sigma_mm: float = Field(ge=0, description="the smoothness prior's 1-sigma (sb, sc), mm; 0 with the quadratic")
+    declared: bool = Field(description="the options declared both (else the data chose them: the evidence)")
+    log_evidence: Number = Field(None, description="the chosen priors' log evidence beyond the quadratic (nats)")
+
+
 class LegTermsPublic(Open):
     """The ``leg_terms`` block of a Result with leg terms (docs/estimator.md, "Leg-space terms")."""
 
@@ -281,10 +290,11 @@ class LegTermsPublic(Open):
     stroke_range_mm: list[tuple[float, float]] | None = Field(
         None, description="the stroke term's [min, max] per leg, mm"
     )
+    stroke_smoothness: StrokeSmoothnessPublic | None = Field(None, description="with the stroke term")
     estimates: dict[str, list[Number] | list[list[Number]]] | None = Field(
         None,
-        description="backlash_mm: k_i per leg; pitch_mm: [sine, cosine] per leg; stroke_mm: [u, u^2] per leg; mm "
-        "(in a Result document: always present)",
+        description="backlash_mm: k_i per leg; pitch_mm: [sine, cosine] per leg; stroke_mm: [u, u^2] per leg, "
+        "then the spline part's three knots when it has one; mm (in a Result document: always present)",
     )
 
 

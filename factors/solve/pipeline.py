@@ -49,6 +49,7 @@ from factors.solve.lm import LMOutcome, LMPolish, verdict_weights
 from factors.solve.quality import Evidence, assess
 from factors.solve.robust import robust_weights
 from factors.terms.fit import ConditionsFit, LegTermsFit, check_terms, term_tests
+from factors.terms.smoothness import shaped_stroke
 from factors.thresholds import WEAK_TOL
 from kinematics.campaign import combine_sessions, session_slices
 from kinematics.conditions import MODEL_TERMS, TERMS, conditions_to_dict
@@ -94,13 +95,13 @@ def calibrate(session: Session | Sequence[Session], options: CalibrationOptions 
     term_warnings = [] if isinstance(session, Session) else _noise_declarations(session)
     session = session if isinstance(session, Session) else combine_sessions(session)
     term_warnings += check_terms(session, options.requested_terms)
-    result, fit = _calibrate(session, options, options.requested_terms, term_warnings)
+    result, fit = shaped_stroke(_calibrate, session, options, options.requested_terms, term_warnings)
     if not result.term_tests:
         return with_accuracy(result, fit)
     unsupported = [t for t in result.term_tests if not t.supported]
     if unsupported and options.drop_unsupported_terms:
         kept = [t.term for t in result.term_tests if t.supported]
-        refit, fit = _calibrate(session, options, kept, term_warnings)
+        refit, fit = shaped_stroke(_calibrate, session, options, kept, term_warnings)
         result = select_terms(result, refit)
     for t in unsupported:
         result.warnings.append(
@@ -175,9 +176,10 @@ def _calibrate(
     options: CalibrationOptions,
     terms: Sequence[str],
     term_warnings: list[str],
+    tests: dict | None = None,
 ) -> tuple[CalibrationResult, CalibrationFit]:
-    """The pipeline on one (combined) session with the condition terms ``terms``: the result, and its fit for the
-    accuracy checks."""
+    """The pipeline on one (combined) session with the terms ``terms``: the result, and its fit for the accuracy
+    checks; ``tests["blocks"]`` keeps the term tests for a later call (factors.terms.smoothness.shaped_stroke)."""
     clock = _Stopwatch()
     problem = build_problem(session, options, terms)
     warnings = check_input(problem) + term_warnings
@@ -197,7 +199,9 @@ def _calibrate(
         weights, ident["rank"], lm.termination, robust.noise, options.priors is not None, variance_factor, dof
     )
     quality, gate_warnings = assess(problem, options, evidence)
-    conditions, leg_terms, test_warnings = _term_blocks(problem, lm.state, weights, options)
+    tests = {} if tests is None else tests
+    blocks = tests.get("blocks") or tests.setdefault("blocks", _term_blocks(problem, lm.state, weights, options))
+    conditions, leg_terms, test_warnings = blocks
     result = CalibrationResult(
         nominal=session.geometry,
         model=session.geometry.with_parameters(problem.layout.static_part(lm.state.theta)),

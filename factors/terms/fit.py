@@ -25,6 +25,7 @@ from scipy.special import chdtrc  # chi2.sf without importing scipy.stats (~1.5 
 from factors.problem.core import CalibrationProblem, State
 from factors.result.schema import ConditionsPublic, LegTermsPublic, TermTestPublic, number, read_block
 from factors.solve.gauss_newton import Loss, solve
+from factors.terms.smoothness import StrokeSmoothness
 from factors.thresholds import (
     COLLINEAR_R2,
     LSTSQ_RCOND,
@@ -316,7 +317,7 @@ class LegTermsFit:
             ``sequence``, the samples of each session in the order commanded); commands default to it.
         requested: the leg terms the options asked for; dropped: those the tests did not support.
         pitch_lead_mm: the pitch term's lead (mm), or None; stroke_range_mm: ((min, max) mm per leg) the stroke
-            term's range (:mod:`kinematics.leg_terms`), or None.
+            term's range (:mod:`kinematics.leg_terms`), or None; stroke_smoothness: its spline part's prior, or None.
     """
 
     terms: tuple[str, ...]
@@ -326,6 +327,7 @@ class LegTermsFit:
     dropped: tuple[str, ...] = ()
     pitch_lead_mm: float | None = None
     stroke_range_mm: tuple[tuple[float, float], ...] | None = None
+    stroke_smoothness: StrokeSmoothness | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -337,6 +339,7 @@ class LegTermsFit:
             "tests": [t.to_dict() for t in self.tests],
             **({} if self.pitch_lead_mm is None else {"pitch_lead_mm": self.pitch_lead_mm}),
             **({} if self.stroke_range_mm is None else {"stroke_range_mm": [list(r) for r in self.stroke_range_mm]}),
+            **({} if self.stroke_smoothness is None else {"stroke_smoothness": self.stroke_smoothness.to_dict()}),
         }
 
     @classmethod
@@ -347,12 +350,13 @@ class LegTermsFit:
             InputError: naming the field when the block is malformed.
         """
         block = read_block(LegTermsPublic, doc, where)
-        stroke = block.stroke_range_mm
+        stroke, smooth = block.stroke_range_mm, block.stroke_smoothness
         return cls(
             **_term_fields(block),
             approach=block.approach,
             pitch_lead_mm=block.pitch_lead_mm,
             stroke_range_mm=None if stroke is None else tuple(stroke),
+            stroke_smoothness=None if smooth is None else StrokeSmoothness.from_block(smooth),
         )
 
     def layout_of(self, layout):

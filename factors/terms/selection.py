@@ -47,6 +47,7 @@ from factors.problem.linearized import CalibrationFit, Linearized
 from factors.result.document import CalibrationResult
 from factors.solve.candidate import SCALE, fit_candidate
 from factors.terms.fit import TermTest, check_terms
+from factors.terms.smoothness import shaped_candidate
 from factors.thresholds import LEG_TERM_SCREEN_P
 from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
@@ -155,7 +156,8 @@ def choose_terms(
             rows.append(_row(terms, None, exc.message, noise))
             return
         nested = _nested(terms, done, noise) if warm else None
-        done[terms] = _Candidate.of(*fit_candidate(combined, fitting, terms, nested))
+        fit, tests = fit_candidate(combined, fitting, terms, nested)
+        done[terms] = _Candidate.of(shaped_candidate(fit_candidate, combined, fitting, terms, fit), tests)
         rows.append(_row(terms, done[terms], "", noise))
 
     for terms in CANDIDATES:

@@ -28,11 +28,11 @@ def _poses(n: int, seed: int) -> np.ndarray:
     return PAPER.geometry.home_pose + np.c_[rng.uniform(-20, 20, (n, 3)), np.deg2rad(rng.uniform(-2, 2, (n, 3)))]
 
 
-def _largest_u_squared(commands: np.ndarray, stroke: np.ndarray | None) -> float:
-    """The largest square of the commands mapped to -1..1 over ``stroke`` (6, 2) mm (1 without one)."""
+def _largest_u_power(commands: np.ndarray, stroke: np.ndarray | None, power: int) -> float:
+    """The largest ``|u|^power`` of the commands mapped to -1..1 over ``stroke`` (6, 2) mm (1 without one)."""
     if stroke is None:
         return 1.0
-    return float(np.max(((commands - stroke.mean(axis=1)) / (0.5 * (stroke[:, 1] - stroke[:, 0]))) ** 2))
+    return float(np.max(np.abs((commands - stroke.mean(axis=1)) / (0.5 * (stroke[:, 1] - stroke[:, 0]))) ** power))
 
 
 @pytest.mark.parametrize("kind", LEG_ERROR_KINDS)
@@ -40,7 +40,7 @@ def test_the_commands_of_an_actuator_error_reach_the_poses_they_were_made_for(ki
     """c + e(c) is the ideal actuator's command (the fixed point to well below a nanometre), the true machine
     reaches the pose with it, and the error is there at its declared size (the stroke error over the nominal's
     legs at the workspace's corners: one range for every command set)."""
-    if kind == "stroke":
+    if kind in ("stroke", "stroke-cubic"):
         truth = draw_truth(PAPER.geometry, kind, 3)
         assert truth.stroke_mm is not None and np.all(truth.stroke_mm[:, 1] - truth.stroke_mm[:, 0] > 50.0)
     truth = draw_truth(PAPER.geometry, kind, 3)
@@ -55,7 +55,8 @@ def test_the_commands_of_an_actuator_error_reach_the_poses_they_were_made_for(ki
     bound = {  # mm: the largest error each kind can add on these commands
         "backlash": truth.size,
         "pitch": truth.size,
-        "stroke": truth.size * _largest_u_squared(commands, truth.stroke_mm),
+        "stroke": truth.size * _largest_u_power(commands, truth.stroke_mm, 2),
+        "stroke-cubic": truth.size * _largest_u_power(commands, truth.stroke_mm, 3),
         "scale": truth.size * commands[:, 0].max(),
         "warming": 1.2e-5 * truth.size * (commands + truth.geometry.length_offsets).max(),
     }[kind]

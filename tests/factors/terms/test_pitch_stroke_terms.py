@@ -20,7 +20,7 @@ from kinematics.campaign import combine_sessions
 from kinematics.errors import InputError
 from kinematics.geometry import PRESETS
 from kinematics.inverse import leg_lengths_at
-from kinematics.leg_terms import LegCorrection
+from kinematics.leg_terms import LegCorrection, leg_basis
 from kinematics.rotations import poses_rad_to_deg
 from kinematics.simulate import noise_for_level
 from kinematics.simulate_conditions import simulate_conditions_campaign
@@ -96,9 +96,14 @@ def test_the_pitch_amplitude_and_the_stroke_curve_are_the_truths(fitted):
         amplitude = np.hypot(*np.array(with_term.leg_correction().estimates()["pitch_mm"]).T)
         np.testing.assert_allclose(amplitude, 0.03, atol=0.008)
     for _, _, with_term in fitted["stroke"]:
-        linear, square = np.array(with_term.leg_correction().estimates()["stroke_mm"]).T
+        legs = with_term.leg_correction()
+        low, high = np.array(with_term.layout.stroke_mm).T
+        curve = {}
         for u in (-1.0, 0.0, 1.0):  # the constant is dl's: compare the curves' changes from u = 0
-            np.testing.assert_allclose(linear * u + square * u**2, 0.15 * u**2, atol=0.03)
+            commands = np.tile(0.5 * (low + high) + u * 0.5 * (high - low), (1, 1))
+            curve[u] = np.einsum("nij,ij->i", leg_basis(legs.layout, commands), legs.coefficients)
+        for u in (-1.0, 1.0):
+            np.testing.assert_allclose(curve[u] - curve[0.0], 0.15 * u**2, atol=0.03)
 
 
 def test_pitch_needs_a_lead():
