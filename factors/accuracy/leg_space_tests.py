@@ -145,7 +145,7 @@ def leg_space_tests(lin: Linearized, lead_mm: float | None = None) -> list[Struc
         if name == "legs_warming":  # one column common to all legs: no leg to name; told from a pose drift
             out.append(replace(test, **told_from_drift(lin, X)))
         else:
-            out.append(replace(test, effect=test.effect + _largest_leg(test, d.shape[2])))
+            out.append(replace(test, effect=test.effect + _largest_leg(test, d.shape[2] // N_LEGS)))
     pitch = pitch_test(lin, lead_mm)
     if pitch is not None:
         lead, best = pitch

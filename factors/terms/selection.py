@@ -156,8 +156,7 @@ def choose_terms(
             rows.append(_row(terms, None, exc.message, noise))
             return
         nested = _nested(terms, done, noise) if warm else None
-        fit, tests = fit_candidate(combined, fitting, terms, nested)
-        done[terms] = _Candidate.of(shaped_candidate(fit_candidate, combined, fitting, terms, fit), tests)
+        done[terms] = _Candidate.of(*_fit_shaped(combined, fitting, terms, nested))
         rows.append(_row(terms, done[terms], "", noise))
 
     for terms in CANDIDATES:
@@ -194,6 +193,13 @@ def choose_terms(
     timings = {**chosen.timings_s, "term_selection": time.perf_counter() - start}
     warnings = [*chosen.warnings, f"terms chosen automatically: {why}"]
     return replace(chosen, term_selection=selection, timings_s=timings, warnings=warnings)
+
+
+def _fit_shaped(session: Session, options: CalibrationOptions, terms: tuple[str, ...], nested):
+    """:func:`factors.solve.candidate.fit_candidate`, its stroke term with the spline part the calibration would
+    take (:func:`factors.terms.smoothness.shaped_candidate`): (fit, the quadratic's term tests)."""
+    fit, tests = fit_candidate(session, options, terms, nested)
+    return shaped_candidate(fit_candidate, session, options, terms, fit), tests
 
 
 def _leg_candidates(rows: list[dict[str, Any]], done: dict, options: CalibrationOptions):

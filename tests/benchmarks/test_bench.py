@@ -98,7 +98,7 @@ def test_bench_adequacy_quick_states_every_case(tmp_path):
         assert c["target_share"] <= sum(met) / len(met) + 1e-12
     assert "| tracker_scale | 6 sessions, 50 ppm declared |" in p.stdout
     # the --terms auto rows: each trial's ratio from its own two held-out errors, the choice counted
-    assert [a["truth"] for a in doc["auto"]] == ["control", "backlash", "pitch", "stroke", "scale"]
+    assert [a["truth"] for a in doc["auto"]] == ["control", "backlash", "pitch", "stroke", "stroke-cubic", "scale"]
     for a in doc["auto"]:
         for r in a["rows"]:
             assert r["auto_over_plain"] == r["actual_mm"] / r["plain_actual_mm"]

@@ -108,7 +108,8 @@ def test_leg_jacobian_with_the_spline_matches_central_differences(rng, scale_fac
 def test_a_cubic_stroke_error_gets_a_spline_that_cuts_the_held_out_error(fitted):
     """The evidence asks for the S-curve (tau > 0, log evidence > 10; the differences' sigma at the grid's
     floor): the held-out error at most 0.5x the quadratic's (measured 0.2-0.3x), the prediction within 0.7-1.5x
-    of it, and the quadratic's prediction optimistic by more than 2x (why a quadratic alone is not enough)."""
+    of it; the quadratic is called inadequate by ``stroke_nonlinearity`` (its cube column: the S-curve beyond a
+    line), which is what widens its prediction."""
     for c, spline, quadratic in fitted["stroke-cubic"]:
         smooth = spline.leg_terms.stroke_smoothness
         assert smooth.bend_mm > 0.1 and smooth.sigma_mm < 0.01 and not smooth.declared and smooth.log_evidence > 10
@@ -116,7 +117,9 @@ def test_a_cubic_stroke_error_gets_a_spline_that_cuts_the_held_out_error(fitted)
         actual, before = _held_out_mm(c, "stroke-cubic", spline), _held_out_mm(c, "stroke-cubic", quadratic)
         assert actual <= 0.5 * before
         assert 0.7 <= spline.accuracy.predicted_position_mm / actual <= 1.5
-        assert quadratic.accuracy.predicted_position_mm < 0.5 * before
+        fired = {t["name"] for t in quadratic.accuracy.tests if t["significant"]}
+        assert quadratic.accuracy.model_adequate is False and "stroke_nonlinearity" in fired
+        assert spline.accuracy.model_adequate
 
 
 def test_on_a_declared_stroke_the_spline_cuts_the_error_and_its_prediction_is_pessimistic(fitted):
@@ -163,3 +166,15 @@ def test_the_document_and_the_commands_carry_the_spline(fitted):
     answer = use_cases.inverse_kinematics(spline.model, poses_rad_to_deg(targets), leg_terms=legs_terms)
     back_poses = use_cases.forward_kinematics(spline.model, np.array(answer["leg_lengths"]), leg_terms=legs_terms)
     np.testing.assert_allclose(np.array(back_poses["poses"]), poses_rad_to_deg(targets), atol=1e-6)
+
+
+def test_auto_scores_the_stroke_candidate_with_its_spline(fitted):
+    """``--terms auto`` on the S-curve (seed 0): the stroke candidate is cross-validated with the spline part it
+    would take, so it is chosen over the scale errors (which, against the quadratic, won 19 of 20 in bench
+    adequacy), the chosen model carries the spline, and its held-out error is the spline's within 10 %."""
+    c, spline, _ = fitted["stroke-cubic"][0]
+    auto = calibrate(with_leg_error(c.sessions[0], "stroke-cubic", SIZE_MM), CalibrationOptions(terms="auto"))
+    assert "stroke" in auto.term_selection["chosen"] and auto.layout.stroke_knots
+    stroke_row = next(r for r in auto.term_selection["candidates"] if r["terms"] == ["stroke"])
+    assert stroke_row["cross_validated"]
+    assert _held_out_mm(c, "stroke-cubic", auto) <= 1.1 * _held_out_mm(c, "stroke-cubic", spline)
