@@ -13,7 +13,8 @@ from app.core.collimation_csv import parse_collimation_csv
 from app.core.formats import parse_column_map, parse_json, sanitize
 from factors.collimation.data import ROW_FIELDS, CollimationData, parse_time
 from factors.collimation.fit import fit_collimation
-from factors.collimation.model import TERMS, CollimationModel
+from factors.collimation.model import CollimationModel
+from factors.collimation.schema import TERMS
 from factors.collimation.table import command_table, grid
 from kinematics.errors import InputError
 

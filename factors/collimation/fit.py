@@ -25,11 +25,11 @@ from factors.collimation.model import (
     CONFOUNDED_WARNING,
     DAY_S,
     DEFAULT_TERMS,
-    TERMS,
     AxisFit,
     CollimationModel,
     basis,
 )
+from factors.collimation.schema import TERMS
 from factors.solve.robust import huber_weights, tukey_weights
 from factors.thresholds import (
     COLLIMATION_ADEQUACY_P,
@@ -52,7 +52,7 @@ MAX_KEPT_ROUNDS = 10
 
 
 def fit_collimation(data: CollimationData, terms: tuple[str, ...] | str = DEFAULT_TERMS) -> CollimationModel:
-    """The collimation model of ``data`` with ``terms`` (a tuple of :data:`factors.collimation.model.TERMS`, the
+    """The collimation model of ``data`` with ``terms`` (a tuple of :data:`factors.collimation.schema.TERMS`, the
     same for every axis) or ``"auto"`` (per axis by cross-validation from ``1, sin_el, cos_el`` plus any of
     ``T, sin_2el, cos_2el, time`` the data can support).
 

@@ -1,8 +1,9 @@
 """A fitted collimation model: per pose axis, a linear combination of basis terms of elevation, temperature and
 time, with its covariance, and the prediction with its 1-sigma (docs/collimation.md).
 
-Basis terms (:data:`TERMS`): ``1``, ``sin_el``, ``cos_el``, ``T`` (C), ``sin_2el``, ``cos_2el``, ``time`` (days
-since the model's ``time_origin_s``). A coefficient's unit is the axis's (mm or deg) per unit of its term.
+Basis terms (:data:`factors.collimation.schema.TERMS`): ``1``, ``sin_el``, ``cos_el``, ``T`` (C), ``sin_2el``,
+``cos_2el``, ``time`` (days since the model's ``time_origin_s``). A coefficient's unit is the axis's (mm or deg)
+per unit of its term. The document's format is :mod:`factors.collimation.schema`'s.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ from typing import Any
 import numpy as np
 
 from factors.collimation.data import AXES
+from factors.collimation.schema import FORMAT, AxisFitPublic, CollimationModelPublic
+from factors.result.schema import number, read_block
 from kinematics.errors import InputError
 
-TERMS = ("1", "sin_el", "cos_el", "T", "sin_2el", "cos_2el", "time")
 DEFAULT_TERMS = ("1", "sin_el", "cos_el", "T")
 BASE_TERMS = ("1", "sin_el", "cos_el")  # in every model --terms auto tries
 DAY_S = 86400.0
@@ -103,32 +105,20 @@ class AxisFit:
         return out
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str) -> AxisFit:
-        """Parse ``axes[name]`` of a model document.
-
-        Raises:
-            InputError: naming the field.
-        """
-        try:
-            terms = tuple(doc["terms"])
-            unknown = [t for t in terms if t not in TERMS]
-            if unknown:
-                raise InputError(f"{where}.terms", f"unknown terms {unknown}; known {list(TERMS)}")
-            beta = np.array([doc["coefficients"][t] for t in terms], dtype=float)
-            covariance = np.array(doc["covariance"], dtype=float).reshape(len(terms), len(terms))
-            return cls(
-                terms=terms,
-                coefficients=beta,
-                covariance=covariance,
-                scale=float(doc["scale"]),
-                cv_scale=float(doc["cv_scale"]),
-                rms=float(doc["residual_rms"]),
-                adequacy=dict(doc.get("adequacy", {})),
-                candidates=doc.get("candidates"),
-                alternative=doc.get("alternative"),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(where, f"not an axis of a collimation model ({type(exc).__name__}: {exc})") from None
+    def from_block(cls, block: AxisFitPublic) -> AxisFit:
+        """Read a validated ``axes[name]`` block (:class:`factors.collimation.schema.AxisFitPublic`)."""
+        terms = tuple(block.terms)
+        return cls(
+            terms=terms,
+            coefficients=np.array([number(block.coefficients[t]) for t in terms]),
+            covariance=np.array([[number(v) for v in row] for row in block.covariance]),
+            scale=number(block.scale),
+            cv_scale=number(block.cv_scale),
+            rms=number(block.residual_rms),
+            adequacy=dict(block.adequacy),
+            candidates=block.candidates,
+            alternative=block.alternative,
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -207,7 +197,7 @@ class CollimationModel:
     def to_dict(self) -> dict[str, Any]:
         """The model document (docs/collimation.md)."""
         return {
-            "format": "subcal-collimation/1",
+            "format": FORMAT,
             "n_rows": self.n_rows,
             "outliers": self.outliers,
             "outlier_threshold": self.outlier_threshold,
@@ -223,37 +213,27 @@ class CollimationModel:
 
     @classmethod
     def from_dict(cls, doc: Any, where: str = "collimation") -> CollimationModel:
-        """Parse a model document.
+        """Read a model document (:class:`factors.collimation.schema.CollimationModelPublic`).
 
         Raises:
-            InputError: naming the field.
+            InputError: naming the field (``collimation.axes.x_mm.covariance``).
         """
-        if (
-            not isinstance(doc, dict)
-            or doc.get("format") != "subcal-collimation/1"
-            or not isinstance(doc.get("axes"), dict)
-        ):
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise InputError(where, "not a collimation model (written by subcal collimation fit)")
-        unknown = [a for a in doc["axes"] if a not in AXES]
-        if unknown:
-            raise InputError(f"{where}.axes", f"unknown axes {unknown}; known {list(AXES)}")
-        axes = {a: AxisFit.from_dict(doc["axes"][a], f"{where}.axes.{a}") for a in AXES if a in doc["axes"]}
-        try:
-            return cls(
-                axes=axes,
-                n_rows=int(doc["n_rows"]),
-                outliers=[int(k) for k in doc["outliers"]],
-                ranges=dict(doc["ranges"]),
-                time_origin_s=doc.get("time_origin_s"),
-                temperature_time_r=doc.get("temperature_time_r"),
-                confounded=bool(doc["confounded"]),
-                model_adequate=bool(doc["model_adequate"]),
-                reasons=list(doc.get("reasons", [])),
-                warnings=list(doc.get("warnings", [])),
-                outlier_threshold=float(doc.get("outlier_threshold", float("nan"))),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(where, f"not a collimation model ({type(exc).__name__}: {exc})") from None
+        block = read_block(CollimationModelPublic, doc, where)
+        return cls(
+            axes={a: AxisFit.from_block(block.axes[a]) for a in AXES if a in block.axes},
+            n_rows=block.n_rows,
+            outliers=list(block.outliers),
+            ranges=dict(block.ranges),
+            time_origin_s=block.time_origin_s,
+            temperature_time_r=block.temperature_time_r,
+            confounded=block.confounded,
+            model_adequate=block.model_adequate,
+            reasons=list(block.reasons),
+            warnings=list(block.warnings),
+            outlier_threshold=number(block.outlier_threshold),
+        )
 
 
 CONFOUNDED_WARNING = (

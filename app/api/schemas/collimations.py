@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from app.api.schemas.documents import UtcDatetime
+from factors.collimation.schema import CollimationModelPublic
 
 
 class CollimationSummary(BaseModel):
@@ -34,7 +35,7 @@ class CollimationPublic(BaseModel):
     id: int
     actuator_id: int
     created_at: UtcDatetime
-    model: dict[str, Any]
+    model: CollimationModelPublic = Field(description="the model document (factors/collimation/schema.py)")
 
     @classmethod
     def of(cls, stored) -> CollimationPublic:
