@@ -65,7 +65,11 @@ def trial(row: int, seed: int) -> dict:
     nominal = PRESETS["paper"].geometry
     errors = tuple(replace(e, seed=seed) for e in errors)
     run = run_simulated_campaign(
-        CampaignPlan(TARGET_MM, None, MAX_POSES, 4), nominal, noise_for_level("mid"), seed=seed, actuators=errors
+        CampaignPlan(target_position_mm=TARGET_MM, max_poses=MAX_POSES, batch=4),
+        nominal,
+        noise_for_level("mid"),
+        seed=seed,
+        actuators=errors,
     )
     result = calibrate(run.session)
     last = run.steps[-1]

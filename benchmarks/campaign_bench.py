@@ -62,7 +62,7 @@ def _realised(model, truth, nominal) -> float:
 def campaign_trial(preset: str, factor: float, target: float, seed: int, max_poses: int = MAX_POSES) -> dict:
     """One closed-loop campaign and its batch calibration."""
     nominal, declared = PRESETS[preset].geometry, noise_for_level("mid")
-    plan = CampaignPlan(target, None, max_poses, 4)
+    plan = CampaignPlan(target_position_mm=target, max_poses=max_poses, batch=4)
     run = run_simulated_campaign(
         plan, nominal, declared, true_noise_factor=factor, impulse_probability=IMPULSES, seed=seed
     )

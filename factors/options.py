@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import MODEL_TERMS, STEEL_EXPANSION_PER_K, with_base_terms
-from kinematics.errors import InputError, unknown_fields
+from kinematics.errors import InputError, unknown_fields, validation_message
 from kinematics.materials import MATERIAL_NAMES, material_prior
 
 METHODS = ("robust", "huber", "least-squares")
@@ -32,9 +32,9 @@ def input_error(exc: ValidationError, prefix: str, allowed: list[str] | None = N
     first = errors[0] if errors else {"loc": (), "msg": "invalid value"}
     path = prefix
     for part in first.get("loc", ()):
-        path += f"[{part}]" if isinstance(part, int) else f".{part}"
+        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-    return InputError(path, f"{first.get('msg')}{more}")
+    return InputError(path, f"{validation_message(first)}{more}")
 
 
 class StrictModel(BaseModel):

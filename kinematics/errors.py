@@ -38,3 +38,17 @@ def unknown_fields(extra, allowed) -> str:
             hints.append(f"{name!r}: did you mean {close[0]!r}?")
     hint = f" ({'; '.join(hints)})" if hints else ""
     return f"unknown fields {sorted(map(str, extra))}{hint}; allowed {allowed}"
+
+
+def validation_message(error: dict) -> str:
+    """One pydantic error's message (a dict of ``ValidationError.errors()``) with the value sent when it is a short
+    scalar (``Input should be greater than or equal to 1, got 0``): the wording of every validator built on
+    pydantic, so that the CLI and the REST service say the same."""
+    message = str(error.get("msg", "invalid value"))
+    value = error.get("input")
+    if isinstance(value, bool | int | float | str) and len(repr(value)) <= SHOWN_VALUE_CHARS:
+        message += f", got {value!r}"
+    return message
+
+
+SHOWN_VALUE_CHARS = 40  # a longer value sent is not repeated in the message

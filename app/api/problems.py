@@ -14,7 +14,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.db.session import storage_fault
 from app.jobs.interactive import InteractiveBusy, InteractiveTimeout
 from app.jobs.queue import QueueFull
-from kinematics.errors import InputError
+from kinematics.errors import InputError, validation_message
 from kinematics.geometry import Geometry
 
 log = logging.getLogger("subcal.api")
@@ -74,7 +74,7 @@ def validation_input_error(errors: list[dict[str, Any]]) -> InputError:
             str(e["loc"][-1]) for e in errors if e.get("type") == "extra_forbidden" and tuple(e["loc"][:-1]) == parent
         )
         return InputError(json_path(parent), f"unknown fields {extra}")
-    message = str(first.get("msg", "invalid value"))
+    message = validation_message(first)
     if len(errors) > 1:
         message += f" (and {len(errors) - 1} more)"
     return InputError(json_path(loc), message)

@@ -135,14 +135,14 @@ def _final_verdict(result, answer: dict) -> None:
 
 
 def _run(args) -> int:
-    from factors.live.campaign import CampaignPlan
+    from factors.live.plan import CampaignPlan
     from factors.live.simulation import run_simulated_campaign
     from factors.solve.pipeline import calibrate
 
     geometry = _geometry(args)
     truth, actuators = load_simulated_machine(args.simulate)
     body = _started(args)
-    plan = CampaignPlan(**body["plan"])
+    plan = CampaignPlan.from_dict(body["plan"], "plan")
     noise = noise_for_level_checked(args.noise_level, args.sigma_reading)
     run = run_simulated_campaign(
         plan,

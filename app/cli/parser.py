@@ -319,8 +319,9 @@ def add_campaign_parser(sub, fn) -> None:
         q.add_argument("--model", help="Geometry or Result file, or a preset name (overrides --preset)")
         q.add_argument("--target-position-mm", type=float, help="predicted mean position command error to reach")
         q.add_argument("--target-orientation-deg", type=float, help="... orientation, deg")
-        q.add_argument("--max-poses", type=int, default=200)
-        q.add_argument("--batch", type=int, default=4, help="poses suggested per step")
+        # defaults: the plan's (factors/live/plan.py, their one definition)
+        q.add_argument("--max-poses", type=int, help="samples at most (re-measurements count)")
+        q.add_argument("--batch", type=int, help="poses suggested per step")
         q.add_argument(
             "--position-sigma-mm", type=float, help="the tracker's declared 1-sigma position noise, mm (as REST)"
         )

@@ -19,8 +19,9 @@ from typing import TYPE_CHECKING, Any
 import gtsam
 import numpy as np
 
-from factors.live.campaign import CampaignPlan, CampaignStep, campaign_step, first_poses
+from factors.live.campaign import CampaignStep, campaign_step, first_poses
 from factors.live.next_pose import campaign_candidates
+from factors.live.plan import CampaignPlan
 from factors.options import CalibrationOptions
 from factors.problem.core import State
 from factors.solve.checks import check_workspace
@@ -34,7 +35,7 @@ from kinematics.session import Noise, Session
 if TYPE_CHECKING:
     from app.services.stored_sessions import PreparedSession
 
-PLAN_FIELDS = ("target_position_mm", "target_orientation_deg", "max_poses", "batch")
+PLAN_FIELDS = tuple(CampaignPlan.model_fields)  # targets, max_poses, batch: factors.live.plan
 CREATE_FIELDS = (*PLAN_FIELDS, "frame", "noise", "conditions", "options")
 SAMPLE_JSON_BYTES = 280  # a sample in a Session document's JSON text
 ROW = 14  # a parsed sample: 6 legs (mm), x y z (mm), roll pitch yaw (rad), elevation (deg), temperature (C)
@@ -130,7 +131,7 @@ def start(geometry: Geometry, body: dict[str, Any], options: dict[str, Any] | No
     extra = set(body) - set(CREATE_FIELDS)
     if extra:
         raise InputError("", unknown_fields(extra, CREATE_FIELDS))
-    plan = CampaignPlan(**{k: body[k] for k in PLAN_FIELDS if k in body and body[k] is not None})
+    plan = CampaignPlan.from_dict({k: body[k] for k in PLAN_FIELDS if k in body and body[k] is not None})
     frame = body.get("frame", "base")
     if frame not in ("base", "tracker"):
         raise InputError("frame", f'expected "base" or "tracker", got {frame!r}')
@@ -139,7 +140,7 @@ def start(geometry: Geometry, body: dict[str, Any], options: dict[str, Any] | No
     noise = Noise.from_dict(body["noise"])
     chosen = _options(options if options is not None else body.get("options"))
     doc = {
-        "plan": {k: getattr(plan, k) for k in PLAN_FIELDS},
+        "plan": plan.to_dict(),
         "frame": frame,
         "noise": noise.to_dict(),
         "options": chosen.model_dump(mode="json"),
@@ -181,7 +182,7 @@ def add(doc: dict[str, Any], geometry: Geometry, measured: Measured, samples: An
     joined = _joined([measured, Measured.of(posted)])
     new = {**doc, "n_samples": joined.n, "history": list(doc["history"])}  # the lists that change are new
     session = _session_from(doc, geometry, joined)
-    plan = CampaignPlan(**new["plan"])
+    plan = CampaignPlan.from_dict(new["plan"], "plan")
     planned = poses_deg_to_rad(np.array(doc["planned"], float).reshape(-1, 6))
     try:
         step = campaign_step(

@@ -44,6 +44,7 @@ from factors.live.next_pose import (
     predicted_quantile,
     workspace_space,
 )
+from factors.live.plan import CampaignPlan
 from factors.options import CalibrationOptions
 from factors.problem.core import State
 from factors.problem.priors import prior_sigmas_for
@@ -69,42 +70,6 @@ from kinematics.session import Noise, Session
 REACHED, MAX_POSES, NOISE_FLOOR = "target reached", "max_poses reached", "the target is below what this noise allows"
 MODEL_LACKS = "the target needs a term the model lacks"
 UNMEASURED, FIRST = "check the data", "measuring the first design"
-
-
-@dataclass(frozen=True)
-class CampaignPlan:
-    """What a campaign aims at.
-
-    Attributes:
-        target_position_mm: the predicted mean position command error to reach (mm), or None.
-        target_orientation_deg: the same for orientation (deg), or None; at least one target is set.
-        max_poses: measured samples at most (re-measurements count).
-        batch: poses suggested per step.
-    """
-
-    target_position_mm: float | None = None
-    target_orientation_deg: float | None = None
-    max_poses: int = 200
-    batch: int = 4
-
-    def __post_init__(self) -> None:
-        if self.target_position_mm is None and self.target_orientation_deg is None:
-            raise InputError(
-                "target_position_mm",
-                "a campaign needs a target: target_position_mm (mm) or target_orientation_deg (deg)",
-            )
-        for name in ("target_position_mm", "target_orientation_deg"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise InputError(name, f"must be a positive number ({name.rsplit('_', 1)[1]}), got {value}")
-        if not (isinstance(self.batch, int) and 1 <= self.batch <= 50):
-            raise InputError("batch", f"must be an integer in [1, 50] poses, got {self.batch}")
-        if not (isinstance(self.max_poses, int) and self.max_poses >= 1):
-            raise InputError("max_poses", f"must be a positive integer, got {self.max_poses}")
-
-    def targets(self) -> tuple[float | None, float | None]:
-        """(position mm, orientation deg), each None when not set."""
-        return self.target_position_mm, self.target_orientation_deg
 
 
 @dataclass(frozen=True)

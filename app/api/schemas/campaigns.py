@@ -11,18 +11,16 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from app.api.schemas.documents import ConditionsDoc, NoiseDoc, SampleDoc, Strict, UtcDatetime
+from factors.live.plan import CampaignPlan
 from factors.options import CalibrationOptions
 
 Pose6 = list[float]
 
 
-class CampaignCreate(Strict):
-    """Body of ``POST /v1/actuators/{id}/campaigns``."""
+class CampaignCreate(CampaignPlan):
+    """Body of ``POST /v1/actuators/{id}/campaigns``: the plan (:class:`factors.live.plan.CampaignPlan`, its one
+    definition: targets, ``max_poses``, ``batch``) and what the campaign measures with."""
 
-    target_position_mm: float | None = Field(None, gt=0, le=1e3, description="predicted mean position error, mm")
-    target_orientation_deg: float | None = Field(None, gt=0, le=90, description="predicted mean angle error, deg")
-    max_poses: int = Field(200, ge=1, le=100_000, description="samples at most (re-measurements count)")
-    batch: int = Field(4, ge=1, le=50, description="poses suggested per step")
     frame: Literal["base", "tracker"] = "base"
     noise: NoiseDoc
     conditions: ConditionsDoc | None = Field(None, description="the campaign's elevation and temperature")

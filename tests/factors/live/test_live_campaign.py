@@ -89,11 +89,18 @@ def test_the_next_poses_stay_inside_the_declared_stroke_and_workspace(preset):
 
 def test_a_plan_needs_a_target_and_positive_limits():
     with pytest.raises(InputError) as err:
-        CampaignPlan()
-    assert err.value.field == "target_position_mm"
+        CampaignPlan.from_dict({})
+    assert err.value.field == "target_position_mm" and "needs a target" in err.value.message
     with pytest.raises(InputError) as err:
-        CampaignPlan(target_position_mm=0.01, batch=0)
-    assert err.value.field == "batch"
+        CampaignPlan.from_dict({"target_position_mm": 0.01, "batch": 0})
+    assert err.value.field == "batch" and "greater than or equal to 1" in err.value.message
+    with pytest.raises(InputError) as err:
+        CampaignPlan.from_dict({"target_position_mm": 0.01, "batches": 2})
+    assert "batches" in err.value.message and "max_poses" in err.value.message  # the known fields listed
+    assert (
+        CampaignPlan.from_dict({"target_orientation_deg": 0.01}).max_poses
+        == CampaignPlan.model_fields["max_poses"].default
+    )
 
 
 def test_an_unreachable_target_stops_with_the_noise_floor_reason():
