@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
 
-from factors.result.schema import AccuracyPublic, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import AccuracyPublic
 
 
 def _number(value: Any) -> float | None:
@@ -18,7 +19,7 @@ def _number(value: Any) -> float | None:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Accuracy:
+class Accuracy(ReadsBlock):
     """The accuracy claim.
 
     Attributes:
@@ -44,6 +45,9 @@ class Accuracy:
             (``{"required_position_mm", "meets", "statement"}``; ``meets`` None when nothing was predicted), or None
             when no requirement was declared. A separate answer from ``usable``: a usable model may not meet it.
     """
+
+    schema: ClassVar[type] = AccuracyPublic  # the block's one definition
+    where: ClassVar[str] = "accuracy"
 
     covariance_position_mm: float | None
     covariance_orientation_deg: float | None
@@ -114,13 +118,8 @@ class Accuracy:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "accuracy") -> Accuracy:
-        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.AccuracyPublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(AccuracyPublic, doc, where)
+    def from_block(cls, block: AccuracyPublic, where: str) -> Accuracy:
+        """The block of a validated ``accuracy`` block (:class:`AccuracyPublic`)."""
         numbers = ("covariance_position_mm", "covariance_orientation_deg", "cross_validated_position_mm")
         numbers += ("cross_validated_orientation_deg", "predicted_position_mm", "predicted_orientation_deg")
         numbers += ("repeatability_mm",)

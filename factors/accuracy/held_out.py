@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.special import chdtrc, chdtri, fdtrc, fdtri
 
-from factors.result.schema import HeldOutEvidencePublic, number, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import HeldOutEvidencePublic, number
 from factors.thresholds import HELD_OUT_LEVEL
 from kinematics.forward import forward_kinematics
 from kinematics.geometry import Geometry
@@ -44,7 +45,7 @@ _NORM_VARIANCE_3D = 1.0 - 8.0 / (3.0 * math.pi)  # var |x| / E|x|^2 for an isotr
 
 
 @dataclass(frozen=True, kw_only=True)
-class HeldOutEvidence:
+class HeldOutEvidence(ReadsBlock):
     """The held-out session's verdict on the predicted accuracy.
 
     Attributes:
@@ -58,6 +59,9 @@ class HeldOutEvidence:
         level: the significance level.
         statement: one sentence for a person.
     """
+
+    schema: ClassVar[type] = HeldOutEvidencePublic  # the block's one definition
+    where: ClassVar[str] = "validation.evidence"
 
     observed_position_mm: float
     expected_position_mm: float
@@ -76,16 +80,7 @@ class HeldOutEvidence:
         return {**self.__dict__, "outlier_samples": list(self.outlier_samples)}
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "validation.evidence") -> HeldOutEvidence:
-        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.HeldOutEvidencePublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        return cls.from_block(read_block(HeldOutEvidencePublic, doc, where))
-
-    @classmethod
-    def from_block(cls, block: HeldOutEvidencePublic) -> HeldOutEvidence:
+    def from_block(cls, block: HeldOutEvidencePublic, where: str = "validation.evidence") -> HeldOutEvidence:
         """The evidence of a validated block (null numbers read as NaN)."""
         numbers = ("observed_position_mm", "expected_position_mm", "expected_spread_mm", "statistic", "p_value")
         return cls(

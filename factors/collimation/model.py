@@ -9,13 +9,14 @@ per unit of its term. The document's format is :mod:`factors.collimation.schema`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from factors.collimation.data import AXES
 from factors.collimation.schema import FORMAT, AxisFitPublic, CollimationModelPublic
-from factors.result.schema import number, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import number
 from kinematics.errors import InputError
 
 DEFAULT_TERMS = ("1", "sin_el", "cos_el", "T")
@@ -122,7 +123,7 @@ class AxisFit:
 
 
 @dataclass(frozen=True, kw_only=True)
-class CollimationModel:
+class CollimationModel(ReadsBlock):
     """The fitted model of every axis, with what the data covered and what was judged.
 
     Attributes:
@@ -135,6 +136,9 @@ class CollimationModel:
         model_adequate: the adequacy tests all passed; ``reasons``: the failed ones, each naming its axis.
         warnings: sentences for the operator.
     """
+
+    schema: ClassVar[type] = CollimationModelPublic  # the block's one definition
+    where: ClassVar[str] = "collimation"
 
     axes: dict[str, AxisFit]
     n_rows: int
@@ -212,15 +216,16 @@ class CollimationModel:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "collimation") -> CollimationModel:
-        """Read a model document (:class:`factors.collimation.schema.CollimationModelPublic`).
-
-        Raises:
-            InputError: naming the field (``collimation.axes.x_mm.covariance``).
-        """
+    def from_dict(cls, doc: Any, where: str | None = None) -> CollimationModel:
+        """A model document (:meth:`factors.result.reader.ReadsBlock.from_dict`), refused whole when it is another
+        kind of document (its ``format``)."""
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-            raise InputError(where, "not a collimation model (written by subcal collimation fit)")
-        block = read_block(CollimationModelPublic, doc, where)
+            raise InputError(where or cls.where, "not a collimation model (written by subcal collimation fit)")
+        return super().from_dict(doc, where)
+
+    @classmethod
+    def from_block(cls, block: CollimationModelPublic, where: str) -> CollimationModel:
+        """The block of a validated ``collimation`` block (:class:`CollimationModelPublic`)."""
         return cls(
             axes={a: AxisFit.from_block(block.axes[a]) for a in AXES if a in block.axes},
             n_rows=block.n_rows,

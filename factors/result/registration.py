@@ -10,11 +10,12 @@ and deg (docs/formats.md).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from factors.result.schema import RegistrationPublic, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import RegistrationPublic
 from factors.solve.gauss_newton import Termination
 from factors.thresholds import REGISTRATION_TOL
 from kinematics.errors import InputError
@@ -49,7 +50,7 @@ def _pose_from_doc(value: Any, where: str) -> np.ndarray:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Registration:
+class Registration(ReadsBlock):
     """Where a tracker stood: the registration of a tracker-frame calibration (or re-registration).
 
     Attributes:
@@ -60,6 +61,9 @@ class Registration:
         gauge: how the base and platform frames are defined.
         initial_base_T_tracker: (4, 4) the hand-eye start, or None.
     """
+
+    schema: ClassVar[type] = RegistrationPublic  # the block's one definition
+    where: ClassVar[str] = "registration"
 
     base_T_tracker: np.ndarray
     platform_T_target: np.ndarray
@@ -87,13 +91,8 @@ class Registration:
         return doc
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "registration") -> Registration:
-        """Read a ``registration`` block.
-
-        Raises:
-            InputError: naming the field on a missing or malformed value.
-        """
-        block = read_block(RegistrationPublic, doc, where)
+    def from_block(cls, block: RegistrationPublic, where: str) -> Registration:
+        """The block of a validated ``registration`` block (:class:`RegistrationPublic`)."""
         initial = block.initial_base_T_tracker
         covariances = block.model_dump(include={"base_T_tracker_covariance", "platform_T_target_covariance"})
         return cls(

@@ -11,13 +11,14 @@ with a registration first.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from factors.accuracy.held_out import HeldOutEvidence, held_out_evidence
+from factors.result.reader import ReadsBlock
 from factors.result.registration import Registration
-from factors.result.schema import ErrorSummaryPublic, ValidationPublic, number, read_block
+from factors.result.schema import ErrorSummaryPublic, ValidationPublic, number
 from factors.thresholds import SAME_POSE_SCALE
 from kinematics.errors import InputError
 from kinematics.forward import forward_kinematics
@@ -112,7 +113,7 @@ class MeasuredErrors:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Validation:
+class Validation(ReadsBlock):
     """Accuracy of a model on held-out samples, the nominal's beside it.
 
     Attributes:
@@ -124,6 +125,9 @@ class Validation:
         evidence: whether the held-out samples support the calibration's predicted accuracy
             (:mod:`factors.accuracy.held_out`), or None (no noise given, or no pose reached).
     """
+
+    schema: ClassVar[type] = ValidationPublic  # the block's one definition
+    where: ClassVar[str] = "validation"
 
     basis: str
     model: ErrorSummary | None
@@ -151,13 +155,8 @@ class Validation:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "validation") -> Validation:
-        """Read a ``validation`` block (:class:`factors.result.schema.ValidationPublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(ValidationPublic, doc, where)
+    def from_block(cls, block: ValidationPublic, where: str) -> Validation:
+        """The block of a validated ``validation`` block (:class:`ValidationPublic`)."""
         return cls(
             basis=block.basis,
             model=ErrorSummary.from_block(block, where),

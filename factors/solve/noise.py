@@ -24,12 +24,13 @@ reported.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from factors.problem.core import CalibrationProblem, State
-from factors.result.schema import NoisePublic, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import NoisePublic
 from factors.thresholds import (
     MAD_TO_SIGMA,
     MIN_REDUNDANCY,
@@ -47,7 +48,7 @@ CHUNK = 1024
 
 
 @dataclass(frozen=True, kw_only=True)
-class NoiseEstimate:
+class NoiseEstimate(ReadsBlock):
     """Declared and estimated noise.
 
     Attributes:
@@ -58,6 +59,9 @@ class NoiseEstimate:
         fixed: groups kept at their declared value (too little redundancy, or not declared).
         iterations: variance-component iterations.
     """
+
+    schema: ClassVar[type] = NoisePublic  # the block's one definition
+    where: ClassVar[str] = "noise"
 
     declared: Noise
     estimated: Noise
@@ -115,13 +119,8 @@ class NoiseEstimate:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "noise") -> NoiseEstimate:
-        """Read a ``noise`` block (:class:`factors.result.schema.NoisePublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(NoisePublic, doc, where)
+    def from_block(cls, block: NoisePublic, where: str) -> NoiseEstimate:
+        """The block of a validated ``noise`` block (:class:`NoisePublic`)."""
         return cls(
             declared=Noise.from_dict(block.declared),
             estimated=Noise.estimate(**block.estimated),

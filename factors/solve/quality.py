@@ -25,13 +25,14 @@ checked). Every threshold is in :mod:`factors.thresholds`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from factors.options import CalibrationOptions
 from factors.problem.core import CalibrationProblem
-from factors.result.schema import QualityPublic, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import QualityPublic
 from factors.solve.checks import median_nominal_residual, rigid_transform_explains, unit_mistake
 from factors.solve.gauss_newton import Termination
 from factors.solve.noise import NoiseEstimate
@@ -44,7 +45,7 @@ from factors.thresholds import (
 
 
 @dataclass(frozen=True, kw_only=True)
-class Quality:
+class Quality(ReadsBlock):
     """The gate's verdict.
 
     Attributes:
@@ -53,6 +54,9 @@ class Quality:
         rejected_share: share of pose components rejected as outliers.
         gate: whether the gate was applied.
     """
+
+    schema: ClassVar[type] = QualityPublic  # the block's one definition
+    where: ClassVar[str] = "quality"
 
     usable: bool
     reasons: tuple[str, ...] = ()
@@ -71,13 +75,8 @@ class Quality:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "quality") -> Quality:
-        """Read a ``quality`` block (:class:`factors.result.schema.QualityPublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(QualityPublic, doc, where)
+    def from_block(cls, block: QualityPublic, where: str) -> Quality:
+        """The block of a validated ``quality`` block (:class:`QualityPublic`)."""
         return cls(
             usable=block.usable,
             reasons=tuple(block.reasons),

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.special import chdtrc  # chi2.sf without importing scipy.stats (~1.5 s)
 
 from factors.problem.core import CalibrationProblem, State
-from factors.result.schema import ConditionsPublic, LegTermsPublic, TermTestPublic, number, read_block
+from factors.result.reader import ReadsBlock
+from factors.result.schema import ConditionsPublic, LegTermsPublic, TermTestPublic, number
 from factors.solve.gauss_newton import Loss, solve
 from factors.terms.smoothness import StrokeSmoothness
 from factors.thresholds import (
@@ -239,7 +240,7 @@ def _term_fields(block: ConditionsPublic | LegTermsPublic) -> dict[str, tuple]:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ConditionsFit:
+class ConditionsFit(ReadsBlock):
     """The ``conditions`` block of a result with condition terms.
 
     Attributes:
@@ -250,6 +251,9 @@ class ConditionsFit:
         requested: the terms the options asked for.
         dropped: requested terms the tests did not support, left out of the model.
     """
+
+    schema: ClassVar[type] = ConditionsPublic  # the block's one definition
+    where: ClassVar[str] = "conditions"
 
     terms: tuple[str, ...]
     reference: np.ndarray
@@ -289,13 +293,8 @@ class ConditionsFit:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "conditions") -> ConditionsFit:
-        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.ConditionsPublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(ConditionsPublic, doc, where)
+    def from_block(cls, block: ConditionsPublic, where: str) -> ConditionsFit:
+        """The block of a validated ``conditions`` block (:class:`ConditionsPublic`)."""
         try:
             data_range = range_from_dict(block.range.model_dump())
         except (KeyError, TypeError, ValueError):
@@ -308,7 +307,7 @@ class ConditionsFit:
 
 
 @dataclass(frozen=True, kw_only=True)
-class LegTermsFit:
+class LegTermsFit(ReadsBlock):
     """The ``leg_terms`` block of a result with leg terms (:data:`kinematics.parameters.LEG_TERMS`).
 
     Attributes:
@@ -319,6 +318,9 @@ class LegTermsFit:
         pitch_lead_mm: the pitch term's lead (mm), or None; stroke_range_mm: ((min, max) mm per leg) the stroke
             term's range (:mod:`kinematics.leg_terms`), or None; stroke_smoothness: its spline part's prior, or None.
     """
+
+    schema: ClassVar[type] = LegTermsPublic  # the block's one definition
+    where: ClassVar[str] = "leg_terms"
 
     terms: tuple[str, ...]
     tests: tuple[TermTest, ...] = ()
@@ -343,13 +345,8 @@ class LegTermsFit:
         }
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "leg_terms") -> LegTermsFit:
-        """Read :meth:`to_dict`'s form (:class:`factors.result.schema.LegTermsPublic`).
-
-        Raises:
-            InputError: naming the field when the block is malformed.
-        """
-        block = read_block(LegTermsPublic, doc, where)
+    def from_block(cls, block: LegTermsPublic, where: str) -> LegTermsFit:
+        """The block of a validated ``leg_terms`` block (:class:`LegTermsPublic`)."""
         stroke, smooth = block.stroke_range_mm, block.stroke_smoothness
         return cls(
             **_term_fields(block),
