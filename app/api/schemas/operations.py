@@ -8,6 +8,7 @@ from pydantic import BaseModel, Field, model_validator
 
 from app.api.schemas.documents import LEGS_EXAMPLE, MAX_ID, POSE_EXAMPLE, ConditionsDoc, NoiseDoc, Strict, Vector6
 from app.api.schemas.results import RegistrationPublic, ValidationPublic
+from factors.drift.schema import DriftDocument
 from kinematics.backlash import APPROACHES, DEFAULT_APPROACH
 from kinematics.conditions import TERMS
 
@@ -152,44 +153,12 @@ class DesignPublic(BaseModel):
     leg_term_units: dict[str, str] = Field(description="the unit of each leg-space term's coefficients")
 
 
-class DriftParameter(BaseModel):
-    """One parameter's change between two calibrations (mm)."""
-
-    name: str
-    a: float
-    b: float
-    difference: float
-    std: float
-    z: float
-    significant: bool
-
-
-class DriftPublic(BaseModel):
-    """Drift between two calibrations of one actuator."""
+class DriftPublic(DriftDocument):
+    """Drift between two calibrations of one actuator: the drift document (factors/drift/schema.py) and the two
+    calibrations compared."""
 
     from_calibration: int
     to_calibration: int
-    changed: bool = Field(
-        description="a significant command change above the practical threshold, both models describing their data"
-    )
-    cannot_tell: bool = Field(False, description="a calibration's model does not describe its data: no verdict")
-    cannot_tell_reasons: list[str] = Field(default_factory=list, description="which calibration, and why")
-    verdict: str = Field(description="one sentence: changed, no change or cannot tell, and why")
-    significant_change: bool = Field(description="the joint test rejects 'the commands did not change' at 1 %")
-    above_threshold: bool = Field(description="the mean commanded-pose change exceeds the practical threshold")
-    practical_threshold: dict[str, Any] = Field(description="position_mm, orientation_deg and their basis")
-    comparison: dict[str, Any] = Field(description="frame conventions and what the comparison is made on")
-    mahalanobis: float
-    mahalanobis_squared: float
-    dof: int
-    p_value: float
-    z_threshold: float
-    significant: list[str] = Field(description="single parameters beyond z_threshold (same frame convention only)")
-    parameters: list[DriftParameter] = Field(description="per parameter (same frame convention only)")
-    attribution: dict[str, Any] | None = Field(None, description="the leg whose offset explains the change best")
-    legs: list[dict[str, Any]] = Field(default_factory=list, description="per-leg likelihood-ratio tests")
-    directions: list[dict[str, Any]] = Field(default_factory=list, description="best-determined combinations")
-    command_change: dict[str, Any] | None = Field(None, description="the change as command error over the workspace")
 
 
 class RegistrationCreate(Strict):

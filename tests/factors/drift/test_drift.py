@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from factors.drift.compare import Z_SIGNIFICANT, compare
+from factors.drift.schema import DriftDocument
 from factors.solve.pipeline import calibrate
 from kinematics.errors import InputError
 from kinematics.simulate import noise_for_level, simulate_campaign
@@ -35,6 +36,7 @@ def test_a_slipped_encoder_is_found_by_the_joint_test(paper):
     moved = theta.copy()
     moved[3] += 0.2  # dl1 by 0.2 mm: dl1 alone has a std of ~1 mm (confounded with db1z) ...
     r = compare(_result(paper, theta, 300), _result(paper, moved, 301)).to_dict()
+    DriftDocument.model_validate(r)  # the writer and the schema name the same fields (unknown ones refused)
     assert r["changed"] and r["p_value"] < 1e-6  # ... but the 42-D test sees it at once
     dl1 = next(p for p in r["parameters"] if p["name"] == "dl1")
     assert abs(dl1["difference"] - 0.2) < 3 * dl1["std"]
@@ -92,6 +94,7 @@ def test_an_inadequate_calibration_gives_cannot_tell_never_changed(paper):
     reason = "held-out data disagree with the prediction (p = 1e-6): an effect the model does not describe"
     bad = _with_accuracy(b, model_adequate=False, reasons=(reason,))
     r = compare(a, bad).to_dict()
+    DriftDocument.model_validate(r)
     assert r["cannot_tell"] and not r["changed"] and r["significant_change"]
     assert r["verdict"].startswith("cannot tell: calibration B's model does not describe its data (held-out data")
     assert compare(bad, a).to_dict()["cannot_tell_reasons"][0].startswith("calibration A's model")
