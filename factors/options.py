@@ -14,27 +14,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import MODEL_TERMS, STEEL_EXPANSION_PER_K, with_base_terms
-from kinematics.errors import InputError, unknown_fields, validation_message
+from kinematics.errors import InputError, input_error
 from kinematics.materials import MATERIAL_NAMES, material_prior
 
 METHODS = ("robust", "huber", "least-squares")
-
-
-def input_error(exc: ValidationError, prefix: str, allowed: list[str] | None = None) -> InputError:
-    """The first pydantic error as an InputError with a JSON path under ``prefix`` (``options.tukey_c``).
-
-    Unknown fields are listed together with the ``allowed`` ones, as the other documents do.
-    """
-    errors = exc.errors()
-    extra = [e["loc"][0] for e in errors if e.get("type") == "extra_forbidden" and len(e.get("loc", ())) == 1]
-    if extra and allowed is not None:
-        return InputError(prefix, unknown_fields(extra, allowed))
-    first = errors[0] if errors else {"loc": (), "msg": "invalid value"}
-    path = prefix
-    for part in first.get("loc", ()):
-        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
-    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-    return InputError(path, f"{validation_message(first)}{more}")
 
 
 class StrictModel(BaseModel):

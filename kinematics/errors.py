@@ -45,6 +45,8 @@ def validation_message(error: dict) -> str:
     scalar (``Input should be greater than or equal to 1, got 0``): the wording of every validator built on
     pydantic, so that the CLI and the REST service say the same."""
     message = str(error.get("msg", "invalid value"))
+    if error.get("type") == "value_error":  # a validator's own sentence (it says the value), without "Value error, "
+        return message.removeprefix("Value error, ")
     value = error.get("input")
     if isinstance(value, bool | int | float | str) and len(repr(value)) <= SHOWN_VALUE_CHARS:
         message += f", got {value!r}"
@@ -52,3 +54,21 @@ def validation_message(error: dict) -> str:
 
 
 SHOWN_VALUE_CHARS = 40  # a longer value sent is not repeated in the message
+
+
+def input_error(exc, prefix: str, allowed: list[str] | None = None) -> InputError:
+    """The first error of a pydantic ``ValidationError`` ``exc`` as an InputError with a JSON path under ``prefix``
+    (``options.tukey_c``).
+
+    Unknown fields are listed together with the ``allowed`` ones, as the other documents do.
+    """
+    errors = exc.errors()
+    extra = [e["loc"][0] for e in errors if e.get("type") == "extra_forbidden" and len(e.get("loc", ())) == 1]
+    if extra and allowed is not None:
+        return InputError(prefix, unknown_fields(extra, allowed))
+    first = errors[0] if errors else {"loc": (), "msg": "invalid value"}
+    path = prefix
+    for part in first.get("loc", ()):
+        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return InputError(path, f"{validation_message(first)}{more}")

@@ -3,14 +3,64 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
-from kinematics.errors import InputError, unknown_fields
+from kinematics.errors import InputError, input_error
 
 # Declared noise below a nanometre (a micro-degree) is a typo or a unit mistake; learned ones may be lower.
 MIN_SIGMA = 1e-6  # mm or deg
+# beyond these no instrument measures a subreflector: a unit mistake or a typo (mm, deg)
+MAX_POSITION_SIGMA_MM, MAX_ORIENTATION_SIGMA_DEG, MAX_LEG_SIGMA_MM = 1e3, 90.0, 1e3
+
+
+def _declared(unit: str, high: float, zero_allowed: bool = False):
+    """The check of one declared 1-sigma (``unit``, at most ``high``; 0 when ``zero_allowed``): the value, or
+    ValueError with the sentence every front end shows."""
+
+    def check(value: float) -> float:
+        if not (np.isfinite(value) and (MIN_SIGMA <= value <= high or (zero_allowed and value == 0))):
+            zero = "0 or " if zero_allowed else ""
+            raise ValueError(f"must be {zero}a 1-sigma value in [{MIN_SIGMA:g}, {high:g}] {unit}, got {value}")
+        return value
+
+    return check
+
+
+_CHECKS = {
+    "position_mm": _declared("mm", MAX_POSITION_SIGMA_MM),
+    "orientation_deg": _declared("deg", MAX_ORIENTATION_SIGMA_DEG),
+    "leg_length_mm": _declared("mm", MAX_LEG_SIGMA_MM, zero_allowed=True),
+}
+
+
+def _sigma(name: str, unit: str, high: float) -> Any:
+    """A declared 1-sigma field's type: its bounds in the JSON schema, its check (:data:`_CHECKS`) as validator."""
+    return Annotated[
+        float, AfterValidator(_CHECKS[name]), Field(json_schema_extra={"minimum": 0.0, "maximum": high, "unit": unit})
+    ]
+
+
+class NoiseDoc(BaseModel):
+    """The ``noise`` block of a Session, a campaign or a design: 1-sigma measurement noise (mm, deg). Its one
+    definition: :meth:`Noise.from_dict` reads through it and the REST schemas use it (OpenAPI included)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+    position_mm: _sigma("position_mm", "mm", MAX_POSITION_SIGMA_MM) = Field(
+        examples=[0.0167], description="per position component, mm"
+    )
+    orientation_deg: _sigma("orientation_deg", "deg", MAX_ORIENTATION_SIGMA_DEG) = Field(
+        examples=[0.00167], description="per Euler angle, deg"
+    )
+    leg_length_mm: _sigma("leg_length_mm", "mm", MAX_LEG_SIGMA_MM) = Field(
+        0.0, description="per leg reading, mm; 0: exact commands"
+    )
+    instrument_trusted: bool = Field(
+        False, description="the pose noise is the instrument's own spec: scatter beyond it is the machine's"
+    )
 
 
 @dataclass(frozen=True)
@@ -31,20 +81,11 @@ class Noise:
     instrument_trusted: bool = False
 
     def __post_init__(self) -> None:
-        # beyond these bounds no instrument measures a subreflector: a unit mistake or a typo
-        for name, unit, high in (("position_mm", "mm", 1e3), ("orientation_deg", "deg", 90.0)):
-            value = getattr(self, name)
-            if not np.isfinite(value) or not MIN_SIGMA <= value <= high:
-                raise InputError(
-                    f"noise.{name}", f"must be a 1-sigma value in [{MIN_SIGMA:g}, {high:g}] {unit}, got {value}"
-                )
-        if not np.isfinite(self.leg_length_mm) or not (
-            self.leg_length_mm == 0 or MIN_SIGMA <= self.leg_length_mm <= 1e3
-        ):
-            raise InputError(
-                "noise.leg_length_mm",
-                f"must be 0 or a 1-sigma value in [{MIN_SIGMA:g}, 1000] mm, got {self.leg_length_mm}",
-            )
+        for name, check in _CHECKS.items():  # the document's checks (NoiseDoc), for a Noise built in code
+            try:
+                check(float(getattr(self, name)))
+            except ValueError as exc:
+                raise InputError(f"noise.{name}", str(exc)) from None
 
     @classmethod
     def estimate(cls, position_mm: float, orientation_deg: float, leg_length_mm: float = 0.0) -> Noise:
@@ -76,27 +117,18 @@ class Noise:
 
     @classmethod
     def from_dict(cls, doc: Any) -> Noise:
-        """Parse the ``noise`` block; unknown fields are rejected."""
+        """Read the ``noise`` block (:class:`NoiseDoc`).
+
+        Raises:
+            InputError: naming the field (``noise.position_mm``), unknown fields listed with the known ones.
+        """
         if not isinstance(doc, dict):
             raise InputError("noise", "expected an object {position_mm, orientation_deg, leg_length_mm}")
-        allowed = {"position_mm", "orientation_deg", "leg_length_mm"}
-        extra = set(doc) - allowed - {"instrument_trusted"}
-        if extra:
-            raise InputError("noise", unknown_fields(extra, {*allowed, "instrument_trusted"}))
-        values: dict[str, Any] = {}
-        trusted = doc.get("instrument_trusted", False)
-        if not isinstance(trusted, bool):
-            raise InputError("noise.instrument_trusted", f"expected true or false, got {trusted!r}")
-        if trusted:
-            values["instrument_trusted"] = True
-        for key in allowed:
-            if key not in doc:
-                if key == "leg_length_mm":
-                    continue
-                unit = "mm" if key.endswith("_mm") else "deg"
-                raise InputError(f"noise.{key}", f"required 1-sigma value in {unit} is missing")
-            values[key] = number(doc[key], f"noise.{key}")
-        return cls(**values)
+        try:
+            block = NoiseDoc.model_validate(doc)
+        except ValidationError as exc:
+            raise input_error(exc, "noise", list(NoiseDoc.model_fields)) from None
+        return cls(block.position_mm, block.orientation_deg, block.leg_length_mm, block.instrument_trusted)
 
 
 def number(value: Any, field_name: str) -> float:

@@ -14,7 +14,7 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from factors.options import input_error
+from kinematics.errors import input_error
 from kinematics.backlash import APPROACHES, DEFAULT_APPROACH
 from kinematics.conditions import MODEL_TERMS
 

@@ -20,6 +20,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field
 
 from app.api.schemas.results import GeometryPublic, ResultPublic
 from factors.options import CalibrationOptions, Materials, PriorSigmas
+from kinematics.noise import NoiseDoc  # the noise block's one definition (re-exported: the REST schemas use it)
 
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
@@ -162,17 +163,6 @@ class ActuatorPublic(BaseModel):
     condition_defaults: dict[str, Any] | None = None
     required_accuracy_mm: float | None = None
     created_at: UtcDatetime
-
-
-class NoiseDoc(Strict):
-    """1-sigma measurement noise."""
-
-    position_mm: float = Field(examples=[0.0167], description="per position component, mm")
-    orientation_deg: float = Field(examples=[0.00167], description="per Euler angle, deg")
-    leg_length_mm: float = Field(0.0, description="per leg reading, mm")
-    instrument_trusted: bool = Field(
-        False, description="the pose noise is the instrument's own spec: scatter beyond it is the machine's"
-    )
 
 
 class Quaternion(Strict):
