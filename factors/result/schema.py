@@ -14,9 +14,9 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from kinematics.errors import input_error
 from kinematics.backlash import APPROACHES, DEFAULT_APPROACH
 from kinematics.conditions import MODEL_TERMS
+from kinematics.errors import input_error
 
 Number = float | None  # non-finite numbers are stored as null
 

@@ -78,6 +78,8 @@ class StrokeSmoothness:
         priors = f"S-curve prior {self.bend_mm:.3g} mm, smoothness prior {self.sigma_mm:.3g} mm"
         if self.declared:
             return f"the stroke term is a quadratic spline with the declared priors ({priors})"
+        if not self.spline and self.log_evidence is None:
+            return "the stroke term is a quadratic: the information is singular, so the spline's evidence is unread"
         if not self.spline:
             return "the stroke term is a quadratic: the data give no strong evidence for bends at the spline's knots"
         evidence = f"log evidence {self.log_evidence:.3g}"
@@ -105,7 +107,10 @@ def choose_priors(fit: CalibrationFit, variance_factor: float, declared=(None, N
     grid = np.geomspace(*STROKE_SMOOTHNESS_RANGE_MM, STROKE_SMOOTHNESS_GRID)
     taus, sigmas = (grid if d is None else np.array([d]) for d in declared)
     pairs = np.array([(t, s) for t in taus for s in sigmas])
-    score, information = spline_score(fit, variance_factor)
+    try:
+        score, information = spline_score(fit, variance_factor)
+    except np.linalg.LinAlgError:  # a singular information: no evidence can be read, the quadratic stays
+        return StrokeSmoothness(bend_mm=0.0, sigma_mm=0.0, declared=False, log_evidence=None)
     per_leg = np.stack([pairs[:, 0], pairs[:, 1], pairs[:, 1]], axis=1)  # sa, sb, sc
     evidence = log_evidence(score, information, np.tile(per_leg, (1, score.size // 3)))
     best = int(np.argmax(evidence))

@@ -58,5 +58,5 @@ def test_the_trusted_flag_round_trips_and_is_checked():
     assert "instrument_trusted" not in Noise(0.0167, 0.00167).to_dict()
     from kinematics.errors import InputError
 
-    with pytest.raises(InputError, match="noise.instrument_trusted: Input should be a valid boolean"):
+    with pytest.raises(InputError, match=r"noise\.instrument_trusted: Input should be a valid boolean"):
         Noise.from_dict({"position_mm": 0.01, "orientation_deg": 0.001, "instrument_trusted": "yes"})

@@ -178,3 +178,17 @@ def test_auto_scores_the_stroke_candidate_with_its_spline(fitted):
     stroke_row = next(r for r in auto.term_selection["candidates"] if r["terms"] == ["stroke"])
     assert stroke_row["cross_validated"]
     assert _held_out_mm(c, "stroke-cubic", auto) <= 1.1 * _held_out_mm(c, "stroke-cubic", spline)
+
+
+def test_a_singular_information_keeps_the_quadratic_and_says_why(fitted, monkeypatch):
+    from factors.terms import smoothness
+
+    def singular(*_args):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(smoothness, "spline_score", singular)
+    _, session = _machine("stroke-cubic", 0)
+    result = calibrate(session, STROKE)
+    smooth = result.leg_terms.stroke_smoothness
+    assert not smooth.spline and smooth.log_evidence is None and not result.layout.stroke_knots
+    assert "singular" in smooth.sentence
