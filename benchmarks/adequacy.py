@@ -122,7 +122,7 @@ def trial(
     ratio = a.predicted_position_mm / actual
     named = a.model_adequate is False and bool(set(fired) & KIND_TESTS[kind])
     return {
-        "chosen": None if r.term_selection is None else _chosen(r.term_selection),
+        "chosen": None if r.term_selection is None else _chosen(r.term_selection, r.layout.stroke_knots),
         "actual_mm": actual,
         "covariance_mm": a.covariance_position_mm,
         "predicted_mm": a.predicted_position_mm,
@@ -136,9 +136,11 @@ def trial(
     }
 
 
-def _chosen(selection: dict) -> list[str]:
-    """The terms ``--terms auto`` chose, ``scale`` among them when it added the scale errors."""
-    return [*selection["chosen"], *(["scale"] if selection.get("scale_factors_chosen") else [])]
+def _chosen(selection: dict, spline: bool) -> list[str]:
+    """The terms ``--terms auto`` chose, ``scale`` among them when it added the scale errors; ``stroke`` as
+    ``stroke (spline)`` when the evidence gave it its spline part (``spline``)."""
+    chosen = ["stroke (spline)" if t == "stroke" and spline else t for t in selection["chosen"]]
+    return [*chosen, *(["scale"] if selection.get("scale_factors_chosen") else [])]
 
 
 def _leg_error_actual(c, r, kind: str, seed: int, size: float, leg: dict) -> float:
@@ -355,7 +357,7 @@ The one-session actuator rows again with `--terms auto` (the leg terms backlash,
 scale errors candidates, added to the best condition candidate, here static: one condition; each fitted when
 its leg-space test points to it), each trial beside the plain calibration of the same data (held-out mean
 command position error, mm, the targets commanded in their order with the model's leg terms when chosen;
-"scale": the scale errors chosen):
+"scale": the scale errors chosen; "stroke (spline)": the stroke term with the spline part its evidence asked for):
 
 | truth | trials | held-out, plain | held-out, auto | auto / plain (median, max) | predicted / actual | target met | chosen |
 |---|---|---|---|---|---|---|---|
