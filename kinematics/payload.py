@@ -9,15 +9,42 @@ and moment and estimates one axial compliance per leg instead of four free coeff
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
-from kinematics.errors import InputError, unknown_fields
+from kinematics.errors import InputError, input_error
 
 # beyond these no subreflector payload lies: a typo or a unit mistake (kg for t, mm for m)
 MAX_PAYLOAD_KG = 1e5
 MAX_CENTER_OF_MASS_MM = 1e5
+
+
+def _mass(value: float) -> float:
+    if not 0 < value <= MAX_PAYLOAD_KG:
+        raise ValueError(f"expected a mass in (0, {MAX_PAYLOAD_KG:g}] kg, got {value!r}")
+    return value
+
+
+def _center_of_mass(value: list[float]) -> list[float]:
+    if len(value) != 3 or max(abs(v) for v in value) > MAX_CENTER_OF_MASS_MM:
+        raise ValueError(f"expected [x, y, z] in mm in the platform frame (each within {MAX_CENTER_OF_MASS_MM:g})")
+    return value
+
+
+class PayloadDoc(BaseModel):
+    """The ``payload`` block of a Geometry document (kg, mm): its one definition (:meth:`Payload.from_dict` reads
+    through it, the REST schemas use it)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+    mass_kg: Annotated[float, AfterValidator(_mass)] = Field(
+        json_schema_extra={"exclusiveMinimum": 0, "maximum": MAX_PAYLOAD_KG}, description="kg"
+    )
+    center_of_mass_mm: Annotated[list[float], AfterValidator(_center_of_mass)] = Field(
+        json_schema_extra={"minItems": 3, "maxItems": 3}, description="x, y, z in the platform frame, mm"
+    )
 
 
 @dataclass(frozen=True)
@@ -38,27 +65,15 @@ class Payload:
 
     @classmethod
     def from_dict(cls, doc: Any, field_name: str = "payload") -> Payload:
-        """Parse ``{"mass_kg", "center_of_mass_mm": [3]}``.
+        """Parse ``{"mass_kg", "center_of_mass_mm": [3]}`` (:class:`PayloadDoc`).
 
         Raises:
             InputError: naming the field, with the unit.
         """
         if not isinstance(doc, dict):
             raise InputError(field_name, "expected {mass_kg, center_of_mass_mm: [x, y, z] in the platform frame}")
-        fields = ("mass_kg", "center_of_mass_mm")
-        extra = set(doc) - set(fields)
-        if extra:
-            raise InputError(field_name, unknown_fields(extra, fields))
-        mass = doc.get("mass_kg")
-        if isinstance(mass, bool) or not isinstance(mass, int | float) or not 0 < mass <= MAX_PAYLOAD_KG:
-            raise InputError(f"{field_name}.mass_kg", f"expected a mass in (0, {MAX_PAYLOAD_KG:g}] kg, got {mass!r}")
         try:
-            com = np.asarray(doc.get("center_of_mass_mm"), dtype=float)
-        except (TypeError, ValueError):
-            com = np.full(1, np.nan)
-        if com.shape != (3,) or not np.all(np.isfinite(com)) or np.abs(com).max() > MAX_CENTER_OF_MASS_MM:
-            raise InputError(
-                f"{field_name}.center_of_mass_mm",
-                f"expected [x, y, z] in mm in the platform frame (each within {MAX_CENTER_OF_MASS_MM:g})",
-            )
-        return cls(float(mass), com)
+            block = PayloadDoc.model_validate(doc)
+        except ValidationError as exc:
+            raise input_error(exc, field_name, list(PayloadDoc.model_fields)) from None
+        return cls(float(block.mass_kg), np.array(block.center_of_mass_mm, dtype=float))

@@ -21,6 +21,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field
 from app.api.schemas.results import GeometryPublic, ResultPublic
 from factors.options import CalibrationOptions, Materials, PriorSigmas
 from kinematics.noise import NoiseDoc  # the noise block's one definition (re-exported: the REST schemas use it)
+from kinematics.payload import PayloadDoc  # the payload block's one definition
 
 POSE_EXAMPLE = [0.0, 0.0, 564.124, 0.0, 0.0, 0.0]
 LEGS_EXAMPLE = [657.5005, 657.5005, 657.5613, 657.5004, 657.5004, 657.5613]
@@ -55,13 +56,6 @@ class WorkspaceDoc(Strict):
 
     position_mm: Vector3 = Field(description="x, y, z half ranges, mm")
     orientation_deg: Vector3 = Field(description="roll, pitch, yaw half ranges, deg")
-
-
-class PayloadDoc(Strict):
-    """The mass the platform carries (the gravity-statics term: one compliance per leg)."""
-
-    mass_kg: float = Field(gt=0, le=1e5, description="kg")
-    center_of_mass_mm: Vector3 = Field(description="x, y, z in the platform frame, mm")
 
 
 class GeometryDoc(Strict):
