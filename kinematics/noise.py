@@ -36,11 +36,9 @@ _CHECKS = {
 }
 
 
-def _sigma(name: str, unit: str, high: float) -> Any:
+def _sigma(name: str, high: float, low: float = MIN_SIGMA) -> Any:
     """A declared 1-sigma field's type: its bounds in the JSON schema, its check (:data:`_CHECKS`) as validator."""
-    return Annotated[
-        float, AfterValidator(_CHECKS[name]), Field(json_schema_extra={"minimum": 0.0, "maximum": high, "unit": unit})
-    ]
+    return Annotated[float, AfterValidator(_CHECKS[name]), Field(json_schema_extra={"minimum": low, "maximum": high})]
 
 
 class NoiseDoc(BaseModel):
@@ -49,13 +47,13 @@ class NoiseDoc(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
-    position_mm: _sigma("position_mm", "mm", MAX_POSITION_SIGMA_MM) = Field(
+    position_mm: _sigma("position_mm", MAX_POSITION_SIGMA_MM) = Field(
         examples=[0.0167], description="per position component, mm"
     )
-    orientation_deg: _sigma("orientation_deg", "deg", MAX_ORIENTATION_SIGMA_DEG) = Field(
+    orientation_deg: _sigma("orientation_deg", MAX_ORIENTATION_SIGMA_DEG) = Field(
         examples=[0.00167], description="per Euler angle, deg"
     )
-    leg_length_mm: _sigma("leg_length_mm", "mm", MAX_LEG_SIGMA_MM) = Field(
+    leg_length_mm: _sigma("leg_length_mm", MAX_LEG_SIGMA_MM, low=0.0) = Field(
         0.0, description="per leg reading, mm; 0: exact commands"
     )
     instrument_trusted: bool = Field(

@@ -43,6 +43,16 @@ class CampaignOutlier(BaseModel):
     suggestion: str
 
 
+class LearnedNoise(BaseModel):
+    """A noise the data gave (mm, deg): a measurement, not a declaration, so without the declared noise's bounds
+    (:class:`kinematics.noise.NoiseDoc`; a learned sigma may lie below them)."""
+
+    position_mm: float
+    orientation_deg: float
+    leg_length_mm: float = 0.0
+    instrument_trusted: bool = False
+
+
 class CampaignAnswer(BaseModel):
     """The answer after a measurement (or at creation)."""
 
@@ -50,7 +60,7 @@ class CampaignAnswer(BaseModel):
     predicted_position_mm: float | None = Field(description="mean command error over the workspace, mm")
     predicted_orientation_deg: float | None = Field(description="deg")
     basis: str
-    noise: NoiseDoc | None = Field(description="the learned noise")
+    noise: LearnedNoise | None = Field(description="the learned noise")
     noise_learned: bool
     converged: bool | None
     outliers: list[CampaignOutlier]

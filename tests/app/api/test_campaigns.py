@@ -159,3 +159,15 @@ def test_the_cli_refuses_a_bad_sample_naming_the_file_and_sample_and_keeps_the_c
     p = run("add", "c.json", "bad.json")
     assert p.returncode == 2 and "bad.json: samples[0].leg_lengths[5]" in p.stderr and "stroke" in p.stderr
     assert (tmp_path / "c.json").read_text() == before
+
+
+def test_the_answers_learned_noise_is_not_held_to_the_declared_bounds():
+    """A learned sigma may lie below what a declaration may say (kinematics.noise.MIN_SIGMA): the answer's schema
+    takes it as measured, where the declared noise's (NoiseDoc) would refuse it and the answer would fail."""
+    from app.api.schemas.campaigns import LearnedNoise
+    from kinematics.noise import MIN_SIGMA, NoiseDoc
+
+    learned = {"position_mm": MIN_SIGMA / 10, "orientation_deg": 2e-7, "leg_length_mm": 0.0}
+    assert LearnedNoise.model_validate(learned).position_mm == MIN_SIGMA / 10
+    with pytest.raises(ValueError):
+        NoiseDoc.model_validate(learned)
