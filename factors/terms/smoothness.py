@@ -148,38 +148,42 @@ def log_evidence(score: np.ndarray, information: np.ndarray, prior_sigmas: np.nd
     return 0.5 * np.sum(y**2, axis=1) - np.sum(np.log(np.diagonal(L, axis1=1, axis2=2)), axis=1)
 
 
+def smoothness_for(options: CalibrationOptions, fit: CalibrationFit, variance_factor: float) -> StrokeSmoothness:
+    """The stroke spline's priors for a solved ``fit`` under ``options``: as declared when both are, else as the
+    evidence at ``fit`` (its stroke term the quadratic; ``variance_factor`` its) chooses them."""
+    declared = declared_priors(options)
+    if None not in declared:
+        return StrokeSmoothness(bend_mm=declared[0], sigma_mm=declared[1], declared=True)
+    return choose_priors(fit, variance_factor, declared)
+
+
 def shaped_stroke(calibrate_once, session, options: CalibrationOptions, terms, term_warnings: list[str]):
     """``calibrate_once(session, options, terms, term_warnings, tests)`` (the pipeline's one solve: a
-    (CalibrationResult, CalibrationFit)) with its stroke term's spline priors declared or chosen (module
-    docstring): unless both are declared, the quadratic is solved first and, when the evidence asks for bends, the
-    spline after it with the chosen priors, keeping the quadratic's term tests (the stroke term's test is the
-    quadratic's)."""
+    (CalibrationResult, CalibrationFit)) with its stroke term's spline priors declared or chosen
+    (:func:`smoothness_for`): unless both are declared, the quadratic is solved first and, when the evidence asks
+    for bends, the spline after it with the chosen priors, keeping the quadratic's term tests (the stroke term's
+    test is the quadratic's)."""
     tests: dict = {}
     result, fit = calibrate_once(session, options, terms, term_warnings, tests)
     if result.leg_terms is None or not result.layout.stroke:
         return result, fit
-    declared = declared_priors(options)
-    if None not in declared:
-        smooth = StrokeSmoothness(bend_mm=declared[0], sigma_mm=declared[1], declared=True)
-    else:
-        smooth = choose_priors(fit, result.variance_factor, declared)
-        if smooth.spline:
-            first = result.timings_s["total"]
-            spline = with_priors(options, smooth.bend_mm, smooth.sigma_mm)
-            result, fit = calibrate_once(session, spline, terms, term_warnings, tests)
-            result = replace(result, timings_s={**result.timings_s, "total": result.timings_s["total"] + first})
+    smooth = smoothness_for(options, fit, result.variance_factor)
+    if not smooth.declared and smooth.spline:
+        first = result.timings_s["total"]
+        spline = with_priors(options, smooth.bend_mm, smooth.sigma_mm)
+        result, fit = calibrate_once(session, spline, terms, term_warnings, tests)
+        result = replace(result, timings_s={**result.timings_s, "total": result.timings_s["total"] + first})
     return replace(result, leg_terms=replace(result.leg_terms, stroke_smoothness=smooth)), fit
 
 
 def shaped_candidate(fit_once, session, options: CalibrationOptions, terms, fit: CalibrationFit) -> CalibrationFit:
     """A ``--terms auto`` candidate's ``fit`` with the stroke term (:func:`factors.solve.candidate.fit_candidate`
-    ``fit_once``) refitted with the spline part the evidence chose, warm from the quadratic's (itself when the
-    priors are declared or the quadratic is kept): the cross-validation then scores the stroke term the
-    calibration would use."""
-    declared = declared_priors(options)
-    if "stroke" not in terms or None not in declared:
+    ``fit_once``) refitted with the spline part the evidence chose (:func:`smoothness_for`), warm from the
+    quadratic's (itself when the priors are declared or the quadratic is kept): the cross-validation then scores
+    the stroke term the calibration would use."""
+    if "stroke" not in terms:
         return fit
-    smooth = choose_priors(fit, fit.variance_factor()[0], declared)
-    if not smooth.spline:
+    smooth = smoothness_for(options, fit, fit.variance_factor()[0])
+    if smooth.declared or not smooth.spline:
         return fit
     return fit_once(session, with_priors(options, smooth.bend_mm, smooth.sigma_mm), terms, fit)[0]
