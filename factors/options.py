@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from factors.thresholds import HUBER_6D_K, HUBER_K, MAX_REJECTED_SHARE, TERM_TEST_LEVEL, TUKEY_C
 from kinematics.conditions import MODEL_TERMS, STEEL_EXPANSION_PER_K, with_base_terms
-from kinematics.errors import InputError, input_error
+from kinematics.errors import InputError, validated
 from kinematics.materials import MATERIAL_NAMES, material_prior
 
 METHODS = ("robust", "huber", "least-squares")
@@ -37,10 +37,7 @@ class StrictModel(BaseModel):
             doc = {}
         if not isinstance(doc, dict):
             raise InputError(prefix or cls.field_prefix, "expected an object")
-        try:
-            return cls.model_validate(doc)
-        except ValidationError as exc:
-            raise input_error(exc, prefix or cls.field_prefix, list(cls.model_fields)) from None
+        return validated(cls, doc, prefix or cls.field_prefix, list(cls.model_fields))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (every field, defaults included)."""

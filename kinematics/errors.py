@@ -6,6 +6,10 @@ CLI can print one line and the REST service can fill a problem document.
 
 from __future__ import annotations
 
+from typing import Any
+
+from pydantic import ValidationError
+
 
 class InputError(ValueError):
     """Bad input: names the field (JSON path), says what was expected and the unit.
@@ -72,3 +76,16 @@ def input_error(exc, prefix: str, allowed: list[str] | None = None) -> InputErro
         path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
     return InputError(path, f"{validation_message(first)}{more}")
+
+
+def validated(model, doc: Any, where: str, allowed: list[str] | None = None):
+    """``doc`` (a JSON value) validated as the pydantic ``model``: every document's one way in.
+
+    Raises:
+        InputError: naming the first invalid field's path under ``where`` (:func:`input_error`; unknown fields
+            listed with the ``allowed`` ones).
+    """
+    try:
+        return model.model_validate(doc)
+    except ValidationError as exc:
+        raise input_error(exc, where, allowed) from None

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from kinematics.errors import InputError, input_error
+from kinematics.errors import InputError, validated
 
 # Declared noise below a nanometre (a micro-degree) is a typo or a unit mistake; learned ones may be lower.
 MIN_SIGMA = 1e-6  # mm or deg
@@ -122,10 +122,7 @@ class Noise:
         """
         if not isinstance(doc, dict):
             raise InputError("noise", "expected an object {position_mm, orientation_deg, leg_length_mm}")
-        try:
-            block = NoiseDoc.model_validate(doc)
-        except ValidationError as exc:
-            raise input_error(exc, "noise", list(NoiseDoc.model_fields)) from None
+        block = validated(NoiseDoc, doc, "noise", list(NoiseDoc.model_fields))
         return cls(block.position_mm, block.orientation_deg, block.leg_length_mm, block.instrument_trusted)
 
 

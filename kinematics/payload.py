@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from kinematics.errors import InputError, input_error
+from kinematics.errors import InputError, validated
 
 # beyond these no subreflector payload lies: a typo or a unit mistake (kg for t, mm for m)
 MAX_PAYLOAD_KG = 1e5
@@ -72,8 +72,5 @@ class Payload:
         """
         if not isinstance(doc, dict):
             raise InputError(field_name, "expected {mass_kg, center_of_mass_mm: [x, y, z] in the platform frame}")
-        try:
-            block = PayloadDoc.model_validate(doc)
-        except ValidationError as exc:
-            raise input_error(exc, field_name, list(PayloadDoc.model_fields)) from None
+        block = validated(PayloadDoc, doc, field_name, list(PayloadDoc.model_fields))
         return cls(float(block.mass_kg), np.array(block.center_of_mass_mm, dtype=float))

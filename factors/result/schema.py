@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from kinematics.backlash import APPROACHES, DEFAULT_APPROACH
 from kinematics.conditions import MODEL_TERMS
-from kinematics.errors import input_error
+from kinematics.errors import validated
 
 Number = float | None  # non-finite numbers are stored as null
 
@@ -36,10 +36,7 @@ def read_block(model: type[Block], doc: Any, where: str) -> Block:
     Raises:
         InputError: naming the first invalid field's path under ``where`` (``leg_terms.tests[0].p_value``).
     """
-    try:
-        return model.model_validate(doc)
-    except ValidationError as exc:
-        raise input_error(exc, where) from None
+    return validated(model, doc, where)
 
 
 def number(value: float | None) -> float:
